@@ -1,0 +1,11 @@
+# A procedural outage map the size of the paper's (960 m x 630 m at 5 m, 4 stations, 100 m).
+name: synthetic_a
+source: procedural
+width_m: 960
+height_m: 630
+cell_size: 5
+altitude: 100
+n_stations: 4
+map_seed: 0
+launch_area: {cx: 150, cy: 150, width: 200, height: 200}
+target_area: {cx: 700, cy: 380, width: 400, height: 400}

@@ -1,0 +1,11 @@
+# The paper as written: absolute position + target, R = -d - w_r psi - 1 + R_goal - C_out.
+defaults:
+  - relative_shaped
+  - _self_
+obs_mode: paper
+reward:
+  kind: paper
+  step_penalty: 1.0
+  r_goal: 2000.0
+  c_out: 10000.0
+  distance_unit_m: 1.0

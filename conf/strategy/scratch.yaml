@@ -1,0 +1,8 @@
+# @package _global_
+# DDQN from scratch: epsilon from 1.0, the paper's budget of 5 000 episodes.
+strategy:
+  name: scratch
+agent:
+  eps_init: 1.0
+train:
+  max_episodes: 5000

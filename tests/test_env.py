@@ -1,0 +1,143 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from gymnasium.utils.env_checker import check_env
+from tensordict import TensorDict
+from torchrl.envs.utils import check_env_specs
+
+from conftest import make_map
+from uav_tl.env import Area, RewardParams, UAVWorld, WorldConfig
+from uav_tl.env.gym_env import ENV_ID, RadioMapGymEnv
+from uav_tl.radio import procedural_radio_map
+
+N, S, E, W = 0, 1, 2, 3
+LAUNCH, TARGET = Area(50, 50, 40, 40), Area(150, 150, 40, 40)
+
+
+def world(radio_map, n=2, **cfg):
+    return UAVWorld(radio_map, WorldConfig(**cfg), LAUNCH, TARGET, num_envs=n)
+
+
+def fly(env, starts, targets, actions):
+    """Reset to given pairs, then apply ``actions`` ([T, N]); returns the list of step outputs."""
+    n = len(starts)
+    td = env.reset(TensorDict(init_position=torch.tensor(starts, dtype=torch.float32),
+                              init_target=torch.tensor(targets, dtype=torch.float32), batch_size=[n]))
+    outs = []
+    for a in actions:
+        td["action"] = torch.tensor(a)
+        td = env.step(td)
+        outs.append(td["next"].clone())
+        td = td["next"]
+    return outs
+
+
+@pytest.mark.parametrize("obs_mode", ["paper", "relative", "patch"])
+@pytest.mark.parametrize("n", [1, 64])
+def test_torchrl_specs(obs_mode, n):
+    env = UAVWorld(procedural_radio_map(), WorldConfig(obs_mode=obs_mode), Area(150, 150, 200, 200),
+                   Area(700, 380, 400, 400), num_envs=n)
+    check_env_specs(env)
+
+
+@pytest.mark.parametrize("obs_mode", ["paper", "relative", "patch"])
+def test_gymnasium_checker(obs_mode):
+    env = gym.make(ENV_ID, cfg=WorldConfig(obs_mode=obs_mode))
+    check_env(env.unwrapped, skip_render_check=True)
+
+
+def test_shaped_reward_progress_goal_and_exit(flat_map):
+    env = world(flat_map)
+    # UAV 0 flies east towards a target 100 m away; UAV 1 leaves the map to the west.
+    out = fly(env, [[52.5, 52.5], [12.5, 52.5]], [[152.5, 52.5], [152.5, 52.5]], [[E, W]])[0]
+    r = out["reward"].squeeze(-1)
+    assert r[0].item() == pytest.approx(0.1 * (-1 + 0.99 * (-80 / 20) + 100 / 20), abs=1e-5)
+    # leaving: psi counts as 1 off the map, the exit penalty applies, and Phi(s') is kept
+    assert r[1].item() == pytest.approx(0.1 * (-(1 + 0.8) + 0.99 * (-160 / 20) + 140 / 20 - 10), abs=1e-5)
+    assert out["terminated"].squeeze(-1).tolist() == [False, True]
+    assert out["success"].squeeze(-1).tolist() == [False, False]
+
+    out = fly(env, [[112.5, 52.5], [52.5, 52.5]], [[152.5, 52.5], [152.5, 52.5]], [[E, N]])[0]
+    # one step to within 20 m: reached, Phi(goal) = 0, goal bonus
+    assert out["reward"][0].item() == pytest.approx(0.1 * (-1 + 2 + 2), abs=1e-5)
+    assert out["terminated"].squeeze(-1).tolist() == [True, False]
+    assert out["success"].squeeze(-1).tolist() == [True, False]
+
+
+def test_paper_reward_as_written(flat_map):
+    env = world(flat_map, reward=RewardParams(kind="paper"))
+    out = fly(env, [[52.5, 52.5], [12.5, 52.5]], [[152.5, 52.5], [152.5, 52.5]], [[E, W]])[0]
+    assert out["reward"][0].item() == pytest.approx(-80 - 0 - 1)
+    assert out["reward"][1].item() == pytest.approx(-160 - 0.8 - 1 - 10000)
+    out = fly(env, [[112.5, 52.5]] * 2, [[152.5, 52.5]] * 2, [[E, W]])[0]
+    assert out["reward"][0].item() == pytest.approx(-20 - 1 + 2000)
+
+
+def test_outage_count_psi_sum_and_cost():
+    psi = np.zeros((40, 40), dtype=np.float32)
+    psi[10, 14] = 0.9  # the cell at x = 72.5, y = 52.5
+    sinr = np.where(psi > 0.5, -2.0, 10.0)
+    env = world(make_map(psi, sinr))
+    outs = fly(env, [[52.5, 52.5]] * 2, [[192.5, 192.5]] * 2, [[E, N], [W, S]])
+    last = outs[-1]
+    assert last["step_count"].squeeze(-1).tolist() == [2, 2]
+    assert last["outage_count"].squeeze(-1).tolist() == [1, 0]
+    assert last["psi_sum"][0].item() == pytest.approx(0.9)
+    assert last["cost"][0].item() == pytest.approx(2 + 0.8 * 0.9)
+    assert last["cost"][1].item() == pytest.approx(2.0)
+
+
+def test_truncation_after_max_steps(flat_map):
+    env = world(flat_map, n=1, max_steps=3)
+    outs = fly(env, [[52.5, 52.5]], [[192.5, 192.5]], [[E], [W], [E]])
+    assert [o["truncated"].item() for o in outs] == [False, False, True]
+    assert not any(o["terminated"].item() for o in outs)
+    assert outs[-1]["done"].item()
+
+
+def test_targets_follow_the_moving_users(flat_map):
+    env = world(flat_map, n=256)
+    a = env.reset()["target"].clone()
+    b = env.reset()["target"].clone()
+    lo, hi = torch.tensor(TARGET.lo, dtype=torch.float32), torch.tensor(TARGET.hi, dtype=torch.float32)
+    assert ((a >= lo) & (a <= hi)).all() and ((b >= lo) & (b <= hi)).all()
+    moved = (a - b).norm(dim=-1)
+    assert moved.mean() > 5.0  # the hotspot drifts between episodes ...
+    assert moved.mean() < 40.0 * 1.5  # ... by about drift / sqrt(n_users) + drift, not arbitrarily
+    pos = env.reset()["position"]
+    assert ((pos - 2.5) % 5.0 == 0).all()  # launches at cell centres
+
+
+def test_batched_world_and_gym_env_agree():
+    """Both backends call the same dynamics: same pairs and actions give the same rewards and observations."""
+    rm = procedural_radio_map(seed=5)
+    cfg = WorldConfig(obs_mode="patch")
+    launch, target = Area(150, 150, 200, 200), Area(700, 380, 400, 400)
+    env = UAVWorld(rm, cfg, launch, target, num_envs=1)
+    genv = RadioMapGymEnv(rm, cfg, launch, target)
+    start, goal = [102.5, 187.5], [640.0, 333.3]
+    obs, _ = genv.reset(seed=0, options={"launch": start, "target": goal})
+    rng = np.random.default_rng(0)
+    actions = rng.choice([E, N, E, E, S], size=30)
+    outs = fly(env, [start], [goal], [[a] for a in actions])
+    for a, out in zip(actions, outs):
+        obs, reward, term, trunc, info = genv.step(a)
+        np.testing.assert_allclose(out["observation"][0].numpy(), obs, rtol=1e-5, atol=1e-5)
+        assert out["reward"].item() == pytest.approx(reward, rel=1e-5, abs=1e-6)
+        assert out["terminated"].item() == term
+        if term:
+            break
+
+
+def test_bad_inputs_raise_clear_errors(flat_map):
+    with pytest.raises(ValueError, match="unknown observation mode 'pixels'"):
+        world(flat_map, obs_mode="pixels")
+    with pytest.raises(ValueError, match="launch area .* lies outside the map"):
+        UAVWorld(flat_map, WorldConfig(), Area(-50, 50, 200, 200), TARGET)
+    with pytest.raises(ValueError, match="target area .* lies outside the map"):
+        UAVWorld(flat_map, WorldConfig(), LAUNCH, Area(190, 190, 400, 400))
+    with pytest.raises(ValueError, match="whole number of 5 m cells"):
+        world(flat_map, step_time=0.33)
+    with pytest.raises(ValueError, match="unknown reward 'dense'"):
+        world(flat_map, reward=RewardParams(kind="dense"))

@@ -1,0 +1,86 @@
+"""Launch and target areas, and the moving users that define the target.
+
+User model (one independent copy per UAV slot of a batched world):
+
+* a hotspot centre c_e lives in the target area; at each new episode e it drifts,
+  c_e = reflect(c_{e-1} + N(0, drift^2 I)) (reflected at the area's edges), so the user
+  distribution changes between episodes and, over time, covers the whole target area;
+* M users are drawn around it, u_j ~ N(c_e, spread^2 I), clipped to the target area;
+* the target q_t (where the UAV, a flying O-RU, should hover) is the users' centroid.
+
+The first centre of each slot is uniform in the target area. Everything is vectorised over
+slots with numpy and seeded through a ``numpy.random.Generator``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class Area:
+    """An axis-aligned square or rectangle: centre (x, y) and size (width, height), metres."""
+
+    cx: float
+    cy: float
+    width: float
+    height: float
+
+    @property
+    def lo(self) -> np.ndarray:
+        return np.array([self.cx - self.width / 2, self.cy - self.height / 2])
+
+    @property
+    def hi(self) -> np.ndarray:
+        return np.array([self.cx + self.width / 2, self.cy + self.height / 2])
+
+    def check_within(self, name: str, extent: tuple[float, float, float, float]) -> None:
+        x_min, x_max, y_min, y_max = extent
+        (lx, ly), (hx, hy) = self.lo, self.hi
+        if lx < x_min or ly < y_min or hx > x_max or hy > y_max:
+            raise ValueError(
+                f"{name} [{lx:g}, {hx:g}] x [{ly:g}, {hy:g}] m lies outside the map "
+                f"[{x_min:g}, {x_max:g}] x [{y_min:g}, {y_max:g}] m"
+            )
+
+    def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        return rng.uniform(self.lo, self.hi, size=(n, 2))
+
+    def sample_cell_centres(self, rng: np.random.Generator, n: int, origin, cell: float) -> np.ndarray:
+        """Uniform positions snapped to the centres of grid cells inside the area."""
+        origin = np.asarray(origin, dtype=np.float64)
+        lo = np.ceil((self.lo - origin) / cell - 0.5)
+        hi = np.floor((self.hi - origin) / cell - 0.5)
+        idx = rng.integers(lo, hi + 1, size=(n, 2))
+        return origin + (idx + 0.5) * cell
+
+
+@dataclass
+class UserModel:
+    n_users: int = 20
+    spread_m: float = 40.0
+    drift_m: float = 60.0
+
+
+class MovingUsers:
+    """Per-slot hotspot state; ``next_targets(slots)`` advances those slots by one episode."""
+
+    def __init__(self, area: Area, model: UserModel, n_slots: int, rng: np.random.Generator):
+        self.area, self.model, self.rng = area, model, rng
+        self.centres = area.sample(rng, n_slots)
+
+    def next_targets(self, slots: np.ndarray) -> np.ndarray:
+        lo, hi, m = self.area.lo, self.area.hi, self.model
+        c = self.centres[slots] + self.rng.normal(0.0, m.drift_m, size=(len(slots), 2))
+        c = _reflect(c, lo, hi)
+        self.centres[slots] = c
+        users = c[:, None, :] + self.rng.normal(0.0, m.spread_m, size=(len(slots), m.n_users, 2))
+        return np.clip(users, lo, hi).mean(axis=1)
+
+
+def _reflect(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    span = hi - lo
+    y = np.mod(x - lo, 2 * span)
+    return lo + np.where(y > span, 2 * span - y, y)

@@ -1,0 +1,201 @@
+"""`UAVWorld`: the radio-map world as a natively batched TorchRL environment.
+
+``batch_size=[N]`` UAVs fly at once; every step is a handful of tensor operations over all
+of them (see :mod:`uav_tl.env.dynamics`), with no Python loop over UAVs.
+
+* Moves: 4 actions (N/S/E/W) of length speed x step time at a fixed altitude.
+* An episode starts at a cell centre in the launch area, aims at a target set by the moving
+  users of the target area (:mod:`uav_tl.env.users`), terminates on reaching the target
+  (within one step) or on leaving the map, and is truncated after ``max_steps`` moves.
+* Per-episode record, reported in every step's output: ``step_count`` (S), ``outage_count``
+  (Gamma: visited cells whose mean SINR is at or below the outage threshold), ``psi_sum``,
+  ``cost`` (sum of 1 + w_r psi, the planner's cost) and ``success``.
+* A reset tensordict may carry ``init_position`` and ``init_target`` ([N, 2], metres) to fly
+  given launch/target pairs (evaluation does this).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from uav_tl.env import dynamics as dyn
+from uav_tl.env.users import Area, MovingUsers, UserModel
+from uav_tl.radio.radio_map import RadioMap
+
+STAT_KEYS = ("step_count", "outage_count", "psi_sum", "cost", "success")
+
+
+@dataclass
+class WorldConfig:
+    speed: float = 20.0  # m/s (V_max)
+    step_time: float = 1.0  # s per move
+    max_steps: int = 100
+    obs_mode: str = "relative"  # paper | relative | patch
+    patch_size: int = 5
+    patch_stride_cells: int = 0  # 0: one step
+    reward: dyn.RewardParams = field(default_factory=dyn.RewardParams)
+    users: UserModel = field(default_factory=UserModel)
+
+    @property
+    def step_length(self) -> float:
+        return self.speed * self.step_time
+
+
+def geometry_of(radio_map: RadioMap, cfg: WorldConfig) -> dyn.Geometry:
+    ny, nx = radio_map.shape
+    geo = dyn.Geometry(
+        x0=radio_map.origin[0], y0=radio_map.origin[1], cell=radio_map.cell_size, nx=nx, ny=ny,
+        step=cfg.step_length, altitude=radio_map.altitude,
+    )
+    dyn.check_step_fits_grid(geo)
+    return geo
+
+
+def validate_world(radio_map: RadioMap, cfg: WorldConfig, launch: Area, target: Area) -> dyn.Geometry:
+    """Checks shared by every backend; returns the map's geometry."""
+    dyn.obs_dim(cfg.obs_mode, cfg.patch_size)  # raises on an unknown mode
+    if cfg.reward.kind not in dyn.REWARDS:
+        raise ValueError(f"unknown reward {cfg.reward.kind!r}; choose one of {', '.join(dyn.REWARDS)}")
+    if cfg.max_steps < 1:
+        raise ValueError(f"max_steps must be >= 1, got {cfg.max_steps}")
+    launch.check_within("launch area", radio_map.extent)
+    target.check_within("target area", radio_map.extent)
+    return geometry_of(radio_map, cfg)
+
+
+class UAVWorld(EnvBase):
+    batch_locked = True
+
+    def __init__(
+        self,
+        radio_map: RadioMap,
+        cfg: WorldConfig,
+        launch_area: Area,
+        target_area: Area,
+        num_envs: int = 1,
+        seed: int = 0,
+        device: str | torch.device = "cpu",
+    ):
+        super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        self.geo = validate_world(radio_map, cfg, launch_area, target_area)
+        self.radio_map, self.cfg = radio_map, cfg
+        self.launch_area, self.target_area = launch_area, target_area
+        self.n = num_envs
+        dev = self.device
+        self._psi = torch.as_tensor(radio_map.psi.reshape(-1), device=dev)
+        self._outage = torch.as_tensor(radio_map.outage().reshape(-1), device=dev)
+        self._moves = torch.tensor(dyn.MOVES, dtype=torch.float32, device=dev)
+        stride = cfg.patch_stride_cells or int(round(self.geo.step / self.geo.cell))
+        padded, offsets, self._pad = dyn.pad_psi(self.geo, radio_map.psi, cfg.patch_size, stride)
+        self._psi_padded = torch.as_tensor(padded, device=dev)
+        self._patch_offsets = torch.as_tensor(offsets, device=dev)
+        self._make_specs()
+        self._set_seed(seed)
+
+    # specs ------------------------------------------------------------------------------
+    def _make_specs(self) -> None:
+        n, d = self.n, dyn.obs_dim(self.cfg.obs_mode, self.cfg.patch_size)
+        dev = self.device
+        col = (n, 1)
+        self.observation_spec = Composite(
+            observation=Unbounded((n, d), dtype=torch.float32, device=dev),
+            position=Unbounded((n, 2), dtype=torch.float32, device=dev),
+            target=Unbounded((n, 2), dtype=torch.float32, device=dev),
+            step_count=Bounded(0, self.cfg.max_steps, col, dtype=torch.int64, device=dev),
+            outage_count=Bounded(0, self.cfg.max_steps, col, dtype=torch.int64, device=dev),
+            psi_sum=Unbounded(col, dtype=torch.float32, device=dev),
+            cost=Unbounded(col, dtype=torch.float32, device=dev),
+            success=Categorical(2, col, dtype=torch.bool, device=dev),
+            shape=(n,),
+            device=dev,
+        )
+        self.action_spec = Categorical(4, shape=(n,), dtype=torch.int64, device=dev)
+        self.reward_spec = Unbounded(col, dtype=torch.float32, device=dev)
+        self.full_done_spec = Composite(
+            done=Categorical(2, col, dtype=torch.bool, device=dev),
+            terminated=Categorical(2, col, dtype=torch.bool, device=dev),
+            truncated=Categorical(2, col, dtype=torch.bool, device=dev),
+            shape=(n,),
+            device=dev,
+        )
+
+    def _set_seed(self, seed: int | None):
+        seed = 0 if seed is None else int(seed)
+        self.rng = np.random.default_rng(seed)
+        self.users = MovingUsers(self.target_area, self.cfg.users, self.n, self.rng)
+        z = lambda dtype: torch.zeros(self.n, dtype=dtype, device=self.device)  # noqa: E731
+        self._pos = torch.zeros(self.n, 2, device=self.device)
+        self._target = torch.zeros(self.n, 2, device=self.device)
+        self._steps, self._outages = z(torch.int64), z(torch.int64)
+        self._psi_sum, self._cost, self._success = z(torch.float32), z(torch.float32), z(torch.bool)
+        return seed
+
+    # dynamics ---------------------------------------------------------------------------
+    def _observe(self, pos: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        return dyn.observe(
+            torch, self.geo, self.cfg.obs_mode, pos, target, self._psi_padded, self._patch_offsets, self._pad
+        )
+
+    def _state(self) -> dict:
+        return {
+            "observation": self._observe(self._pos, self._target),
+            "position": self._pos.clone(),
+            "target": self._target.clone(),
+            "step_count": self._steps.unsqueeze(-1).clone(),
+            "outage_count": self._outages.unsqueeze(-1).clone(),
+            "psi_sum": self._psi_sum.unsqueeze(-1).clone(),
+            "cost": self._cost.unsqueeze(-1).clone(),
+            "success": self._success.unsqueeze(-1).clone(),
+        }
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        mask = None if tensordict is None else tensordict.get("_reset", None)
+        slots = torch.arange(self.n, device=self.device) if mask is None else mask.reshape(self.n).nonzero().squeeze(-1)
+        if len(slots):
+            given_pos = None if tensordict is None else tensordict.get("init_position", None)
+            given_tgt = None if tensordict is None else tensordict.get("init_target", None)
+            idx = slots.cpu().numpy()
+            if given_pos is not None:
+                self._pos[slots] = given_pos.to(self._pos)[slots]
+            else:
+                launch = self.launch_area.sample_cell_centres(self.rng, len(idx), self.radio_map.origin, self.geo.cell)
+                self._pos[slots] = torch.as_tensor(launch, dtype=torch.float32, device=self.device)
+            if given_tgt is not None:
+                self._target[slots] = given_tgt.to(self._target)[slots]
+            else:
+                tgt = self.users.next_targets(idx)
+                self._target[slots] = torch.as_tensor(tgt, dtype=torch.float32, device=self.device)
+            for buf in (self._steps, self._outages, self._psi_sum, self._cost, self._success):
+                buf[slots] = 0
+        out = self._state()
+        false = torch.zeros(self.n, 1, dtype=torch.bool, device=self.device)
+        out.update(done=false, terminated=false.clone(), truncated=false.clone())
+        return TensorDict(out, batch_size=self.batch_size, device=self.device)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get("action").reshape(self.n)
+        pos, reward, reached, left, psi, in_outage, cost = dyn.transition(
+            torch, self.geo, self.cfg.reward, self._pos, self._target, action, self._moves, self._psi, self._outage
+        )
+        self._pos = pos
+        self._steps += 1
+        self._outages += in_outage
+        self._psi_sum += psi
+        self._cost += cost
+        self._success = reached
+        terminated = reached | left
+        truncated = (self._steps >= self.cfg.max_steps) & ~terminated
+        out = self._state()
+        out.update(
+            reward=reward.unsqueeze(-1).to(torch.float32),
+            done=(terminated | truncated).unsqueeze(-1),
+            terminated=terminated.unsqueeze(-1),
+            truncated=truncated.unsqueeze(-1),
+        )
+        return TensorDict(out, batch_size=self.batch_size, device=self.device)

@@ -1,0 +1,93 @@
+"""Entry point: ``python -m uav_tl.train +strategy=scratch city=synthetic_a``.
+
+``strategy=<name>`` (without the ``+``) works too. Multirun:
+``python -m uav_tl.train -m +strategy=scratch city=synthetic_a,synthetic_b seed=0,1,2``
+(add ``hydra/launcher=joblib hydra.launcher.n_jobs=2`` to run two at a time).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+
+from uav_tl.config import register_configs
+
+CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
+
+
+def strategies() -> list[str]:
+    return sorted(p.stem for p in (CONF_DIR / "strategy").glob("*.yaml"))
+
+
+def normalise_argv(argv: list[str]) -> list[str]:
+    """``strategy=x`` -> ``+strategy=x`` (``strategy`` is not in the defaults list; see NOTES)."""
+    return ["+" + a if a.startswith("strategy=") else a for a in argv]
+
+
+def has_strategy(argv: list[str]) -> bool:
+    return any(a.lstrip("+").startswith("strategy=") for a in argv)
+
+
+def unknown_keys(cfg: DictConfig, schema: DictConfig, prefix: str = "") -> list[str]:
+    """Keys in ``cfg`` that the schema does not declare (``+agent.typo=1`` slips past Hydra)."""
+    out = []
+    for key in cfg.keys():
+        path = f"{prefix}{key}"
+        if key not in schema:
+            out.append(path)
+        elif OmegaConf.is_dict(cfg[key]) and OmegaConf.is_dict(schema[key]):
+            out += unknown_keys(cfg[key], schema[key], path + ".")
+    return out
+
+
+def check_config(cfg: DictConfig) -> None:
+    from uav_tl.training import ExperimentConfig
+
+    extra = unknown_keys(cfg, OmegaConf.structured(ExperimentConfig))
+    if extra:
+        raise SystemExit(f"uav-tl: unknown config key(s): {', '.join(extra)} (check the spelling)")
+    missing = OmegaConf.missing_keys(cfg)
+    if missing:
+        raise SystemExit(f"uav-tl: missing config values: {', '.join(sorted(missing))}")
+
+
+def run(cfg: DictConfig) -> dict:
+    from uav_tl.training import Experiment  # heavy imports after Hydra has parsed the command line
+
+    check_config(cfg)
+    typed = OmegaConf.to_object(cfg)
+    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    (run_dir / "config.resolved.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+    from uav_tl.radio import RadioMapError
+    from uav_tl.training import CheckpointError
+
+    try:
+        experiment = Experiment(typed, run_dir)
+    except (ValueError, CheckpointError, RadioMapError) as err:
+        raise SystemExit(f"uav-tl: {err}") from None
+    results = experiment.run()
+    print(f"[uav-tl] {results['city']} / {results['strategy']} / seed {results['seed']}: "
+          f"T_adapt = {results['t_adapt_episodes']} episodes; results in {run_dir}")
+    return results
+
+
+register_configs()
+_hydra_main = hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="config")(run)
+
+
+def main() -> None:
+    argv = sys.argv[1:]
+    helping = any(a in ("-h", "--help", "--hydra-help", "--info", "--cfg", "-c") or a.startswith("--info")
+                  for a in argv)
+    if not has_strategy(argv) and not helping:
+        sys.exit(f"uav-tl: choose a strategy, e.g. +strategy=scratch. Available: {', '.join(strategies())}")
+    sys.argv = [sys.argv[0], *normalise_argv(argv)]
+    _hydra_main()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,35 @@
+"""Callbacks: extension points of :class:`~uav_tl.training.experiment.Experiment`."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from tensordict import TensorDictBase
+
+    from uav_tl.training.experiment import Experiment
+
+
+class Callback:
+    """Override any hook; each receives the experiment first."""
+
+    def on_setup(self, experiment: "Experiment") -> None: ...
+
+    def on_batch(self, experiment: "Experiment", batch: "TensorDictBase") -> None: ...
+
+    def on_evaluation(self, experiment: "Experiment", metrics: dict) -> None: ...
+
+    def on_checkpoint(self, experiment: "Experiment", path) -> None: ...
+
+    def on_end(self, experiment: "Experiment", results: dict) -> None: ...
+
+
+class StopAfterEpisodes(Callback):
+    """Stop training once ``episodes`` have finished (tests use it to cut a run short)."""
+
+    def __init__(self, episodes: int):
+        self.episodes = episodes
+
+    def on_batch(self, experiment, batch):
+        if experiment.counters["episodes"] >= self.episodes:
+            experiment.request_stop()

@@ -1,0 +1,55 @@
+"""Checkpoints: written atomically, checked on load, never silently mismatched."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import torch
+
+CHECKPOINT_VERSION = 1
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint cannot be used: corrupt, from another version, or for another network."""
+
+
+def save_checkpoint(state: dict, path: str | os.PathLike) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        torch.save({"checkpoint_version": CHECKPOINT_VERSION, **state}, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def load_checkpoint(path: str | os.PathLike, expect_network: dict | None = None) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path} does not exist")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as err:
+        raise CheckpointError(f"checkpoint {path} is corrupt or unreadable ({type(err).__name__}: {err})") from None
+    if not isinstance(state, dict) or state.get("checkpoint_version") != CHECKPOINT_VERSION:
+        version = state.get("checkpoint_version") if isinstance(state, dict) else None
+        raise CheckpointError(f"checkpoint {path} has version {version}, this library reads {CHECKPOINT_VERSION}")
+    if expect_network is not None:
+        found = state.get("agent", {}).get("network")
+        if found != expect_network:
+            raise CheckpointError(
+                f"checkpoint {path} holds a network {_describe(found)}, this run builds {_describe(expect_network)}"
+            )
+    return state
+
+
+def _describe(sig: dict | None) -> str:
+    if not sig:
+        return "of unknown shape"
+    return f"{sig['obs_dim']} -> {sig['hidden']} -> {sig['n_actions']}"

@@ -1,0 +1,257 @@
+"""`Experiment`: one training run, from setup to results, with checkpoints and callbacks.
+
+Read top to bottom, one run is:
+  city -> radio map -> batched world (+ a fixed evaluation set scored by the planner)
+  -> DDQN agent -> collector -> [collect, store, update, evaluate, checkpoint]* -> results.json
+"""
+
+from __future__ import annotations
+
+import json
+import random
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Iterable
+
+import numpy as np
+import torch
+from torchrl.collectors import Collector
+from tqdm.auto import tqdm
+
+from uav_tl.agent import AgentConfig, DDQNAgent
+from uav_tl.cities import CityConfig, radio_map_for
+from uav_tl.env import UAVWorld, WorldConfig
+from uav_tl.env.dynamics import obs_dim
+from uav_tl.training.callbacks import Callback
+from uav_tl.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from uav_tl.training.evaluation import EvalConfig, Evaluator
+from uav_tl.training.logging import LoggerConfig, MultiLogger
+
+RESULTS_FILE = "results.json"
+CHECKPOINT_FILE = "checkpoint.pt"
+
+
+@dataclass
+class StrategyConfig:
+    name: str = "scratch"
+
+
+@dataclass
+class TrainConfig:
+    num_envs: int = 64  # UAVs flown in parallel by the batched world
+    frames_per_env: int = 16  # steps per UAV per collection
+    frames_per_update: int = 16  # collected frames per gradient step
+    max_episodes: int = 5000  # training budget
+    max_wall_s: float = 0.0  # 0: no wall-clock limit
+    stop_on_convergence: bool = True
+    checkpoint_every_s: float = 60.0
+    progress: bool = True
+
+
+@dataclass
+class ExperimentConfig:
+    seed: int = 0
+    num_threads: int = 1  # torch threads per process; run seeds side by side instead
+    device: str = "cpu"
+    resume: bool = False
+    strategy: StrategyConfig = field(default_factory=StrategyConfig)
+    city: CityConfig = field(default_factory=CityConfig)
+    env: WorldConfig = field(default_factory=WorldConfig)
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+
+
+class Experiment:
+    def __init__(self, cfg: ExperimentConfig, run_dir: str | Path, callbacks: Iterable[Callback] = ()):
+        self.cfg, self.run_dir = cfg, Path(run_dir)
+        self.callbacks = list(callbacks)
+        self.checkpoint_path = self.run_dir / CHECKPOINT_FILE
+        self.counters = {"frames": 0, "episodes": 0, "updates": 0, "evaluations": 0, "wall_s": 0.0}
+        self.curve: list[dict] = []
+        self.convergence = {"streak": 0, "streak_start": None, "t_adapt_episodes": None, "t_adapt_frames": None,
+                            "t_adapt_wall_s": None, "confirmed_at_episodes": None}
+        self._stop = False
+        self.setup()
+
+    # setup ------------------------------------------------------------------------------
+    def setup(self) -> None:
+        cfg = self.cfg
+        if self.checkpoint_path.exists() and not cfg.resume:
+            raise CheckpointError(
+                f"run folder {self.run_dir} already holds a checkpoint; pass resume=true to continue it "
+                "or choose another hydra.run.dir"
+            )
+        torch.set_num_threads(cfg.num_threads)
+        self._seed_everything(cfg.seed)
+        self.radio_map = radio_map_for(cfg.city)
+        if self.radio_map.provenance.channel_model != "sionna-rt":
+            print(f"[uav-tl] city {cfg.city.name!r}: radio map from {self.radio_map.provenance.channel_model!r}, "
+                  "not ray-traced")
+        self.env = UAVWorld(self.radio_map, cfg.env, cfg.city.launch_area, cfg.city.target_area,
+                            num_envs=cfg.train.num_envs, seed=cfg.seed, device=cfg.device)
+        self.evaluator = Evaluator(self.radio_map, cfg.env, cfg.city.launch_area, cfg.city.target_area, cfg.eval)
+        self.agent = DDQNAgent(cfg.agent, obs_dim(cfg.env.obs_mode, cfg.env.patch_size),
+                               self.env.action_spec_unbatched, device=cfg.device)
+        if cfg.resume and self.checkpoint_path.exists():
+            self.load(self.checkpoint_path)
+        self.collector = Collector(
+            self.env, self.agent.policy, frames_per_batch=cfg.train.num_envs * cfg.train.frames_per_env,
+            total_frames=-1, auto_register_policy_transforms=False,
+        )
+        self.logger = MultiLogger(cfg.logger, self.run_dir, exp_name=f"{cfg.city.name}-{cfg.strategy.name}-s{cfg.seed}",
+                                  config=asdict(cfg))
+        for cb in self.callbacks:
+            cb.on_setup(self)
+
+    @staticmethod
+    def _seed_everything(seed: int) -> None:
+        random.seed(seed)
+        np.random.seed(seed)
+        torch.manual_seed(seed)
+
+    def request_stop(self) -> None:
+        self._stop = True
+
+    # training ---------------------------------------------------------------------------
+    def run(self) -> dict:
+        cfg, c = self.cfg, self.counters
+        bar = tqdm(total=cfg.train.max_episodes, initial=min(c["episodes"], cfg.train.max_episodes), unit="ep",
+                   disable=not cfg.train.progress, dynamic_ncols=True)
+        self.agent.set_epsilon_for(c["episodes"])
+        start, last_ckpt = time.perf_counter() - c["wall_s"], time.perf_counter()
+        next_eval = (c["episodes"] // cfg.eval.every_episodes + 1) * cfg.eval.every_episodes
+        last_success = float("nan")
+        try:
+            for batch in self.collector:
+                c["frames"] += batch.numel()
+                done = batch["next", "done"].squeeze(-1)
+                n_done = int(done.sum())
+                episode_stats = {}
+                if n_done:
+                    c["episodes"] += n_done
+                    nxt = batch["next"]
+                    episode_stats = {f"train/{k}": float(nxt[k][done].float().mean())
+                                     for k in ("success", "step_count", "outage_count", "cost")}
+                    last_success = episode_stats["train/success"]
+                eps = self.agent.set_epsilon_for(c["episodes"])
+                self.agent.on_episodes(c["episodes"])
+                self.agent.store(batch)
+                losses = []
+                if self.agent.ready:
+                    for _ in range(max(1, batch.numel() // cfg.train.frames_per_update)):
+                        losses.append(self.agent.update())
+                        c["updates"] += 1
+                c["wall_s"] = time.perf_counter() - start
+                scalars = {"epsilon": eps, "frames": c["frames"], **episode_stats}
+                if losses:
+                    scalars["loss"] = float(np.mean(losses))
+                self.logger.log(scalars, step=c["episodes"])
+                bar.update(min(c["episodes"], cfg.train.max_episodes) - bar.n)
+                bar.set_postfix(success=f"{last_success:.2f}", eps=f"{eps:.3f}", refresh=False)
+                for cb in self.callbacks:
+                    cb.on_batch(self, batch)
+
+                if c["episodes"] >= next_eval:
+                    self.evaluate()
+                    next_eval = (c["episodes"] // cfg.eval.every_episodes + 1) * cfg.eval.every_episodes
+                if time.perf_counter() - last_ckpt >= cfg.train.checkpoint_every_s:
+                    self.save()
+                    last_ckpt = time.perf_counter()
+                if self._finished():
+                    break
+        finally:
+            bar.close()
+            self.collector.shutdown()
+        self.save()
+        results = self.results()
+        (self.run_dir / RESULTS_FILE).write_text(json.dumps(results, indent=2))
+        if results["t_adapt_episodes"] is not None:
+            self.logger.log({"t_adapt_episodes": results["t_adapt_episodes"]}, step=c["episodes"])
+        self.logger.close()
+        for cb in self.callbacks:
+            cb.on_end(self, results)
+        return results
+
+    def _finished(self) -> bool:
+        t, c = self.cfg.train, self.counters
+        return (
+            self._stop
+            or c["episodes"] >= t.max_episodes
+            or (t.max_wall_s > 0 and c["wall_s"] >= t.max_wall_s)
+            or (t.stop_on_convergence and self.convergence["t_adapt_episodes"] is not None)
+        )
+
+    # evaluation -------------------------------------------------------------------------
+    def evaluate(self) -> dict:
+        c, conv = self.counters, self.convergence
+        metrics = self.evaluator.evaluate(self.agent.actor)
+        c["evaluations"] += 1
+        passed = self.evaluator.meets_criterion(metrics)
+        point = {"episodes": c["episodes"], "frames": c["frames"], "wall_s": round(c["wall_s"], 3),
+                 "updates": c["updates"], "passed": passed, **metrics}
+        self.curve.append(point)
+        if passed:
+            if conv["streak"] == 0:
+                conv["streak_start"] = point
+            conv["streak"] += 1
+            if conv["t_adapt_episodes"] is None and conv["streak"] >= self.cfg.eval.consecutive:
+                s = conv["streak_start"]
+                conv.update(t_adapt_episodes=s["episodes"], t_adapt_frames=s["frames"], t_adapt_wall_s=s["wall_s"],
+                            confirmed_at_episodes=c["episodes"])
+        else:
+            conv["streak"], conv["streak_start"] = 0, None
+        self.logger.log({f"eval/{k}": v for k, v in metrics.items()}, step=c["episodes"])
+        for cb in self.callbacks:
+            cb.on_evaluation(self, metrics)
+        return metrics
+
+    def results(self) -> dict:
+        cfg = self.cfg
+        return {
+            "city": cfg.city.name,
+            "strategy": cfg.strategy.name,
+            "seed": cfg.seed,
+            "converged": self.convergence["t_adapt_episodes"] is not None,
+            "t_adapt_episodes": self.convergence["t_adapt_episodes"],
+            "t_adapt_frames": self.convergence["t_adapt_frames"],
+            "t_adapt_wall_s": self.convergence["t_adapt_wall_s"],
+            "criterion": {"success_rate": cfg.eval.success_threshold, "regret_ratio": cfg.eval.regret_bound,
+                          "consecutive": cfg.eval.consecutive, "eval_pairs": cfg.eval.n_pairs},
+            "counters": dict(self.counters),
+            "final": self.curve[-1] if self.curve else None,
+            "curve": self.curve,
+            "radio_map": asdict(self.radio_map.provenance),
+            "optimal_cost_mean": float(self.evaluator.optimal_cost.mean()),
+        }
+
+    # checkpoints ------------------------------------------------------------------------
+    def save(self) -> Path:
+        state = {
+            "agent": self.agent.state_dict(),
+            "counters": dict(self.counters),
+            "curve": self.curve,
+            "convergence": self.convergence,
+            "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate(),
+                    "env": self.env.rng.bit_generator.state, "users": self.env.users.centres.copy()},
+            "config": asdict(self.cfg),
+        }
+        path = save_checkpoint(state, self.checkpoint_path)
+        for cb in self.callbacks:
+            cb.on_checkpoint(self, path)
+        return path
+
+    def load(self, path: str | Path) -> None:
+        state = load_checkpoint(path, expect_network=self.agent.net.signature())
+        self.agent.load_state_dict(state["agent"])
+        self.counters.update(state["counters"])
+        self.curve = list(state["curve"])
+        self.convergence.update(state["convergence"])
+        rng = state["rng"]
+        torch.set_rng_state(rng["torch"])
+        np.random.set_state(rng["numpy"])
+        random.setstate(rng["python"])
+        self.env.rng.bit_generator.state = rng["env"]
+        self.env.users.centres[:] = rng["users"]
