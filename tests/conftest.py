@@ -25,3 +25,25 @@ def make_map(psi: np.ndarray, sinr_db: np.ndarray | None = None, cell: float = 5
 def flat_map():
     """A 40 x 40 cell (200 m) map with psi = 0 everywhere."""
     return make_map(np.zeros((40, 40)))
+
+
+def small_config(**train):
+    """An ExperimentConfig for a quick run on a 480 m x 320 m procedural map."""
+    from uav_tl.cities import CityConfig
+    from uav_tl.env.users import Area
+    from uav_tl.training import ExperimentConfig
+
+    cfg = ExperimentConfig()
+    cfg.city = CityConfig(name="synthetic_small", width_m=480, height_m=320, n_stations=3, map_seed=2,
+                          launch_area=Area(60, 60, 100, 100), target_area=Area(360, 200, 200, 200))
+    cfg.train.num_envs = 16
+    cfg.train.max_episodes = 60
+    cfg.train.progress = False
+    cfg.agent.learning_starts = 200
+    cfg.agent.buffer_size = 5000
+    cfg.agent.n_steps = 5
+    cfg.eval.every_episodes = 20
+    cfg.eval.n_pairs = 16
+    for key, value in train.items():
+        setattr(cfg.train, key, value)
+    return cfg

@@ -1,0 +1,96 @@
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from conftest import small_config
+from uav_tl.training import CheckpointError, Experiment
+
+
+def test_run_writes_results_and_checkpoint(tmp_path):
+    results = Experiment(small_config(), tmp_path).run()
+    saved = json.loads((tmp_path / "results.json").read_text())
+    assert saved == json.loads(json.dumps(results))
+    assert saved["counters"]["episodes"] >= 60 and saved["counters"]["updates"] > 0
+    assert saved["curve"] and {"episodes", "success_rate", "regret_ratio", "wall_s"} <= saved["curve"][0].keys()
+    assert saved["radio_map"]["channel_model"] == "procedural-log-distance"
+    assert (tmp_path / "checkpoint.pt").is_file()
+
+
+def test_t_adapt_is_the_start_of_k_consecutive_passes(tmp_path):
+    exp = Experiment(small_config(), tmp_path)
+    passes = [0.95, 0.5, 0.95, 0.97, 0.99]
+    for i, s in enumerate(passes):
+        exp.counters["episodes"] = 100 * (i + 1)
+        exp.evaluator.evaluate = lambda actor, s=s: {"success_rate": s, "regret_ratio": 1.02, "steps": 1.0,
+                                                    "outage_count": 0.0, "psi_sum": 0.0}
+        exp.evaluate()
+    assert exp.convergence["t_adapt_episodes"] == 300  # 300 and 400 pass in a row; 100 alone does not count
+    assert exp.convergence["confirmed_at_episodes"] == 400
+    # a regret above the bound fails the criterion even at full success
+    assert not exp.evaluator.meets_criterion({"success_rate": 1.0, "regret_ratio": 1.2})
+
+
+def test_existing_checkpoint_is_never_overwritten_without_resume(tmp_path):
+    Experiment(small_config(), tmp_path).run()
+    before = (tmp_path / "checkpoint.pt").read_bytes()
+    with pytest.raises(CheckpointError, match="already holds a checkpoint; pass resume=true"):
+        Experiment(small_config(), tmp_path)
+    assert (tmp_path / "checkpoint.pt").read_bytes() == before
+
+
+def test_corrupt_checkpoint_and_other_network(tmp_path):
+    Experiment(small_config(), tmp_path).run()
+    other = small_config()
+    other.resume = True
+    other.agent.hidden = [64]
+    with pytest.raises(CheckpointError, match=r"holds a network 8 -> \[128, 128\] -> 4, this run builds 8 -> \[64\] -> 4"):
+        Experiment(other, tmp_path)
+    ckpt = tmp_path / "checkpoint.pt"
+    ckpt.write_bytes(ckpt.read_bytes()[:1000])  # truncated
+    cfg = small_config()
+    cfg.resume = True
+    with pytest.raises(CheckpointError, match="checkpoint .*checkpoint.pt is corrupt or unreadable"):
+        Experiment(cfg, tmp_path)
+
+
+def test_killed_run_resumes_with_its_counters(tmp_path):
+    run_dir = tmp_path / "run"
+    cmd = [sys.executable, "-m", "uav_tl.train", "+strategy=scratch", "+experiment=smoke",
+           f"hydra.run.dir={run_dir}", "train.checkpoint_every_s=0.5", "train.max_episodes=100000",
+           "train.stop_on_convergence=false"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    ckpt = run_dir / "checkpoint.pt"
+    deadline = time.time() + 120
+    try:
+        while time.time() < deadline:
+            time.sleep(0.5)
+            if ckpt.exists():
+                state = torch.load(ckpt, weights_only=False)
+                if state["counters"]["updates"] > 0 and state["curve"]:
+                    break
+        else:
+            pytest.fail("the run never wrote a checkpoint with updates")
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    killed = torch.load(ckpt, weights_only=False)["counters"]
+    assert not (run_dir / "results.json").exists()
+
+    more = killed["episodes"] + 100
+    out = subprocess.run(cmd[:-2] + [f"train.max_episodes={more}", "resume=true"], capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    results = json.loads((run_dir / "results.json").read_text())
+    c = results["counters"]
+    assert c["episodes"] >= more > killed["episodes"]
+    assert c["frames"] > killed["frames"] and c["updates"] > killed["updates"]
+    assert c["wall_s"] > killed["wall_s"]
+    episodes = [p["episodes"] for p in results["curve"]]
+    assert episodes == sorted(episodes) and episodes[0] <= killed["episodes"]  # the curve before the kill is kept
