@@ -94,3 +94,13 @@ def test_killed_run_resumes_with_its_counters(tmp_path):
     assert c["wall_s"] > killed["wall_s"]
     episodes = [p["episodes"] for p in results["curve"]]
     assert episodes == sorted(episodes) and episodes[0] <= killed["episodes"]  # the curve before the kill is kept
+
+
+def test_resume_refuses_another_config(tmp_path):
+    Experiment(small_config(), tmp_path).run()
+    cfg = small_config(max_episodes=200)  # a bigger budget is a legitimate change
+    cfg.resume = True
+    Experiment(cfg, tmp_path)
+    cfg.agent.lr = 0.01
+    with pytest.raises(CheckpointError, match=r"another config \(agent.lr: 0.001 -> 0.01\)"):
+        Experiment(cfg, tmp_path)

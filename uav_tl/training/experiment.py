@@ -30,6 +30,7 @@ from uav_tl.training.logging import LoggerConfig, MultiLogger
 
 RESULTS_FILE = "results.json"
 CHECKPOINT_FILE = "checkpoint.pt"
+CONFIG_FILE = "config.json"
 
 
 @dataclass
@@ -86,6 +87,7 @@ class Experiment:
             )
         torch.set_num_threads(cfg.num_threads)
         self._seed_everything(cfg.seed)
+
         self.radio_map = radio_map_for(cfg.city)
         if self.radio_map.provenance.channel_model != "sionna-rt":
             print(f"[uav-tl] city {cfg.city.name!r}: radio map from {self.radio_map.provenance.channel_model!r}, "
@@ -97,6 +99,8 @@ class Experiment:
                                self.env.action_spec_unbatched, device=cfg.device)
         if cfg.resume and self.checkpoint_path.exists():
             self.load(self.checkpoint_path)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        (self.run_dir / CONFIG_FILE).write_text(json.dumps(asdict(cfg), indent=2))
         self.collector = Collector(
             self.env, self.agent.policy, frames_per_batch=cfg.train.num_envs * cfg.train.frames_per_env,
             total_frames=-1, auto_register_policy_transforms=False,
@@ -245,6 +249,10 @@ class Experiment:
 
     def load(self, path: str | Path) -> None:
         state = load_checkpoint(path, expect_network=self.agent.net.signature())
+        changed = _config_changes(state["config"], asdict(self.cfg))
+        if changed:
+            raise CheckpointError(f"checkpoint {path} was made with another config ({'; '.join(changed)}); "
+                                  "resume with the same settings or start a new run folder")
         self.agent.load_state_dict(state["agent"])
         self.counters.update(state["counters"])
         self.curve = list(state["curve"])
@@ -255,3 +263,22 @@ class Experiment:
         random.setstate(rng["python"])
         self.env.rng.bit_generator.state = rng["env"]
         self.env.users.centres[:] = rng["users"]
+
+
+# settings a resumed run may change: budgets and bookkeeping, not the experiment itself
+RESUMABLE_CHANGES = {"resume", "train.max_episodes", "train.max_wall_s", "train.stop_on_convergence",
+                     "train.checkpoint_every_s", "train.progress", "logger"}
+
+
+def _config_changes(old: dict, new: dict, prefix: str = "") -> list[str]:
+    out = []
+    for key in sorted(set(old) | set(new)):
+        path = f"{prefix}{key}"
+        if path in RESUMABLE_CHANGES:
+            continue
+        a, b = old.get(key), new.get(key)
+        if isinstance(a, dict) and isinstance(b, dict):
+            out += _config_changes(a, b, path + ".")
+        elif a != b:
+            out.append(f"{path}: {a!r} -> {b!r}")
+    return out
