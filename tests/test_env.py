@@ -54,7 +54,7 @@ def test_shaped_reward_progress_goal_and_exit(flat_map):
     r = out["reward"].squeeze(-1)
     assert r[0].item() == pytest.approx(0.1 * (-1 + 0.99 * (-80 / 20) + 100 / 20), abs=1e-5)
     # leaving: psi counts as 1 off the map, the exit penalty applies, and Phi(s') is kept
-    assert r[1].item() == pytest.approx(0.1 * (-(1 + 0.8) + 0.99 * (-160 / 20) + 140 / 20 - 10), abs=1e-5)
+    assert r[1].item() == pytest.approx(0.1 * (-(1 + 0.8) + 0.99 * (-160 / 20) + 140 / 20 - 30), abs=1e-5)
     assert out["terminated"].squeeze(-1).tolist() == [False, True]
     assert out["success"].squeeze(-1).tolist() == [False, False]
 
@@ -141,3 +141,21 @@ def test_bad_inputs_raise_clear_errors(flat_map):
         world(flat_map, step_time=0.33)
     with pytest.raises(ValueError, match="unknown reward 'dense'"):
         world(flat_map, reward=RewardParams(kind="dense"))
+
+
+def test_gymnasium_make_imports_the_module_itself():
+    env = gym.make("uav_tl.env:uav_tl/RadioMap-v0")
+    obs, info = env.reset(seed=1)
+    assert obs.shape == (8,) and info["step_count"] == 0
+
+
+def test_returned_tensors_do_not_alias_the_state(flat_map):
+    """TorchRL's collector writes into returned tensors in place: they must be copies."""
+    env = world(flat_map)
+    td = env.reset()
+    keep = {k: td[k].clone() for k in ("observation", "position", "target", "step_count")}
+    for k in keep:
+        td[k].zero_()
+    again = env.reset(TensorDict(_reset=torch.zeros(2, 1, dtype=torch.bool), batch_size=[2]))
+    for k, v in keep.items():
+        assert torch.equal(again[k], v), k

@@ -2,7 +2,7 @@
 hidden: [128, 128]
 lr: 1.0e-3
 gamma: 0.99
-n_steps: 30
+n_steps: 5  # the paper's 30 learns several times slower here (benchmarks/converge.py)
 buffer_size: 100000
 learning_starts: 5000
 batch_size: 32

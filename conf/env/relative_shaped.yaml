@@ -10,7 +10,7 @@ reward:
   w_r: 0.8
   gamma: ${agent.gamma}
   goal_bonus: 2.0
-  exit_penalty: 10.0
+  exit_penalty: 30.0
   scale: 0.1
 users:
   n_users: 20

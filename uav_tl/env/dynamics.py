@@ -33,7 +33,7 @@ class RewardParams:
     # shaped: scale * (-(1 + w_r psi) + gamma Phi(s') - Phi(s) + bonus [reached] - penalty [left]),
     # Phi = -distance / step length, and Phi = 0 at the goal so the optimum is unchanged.
     goal_bonus: float = 2.0
-    exit_penalty: float = 10.0
+    exit_penalty: float = 30.0  # must beat the discounted cost of the longest route (README)
     scale: float = 0.1
 
 

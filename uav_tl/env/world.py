@@ -134,17 +134,24 @@ class UAVWorld(EnvBase):
         self._target = torch.zeros(self.n, 2, device=self.device)
         self._steps, self._outages = z(torch.int64), z(torch.int64)
         self._psi_sum, self._cost, self._success = z(torch.float32), z(torch.float32), z(torch.bool)
+        self._obs = None  # observation of (_pos, _target), kept so a partial reset recomputes only its rows
         return seed
 
     # dynamics ---------------------------------------------------------------------------
+    # The state tensors above are private: every tensor handed out is a copy (or freshly computed and
+    # not kept), because callers such as TorchRL's collector write into returned tensors in place
+    # (``zero_()``, ``update(..., inplace=True)``) and ``_reset`` writes into the state in place.
     def _observe(self, pos: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         return dyn.observe(
             torch, self.geo, self.cfg.obs_mode, pos, target, self._psi_padded, self._patch_offsets, self._pad
         )
 
     def _state(self) -> dict:
+        """Copies of the current state (the observation included), keyed as in the specs."""
+        if self._obs is None:
+            self._obs = self._observe(self._pos, self._target)
         return {
-            "observation": self._observe(self._pos, self._target),
+            "observation": self._obs.clone(),
             "position": self._pos.clone(),
             "target": self._target.clone(),
             "step_count": self._steps.unsqueeze(-1).clone(),
@@ -156,23 +163,31 @@ class UAVWorld(EnvBase):
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         mask = None if tensordict is None else tensordict.get("_reset", None)
-        slots = torch.arange(self.n, device=self.device) if mask is None else mask.reshape(self.n).nonzero().squeeze(-1)
-        if len(slots):
-            given_pos = None if tensordict is None else tensordict.get("init_position", None)
-            given_tgt = None if tensordict is None else tensordict.get("init_target", None)
+        given_pos = None if tensordict is None else tensordict.get("init_position", None)
+        given_tgt = None if tensordict is None else tensordict.get("init_target", None)
+        if mask is None:
+            slots, idx = slice(None), np.arange(self.n)
+        else:
+            slots = mask.reshape(self.n).nonzero().squeeze(-1)
             idx = slots.cpu().numpy()
+        if len(idx):
             if given_pos is not None:
-                self._pos[slots] = given_pos.to(self._pos)[slots]
+                pos = given_pos.to(self._pos)[slots]
             else:
                 launch = self.launch_area.sample_cell_centres(self.rng, len(idx), self.radio_map.origin, self.geo.cell)
-                self._pos[slots] = torch.as_tensor(launch, dtype=torch.float32, device=self.device)
+                pos = torch.as_tensor(launch, dtype=torch.float32, device=self.device)
             if given_tgt is not None:
-                self._target[slots] = given_tgt.to(self._target)[slots]
+                tgt = given_tgt.to(self._target)[slots]
             else:
-                tgt = self.users.next_targets(idx)
-                self._target[slots] = torch.as_tensor(tgt, dtype=torch.float32, device=self.device)
+                tgt = torch.as_tensor(self.users.next_targets(idx), dtype=torch.float32, device=self.device)
+            self._pos[slots] = pos
+            self._target[slots] = tgt
             for buf in (self._steps, self._outages, self._psi_sum, self._cost, self._success):
                 buf[slots] = 0
+            if self._obs is None or len(idx) == self.n:
+                self._obs = self._observe(self._pos, self._target)
+            else:  # only the reset rows changed
+                self._obs[slots] = self._observe(pos, tgt)
         out = self._state()
         false = torch.zeros(self.n, 1, dtype=torch.bool, device=self.device)
         out.update(done=false, terminated=false.clone(), truncated=false.clone())
@@ -189,6 +204,7 @@ class UAVWorld(EnvBase):
         self._psi_sum += psi
         self._cost += cost
         self._success = reached
+        self._obs = self._observe(pos, self._target)
         terminated = reached | left
         truncated = (self._steps >= self.cfg.max_steps) & ~terminated
         out = self._state()
