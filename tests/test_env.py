@@ -153,9 +153,12 @@ def test_returned_tensors_do_not_alias_the_state(flat_map):
     """TorchRL's collector writes into returned tensors in place: they must be copies."""
     env = world(flat_map)
     td = env.reset()
-    keep = {k: td[k].clone() for k in ("observation", "position", "target", "step_count")}
-    for k in keep:
+    start = td["position"].clone()
+    for k in ("observation", "position", "target", "step_count", "cost"):
         td[k].zero_()
-    again = env.reset(TensorDict(_reset=torch.zeros(2, 1, dtype=torch.bool), batch_size=[2]))
-    for k, v in keep.items():
-        assert torch.equal(again[k], v), k
+    td["action"] = torch.tensor([E, N])
+    out = env.step(td)["next"]
+    assert torch.equal(out["position"], start + torch.tensor([[20.0, 0.0], [0.0, 20.0]]))
+    assert out["step_count"].squeeze(-1).tolist() == [1, 1]
+    out["position"].zero_()
+    assert torch.equal(env.step(out.set("action", torch.tensor([W, S])))["next", "position"], start)
