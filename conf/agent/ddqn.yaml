@@ -16,3 +16,4 @@ hard_update_episodes: 5
 eps_init: 1.0
 eps_decay: 0.998
 eps_min: 0.05
+updates_per_sample: 8  # gradient steps per prioritized sample (1 = textbook PER); README

@@ -5,6 +5,14 @@ on the paper's multiplicative schedule (epsilon x decay per finished episode);
 loss: ``DQNLoss(double_dqn=True, delay_value=True)``; target network: ``SoftUpdate`` or a
 ``HardUpdate`` every few episodes; replay: ``TensorDictPrioritizedReplayBuffer`` with the
 terminal-aware n-step transform.
+
+Update path (:meth:`DDQNAgent.update`): on a small network the per-call bookkeeping of TorchRL
+and tensordict, not the arithmetic, is what an update costs. Three things are done once per
+group of gradient steps or per tensor list instead of per call: the prioritized buffer is
+sampled for ``updates_per_sample`` batches at once (and their priorities written back in
+one call), the soft target update is one ``torch._foreach_lerp_`` over the pairs
+``SoftUpdate`` would update, and Adam uses its fused (or foreach) kernel.
+``benchmarks/update_throughput.py`` measures the result against plain PyTorch.
 """
 
 from __future__ import annotations
@@ -39,7 +47,7 @@ class AgentConfig:
     hidden: List[int] = field(default_factory=lambda: [128, 128])
     lr: float = 1e-3
     gamma: float = 0.99
-    n_steps: int = 30  # multi-step return length (1 = one-step TD)
+    n_steps: int = 5  # multi-step return length (1 = one-step TD); the paper uses 30 (README)
     buffer_size: int = 100_000
     learning_starts: int = 5_000  # transitions in the buffer before the first update
     batch_size: int = 32
@@ -53,6 +61,14 @@ class AgentConfig:
     eps_init: float = 1.0
     eps_decay: float = 0.998  # per finished episode
     eps_min: float = 0.05
+    # gradient steps per prioritized-buffer sample (K). The buffer is sampled once for
+    # K * batch_size transitions, with the priorities of that moment; each of the next K
+    # update() calls takes the next batch_size of them, and the new td_errors of all the
+    # batches used are written back in one priority update after the K-th step (or earlier,
+    # at store() / state_dict()). K = 1 is the textbook per-step sample-and-update; with
+    # K > 1 a group is drawn from priorities up to K - 1 steps old. Every gradient step is
+    # still one DDQN step on batch_size transitions with PER weights and a soft target update.
+    updates_per_sample: int = 8
 
 
 class DDQNAgent:
@@ -61,6 +77,8 @@ class DDQNAgent:
     def __init__(self, cfg: AgentConfig, obs_dim: int, action_spec: TensorSpec, device: str | torch.device = "cpu"):
         if cfg.target_update not in ("soft", "hard"):
             raise ValueError(f"agent.target_update must be 'soft' or 'hard', got {cfg.target_update!r}")
+        if cfg.updates_per_sample < 1:
+            raise ValueError(f"agent.updates_per_sample must be >= 1, got {cfg.updates_per_sample}")
         self.cfg, self.device = cfg, torch.device(device)
         self.net = DuelingQNetwork(obs_dim, action_spec.space.n, cfg.hidden).to(self.device)
         self.actor = QValueActor(self.net, in_keys=["observation"], spec=action_spec)
@@ -72,9 +90,20 @@ class DDQNAgent:
             self.target_updater = SoftUpdate(self.loss, tau=cfg.tau)
         else:
             self.target_updater = HardUpdate(self.loss, value_network_update_interval=1)
-        self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=cfg.lr)
+        self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=cfg.lr, **adam_kernel_kwargs(self.device))
         self.buffer = self.make_buffer()
         self._last_hard_update_episode = 0
+        self._grad_params = list(self.loss.value_network_params.values(True, True))
+        # what the loss reads from a sampled batch (it writes "td_error" back)
+        self._loss_keys = (
+            *self.loss.in_keys,
+            self.loss.value_estimator.tensor_keys.steps_to_next_obs,  # n-step discount gamma ** k
+            self.loss.tensor_keys.priority_weight,  # PER importance weights
+        )
+        self._soft_pairs = None  # (targets, sources, weight), built on first use
+        self._group = None  # the current sample of K batches (holds "index" and "td_error")
+        self._batches: list = []  # its batches not used yet, next one last
+        self._used = 0  # batches of the group used so far
 
     def make_buffer(self) -> TensorDictPrioritizedReplayBuffer:
         c = self.cfg
@@ -83,7 +112,7 @@ class DDQNAgent:
             alpha=c.alpha,
             beta=c.beta,
             storage=LazyTensorStorage(c.buffer_size, device=self.device),
-            batch_size=c.batch_size,
+            batch_size=c.batch_size * c.updates_per_sample,  # one sample() = one group of batches
             priority_key="td_error",
             transform=transform,
         )
@@ -103,6 +132,7 @@ class DDQNAgent:
     # learning ---------------------------------------------------------------------------
     def store(self, rollout: TensorDictBase) -> None:
         """Add a collected ``[N, T]`` rollout to the replay buffer (n-step windows if n > 1)."""
+        self.flush_priorities()  # before new data can overwrite sampled slots
         data = rollout.select(*TRANSITION_KEYS)
         self.buffer.extend(data if self.cfg.n_steps > 1 else data.reshape(-1))
 
@@ -111,18 +141,63 @@ class DDQNAgent:
         return len(self.buffer) >= max(self.cfg.learning_starts, self.cfg.batch_size)
 
     def update(self) -> float:
-        """One gradient step on a prioritized batch; returns the loss."""
-        batch = self.buffer.sample()
-        loss = self.loss(batch)["loss"]
+        """One gradient step on a prioritized batch; returns the loss.
+
+        Double-DQN target from the target network, PER importance weights, L2 (or the
+        configured) loss, gradient clipping, Adam, then the soft target update. The batch
+        comes from a group of ``updates_per_sample`` batches sampled at once; the new
+        td_errors of the group go back to the buffer after its last step.
+        """
+        batch = self._next_batch()
+        loss = self.loss(batch)["loss"]  # writes td_error into the group (see _next_batch)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         if self.cfg.grad_clip > 0:
-            torch.nn.utils.clip_grad_norm_(self.loss.value_network_params.values(True, True), self.cfg.grad_clip)
+            torch.nn.utils.clip_grad_norm_(self._grad_params, self.cfg.grad_clip, foreach=True)
         self.optimizer.step()
-        self.buffer.update_tensordict_priority(batch)
+        if not self._batches:
+            self.flush_priorities()
         if self.cfg.target_update == "soft":
-            self.target_updater.step()
+            self._soft_update()
         return float(loss.detach())
+
+    def _next_batch(self) -> TensorDictBase:
+        if not self._batches:
+            k, b = self.cfg.updates_per_sample, self.cfg.batch_size
+            group = self.buffer.sample()  # k * b transitions, with "index" and "priority_weight"
+            # The loss sets td_error in place: pre-allocated here, every batch writes its rows
+            # of the group's tensor, so one priority update covers the group. The batches hold
+            # only what the loss reads (fewer keys: cheaper clone / step_mdp inside the loss).
+            group.set("td_error", torch.zeros(k * b, 1, device=group.device))
+            view = group.select(*self._loss_keys, "td_error", strict=False)
+            self._batches = [view] if k == 1 else list(reversed(view.split(b)))
+            self._group, self._used = group, 0
+        self._used += 1
+        return self._batches.pop()
+
+    def flush_priorities(self) -> None:
+        """Write the td_errors of the batches used so far back to the buffer; drop the rest."""
+        group, used = self._group, self._used
+        self._group, self._batches, self._used = None, [], 0
+        if group is None or used == 0:
+            return
+        rows = used * self.cfg.batch_size
+        self.buffer.update_tensordict_priority(group if rows == group.shape[0] else group[:rows])
+
+    def _soft_update(self) -> None:
+        """``SoftUpdate.step()`` as one foreach lerp: target <- target + tau (source - target)."""
+        if self._soft_pairs is None:
+            src = self.loss.value_network_params
+            tgt = self.loss.target_value_network_params
+            targets, sources = [], []
+            for key, s in src.items(True, True):
+                t = tgt.get(key)
+                if s.requires_grad and t.data_ptr() != s.data_ptr():  # as SoftUpdate.init_ filters
+                    targets.append(t.data)
+                    sources.append(s.data)
+            self._soft_pairs = (targets, sources, 1 - self.target_updater.eps)
+        targets, sources, weight = self._soft_pairs
+        torch._foreach_lerp_(targets, sources, weight)
 
     def on_episodes(self, episodes: int) -> None:
         """Hard target updates every ``hard_update_episodes`` finished episodes."""
@@ -132,6 +207,7 @@ class DDQNAgent:
 
     # persistence ------------------------------------------------------------------------
     def state_dict(self) -> dict:
+        self.flush_priorities()
         return {
             "network": self.net.signature(),
             "loss": self.loss.state_dict(),
@@ -142,9 +218,24 @@ class DDQNAgent:
         }
 
     def load_state_dict(self, state: dict) -> None:
+        self._group, self._batches, self._used = None, [], 0  # a sample of the old buffer
+        self._soft_pairs = None
         self.loss.load_state_dict(state["loss"])
         self.optimizer.load_state_dict(state["optimizer"])
+        for group in self.optimizer.param_groups:  # a checkpoint's kernel flags would win otherwise
+            group.update(adam_kernel_kwargs(self.device))
         self.explorer.eps.fill_(state["epsilon"])
         self._last_hard_update_episode = state["last_hard_update_episode"]
         if state.get("buffer") is not None:
             self.buffer.load_state_dict(state["buffer"])
+
+
+def adam_kernel_kwargs(device: torch.device) -> dict:
+    """The fastest Adam kernel for the device: fused where torch has one, else foreach.
+
+    Same update as the default per-tensor loop, fewer kernel launches (CPU, 2 cores,
+    hidden [128, 128]: about 0.14 ms a step fused, 0.19 foreach, 0.34 per tensor).
+    """
+    if device.type in ("cpu", "cuda", "mps", "xpu"):
+        return {"fused": True, "foreach": None}
+    return {"fused": None, "foreach": True}

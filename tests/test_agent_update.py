@@ -1,0 +1,216 @@
+"""DDQNAgent.update: grouped prioritized sampling, priority write-back, soft target update, Adam kernel."""
+
+import copy
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.data import Categorical
+
+from uav_tl.agent import AgentConfig, DDQNAgent
+
+N_ENVS, T, OBS = 8, 24, 8
+
+
+def rollout(seed: int = 0) -> TensorDict:
+    """A synthetic [N, T] rollout with the keys the collector produces; a few episodes end."""
+    g = torch.Generator().manual_seed(seed)
+    obs = torch.randn(N_ENVS, T, OBS, generator=g)
+    end = torch.rand(N_ENVS, T, 1, generator=g) < 0.05
+    return TensorDict(
+        {
+            "observation": obs,
+            "action": torch.randint(4, (N_ENVS, T), generator=g),
+            "next": {
+                "observation": obs + 0.1 * torch.randn(N_ENVS, T, OBS, generator=g),
+                "reward": torch.randn(N_ENVS, T, 1, generator=g),
+                "done": end.clone(),
+                "terminated": end.clone(),
+                "truncated": torch.zeros_like(end),
+            },
+        },
+        batch_size=[N_ENVS, T],
+    )
+
+
+def make_agent(**kw) -> DDQNAgent:
+    torch.manual_seed(0)
+    cfg = AgentConfig(**{"hidden": [32, 32], "n_steps": 3, "buffer_size": 1000, "learning_starts": 0,
+                         "batch_size": 8, **kw})
+    agent = DDQNAgent(cfg, OBS, Categorical(4))
+    agent.store(rollout(0))
+    agent.store(rollout(1))
+    return agent
+
+
+def tree_priority(agent: DDQNAgent, index: torch.Tensor) -> torch.Tensor:
+    return torch.as_tensor(agent.buffer._sampler._sum_tree[index]).clone()
+
+
+class Counting:
+    """Wraps buffer.sample / update_tensordict_priority and counts the calls and rows."""
+
+    def __init__(self, agent: DDQNAgent):
+        self.samples, self.priority_rows = [], []
+        buf = agent.buffer
+        sample, update = buf.sample, buf.update_tensordict_priority
+
+        def counted_sample(*a, **k):
+            out = sample(*a, **k)
+            self.samples.append(out.shape[0])
+            return out
+
+        def counted_update(data):
+            self.priority_rows.append(data.shape[0])
+            return update(data)
+
+        buf.sample, buf.update_tensordict_priority = counted_sample, counted_update
+
+
+def adam_steps(agent: DDQNAgent) -> int:
+    return int(next(iter(agent.optimizer.state.values()))["step"])
+
+
+@pytest.mark.parametrize("k", [1, 4])
+def test_group_sampling_counts(k):
+    agent = make_agent(updates_per_sample=k)
+    calls = Counting(agent)
+    for _ in range(3 * k):
+        agent.update()
+    b = agent.cfg.batch_size
+    assert calls.samples == [k * b] * 3  # one prioritized sample per k gradient steps
+    assert calls.priority_rows == [k * b] * 3  # one priority write-back per group, all its rows
+    assert adam_steps(agent) == 3 * k  # one optimizer step per update()
+
+
+def test_partial_group_is_flushed_on_store_and_unused_rows_are_left_alone():
+    agent = make_agent(updates_per_sample=4)
+    calls = Counting(agent)
+    agent.update()
+    group = agent._group
+    index = group["index"]
+    before = tree_priority(agent, index)
+    agent.update()  # 2 of 4 batches used
+    agent.store(rollout(2))  # new data: the used rows go back, the rest of the group is dropped
+    b = agent.cfg.batch_size
+    assert calls.priority_rows == [2 * b]
+    after = tree_priority(agent, index)
+    s = agent.buffer._sampler
+    expected = (group["td_error"][: 2 * b].squeeze(-1) + s._eps) ** s._alpha
+    used_once = torch.tensor([(index[: 2 * b] == i).sum() == 1 and (index[2 * b:] == i).sum() == 0
+                              for i in index[: 2 * b]])
+    torch.testing.assert_close(after[: 2 * b][used_once], expected[used_once])
+    unused_only = torch.tensor([(index[: 2 * b] == i).sum() == 0 for i in index[2 * b:]])
+    torch.testing.assert_close(after[2 * b:][unused_only], before[2 * b:][unused_only])  # not zeroed
+    agent.update()  # a fresh group
+    assert calls.samples == [4 * b, 4 * b]
+
+
+def test_priorities_change_and_follow_the_new_td_error():
+    agent = make_agent(updates_per_sample=2)
+    agent.update()
+    group = agent._group
+    index = group["index"]
+    before = tree_priority(agent, index)
+    agent.update()  # end of the group: write-back
+    assert agent._group is None
+    after = tree_priority(agent, index)
+    assert not torch.allclose(before, after)
+    td = group["td_error"].squeeze(-1)
+    assert (td > 0).all()  # every row of the group got its td_error from the loss
+    last = {int(i): n for n, i in enumerate(index)}  # a duplicate keeps its latest td_error
+    rows = torch.tensor(sorted(last.values()))
+    s = agent.buffer._sampler
+    torch.testing.assert_close(after[rows], (td[rows] + s._eps) ** s._alpha)
+
+
+def test_selected_batch_gives_the_loss_of_the_full_sample():
+    agent = make_agent(updates_per_sample=1)
+    full = agent.buffer.sample()
+    view = full.select(*agent._loss_keys, strict=False).clone()
+    a = agent.loss(full)["loss"]
+    b = agent.loss(view)["loss"]
+    torch.testing.assert_close(a, b)
+    torch.testing.assert_close(full["td_error"], view["td_error"])
+
+
+def test_loss_decreases_on_a_fixed_batch():
+    agent = make_agent(updates_per_sample=4, lr=3e-3)
+    fixed = agent.buffer.sample()
+    agent.buffer.sample = lambda *a, **k: fixed.clone()
+    first = [agent.update() for _ in range(4)]
+    for _ in range(150):
+        agent.update()
+    last = [agent.update() for _ in range(4)]
+    assert sum(last) < 0.5 * sum(first)
+
+
+def test_soft_update_moves_the_target_by_tau():
+    agent = make_agent(updates_per_sample=2, tau=0.05)
+    agent.update()
+    src, tgt = agent.loss.value_network_params, agent.loss.target_value_network_params
+    target_before = tgt.clone()
+    agent.update()
+    tau = agent.cfg.tau
+    for key, t_after in tgt.items(True, True):
+        t0, online = target_before.get(key), src.get(key).detach()
+        torch.testing.assert_close(t_after, t0 + tau * (online - t0))
+        assert not torch.equal(t_after, t0)
+
+
+def test_foreach_soft_update_equals_softupdate_step():
+    agent = make_agent()
+    with torch.no_grad():
+        for p in agent.loss.value_network_params.values(True, True):
+            p.add_(torch.randn_like(p))
+    tgt = agent.loss.target_value_network_params
+    start = tgt.clone()
+    agent._soft_update()
+    ours = tgt.clone()
+    tgt.update_(start)
+    agent.target_updater.step()  # TorchRL's own
+    for key, value in tgt.items(True, True):
+        torch.testing.assert_close(ours.get(key), value, rtol=0, atol=1e-7)
+
+
+def test_fused_adam_step_matches_the_default_kernel():
+    agent = make_agent()
+    net = agent.net
+    ref = copy.deepcopy(net)
+    ref_opt = torch.optim.Adam(ref.parameters(), lr=agent.cfg.lr, foreach=False)
+    for _ in range(3):
+        for p, q in zip(net.parameters(), ref.parameters()):
+            g = torch.randn_like(p)
+            p.grad, q.grad = g.clone(), g.clone()
+        agent.optimizer.step()
+        ref_opt.step()
+    for p, q in zip(net.parameters(), ref.parameters()):
+        torch.testing.assert_close(p, q)
+
+
+def test_checkpoint_round_trip_keeps_the_fast_kernel_and_a_fresh_group():
+    agent = make_agent(updates_per_sample=4)
+    agent.update()
+    state = agent.state_dict()
+    state["optimizer"]["param_groups"][0]["fused"] = None  # as saved by the per-tensor Adam
+    other = make_agent(updates_per_sample=4)
+    other.update()
+    other.load_state_dict(state)
+    assert other._group is None and other.optimizer.param_groups[0]["fused"] is True
+    for _ in range(5):
+        other.update()
+    assert adam_steps(other) == 1 + 5
+
+
+def test_state_dict_flushes_pending_priorities():
+    agent = make_agent(updates_per_sample=4)
+    calls = Counting(agent)
+    agent.update()
+    agent.state_dict()
+    assert calls.priority_rows == [agent.cfg.batch_size]
+    assert agent._group is None
+
+
+def test_updates_per_sample_must_be_positive():
+    with pytest.raises(ValueError, match="updates_per_sample"):
+        DDQNAgent(AgentConfig(updates_per_sample=0), OBS, Categorical(4))
