@@ -72,11 +72,17 @@ def _as_int(xp, a):
     return xp.asarray(a, dtype=xp.int64)
 
 
-def cell_index(xp, geo: Geometry, pos):
-    """Flat cell index ``iy * nx + ix`` of positions ``[..., 2]`` (clamped to the map)."""
+def cell_xy(xp, geo: Geometry, pos):
+    """Cell column and row ``(ix, iy)`` of positions ``[..., 2]``, clamped to the map."""
     ix = xp.clip(_as_int(xp, xp.floor((pos[..., 0] - geo.x0) / geo.cell)), 0, geo.nx - 1)
     iy = xp.clip(_as_int(xp, xp.floor((pos[..., 1] - geo.y0) / geo.cell)), 0, geo.ny - 1)
-    return iy * geo.nx + ix
+    return ix, iy
+
+
+def cell_index(xp, geo: Geometry, pos, pad: int = 0):
+    """Flat cell index ``iy * nx + ix`` (of the grid padded by ``pad`` cells on every side)."""
+    ix, iy = cell_xy(xp, geo, pos)
+    return (iy + pad) * (geo.nx + 2 * pad) + ix + pad
 
 
 def inside(geo: Geometry, pos):
@@ -112,7 +118,7 @@ def observe(xp, geo: Geometry, mode: str, pos, target, psi_padded=None, patch_of
         off = target - pos
         parts = [p, off / half, xp.tanh(off / FAR_SCALE_M), xp.tanh(off / geo.step)]
         if mode == "patch":
-            idx = _padded_index(xp, geo, pos, patch_pad)
+            idx = cell_index(xp, geo, pos, patch_pad)
             parts.append(psi_padded[idx[..., None] + patch_offsets])
     else:
         raise ValueError(f"unknown observation mode {mode!r}; choose one of {', '.join(OBS_MODES)}")
@@ -128,12 +134,6 @@ def pad_psi(geo: Geometry, psi: np.ndarray, patch_size: int, stride: int) -> tup
     r = (np.arange(patch_size) - patch_size // 2) * stride
     offsets = (r[:, None] * width + r[None, :]).reshape(-1)
     return padded.reshape(-1).astype(np.float32), offsets.astype(np.int64), pad
-
-
-def _padded_index(xp, geo: Geometry, pos, pad: int):
-    ix = xp.clip(_as_int(xp, xp.floor((pos[..., 0] - geo.x0) / geo.cell)), 0, geo.nx - 1) + pad
-    iy = xp.clip(_as_int(xp, xp.floor((pos[..., 1] - geo.y0) / geo.cell)), 0, geo.ny - 1) + pad
-    return iy * (geo.nx + 2 * pad) + ix
 
 
 def transition(xp, geo: Geometry, rp: RewardParams, pos, target, action, moves, psi_flat, outage_flat):

@@ -37,14 +37,7 @@ class OptimalPlanner:
         x0, y0 = radio_map.origin
         c = radio_map.cell_size
         self._centres = np.stack([x0 + (ix.reshape(-1) + 0.5) * c, y0 + (iy.reshape(-1) + 0.5) * c], -1)
-
-    def cell_of(self, pos: np.ndarray) -> np.ndarray:
-        ny, nx = self.map.shape
-        x0, y0 = self.map.origin
-        c = self.map.cell_size
-        ix = np.clip(np.floor((pos[..., 0] - x0) / c).astype(np.int64), 0, nx - 1)
-        iy = np.clip(np.floor((pos[..., 1] - y0) / c).astype(np.int64), 0, ny - 1)
-        return iy * nx + ix
+        self.geo = dyn.Geometry(x0=x0, y0=y0, cell=c, nx=nx, ny=ny, step=self.step, altitude=radio_map.altitude)
 
     def cost_to_go(self, target: np.ndarray) -> np.ndarray:
         """Optimal cost from every cell to ``target`` (inf where unreachable), shape [ny * nx]."""
@@ -59,7 +52,7 @@ class OptimalPlanner:
     def optimal_costs(self, launches: np.ndarray, targets: np.ndarray) -> np.ndarray:
         """Optimal episode cost for each launch/target pair, shape [P]."""
         launches, targets = np.asarray(launches, dtype=np.float64), np.asarray(targets, dtype=np.float64)
-        cells = self.cell_of(launches)
+        cells = dyn.cell_index(np, self.geo, launches)
         out = np.empty(len(launches))
         for i, tgt in enumerate(targets):  # one C-level Dijkstra per target
             out[i] = self.cost_to_go(tgt)[cells[i]]
