@@ -56,19 +56,17 @@ def check_config(cfg: DictConfig) -> None:
 
 
 def run(cfg: DictConfig) -> dict:
-    from uav_tl.training import Experiment  # heavy imports after Hydra has parsed the command line
+    # heavy imports after Hydra has parsed the command line
+    from uav_tl.radio import RadioMapError
+    from uav_tl.training import CheckpointError, Experiment
 
     check_config(cfg)
-    typed = OmegaConf.to_object(cfg)
     run_dir = Path(HydraConfig.get().runtime.output_dir)
-    (run_dir / "config.resolved.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
-    from uav_tl.radio import RadioMapError
-    from uav_tl.training import CheckpointError
-
     try:
-        experiment = Experiment(typed, run_dir)
+        experiment = Experiment(OmegaConf.to_object(cfg), run_dir)
     except (ValueError, CheckpointError, RadioMapError) as err:
         raise SystemExit(f"uav-tl: {err}") from None
+    (run_dir / "config.resolved.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
     results = experiment.run()
     print(f"[uav-tl] {results['city']} / {results['strategy']} / seed {results['seed']}: "
           f"T_adapt = {results['t_adapt_episodes']} episodes; results in {run_dir}")
