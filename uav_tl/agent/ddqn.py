@@ -89,7 +89,9 @@ class DDQNAgent:
         if cfg.target_update == "soft":
             self.target_updater = SoftUpdate(self.loss, tau=cfg.tau)
         else:
-            self.target_updater = HardUpdate(self.loss, value_network_update_interval=1)
+            # HardUpdate copies when its call counter (from 0) equals the interval: interval 1 would
+            # copy on every other step(); 0 copies on each, and on_episodes() decides when to call it
+            self.target_updater = HardUpdate(self.loss, value_network_update_interval=0)
         self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=cfg.lr, **adam_kernel_kwargs(self.device))
         self.buffer = self.make_buffer()
         self._last_hard_update_episode = 0
