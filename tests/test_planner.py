@@ -64,3 +64,20 @@ def test_evaluation_pairs_are_seeded_and_apart():
     np.testing.assert_array_equal(a1, a2)
     np.testing.assert_array_equal(b1, b2)
     assert (np.linalg.norm(a1 - b1, axis=1) > 40.0).all()
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_shaped_reward_has_the_planners_optimum(seed):
+    """Solved exactly, the shaped reward flies the planner's optimal cost: shaping keeps the optimum."""
+    from uav_tl.env.planner import reward_optimal_episode
+    from uav_tl.radio import procedural_radio_map
+
+    radio_map = procedural_radio_map(width_m=320, height_m=240, n_stations=3, seed=seed)
+    cfg = WorldConfig()
+    planner = OptimalPlanner(radio_map, cfg.step_length, cfg.reward.w_r)
+    launches, targets = evaluation_pairs(Area(60, 60, 100, 100), Area(230, 160, 150, 150), 5, seed,
+                                         radio_map.origin, radio_map.cell_size, cfg.step_length)
+    optimum = planner.optimal_costs(launches, targets)
+    for launch, target, best in zip(launches, targets, optimum):
+        reached, cost = reward_optimal_episode(radio_map, cfg, launch, target)
+        assert reached and cost == pytest.approx(best, rel=1e-3)

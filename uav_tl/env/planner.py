@@ -71,3 +71,51 @@ def evaluation_pairs(
         ok = np.sqrt(((a - b) ** 2).sum(-1)) > 2 * step
         launches, targets = np.concatenate([launches, a[ok]]), np.concatenate([targets, b[ok]])
     return launches[:n], targets[:n]
+
+
+def reward_optimal_episode(
+    radio_map: RadioMap, cfg, launch: np.ndarray, target: np.ndarray, iterations: int = 1000, tol: float = 1e-9
+) -> tuple[bool, float]:
+    """Fly the exact optimum of the world's *reward* (not of the trajectory cost) for one pair.
+
+    Value iteration over every cell with the world's own transition and reward
+    (``cfg.reward``, discount ``cfg.reward.gamma``), then the greedy rollout from ``launch``.
+    Returns (reached the target, trajectory cost sum(1 + w_r psi)). Dividing that cost by
+    :meth:`OptimalPlanner.optimal_costs` tells how far a reward's optimum is from the
+    trajectory problem's: a perfect learner cannot do better than this.
+    """
+    from uav_tl.env.world import geometry_of  # the world module imports torch; only needed here
+
+    geo = geometry_of(radio_map, cfg)
+    ny, nx = radio_map.shape
+    iy, ix = np.mgrid[0:ny, 0:nx]
+    x0, y0 = radio_map.origin
+    pos = np.stack([x0 + (ix.reshape(-1) + 0.5) * geo.cell, y0 + (iy.reshape(-1) + 0.5) * geo.cell], -1)
+    tgt = np.broadcast_to(np.asarray(target, dtype=np.float64), pos.shape)
+    moves, psi, outage = np.asarray(dyn.MOVES), radio_map.psi.reshape(-1), radio_map.outage().reshape(-1)
+    nxt, rew, end, cost, hit = [], [], [], [], []
+    for a in range(len(dyn.MOVES)):
+        p2, r, reached, left, _, _, c = dyn.transition(
+            np, geo, cfg.reward, pos, tgt, np.full(len(pos), a), moves, psi, outage
+        )
+        nxt.append(dyn.cell_index(np, geo, p2))
+        rew.append(r)
+        end.append(reached | left)
+        cost.append(c)
+        hit.append(reached)
+    nxt, rew, end, cost, hit = map(np.stack, (nxt, rew, end, cost, hit))
+    gamma, v = cfg.reward.gamma, np.zeros(len(pos))
+    for _ in range(iterations):
+        q = rew + gamma * np.where(end, 0.0, v[nxt])
+        v_new = q.max(0)
+        if np.abs(v_new - v).max() < tol:
+            break
+        v = v_new
+    s, total = int(dyn.cell_index(np, geo, np.asarray(launch, dtype=np.float64))), 0.0
+    for _ in range(cfg.max_steps):
+        a = int(q[:, s].argmax())
+        total += float(cost[a, s])
+        if end[a, s]:
+            return bool(hit[a, s]), total
+        s = int(nxt[a, s])
+    return False, total
