@@ -38,7 +38,10 @@ VARIANTS = {
     "shaped_n30": {"reward": "shaped", "n_steps": 30},
     "paper_n5": {"reward": "paper", "n_steps": 5},
     "paper_n30": {"reward": "paper", "n_steps": 30},
+    # the paper exactly as written: absolute observations (position + target), its reward, n = 30
+    "paper_as_written": {"reward": "paper", "n_steps": 30, "obs_mode": "paper"},
 }
+DEFAULT_VARIANTS = "shaped_n5,shaped_n5_k1,shaped_n30,paper_n5,paper_n30"
 
 
 def run_one(variant: str, seed: int, out: str, max_episodes: int, max_wall_s: float) -> dict:
@@ -47,6 +50,7 @@ def run_one(variant: str, seed: int, out: str, max_episodes: int, max_wall_s: fl
     v = VARIANTS[variant]
     cfg = ExperimentConfig(seed=seed)
     cfg.env.reward.kind = v["reward"]
+    cfg.env.obs_mode = v.get("obs_mode", cfg.env.obs_mode)
     cfg.agent.n_steps = v["n_steps"]
     cfg.agent.updates_per_sample = v.get("updates_per_sample", cfg.agent.updates_per_sample)
     cfg.train.max_episodes = max_episodes
@@ -81,7 +85,7 @@ def summarise(runs: list[dict]) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", type=int, default=5)
-    ap.add_argument("--variants", default=",".join(VARIANTS))
+    ap.add_argument("--variants", default=DEFAULT_VARIANTS, help=f"from {', '.join(VARIANTS)}")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--max-episodes", type=int, default=100000)
     ap.add_argument("--max-wall-s", type=float, default=150.0, help="training budget per run")
