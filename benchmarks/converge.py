@@ -74,7 +74,7 @@ def summarise(runs: list[dict]) -> dict:
     if conv:
         eps = [r["t_adapt_episodes"] for r in conv]
         wall = [r["t_adapt_wall_s"] for r in conv]
-        regret = [r["final_regret"] for r in conv]
+        regret = [r["final_regret"] for r in conv if r["final_regret"] is not None] or [float("nan")]
         out.update(median_episodes=statistics.median(eps), min_episodes=min(eps), max_episodes=max(eps),
                    median_wall_s=round(statistics.median(wall), 1), min_wall_s=round(min(wall), 1),
                    max_wall_s=round(max(wall), 1), median_final_regret=round(statistics.median(regret), 4))

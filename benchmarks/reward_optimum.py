@@ -7,7 +7,7 @@ gamma = 0.99), fly the greedy policy from each of the first ``--pairs`` evaluati
 sum(1 + w_r psi) over the Dijkstra optimum of the trajectory problem). A learner can at best
 reach these figures, so a reward whose optimum is not the planner's caps every learner.
 
-    python benchmarks/reward_optimum.py [--pairs 64]
+    python benchmarks/reward_optimum.py [--pairs 256]
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from uav_tl.training import EvalConfig
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--pairs", type=int, default=64)
+    ap.add_argument("--pairs", type=int, default=256)
     args = ap.parse_args()
     city, ev = CityConfig(), EvalConfig()
     radio_map = radio_map_for(city)

@@ -64,11 +64,15 @@ class Evaluator:
         regret = record["cost"].numpy() / self.optimal_cost
         return {
             "success_rate": float(success.mean()),
-            "regret_ratio": float(regret[success].mean()) if success.any() else float("inf"),
+            # over the pairs reached; None (JSON null) when none was
+            "regret_ratio": float(regret[success].mean()) if success.any() else None,
             "steps": float(record["step_count"].mean()),
             "outage_count": float(record["outage_count"].mean()),
             "psi_sum": float(record["psi_sum"].mean()),
         }
 
     def meets_criterion(self, metrics: dict) -> bool:
-        return metrics["success_rate"] >= self.cfg.success_threshold and metrics["regret_ratio"] <= self.cfg.regret_bound
+        regret = metrics["regret_ratio"]
+        return metrics["success_rate"] >= self.cfg.success_threshold and regret is not None and (
+            regret <= self.cfg.regret_bound
+        )

@@ -66,7 +66,8 @@ class MultiLogger:
     def log(self, scalars: dict, step: int) -> None:
         for logger in self.loggers:
             for name, value in scalars.items():
-                logger.log_scalar(name, float(value), step=step)
+                if value is not None:
+                    logger.log_scalar(name, float(value), step=step)
 
     def close(self) -> None:
         for logger in self.loggers:
