@@ -38,6 +38,9 @@ VARIANTS = {
     "shaped_n30": {"reward": "shaped", "n_steps": 30},
     "paper_n5": {"reward": "paper", "n_steps": 5},
     "paper_n30": {"reward": "paper", "n_steps": 30},
+    # the shaped reward with the exit penalty the first probe used (10 instead of 30)
+    "shaped_n5_exit10": {"reward": "shaped", "n_steps": 5, "exit_penalty": 10.0},
+    "shaped_n30_exit10": {"reward": "shaped", "n_steps": 30, "exit_penalty": 10.0},
     # the paper exactly as written: absolute observations (position + target), its reward, n = 30
     "paper_as_written": {"reward": "paper", "n_steps": 30, "obs_mode": "paper"},
 }
@@ -51,6 +54,7 @@ def run_one(variant: str, seed: int, out: str, max_episodes: int, max_wall_s: fl
     cfg = ExperimentConfig(seed=seed)
     cfg.env.reward.kind = v["reward"]
     cfg.env.obs_mode = v.get("obs_mode", cfg.env.obs_mode)
+    cfg.env.reward.exit_penalty = v.get("exit_penalty", cfg.env.reward.exit_penalty)
     cfg.agent.n_steps = v["n_steps"]
     cfg.agent.updates_per_sample = v.get("updates_per_sample", cfg.agent.updates_per_sample)
     cfg.train.max_episodes = max_episodes
