@@ -17,10 +17,21 @@ from uav_tl.env.users import Area
 from uav_tl.radio.radio_map import RadioMap
 
 
+def grid_of(radio_map: RadioMap, step_length: float) -> tuple[dyn.Geometry, np.ndarray]:
+    """The map's geometry for moves of ``step_length`` and every cell centre, shape [ny * nx, 2]."""
+    ny, nx = radio_map.shape
+    (x0, y0), c = radio_map.origin, radio_map.cell_size
+    geo = dyn.Geometry(x0=x0, y0=y0, cell=c, nx=nx, ny=ny, step=float(step_length), altitude=radio_map.altitude)
+    dyn.check_step_fits_grid(geo)
+    iy, ix = np.mgrid[0:ny, 0:nx]
+    return geo, np.stack([x0 + (ix.reshape(-1) + 0.5) * c, y0 + (iy.reshape(-1) + 0.5) * c], -1)
+
+
 class OptimalPlanner:
     def __init__(self, radio_map: RadioMap, step_length: float, w_r: float):
         self.map = radio_map
         self.step = float(step_length)
+        self.geo, self._centres = grid_of(radio_map, self.step)
         ny, nx = radio_map.shape
         s = int(round(step_length / radio_map.cell_size))
         iy, ix = np.mgrid[0:ny, 0:nx]
@@ -34,10 +45,6 @@ class OptimalPlanner:
         weight = 1.0 + w_r * radio_map.psi.reshape(-1).astype(np.float64)[dst]
         # reversed edges (v -> u): distances from the goal set are costs-to-go in the world
         self._reverse = csr_matrix((weight, (dst, src)), shape=(ny * nx, ny * nx))
-        x0, y0 = radio_map.origin
-        c = radio_map.cell_size
-        self._centres = np.stack([x0 + (ix.reshape(-1) + 0.5) * c, y0 + (iy.reshape(-1) + 0.5) * c], -1)
-        self.geo = dyn.Geometry(x0=x0, y0=y0, cell=c, nx=nx, ny=ny, step=self.step, altitude=radio_map.altitude)
 
     def cost_to_go(self, target: np.ndarray) -> np.ndarray:
         """Optimal cost from every cell to ``target`` (inf where unreachable), shape [ny * nx]."""
@@ -84,13 +91,7 @@ def reward_optimal_episode(
     :meth:`OptimalPlanner.optimal_costs` tells how far a reward's optimum is from the
     trajectory problem's: a perfect learner cannot do better than this.
     """
-    from uav_tl.env.world import geometry_of  # the world module imports torch; only needed here
-
-    geo = geometry_of(radio_map, cfg)
-    ny, nx = radio_map.shape
-    iy, ix = np.mgrid[0:ny, 0:nx]
-    x0, y0 = radio_map.origin
-    pos = np.stack([x0 + (ix.reshape(-1) + 0.5) * geo.cell, y0 + (iy.reshape(-1) + 0.5) * geo.cell], -1)
+    geo, pos = grid_of(radio_map, cfg.step_length)
     tgt = np.broadcast_to(np.asarray(target, dtype=np.float64), pos.shape)
     moves, psi, outage = np.asarray(dyn.MOVES), radio_map.psi.reshape(-1), radio_map.outage().reshape(-1)
     nxt, rew, end, cost, hit = [], [], [], [], []

@@ -87,7 +87,6 @@ class Experiment:
             )
         torch.set_num_threads(cfg.num_threads)
         self._seed_everything(cfg.seed)
-
         self.radio_map = radio_map_for(cfg.city)
         if self.radio_map.provenance.channel_model != "sionna-rt":
             print(f"[uav-tl] city {cfg.city.name!r}: radio map from {self.radio_map.provenance.channel_model!r}, "
@@ -100,13 +99,14 @@ class Experiment:
         if cfg.resume and self.checkpoint_path.exists():
             self.load(self.checkpoint_path)
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        (self.run_dir / CONFIG_FILE).write_text(json.dumps(asdict(cfg), indent=2))
+        config = asdict(cfg)
+        (self.run_dir / CONFIG_FILE).write_text(json.dumps(config, indent=2))
         self.collector = Collector(
             self.env, self.agent.policy, frames_per_batch=cfg.train.num_envs * cfg.train.frames_per_env,
             total_frames=-1, auto_register_policy_transforms=False,
         )
         self.logger = MultiLogger(cfg.logger, self.run_dir, exp_name=f"{cfg.city.name}-{cfg.strategy.name}-s{cfg.seed}",
-                                  config=asdict(cfg))
+                                  config=config)
         for cb in self.callbacks:
             cb.on_setup(self)
 
