@@ -18,8 +18,9 @@ import time
 
 import numpy as np
 
-from uav_tl.cities import CityConfig, radio_map_for
+from uav_tl.cities.catalog import CityConfig
 from uav_tl.env import WorldConfig
+from uav_tl.radio import city_map_for
 from uav_tl.env.planner import OptimalPlanner, evaluation_pairs, reward_optimal_episode
 from uav_tl.training import EvalConfig
 
@@ -29,13 +30,14 @@ def main() -> None:
     ap.add_argument("--pairs", type=int, default=256)
     args = ap.parse_args()
     city, ev = CityConfig(), EvalConfig()
-    radio_map = radio_map_for(city)
+    city_map = city_map_for(city)
+    radio_map = city_map.radio_map
     start = time.perf_counter()
     figures: dict = {"pairs": args.pairs, "city": city.name}
     for kind in ("shaped", "paper"):
         cfg = WorldConfig()
         cfg.reward.kind = kind
-        launches, targets = evaluation_pairs(city.launch_area, city.target_area, ev.n_pairs, ev.seed,
+        launches, targets = evaluation_pairs(city_map.launch_area, city_map.target_area, ev.n_pairs, ev.seed,
                                              radio_map.origin, radio_map.cell_size, cfg.step_length)
         launches, targets = launches[: args.pairs], targets[: args.pairs]
         optimum = OptimalPlanner(radio_map, cfg.step_length, cfg.reward.w_r).optimal_costs(launches, targets)

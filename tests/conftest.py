@@ -29,8 +29,8 @@ def flat_map():
 
 def small_config(**train):
     """An ExperimentConfig for a quick run on a 480 m x 320 m procedural map."""
-    from uav_tl.cities import CityConfig
-    from uav_tl.env.users import Area
+    from uav_tl.cities import Area
+    from uav_tl.cities.catalog import CityConfig
     from uav_tl.training import ExperimentConfig
 
     cfg = ExperimentConfig()

@@ -1,6 +1,6 @@
-# A procedural outage map the size of the paper's (960 m x 630 m at 5 m, 4 stations, 100 m).
+# A log-distance shadowing map (no building geometry) the size of the paper's (960 m x 630 m at 5 m, 4 stations, 100 m).
 name: synthetic_a
-source: procedural
+source: shadowing
 width_m: 960
 height_m: 630
 cell_size: 5

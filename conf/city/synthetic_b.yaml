@@ -1,6 +1,6 @@
-# A second procedural map: other station layout and shadowing, 6 stations, 80 m altitude.
+# A second shadowing map: other station layout and shadowing, 6 stations, 80 m altitude.
 name: synthetic_b
-source: procedural
+source: shadowing
 width_m: 960
 height_m: 630
 cell_size: 5

@@ -1,6 +1,6 @@
-# A small procedural map (480 m x 320 m) for quick runs and CI.
+# A small shadowing map (480 m x 320 m) for quick runs and CI.
 name: synthetic_small
-source: procedural
+source: shadowing
 width_m: 480
 height_m: 320
 cell_size: 5

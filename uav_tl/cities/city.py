@@ -1,47 +1,215 @@
-"""`CityConfig` and the radio map it stands for.
+"""`City`: the geometry, stations and operating window that a radio map is computed for.
 
-Sources: ``procedural`` (an outage map made in code, :mod:`uav_tl.radio.procedural`) and
-``file`` (a saved :class:`~uav_tl.radio.RadioMap` ``.npz``).
+A city is built by one of the sources in :mod:`uav_tl.cities` (procedural twins, OSM files,
+Sionna RT's real-city scenes) and always carries a height raster on its window's grid, from
+which its features are measured (:func:`~uav_tl.cities.features.measure_features`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import hashlib
+import json
+import os
+import tempfile
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Optional
 
-from uav_tl.env.users import Area
-from uav_tl.radio import RadioMap, procedural_radio_map
+import numpy as np
 
-SOURCES = ("procedural", "file")
+from uav_tl.cities.features import CityFeatures, measure_features
+from uav_tl.cities.geometry import Area, Building, GeometryError, Window
+
+ALTITUDE_RANGE = (40.0, 200.0)  # SPEC §1
+LAUNCH_SIZE, TARGET_SIZE = 200.0, 400.0  # SPEC §1
+CITY_FORMAT_VERSION = 1
+
+
+class CityError(ValueError):
+    """A city is malformed or cannot be built."""
 
 
 @dataclass
-class CityConfig:
-    name: str = "synthetic_a"
-    source: str = "procedural"
-    # procedural maps
-    width_m: float = 960.0
-    height_m: float = 630.0
-    cell_size: float = 5.0
-    altitude: float = 100.0
-    n_stations: int = 4
-    map_seed: int = 0
-    frequency_hz: float = 450e6
-    k_factor: float = 0.0  # 0: Rayleigh fading behind psi; > 0: Rician with this K
-    # saved maps
-    radio_map_file: Optional[str] = None
-    launch_area: Area = field(default_factory=lambda: Area(150.0, 150.0, 200.0, 200.0))
-    target_area: Area = field(default_factory=lambda: Area(700.0, 380.0, 400.0, 400.0))
+class City:
+    name: str
+    source: str  # "procedural", "osm", "sionna", ...
+    window: Window
+    altitude: float  # UAV altitude, metres above ground
+    stations: np.ndarray  # [K, 3] (x, y, z) metres; z = ground + antenna height
+    heights: np.ndarray  # [ny, nx] building height above ground per cell (0: street)
+    ground: Optional[np.ndarray] = None  # [ny, nx] ground elevation (terrain); None: flat at 0
+    buildings: list[Building] = field(default_factory=list)  # footprints, where the source has them
+    scene: Optional[str] = None  # a mesh the ray tracer loads instead of extruding footprints
+    launch_area: Optional[Area] = None
+    target_area: Optional[Area] = None
+    tx_power_dbm: float = 30.0
+    antenna_height: float = 25.0
+    meta: dict = field(default_factory=dict)  # how the city was made (seed, targets, file, ...)
 
+    def __post_init__(self) -> None:
+        self.stations = np.asarray(self.stations, dtype=np.float64).reshape(-1, 3)
+        self.heights = np.asarray(self.heights, dtype=np.float64)
+        if self.ground is not None:
+            self.ground = np.asarray(self.ground, dtype=np.float64)
+        if self.launch_area is None or self.target_area is None:
+            launch, target = default_areas(self.window)
+            self.launch_area = self.launch_area or launch
+            self.target_area = self.target_area or target
+        self.validate()
 
-def radio_map_for(city: CityConfig) -> RadioMap:
-    if city.source == "procedural":
-        return procedural_radio_map(
-            width_m=city.width_m, height_m=city.height_m, cell_size=city.cell_size, altitude=city.altitude,
-            n_stations=city.n_stations, seed=city.map_seed, frequency_hz=city.frequency_hz, k_factor=city.k_factor,
+    def validate(self) -> None:
+        def bad(why: str) -> CityError:
+            return CityError(f"city {self.name!r}: {why}")
+
+        lo, hi = ALTITUDE_RANGE
+        if not (lo <= self.altitude <= hi):
+            raise bad(f"UAV altitude {self.altitude:g} m is outside [{lo:g}, {hi:g}] m")
+        if self.heights.shape != self.window.shape:
+            raise bad(f"height raster has shape {self.heights.shape}, the window's grid is {self.window.shape}")
+        if not np.isfinite(self.heights).all():
+            raise bad("height raster contains NaN or inf")
+        if self.ground is not None and self.ground.shape != self.window.shape:
+            raise bad(f"ground raster has shape {self.ground.shape}, the window's grid is {self.window.shape}")
+        if not (self.heights > 0.5).any():
+            raise bad(f"the window {self.window.extent} holds no buildings")
+        if len(self.stations) == 0:
+            raise bad("has no stations")
+        outside = ~self.window.contains(self.stations[:, :2])
+        if outside.any():
+            k = int(np.flatnonzero(outside)[0])
+            x, y = self.stations[k, :2]
+            x0, x1, y0, y1 = self.window.extent
+            raise bad(f"station {k} at ({x:g}, {y:g}) m lies outside the map [{x0:g}, {x1:g}] x [{y0:g}, {y1:g}] m")
+        try:
+            self.launch_area.check_within("launch area", self.window.extent)
+            self.target_area.check_within("target area", self.window.extent)
+        except ValueError as err:
+            raise bad(str(err)) from None
+
+    # features ---------------------------------------------------------------------------
+    def features(self) -> CityFeatures:
+        return measure_features(self.heights, self.window.cell_size, len(self.stations), self.altitude)
+
+    @property
+    def ground_or_zero(self) -> np.ndarray:
+        return self.ground if self.ground is not None else np.zeros(self.window.shape)
+
+    def fingerprint(self) -> str:
+        """Hash of everything about the city that a radio map depends on."""
+        h = hashlib.sha256()
+        h.update(json.dumps({"window": asdict(self.window), "altitude": self.altitude, "scene": self.scene,
+                             "tx_power_dbm": self.tx_power_dbm}, sort_keys=True).encode())
+        for arr in (self.stations, self.heights, self.ground_or_zero):
+            h.update(np.ascontiguousarray(arr, dtype=np.float64).tobytes())
+        for b in self.buildings:
+            h.update(np.ascontiguousarray(b.footprint).tobytes())
+            h.update(np.array([b.height, b.base]).tobytes())
+        return h.hexdigest()
+
+    # persistence (for cities measured from a mesh, e.g. Sionna's scenes) ------------------
+    def save(self, path: str | os.PathLike) -> Path:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        meta = {
+            "format_version": CITY_FORMAT_VERSION, "name": self.name, "source": self.source,
+            "window": asdict(self.window), "altitude": self.altitude, "scene": self.scene,
+            "launch_area": asdict(self.launch_area), "target_area": asdict(self.target_area),
+            "tx_power_dbm": self.tx_power_dbm, "antenna_height": self.antenna_height, "meta": self.meta,
+        }
+        arrays = {"stations": self.stations, "heights": self.heights.astype(np.float32)}
+        if self.ground is not None:
+            arrays["ground"] = self.ground.astype(np.float32)
+        if self.buildings:
+            arrays["footprints"] = np.array(json.dumps([[b.footprint.tolist(), b.height, b.base] for b in self.buildings]))
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                np.savez_compressed(fh, meta=np.array(json.dumps(meta)), **arrays)
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return path
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "City":
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                arrays = {k: data[k] for k in data.files}
+            meta = json.loads(str(arrays["meta"]))
+        except FileNotFoundError:
+            raise CityError(f"city file {path} does not exist") from None
+        except Exception as err:
+            raise CityError(f"city file {path} is unreadable or corrupt ({type(err).__name__}: {err})") from None
+        if meta.get("format_version") != CITY_FORMAT_VERSION:
+            raise CityError(f"city file {path} has format version {meta.get('format_version')}, "
+                            f"this library reads {CITY_FORMAT_VERSION}")
+        buildings = []
+        if "footprints" in arrays:
+            buildings = [Building(np.array(fp), h, b) for fp, h, b in json.loads(str(arrays["footprints"]))]
+        return cls(
+            name=meta["name"], source=meta["source"], window=Window(**meta["window"]), altitude=meta["altitude"],
+            stations=arrays["stations"], heights=arrays["heights"], ground=arrays.get("ground"),
+            buildings=buildings, scene=meta["scene"], launch_area=Area(**meta["launch_area"]),
+            target_area=Area(**meta["target_area"]), tx_power_dbm=meta["tx_power_dbm"],
+            antenna_height=meta["antenna_height"], meta=meta["meta"],
         )
-    if city.source == "file":
-        if not city.radio_map_file:
-            raise ValueError(f"city {city.name!r}: source 'file' needs city.radio_map_file")
-        return RadioMap.load(city.radio_map_file)
-    raise ValueError(f"city {city.name!r}: unknown source {city.source!r}; choose one of {', '.join(SOURCES)}")
+
+
+def default_areas(window: Window) -> tuple[Area, Area]:
+    """The paper's launch (200 m square, south-west) and target (400 m square, north-east) areas.
+
+    On the paper's 960 m x 630 m map (and any window containing it) they are centred at
+    (150, 150) and (w - 260, h - 250) m from the south-west corner, i.e. (150, 150) and (700, 380)
+    on the paper's map. On a smaller window (narrower than 960 m or lower than 630 m) the launch
+    square shrinks to min(200, w/3, h/3) and the target square to min(400, w/2, h/2); their centres
+    keep the paper's relative position (150/960, 150/630 and 700/960, 380/630 of the window),
+    moved just enough to keep each square inside the window.
+    """
+    x0, y0, w, h = window.x0, window.y0, window.width, window.height
+    paper_w, paper_h = 960.0, 630.0
+    if w >= paper_w and h >= paper_h:
+        launch = Area(x0 + 150.0, y0 + 150.0, LAUNCH_SIZE, LAUNCH_SIZE)
+        tx = min(max(x0 + w - 260.0, x0 + TARGET_SIZE / 2), x0 + w - TARGET_SIZE / 2)
+        ty = min(max(y0 + h - 250.0, y0 + TARGET_SIZE / 2), y0 + h - TARGET_SIZE / 2)
+        return launch, Area(tx, ty, TARGET_SIZE, TARGET_SIZE)
+
+    def square(fx: float, fy: float, size: float) -> Area:
+        cx = min(max(w * fx, size / 2), w - size / 2)
+        cy = min(max(h * fy, size / 2), h - size / 2)
+        return Area(x0 + cx, y0 + cy, size, size)
+
+    launch_size, target_size = min(LAUNCH_SIZE, w / 3, h / 3), min(TARGET_SIZE, w / 2, h / 2)
+    return (square(150.0 / paper_w, 150.0 / paper_h, launch_size),
+            square(700.0 / paper_w, 380.0 / paper_h, target_size))
+
+
+def place_stations(heights: np.ndarray, window: Window, n: int, seed: int = 0, antenna_height: float = 25.0,
+                   ground: Optional[np.ndarray] = None, margin_m: float = 50.0) -> np.ndarray:
+    """Deterministic street-level station sites spread over the map.
+
+    Candidates are street cells (no building) at least ``margin_m`` from the window's edge;
+    the first site is a seeded random candidate, each next one the candidate farthest from the
+    sites chosen so far (farthest-point sampling), so sites spread evenly and never coincide.
+    Returns [n, 3] with z = ground + antenna height.
+    """
+    if n < 1:
+        raise CityError(f"need at least one station, got {n}")
+    xs, ys = window.cell_centers()
+    gx, gy = np.meshgrid(xs, ys)
+    x0, x1, y0, y1 = window.extent
+    street = (heights <= 0.5) & (gx >= x0 + margin_m) & (gx <= x1 - margin_m) & (gy >= y0 + margin_m) & (gy <= y1 - margin_m)
+    idx = np.flatnonzero(street)
+    if len(idx) < n:
+        raise CityError(f"only {len(idx)} street cells away from the edge; cannot place {n} stations")
+    rng = np.random.default_rng(seed)
+    pts = np.stack([gx.ravel()[idx], gy.ravel()[idx]], 1)
+    chosen = [int(rng.integers(len(idx)))]
+    dist = np.linalg.norm(pts - pts[chosen[0]], axis=1)
+    for _ in range(n - 1):
+        nxt = int(np.argmax(dist))
+        chosen.append(nxt)
+        dist = np.minimum(dist, np.linalg.norm(pts - pts[nxt], axis=1))
+    g = (ground if ground is not None else np.zeros_like(heights)).ravel()[idx[chosen]]
+    return np.column_stack([pts[chosen], g + antenna_height])

@@ -18,43 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-
-@dataclass
-class Area:
-    """An axis-aligned square or rectangle: centre (x, y) and size (width, height), metres."""
-
-    cx: float
-    cy: float
-    width: float
-    height: float
-
-    @property
-    def lo(self) -> np.ndarray:
-        return np.array([self.cx - self.width / 2, self.cy - self.height / 2])
-
-    @property
-    def hi(self) -> np.ndarray:
-        return np.array([self.cx + self.width / 2, self.cy + self.height / 2])
-
-    def check_within(self, name: str, extent: tuple[float, float, float, float]) -> None:
-        x_min, x_max, y_min, y_max = extent
-        (lx, ly), (hx, hy) = self.lo, self.hi
-        if lx < x_min or ly < y_min or hx > x_max or hy > y_max:
-            raise ValueError(
-                f"{name} [{lx:g}, {hx:g}] x [{ly:g}, {hy:g}] m lies outside the map "
-                f"[{x_min:g}, {x_max:g}] x [{y_min:g}, {y_max:g}] m"
-            )
-
-    def sample(self, rng: np.random.Generator, n: int) -> np.ndarray:
-        return rng.uniform(self.lo, self.hi, size=(n, 2))
-
-    def sample_cell_centres(self, rng: np.random.Generator, n: int, origin, cell: float) -> np.ndarray:
-        """Uniform positions snapped to the centres of grid cells inside the area."""
-        origin = np.asarray(origin, dtype=np.float64)
-        lo = np.ceil((self.lo - origin) / cell - 0.5)
-        hi = np.floor((self.hi - origin) / cell - 0.5)
-        idx = rng.integers(lo, hi + 1, size=(n, 2))
-        return origin + (idx + 0.5) * cell
+from uav_tl.cities.geometry import Area
 
 
 @dataclass

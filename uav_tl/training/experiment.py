@@ -20,9 +20,10 @@ from torchrl.collectors import Collector
 from tqdm.auto import tqdm
 
 from uav_tl.agent import AgentConfig, DDQNAgent
-from uav_tl.cities import CityConfig, radio_map_for
+from uav_tl.cities.catalog import CityConfig
 from uav_tl.env import UAVWorld, WorldConfig
 from uav_tl.env.dynamics import obs_dim
+from uav_tl.radio import RadioConfig, city_map_for
 from uav_tl.training.callbacks import Callback
 from uav_tl.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from uav_tl.training.evaluation import EvalConfig, Evaluator
@@ -58,6 +59,7 @@ class ExperimentConfig:
     resume: bool = False
     strategy: StrategyConfig = field(default_factory=StrategyConfig)
     city: CityConfig = field(default_factory=CityConfig)
+    radio: RadioConfig = field(default_factory=RadioConfig)
     env: WorldConfig = field(default_factory=WorldConfig)
     agent: AgentConfig = field(default_factory=AgentConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
@@ -87,13 +89,15 @@ class Experiment:
             )
         torch.set_num_threads(cfg.num_threads)
         self._seed_everything(cfg.seed)
-        self.radio_map = radio_map_for(cfg.city)
+        self.city_map = city_map_for(cfg.city, cfg.radio)
+        self.radio_map = self.city_map.radio_map
         if self.radio_map.provenance.channel_model != "sionna-rt":
             print(f"[uav-tl] city {cfg.city.name!r}: radio map from {self.radio_map.provenance.channel_model!r}, "
-                  "not ray-traced")
-        self.env = UAVWorld(self.radio_map, cfg.env, cfg.city.launch_area, cfg.city.target_area,
-                            num_envs=cfg.train.num_envs, seed=cfg.seed, device=cfg.device)
-        self.evaluator = Evaluator(self.radio_map, cfg.env, cfg.city.launch_area, cfg.city.target_area, cfg.eval)
+                  f"not ray-traced {self.radio_map.provenance.notes}".rstrip())
+        launch, target = self.city_map.launch_area, self.city_map.target_area
+        self.env = UAVWorld(self.radio_map, cfg.env, launch, target, num_envs=cfg.train.num_envs, seed=cfg.seed,
+                            device=cfg.device)
+        self.evaluator = Evaluator(self.radio_map, cfg.env, launch, target, cfg.eval)
         self.agent = DDQNAgent(cfg.agent, obs_dim(cfg.env.obs_mode, cfg.env.patch_size),
                                self.env.action_spec_unbatched, device=cfg.device)
         if cfg.resume and self.checkpoint_path.exists():
@@ -228,6 +232,7 @@ class Experiment:
             "final": self.curve[-1] if self.curve else None,
             "curve": self.curve,
             "radio_map": asdict(self.radio_map.provenance),
+            "city_features": self.city_map.city.features().as_dict() if self.city_map.city else None,
             "optimal_cost_mean": float(self.evaluator.optimal_cost.mean()),
         }
 

@@ -1,0 +1,156 @@
+"""The built-in cities and `CityConfig`, the typed config behind ``conf/city/*.yaml``.
+
+Built-in cities (``source: builtin``, looked up by ``name``):
+* twins of the paper's seven cities (:data:`~uav_tl.cities.procedural.PAPER_CITIES`):
+  statistical twins generated to match the paper's feature table, not the real geometry;
+* ``synthetic_average``: the neutral city for the fallback model M_G, averaged over the
+  paper's library cities (Birmingham, Manchester, London, Rosslyn);
+* Sionna RT's real-city scenes (munich, etoile, florence, san_francisco), measured by ray
+  casting and shipped as city files (``uav_tl/data/cities``);
+* ``munich_osm``: a small real OpenStreetMap extract (© OpenStreetMap contributors, ODbL).
+
+Other sources: ``procedural`` (targets given in the config), ``osm`` (any ``.osm``/``.osm.bz2``
+file), and two without geometry: ``shadowing`` (a log-distance map with correlated shadowing,
+:mod:`uav_tl.radio.procedural`) and ``file`` (a saved :class:`~uav_tl.radio.RadioMap`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Optional
+
+from uav_tl.cities.city import City, CityError, place_stations
+from uav_tl.cities.features import CityFeatures
+from uav_tl.cities.geometry import Area
+
+SOURCES = ("builtin", "procedural", "osm", "sionna", "shadowing", "file")
+LIBRARY_CITIES = ("birmingham", "manchester", "london", "rosslyn")  # SPEC §7: the paper's initial library
+SIONNA_CITIES = ("munich", "etoile", "florence", "san_francisco")
+OSM_CITIES = {"munich_osm": "munich-small.osm"}
+
+
+@dataclass
+class CityConfig:
+    name: str = "synthetic_a"
+    source: str = "shadowing"
+    # cities with geometry: overrides of the city's own settings (None keeps them)
+    altitude: Optional[float] = None
+    n_stations: Optional[int] = None
+    station_seed: int = 0
+    layout_seed: int = 0  # procedural layouts
+    cell_size: float = 5.0
+    # source: procedural (targets of the layout)
+    area_m2: Optional[float] = None
+    coverage: Optional[float] = None
+    mean_height: Optional[float] = None
+    max_height: Optional[float] = None
+    # source: osm
+    osm_file: Optional[str] = None
+    # source: shadowing (a map without geometry)
+    width_m: float = 960.0
+    height_m: float = 630.0
+    map_seed: int = 0
+    # source: file
+    radio_map_file: Optional[str] = None
+    launch_area: Optional[Area] = None
+    target_area: Optional[Area] = None
+
+
+def builtin_names() -> list[str]:
+    from uav_tl.cities.procedural import PAPER_CITIES
+
+    return [*PAPER_CITIES, "synthetic_average", *SIONNA_CITIES, *OSM_CITIES]
+
+
+def _data_path(*parts: str) -> Path:
+    return Path(str(resources.files("uav_tl").joinpath("data", *parts)))
+
+
+def shipped_city_path(name: str) -> Path:
+    return _data_path("cities", f"{name}.npz")
+
+
+def _builtin(name: str, cfg: CityConfig) -> City:
+    from uav_tl.cities import procedural
+
+    if name in procedural.PAPER_CITIES:
+        targets = procedural.PAPER_CITIES[name]
+        if cfg.altitude is not None or cfg.n_stations is not None:
+            targets = dataclasses.replace(targets, uav_altitude=cfg.altitude or targets.uav_altitude,
+                                          n_stations=cfg.n_stations or targets.n_stations)
+        return procedural.procedural_city(name, targets, seed=cfg.layout_seed, cell_size=cfg.cell_size,
+                                          station_seed=cfg.station_seed)
+    if name == "synthetic_average":
+        targets = procedural.synthetic_average([procedural.PAPER_CITIES[c] for c in LIBRARY_CITIES])
+        return procedural.procedural_city(name, targets, seed=cfg.layout_seed, cell_size=cfg.cell_size,
+                                          station_seed=cfg.station_seed)
+    if name in SIONNA_CITIES:
+        path = shipped_city_path(name)
+        if path.is_file():
+            return City.load(path)
+        from uav_tl.cities.sionna_scenes import sionna_city
+
+        return sionna_city(name, cell_size=cfg.cell_size, station_seed=cfg.station_seed)
+    if name in OSM_CITIES:
+        from uav_tl.cities.osm import osm_city
+
+        return osm_city(_data_path("osm", OSM_CITIES[name]), name=name, cell_size=cfg.cell_size,
+                        station_seed=cfg.station_seed)
+    raise CityError(f"unknown city {name!r}; built-in cities: {', '.join(builtin_names())}")
+
+
+def build_city(cfg: CityConfig) -> City:
+    """The `City` a config names, with its overrides applied."""
+    if cfg.source == "builtin":
+        city = _builtin(cfg.name, cfg)
+    elif cfg.source == "procedural":
+        from uav_tl.cities.procedural import procedural_city
+
+        missing = [k for k in ("area_m2", "coverage", "mean_height", "max_height") if getattr(cfg, k) is None]
+        if missing or cfg.altitude is None or cfg.n_stations is None:
+            raise CityError(f"city {cfg.name!r}: a procedural city needs area_m2, coverage, mean_height, max_height, "
+                            f"altitude and n_stations (missing: {', '.join(missing + [k for k in ('altitude', 'n_stations') if getattr(cfg, k) is None])})")
+        targets = CityFeatures(area_m2=cfg.area_m2, coverage=cfg.coverage, mean_height=cfg.mean_height,
+                               max_height=cfg.max_height, n_stations=cfg.n_stations, uav_altitude=cfg.altitude)
+        return _with_areas(procedural_city(cfg.name, targets, seed=cfg.layout_seed, cell_size=cfg.cell_size,
+                                           station_seed=cfg.station_seed), cfg)
+    elif cfg.source == "osm":
+        from uav_tl.cities.osm import osm_city
+
+        if not cfg.osm_file:
+            raise CityError(f"city {cfg.name!r}: source 'osm' needs city.osm_file")
+        kw = {k: v for k, v in (("altitude", cfg.altitude), ("n_stations", cfg.n_stations)) if v is not None}
+        return _with_areas(osm_city(cfg.osm_file, name=cfg.name, cell_size=cfg.cell_size,
+                                    station_seed=cfg.station_seed, **kw), cfg)
+    elif cfg.source == "sionna":
+        from uav_tl.cities.sionna_scenes import sionna_city
+
+        kw = {k: v for k, v in (("altitude", cfg.altitude), ("n_stations", cfg.n_stations)) if v is not None}
+        return _with_areas(sionna_city(cfg.name, cell_size=cfg.cell_size, station_seed=cfg.station_seed, **kw), cfg)
+    else:
+        raise CityError(f"city {cfg.name!r}: source {cfg.source!r} has no geometry "
+                        f"(sources with geometry: builtin, procedural, osm, sionna)")
+    # overrides for built-in cities that keep their geometry
+    if cfg.altitude is not None and cfg.altitude != city.altitude:
+        city = dataclasses.replace(city, altitude=float(cfg.altitude))
+    if cfg.n_stations is not None and cfg.n_stations != len(city.stations):
+        city = dataclasses.replace(city, stations=place_stations(city.heights, city.window, cfg.n_stations,
+                                                                 seed=cfg.station_seed, antenna_height=city.antenna_height,
+                                                                 ground=city.ground))
+    return _with_areas(city, cfg)
+
+
+def _with_areas(city: City, cfg: CityConfig) -> City:
+    if cfg.launch_area is None and cfg.target_area is None:
+        return city
+    return dataclasses.replace(city, launch_area=_area(cfg.launch_area) or city.launch_area,
+                               target_area=_area(cfg.target_area) or city.target_area)
+
+
+def _area(a) -> Optional[Area]:
+    if a is None or isinstance(a, Area):
+        return a
+    return Area(**dict(a))

@@ -1,0 +1,270 @@
+"""From a city to its radio map: path gain (ray traced or analytic), cached by a content hash,
+then SINR of the serving station and outage probability.
+
+``channel``:
+* ``raytrace``: Sionna RT (:mod:`uav_tl.radio.raytrace`); an error if it cannot run;
+* ``analytic``: 3GPP TR 36.777 air-to-ground path loss with LoS from the building map;
+* ``auto``: a shipped or cached ray-traced map, else ray tracing, else the analytic model,
+  announced by a warning and recorded in the map's provenance (``fallback`` in its notes).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import warnings
+from dataclasses import asdict, dataclass
+from importlib import metadata, resources
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from uav_tl.cities import City
+from uav_tl.radio.gain_map import GainMap
+from uav_tl.radio.link import fading_name, fill_missing, noise_power_dbm, outage_probability, serving_sinr_db
+from uav_tl.radio.radio_map import Provenance, RadioMap, RadioMapError
+
+log = logging.getLogger(__name__)
+CHANNELS = ("auto", "raytrace", "analytic")
+ALGORITHM_VERSION = 1  # bump when the way a gain map is computed changes
+RAYTRACE_MODEL = "sionna-rt"
+
+
+class FallbackWarning(UserWarning):
+    """The ray tracer could not run; a radio map was made with the analytic channel instead."""
+
+
+@dataclass
+class RadioConfig:
+    channel: str = "auto"
+    frequency_hz: float = 450e6
+    samples_per_tx: int = 10_000_000
+    max_depth: int = 3  # reflections
+    diffraction: bool = True
+    trace_seed: int = 0
+    k_factor: float = 0.0  # fading behind psi: 0 Rayleigh, > 0 Rician with this K (linear)
+    noise_figure_db: float = 7.0
+    bandwidth_hz: float = 1e6
+    outage_threshold_db: float = 0.0
+    cache_dir: Optional[str] = None  # None: $UAV_TL_CACHE or ~/.cache/uav-tl/radio-maps
+
+    def validate(self) -> None:
+        if self.channel not in CHANNELS:
+            raise ValueError(f"radio.channel {self.channel!r} is not one of {', '.join(CHANNELS)}")
+        if not self.frequency_hz > 0:
+            raise ValueError(f"radio.frequency_hz must be positive, got {self.frequency_hz}")
+        if self.samples_per_tx < 1:
+            raise ValueError(f"radio.samples_per_tx must be >= 1, got {self.samples_per_tx}")
+
+
+# keys and storage ------------------------------------------------------------------------
+def _model_settings(model: str, radio: RadioConfig) -> dict:
+    s = {"model": model, "frequency_hz": float(radio.frequency_hz), "algorithm": ALGORITHM_VERSION}
+    if model == RAYTRACE_MODEL:
+        s.update(samples_per_tx=int(radio.samples_per_tx), max_depth=int(radio.max_depth),
+                 diffraction=bool(radio.diffraction))
+    return s
+
+
+def _versions(model: str) -> dict:
+    names = ("sionna-rt", "mitsuba", "drjit") if model == RAYTRACE_MODEL else ()
+    out = {}
+    for n in names:
+        try:
+            out[n] = metadata.version(n)
+        except metadata.PackageNotFoundError:
+            out[n] = None
+    return out
+
+
+def map_key(city: City, model: str, radio: RadioConfig, with_versions: bool = True) -> str:
+    """Hash of everything that determines a gain map: geometry, stations, altitude, frequency,
+    samples, model and (for the cache, not for shipped maps) the ray tracer's versions."""
+    spec = {"city": city.fingerprint(), **_model_settings(model, radio)}
+    if with_versions:
+        spec["versions"] = _versions(model)
+    return hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()
+
+
+def default_cache_dir() -> Path:
+    return Path(os.environ.get("UAV_TL_CACHE") or Path.home() / ".cache" / "uav-tl" / "radio-maps")
+
+
+class GainMapCache:
+    """One ``.npz`` per key; writes are atomic; a damaged file is reported, ignored and replaced."""
+
+    def __init__(self, root: str | os.PathLike | None = None):
+        self.root = Path(root) if root else default_cache_dir()
+
+    def path(self, city: City, key: str) -> Path:
+        return self.root / f"{city.name}-{key[:20]}.npz"
+
+    def get(self, city: City, key: str) -> Optional[GainMap]:
+        path = self.path(city, key)
+        if not path.exists():
+            return None
+        try:
+            gm = GainMap.load(path)
+        except RadioMapError as err:
+            warnings.warn(f"ignoring a damaged cached radio map; it will be recomputed: {err}", stacklevel=2)
+            return None
+        return gm if gm.info.get("key") == key else None
+
+    def put(self, city: City, key: str, gm: GainMap) -> Path:
+        gm.info["key"] = key
+        return gm.save(self.path(city, key))
+
+
+def shipped_gain_map(city: City, spec_key: str) -> Optional[GainMap]:
+    """A gain map shipped with the package (``uav_tl/data/gain_maps``) for this exact city and settings."""
+    path = resources.files("uav_tl") / "data" / "gain_maps" / f"{city.name}.npz"
+    if not path.is_file():
+        return None
+    try:
+        gm = GainMap.load(Path(str(path)))
+    except RadioMapError as err:
+        warnings.warn(f"ignoring a damaged shipped radio map: {err}", stacklevel=2)
+        return None
+    return gm if gm.info.get("spec_key") == spec_key else None
+
+
+# computing -------------------------------------------------------------------------------
+def _to_db(path_gain: np.ndarray) -> np.ndarray:
+    g = np.asarray(path_gain, dtype=np.float64)
+    with np.errstate(divide="ignore"):
+        db = 10.0 * np.log10(g)
+    db[~(g > 0)] = np.nan
+    return db
+
+
+def trace_gain_map(city: City, radio: RadioConfig) -> GainMap:
+    from uav_tl.radio.raytrace import trace_path_gain
+
+    res = trace_path_gain(city, frequency_hz=radio.frequency_hz, samples_per_tx=radio.samples_per_tx,
+                          max_depth=radio.max_depth, diffraction=radio.diffraction, seed=radio.trace_seed)
+    info = {"seconds": res.seconds, "no_ray_fraction": res.no_ray_fraction, "versions": res.versions,
+            "max_depth": radio.max_depth, "diffraction": radio.diffraction}
+    return GainMap(gain_db=_to_db(res.path_gain), origin=(city.window.x0, city.window.y0),
+                   cell_size=city.window.cell_size, altitude=city.altitude, stations=city.stations,
+                   channel_model=RAYTRACE_MODEL, frequency_hz=radio.frequency_hz,
+                   samples_per_tx=radio.samples_per_tx, info=info)
+
+
+def analytic_gain_map(city: City, radio: RadioConfig, note: str = "") -> GainMap:
+    from uav_tl.radio.analytic import CHANNEL_MODEL, analytic_path_gain
+
+    info = {"note": note} if note else {}
+    return GainMap(gain_db=_to_db(analytic_path_gain(city, radio.frequency_hz)), origin=(city.window.x0, city.window.y0),
+                   cell_size=city.window.cell_size, altitude=city.altitude, stations=city.stations,
+                   channel_model=CHANNEL_MODEL, frequency_hz=radio.frequency_hz, info=info)
+
+
+def gain_map_for(city: City, radio: RadioConfig) -> GainMap:
+    radio.validate()
+    cache = GainMapCache(radio.cache_dir)
+    if radio.channel in ("auto", "raytrace"):
+        spec_key = map_key(city, RAYTRACE_MODEL, radio, with_versions=False)
+        found = shipped_gain_map(city, spec_key)
+        key = map_key(city, RAYTRACE_MODEL, radio)
+        found = found or cache.get(city, key)
+        if found is not None:
+            return found
+        from uav_tl.radio.llvm import raytracer_available
+
+        ok, reason = raytracer_available()
+        if ok:
+            log.info("ray tracing %s (%d stations, %.0e samples each)", city.name, len(city.stations), radio.samples_per_tx)
+            gm = trace_gain_map(city, radio)
+            gm.info["spec_key"] = spec_key
+            cache.put(city, key, gm)
+            return gm
+        if radio.channel == "raytrace":
+            from uav_tl.radio.llvm import RayTracerUnavailable
+
+            raise RayTracerUnavailable(reason)
+        note = f"fallback: ray tracer unavailable ({reason})"
+        warnings.warn(f"city {city.name!r}: {note}; using the analytic 3GPP air-to-ground channel instead",
+                      FallbackWarning, stacklevel=2)
+        return _cached_analytic(city, radio, cache, note)
+    return _cached_analytic(city, radio, cache)
+
+
+def _cached_analytic(city: City, radio: RadioConfig, cache: GainMapCache, note: str = "") -> GainMap:
+    from uav_tl.radio.analytic import CHANNEL_MODEL
+
+    key = map_key(city, CHANNEL_MODEL, radio)
+    gm = cache.get(city, key)
+    if gm is None:
+        gm = analytic_gain_map(city, radio)
+        cache.put(city, key, gm)
+    if note:
+        gm.info["note"] = note
+    return gm
+
+
+def radio_map_from_gain(gm: GainMap, city: City, radio: RadioConfig) -> RadioMap:
+    """Received power per station (missing cells filled with their neighbours' median), SINR of
+    the strongest station against the others plus kTB·NF noise, and psi from the fading model."""
+    rx_dbm = city.tx_power_dbm + fill_missing(gm.gain_db.astype(np.float64), gm.missing)
+    sinr = serving_sinr_db(rx_dbm, noise_power_dbm(radio.bandwidth_hz, radio.noise_figure_db))
+    psi = outage_probability(sinr, radio.outage_threshold_db, radio.k_factor)
+    notes = gm.info.get("note", "")
+    return RadioMap(
+        sinr_db=sinr, psi=psi, origin=gm.origin, cell_size=gm.cell_size, altitude=gm.altitude, stations=gm.stations,
+        provenance=Provenance(channel_model=gm.channel_model, frequency_hz=gm.frequency_hz,
+                              samples_per_tx=gm.samples_per_tx, fading=fading_name(radio.k_factor), notes=notes),
+        outage_threshold_db=radio.outage_threshold_db,
+        extra={"city": city.name, "city_source": city.source, "no_ray_fraction": gm.no_ray_fraction,
+               "features": city.features().as_dict(), "gain_map": {k: v for k, v in gm.info.items() if k != "note"},
+               "radio": asdict(radio)},
+    )
+
+
+def city_radio_map(city: City, radio: Optional[RadioConfig] = None) -> RadioMap:
+    radio = radio or RadioConfig()
+    return radio_map_from_gain(gain_map_for(city, radio), city, radio)
+
+
+
+@dataclass
+class CityMap:
+    """What a training run needs from a city: its radio map and its launch and target areas."""
+
+    radio_map: RadioMap
+    launch_area: "Area"
+    target_area: "Area"
+    city: Optional[City] = None  # None for sources without geometry (shadowing, file)
+
+
+def city_map_for(city_cfg, radio: Optional[RadioConfig] = None) -> CityMap:
+    """The radio map and areas a :class:`~uav_tl.cities.catalog.CityConfig` stands for."""
+    from uav_tl.cities import Window, default_areas
+    from uav_tl.cities.catalog import _area, build_city
+    from uav_tl.radio.procedural import procedural_radio_map
+
+    radio = radio or RadioConfig()
+    radio.validate()
+    if city_cfg.source in ("shadowing", "file"):
+        if city_cfg.source == "shadowing":
+            rm = procedural_radio_map(
+                width_m=city_cfg.width_m, height_m=city_cfg.height_m, cell_size=city_cfg.cell_size,
+                altitude=city_cfg.altitude if city_cfg.altitude is not None else 100.0,
+                n_stations=city_cfg.n_stations if city_cfg.n_stations is not None else 4, seed=city_cfg.map_seed,
+                frequency_hz=radio.frequency_hz, k_factor=radio.k_factor,
+            )
+        elif not city_cfg.radio_map_file:
+            raise ValueError(f"city {city_cfg.name!r}: source 'file' needs city.radio_map_file")
+        else:
+            rm = RadioMap.load(city_cfg.radio_map_file)
+        x0, x1, y0, y1 = rm.extent
+        launch, target = default_areas(Window(x0, y0, x1 - x0, y1 - y0, rm.cell_size))
+        return CityMap(rm, _area(city_cfg.launch_area) or launch, _area(city_cfg.target_area) or target)
+    city = build_city(city_cfg)
+    return CityMap(city_radio_map(city, radio), city.launch_area, city.target_area, city)
+
+
+def radio_map_for(city_cfg, radio: Optional[RadioConfig] = None) -> RadioMap:
+    return city_map_for(city_cfg, radio).radio_map
