@@ -3,6 +3,7 @@
 defaults:
   - uav_tl_schema
   - city: synthetic_a
+  - radio: auto
   - env: relative_shaped
   - agent: ddqn
   - logger: csv

@@ -7,7 +7,7 @@ Built-in cities (``source: builtin``, looked up by ``name``):
   paper's library cities (Birmingham, Manchester, London, Rosslyn);
 * Sionna RT's real-city scenes (munich, etoile, florence, san_francisco), measured by ray
   casting and shipped as city files (``uav_tl/data/cities``);
-* ``munich_osm``: a small real OpenStreetMap extract (© OpenStreetMap contributors, ODbL).
+* ``kirchberg_osm``: a small real OpenStreetMap extract (osmnx's test file ``munich-small.osm``, whose buildings are in Kirchberg an der Iller) (© OpenStreetMap contributors, ODbL).
 
 Other sources: ``procedural`` (targets given in the config), ``osm`` (any ``.osm``/``.osm.bz2``
 file), and two without geometry: ``shadowing`` (a log-distance map with correlated shadowing,
@@ -29,7 +29,7 @@ from uav_tl.cities.geometry import Area
 SOURCES = ("builtin", "procedural", "osm", "sionna", "shadowing", "file")
 LIBRARY_CITIES = ("birmingham", "manchester", "london", "rosslyn")  # SPEC §7: the paper's initial library
 SIONNA_CITIES = ("munich", "etoile", "florence", "san_francisco")
-OSM_CITIES = {"munich_osm": "munich-small.osm"}
+OSM_CITIES = {"kirchberg_osm": "munich-small.osm"}  # osmnx's "munich-small" test file lies in Kirchberg an der Iller
 
 
 @dataclass

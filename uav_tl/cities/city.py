@@ -160,29 +160,23 @@ class City:
 def default_areas(window: Window) -> tuple[Area, Area]:
     """The paper's launch (200 m square, south-west) and target (400 m square, north-east) areas.
 
-    On the paper's 960 m x 630 m map (and any window containing it) they are centred at
-    (150, 150) and (w - 260, h - 250) m from the south-west corner, i.e. (150, 150) and (700, 380)
-    on the paper's map. On a smaller window (narrower than 960 m or lower than 630 m) the launch
-    square shrinks to min(200, w/3, h/3) and the target square to min(400, w/2, h/2); their centres
-    keep the paper's relative position (150/960, 150/630 and 700/960, 380/630 of the window),
-    moved just enough to keep each square inside the window.
+    On the paper's 960 m x 630 m map they are centred at (150, 150) and (700, 380) m: 50 m from
+    the west and south edges, 60 m from the east and 50 m from the north. A window too small to
+    hold both squares apart with these margins (narrower than 710 m or lower than 500 m) scales
+    squares and margins by one factor s = min((w - 110) / 600, (h - 100) / 400), so the areas keep
+    their shape and never overlap.
     """
     x0, y0, w, h = window.x0, window.y0, window.width, window.height
-    paper_w, paper_h = 960.0, 630.0
-    if w >= paper_w and h >= paper_h:
-        launch = Area(x0 + 150.0, y0 + 150.0, LAUNCH_SIZE, LAUNCH_SIZE)
-        tx = min(max(x0 + w - 260.0, x0 + TARGET_SIZE / 2), x0 + w - TARGET_SIZE / 2)
-        ty = min(max(y0 + h - 250.0, y0 + TARGET_SIZE / 2), y0 + h - TARGET_SIZE / 2)
-        return launch, Area(tx, ty, TARGET_SIZE, TARGET_SIZE)
-
-    def square(fx: float, fy: float, size: float) -> Area:
-        cx = min(max(w * fx, size / 2), w - size / 2)
-        cy = min(max(h * fy, size / 2), h - size / 2)
-        return Area(x0 + cx, y0 + cy, size, size)
-
-    launch_size, target_size = min(LAUNCH_SIZE, w / 3, h / 3), min(TARGET_SIZE, w / 2, h / 2)
-    return (square(150.0 / paper_w, 150.0 / paper_h, launch_size),
-            square(700.0 / paper_w, 380.0 / paper_h, target_size))
+    s = min(1.0, (w - 110.0) / (LAUNCH_SIZE + TARGET_SIZE), (h - 100.0) / TARGET_SIZE)
+    if s <= 0.05:
+        s = min(w / (LAUNCH_SIZE + TARGET_SIZE + 110.0), h / (TARGET_SIZE + 100.0))  # tiny windows: margins shrink too
+        m = s
+    else:
+        m = 1.0
+    launch = LAUNCH_SIZE * s
+    target = TARGET_SIZE * s
+    return (Area(x0 + 50.0 * m + launch / 2, y0 + 50.0 * m + launch / 2, launch, launch),
+            Area(x0 + w - 60.0 * m - target / 2, y0 + h - 50.0 * m - target / 2, target, target))
 
 
 def place_stations(heights: np.ndarray, window: Window, n: int, seed: int = 0, antenna_height: float = 25.0,

@@ -1,0 +1,4 @@
+# Sionna RT's real Munich scene, measured by ray casting; 960 m x 630 m window, 5 stations.
+# Real geometry. Overrides: altitude, n_stations, station_seed.
+name: munich
+source: builtin

@@ -1,0 +1,4 @@
+# The neutral city for the fallback model M_G: features averaged over the paper's library (Birmingham, Manchester, London, Rosslyn).
+# Generated like the twins. Overrides: altitude, n_stations, station_seed, layout_seed.
+name: synthetic_average
+source: builtin

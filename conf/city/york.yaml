@@ -1,0 +1,4 @@
+# Statistical twin of the paper's York (SPEC §7): 0.63 km2, 49% coverage, mean 9.8 m, max 22 m, 8 stations, UAV 50 m.
+# Twins are statistical twins, not the real geometry. Overrides: altitude, n_stations, station_seed, layout_seed.
+name: york
+source: builtin

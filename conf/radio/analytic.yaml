@@ -1,0 +1,10 @@
+# The analytic channel: 3GPP TR 36.777 UMa-AV path loss, LoS decided by the building map.
+channel: analytic
+frequency_hz: 450e6
+samples_per_tx: 10000000
+max_depth: 3
+diffraction: true
+k_factor: 0.0
+noise_figure_db: 7.0
+bandwidth_hz: 1e6
+outage_threshold_db: 0.0

@@ -1,0 +1,11 @@
+# The shipped or cached ray-traced map; else ray tracing (Sionna RT); else the analytic 3GPP
+# air-to-ground channel, with a warning and "fallback" recorded in the map's provenance.
+channel: auto
+frequency_hz: 450e6
+samples_per_tx: 10000000
+max_depth: 3
+diffraction: true
+k_factor: 0.0
+noise_figure_db: 7.0
+bandwidth_hz: 1e6
+outage_threshold_db: 0.0

@@ -1,0 +1,10 @@
+# Ray tracing with Sionna RT only: an error (naming what to install) if it cannot run.
+channel: raytrace
+frequency_hz: 450e6
+samples_per_tx: 10000000
+max_depth: 3
+diffraction: true
+k_factor: 0.0
+noise_figure_db: 7.0
+bandwidth_hz: 1e6
+outage_threshold_db: 0.0

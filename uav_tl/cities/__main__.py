@@ -1,0 +1,3 @@
+from uav_tl.cli.cities import main
+
+main()

@@ -1,0 +1,279 @@
+"""Offline OpenStreetMap import: an ``.osm`` or ``.osm.bz2`` file -> building prisms -> a :class:`City`.
+
+Read with the standard library's XML parser (no osmnx, no network). Buildings are closed ways
+tagged ``building=*`` (any value but ``no``) and the outer rings of ``type=multipolygon``
+relations tagged ``building=*`` (open member ways are joined end to end into rings). Not
+modelled: inner rings (courtyards are filled), ``building:part`` ways and ``type=building``
+relations (3D parts), and ``min_height`` (every building is extruded from the ground, base 0).
+"""
+
+from __future__ import annotations
+
+import bz2
+import math
+import re
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from shapely.geometry import Polygon
+from shapely.validation import explain_validity
+
+from uav_tl.cities.city import City, CityError, place_stations
+from uav_tl.cities.geometry import Building, Window, polygon_area, rasterise
+
+R_EARTH = 6371008.8  # mean Earth radius (IUGG), m
+_METRES = re.compile(r"^\s*(\d+(?:[.,]\d+)?)\s*(m|metres?|meters?)?\s*$", re.I)
+_FEET = re.compile(r"""^\s*(\d+(?:[.,]\d+)?)\s*(?:'|ft|feet)\s*(?:(\d+(?:[.,]\d+)?)\s*(?:"|in))?\s*$""", re.I)
+
+
+class OsmError(CityError):
+    """An OSM file is unreadable, malformed, or holds no usable buildings."""
+
+
+@dataclass
+class OsmBuildings:
+    """Buildings read from an OSM file, in local metres about ``origin_latlon``.
+
+    The height counts are per building (footprint); a relation with two outer rings gives two.
+    """
+
+    buildings: list[Building]
+    ids: list[str]  # "way/<id>" or "relation/<id>", one per building
+    origin_latlon: tuple[float, float]  # (lat0, lon0) of the projection, degrees
+    bounds: tuple[float, float, float, float]  # (x_min, x_max, y_min, y_max), m
+    n_from_height_tag: int = 0
+    n_from_levels: int = 0
+    n_default_height: int = 0
+    n_bad_height_tag: int = 0  # unparsable height tags; those buildings fell back to levels/default
+    skipped: dict[str, int] = field(default_factory=dict)  # reason -> number of footprints
+
+    @property
+    def total_area_m2(self) -> float:
+        return float(sum(b.area_m2 for b in self.buildings))
+
+    def counts(self) -> dict:
+        return {"n_buildings": len(self.buildings), "n_from_height_tag": self.n_from_height_tag,
+                "n_from_levels": self.n_from_levels, "n_default_height": self.n_default_height,
+                "n_bad_height_tag": self.n_bad_height_tag, "skipped": dict(self.skipped)}
+
+
+def project(lat, lon, origin_latlon: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """Local equirectangular projection about ``origin_latlon``: (x east, y north) in metres.
+
+    x = R cos(lat0) dlon, y = R dlat on a sphere of radius R = 6371008.8 m. Against WGS84 the
+    sphere's scale is off by a few tenths of a percent (at 48 deg N: -0.3 % east-west, ~0 %
+    north-south; up to ~0.5 % elsewhere), and the east-west scale drifts by tan(lat0) * dy / R
+    away from the origin (~0.02 % per km at 48 deg N), so a few-km extract is good to ~0.3-0.4 %.
+    """
+    lat0, lon0 = origin_latlon
+    x = R_EARTH * math.cos(math.radians(lat0)) * np.radians(np.asarray(lon, dtype=float) - lon0)
+    y = R_EARTH * np.radians(np.asarray(lat, dtype=float) - lat0)
+    return x, y
+
+
+def parse_height(value: str) -> float | None:
+    """Metres from an OSM ``height`` value ("12", "12.5 m", "12,5", "40'", "40 ft", "40'6\\""), else None."""
+    if m := _METRES.match(value):
+        metres = float(m.group(1).replace(",", "."))
+    elif m := _FEET.match(value):
+        metres = 0.3048 * float(m.group(1).replace(",", ".")) + 0.0254 * float((m.group(2) or "0").replace(",", "."))
+    else:
+        return None
+    return metres if metres > 0 else None
+
+
+def _parse_levels(value: str | None) -> float | None:
+    try:
+        levels = float(value.replace(",", "."))
+    except (AttributeError, ValueError):
+        return None
+    return levels if math.isfinite(levels) and levels >= 0 else None
+
+
+def building_height(tags: dict, level_height: float, default_levels: float) -> tuple[float, str]:
+    """(height m, where it came from: "height", "levels" or "default")."""
+    if "height" in tags and (h := parse_height(tags["height"])) is not None:
+        return h, "height"
+    levels = _parse_levels(tags.get("building:levels"))
+    if levels is not None and (levels := levels + (_parse_levels(tags.get("roof:levels")) or 0.0)) > 0:
+        return levels * level_height, "levels"
+    return default_levels * level_height, "default"
+
+
+def _load_root(path: Path) -> ET.Element:
+    """The ``<osm>`` root element of a plain or bz2-compressed OSM XML file."""
+    try:
+        raw = path.read_bytes()
+    except OSError as err:
+        raise OsmError(f"OSM file {path}: cannot be read ({err.strerror or err})") from None
+    if path.name.endswith(".bz2"):
+        try:
+            raw = bz2.decompress(raw)
+        except (OSError, EOFError, ValueError) as err:
+            raise OsmError(f"OSM file {path}: corrupt bz2 data ({err})") from None
+    try:
+        root = ET.fromstring(raw)
+    except ET.ParseError as err:
+        raise OsmError(f"OSM file {path}: not well-formed XML ({err})") from None
+    if root.tag != "osm":
+        raise OsmError(f"OSM file {path}: root element is <{root.tag}>, not <osm>")
+    return root
+
+
+def _tags(element: ET.Element) -> dict:
+    return {t.get("k"): t.get("v") for t in element.findall("tag")}
+
+
+def _is_building(tags: dict) -> bool:
+    return tags.get("building", "no") != "no"
+
+
+def _join_rings(pieces: list[list[str]]) -> tuple[list[list[str]], int]:
+    """Join node-id sequences end to end into closed rings; returns (rings, pieces left open)."""
+    pending, rings, n_open = [list(p) for p in pieces if p], [], 0
+    while pending:
+        ring = pending.pop(0)
+        while not (len(ring) > 1 and ring[0] == ring[-1]):
+            nxt = next((i for i, p in enumerate(pending) if ring[-1] in (p[0], p[-1])), None)
+            if nxt is None:
+                break
+            piece = pending.pop(nxt)
+            ring += (piece if piece[0] == ring[-1] else piece[::-1])[1:]
+        if len(ring) > 1 and ring[0] == ring[-1]:
+            rings.append(ring)
+        else:
+            n_open += 1
+    return rings, n_open
+
+
+def _building_rings(root: ET.Element, skip) -> list[tuple[str, list[str], dict]]:
+    """(osm id, node refs of one ring, tags) of every building way and multipolygon outer ring."""
+    ways = {w.get("id"): [nd.get("ref") for nd in w.findall("nd")] for w in root.findall("way")}
+    rings = [(f"way/{w.get('id')}", ways[w.get("id")], tags)
+             for w in root.findall("way") if _is_building(tags := _tags(w))]
+    building_ways = {osm_id[4:] for osm_id, _, _ in rings}
+    for rel in root.findall("relation"):
+        if (tags := _tags(rel)).get("type") != "multipolygon" or not _is_building(tags):
+            continue
+        outer = [m.get("ref") for m in rel.findall("member")
+                 if m.get("type") == "way" and (m.get("role") or "outer") == "outer"]
+        if not outer or any(ref not in ways for ref in outer):
+            skip("missing members")
+        elif len(outer) == 1 and outer[0] in building_ways:
+            skip("duplicate of a building way")
+        else:
+            joined, n_open = _join_rings([ways[ref] for ref in outer])
+            for _ in range(n_open):
+                skip("not closed")
+            rings += [(f"relation/{rel.get('id')}", ring, tags) for ring in joined]
+    return rings
+
+
+def _latlon_extent(root: ET.Element, nodes: dict, path: Path) -> tuple[float, float, float, float]:
+    """(min lat, max lat, min lon, max lon) from ``<bounds>``, else from the nodes."""
+    bounds = root.find("bounds")
+    if bounds is None:
+        if not nodes:
+            raise OsmError(f"OSM file {path}: has neither <bounds> nor nodes")
+        lat, lon = np.array(list(nodes.values())).T
+        return float(lat.min()), float(lat.max()), float(lon.min()), float(lon.max())
+    try:
+        return tuple(float(bounds.get(k)) for k in ("minlat", "maxlat", "minlon", "maxlon"))
+    except (TypeError, ValueError):
+        raise OsmError(f"OSM file {path}: <bounds> lacks numeric minlat/maxlat/minlon/maxlon") from None
+
+
+def read_osm(path, level_height: float = 3.0, default_levels: float = 3, min_area_m2: float = 1.0,
+             strict: bool = False) -> OsmBuildings:
+    """Buildings of an OSM file as prisms in local metres about the data's centre (see :func:`project`).
+
+    Height: the ``height`` tag, else (``building:levels`` + ``roof:levels``) * ``level_height``,
+    else ``default_levels * level_height``. Footprints that are not closed, reference absent
+    nodes or ways, self-intersect, have zero area or are under ``min_area_m2`` are skipped and
+    counted by reason; with ``strict=True`` a self-intersecting or zero-area footprint raises.
+    """
+    if not (level_height > 0 and default_levels > 0):
+        raise ValueError(f"level_height and default_levels must be positive, got {level_height}, {default_levels}")
+    path = Path(path)
+    root = _load_root(path)
+    try:
+        nodes = {n.get("id"): (float(n.get("lat")), float(n.get("lon"))) for n in root.findall("node")}
+    except (TypeError, ValueError):
+        raise OsmError(f"OSM file {path}: a <node> has a missing or non-numeric lat/lon") from None
+    skipped: dict[str, int] = {}
+
+    def skip(reason: str) -> None:
+        skipped[reason] = skipped.get(reason, 0) + 1
+
+    rings = _building_rings(root, skip)
+    if not rings and not skipped:
+        raise OsmError(f"OSM file {path}: holds no buildings (no way or multipolygon tagged building=*)")
+    lat_lo, lat_hi, lon_lo, lon_hi = _latlon_extent(root, nodes, path)
+    origin = ((lat_lo + lat_hi) / 2, (lon_lo + lon_hi) / 2)
+    (x_lo, x_hi), (y_lo, y_hi) = project([lat_lo, lat_hi], [lon_lo, lon_hi], origin)
+    result = OsmBuildings([], [], origin, (float(x_lo), float(x_hi), float(y_lo), float(y_hi)), skipped=skipped)
+    for osm_id, refs, tags in rings:
+        footprint = _footprint(refs, nodes, origin, min_area_m2)
+        if isinstance(footprint, str):
+            if strict and footprint.startswith(("self-intersecting", "zero area")):
+                raise OsmError(f"OSM file {path}: {osm_id}: footprint is {footprint} (strict=True)")
+            skip(footprint.split(" (")[0])
+            continue
+        height, source = building_height(tags, level_height, default_levels)
+        result.buildings.append(Building(footprint, height))
+        result.ids.append(osm_id)
+        result.n_bad_height_tag += "height" in tags and source != "height"
+        result.n_from_height_tag += source == "height"
+        result.n_from_levels += source == "levels"
+        result.n_default_height += source == "default"
+    if not result.buildings:
+        raise OsmError(f"OSM file {path}: none of its buildings is usable (skipped: {skipped})")
+    return result
+
+
+def _footprint(refs: list[str], nodes: dict, origin: tuple[float, float], min_area_m2: float):
+    """A counter-clockwise [P, 2] footprint in metres, or the reason the ring is unusable."""
+    if len(refs) < 4:
+        return "too few nodes"
+    if refs[0] != refs[-1]:
+        return "not closed"
+    if any(ref not in nodes for ref in refs):
+        return "missing nodes"
+    lat, lon = np.array([nodes[ref] for ref in refs[:-1]]).T
+    xy = np.column_stack(project(lat, lon, origin))
+    polygon = Polygon(xy)
+    if polygon.convex_hull.area <= 1e-9:  # all vertices on a line (a bow-tie's net area is 0 too)
+        return "zero area"
+    if not polygon.is_valid:
+        return f"self-intersecting ({explain_validity(polygon)})"
+    if polygon.area < min_area_m2:
+        return "too small"
+    return xy if polygon_area(xy) > 0 else xy[::-1]
+
+
+def bounds_window(bounds: tuple[float, float, float, float], cell_size: float) -> Window:
+    """The window from the bounds' south-west corner, its size rounded up to whole cells."""
+    x_min, x_max, y_min, y_max = bounds
+    cells = [max(1, math.ceil((hi - lo) / cell_size - 1e-9)) for lo, hi in ((x_min, x_max), (y_min, y_max))]
+    return Window(x_min, y_min, cells[0] * cell_size, cells[1] * cell_size, cell_size)
+
+
+def osm_city(path, name: str | None = None, window: Window | None = None, cell_size: float = 5.0,
+             altitude: float = 50.0, n_stations: int = 3, station_seed: int = 0, antenna_height: float = 25.0,
+             **read_kwargs) -> City:
+    """A :class:`City` from an OSM file: its buildings rasterised on ``window`` (default: the
+    data's bounds on a ``cell_size`` grid; a given window keeps its own cell size) with
+    street-level stations placed at least min(50 m, 10 % of the window's shorter side) from the edge."""
+    path = Path(path)
+    osm = read_osm(path, **read_kwargs)
+    window = bounds_window(osm.bounds, cell_size) if window is None else window
+    heights, _ = rasterise(osm.buildings, window)
+    margin = min(50.0, 0.1 * min(window.width, window.height))
+    stations = place_stations(heights, window, n_stations, seed=station_seed, antenna_height=antenna_height,
+                              margin_m=margin)
+    name = name or re.sub(r"\.osm(\.bz2)?$", "", path.name)
+    meta = {"file": path.name, "origin_latlon": list(osm.origin_latlon), **osm.counts()}
+    return City(name, "osm", window, altitude, stations, heights, buildings=osm.buildings,
+                antenna_height=antenna_height, meta=meta)
