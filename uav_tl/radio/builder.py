@@ -146,7 +146,7 @@ def trace_gain_map(city: City, radio: RadioConfig) -> GainMap:
     res = trace_path_gain(city, frequency_hz=radio.frequency_hz, samples_per_tx=radio.samples_per_tx,
                           max_depth=radio.max_depth, diffraction=radio.diffraction, seed=radio.trace_seed)
     info = {"seconds": res.seconds, "no_ray_fraction": res.no_ray_fraction, "versions": res.versions,
-            "max_depth": radio.max_depth, "diffraction": radio.diffraction}
+            "settings": res.settings}
     return GainMap(gain_db=_to_db(res.path_gain), origin=(city.window.x0, city.window.y0),
                    cell_size=city.window.cell_size, altitude=city.altitude, stations=city.stations,
                    channel_model=RAYTRACE_MODEL, frequency_hz=radio.frequency_hz,

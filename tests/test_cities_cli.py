@@ -1,0 +1,36 @@
+"""``python -m uav_tl.cities``: the features table, figures, and one-line errors."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from uav_tl.cli.cities import main
+
+
+def test_list_prints_every_builtin_city_with_its_features(capsys):
+    from uav_tl.cities.catalog import builtin_names
+
+    main(["list", "--json"])
+    rows = json.loads(capsys.readouterr().out)
+    assert [r["city"] for r in rows] == builtin_names()
+    for r in rows:
+        assert r["area_m2"] > 0 and 0 < r["coverage"] < 1 and r["max_height"] >= r["mean_height"] > 0
+        assert r["n_stations"] >= 1 and 40 <= r["uav_altitude"] <= 200
+    york = next(r for r in rows if r["city"] == "york")
+    assert york["coverage"] == pytest.approx(0.4918, rel=0.02) and york["n_stations"] == 8
+
+
+def test_render_writes_figures(tmp_path, monkeypatch):
+    monkeypatch.setenv("UAV_TL_CACHE", str(tmp_path / "cache"))
+    main(["render", "beijing", "--out", str(tmp_path), "--channel", "analytic"])
+    names = sorted(p.name for p in tmp_path.glob("*.png"))
+    assert names == ["beijing_heights.png", "beijing_maps.png", "beijing_outage.png", "beijing_sinr.png"]
+    assert all((tmp_path / n).stat().st_size > 20_000 for n in names)
+
+
+def test_unknown_city_is_one_line():
+    out = subprocess.run([sys.executable, "-m", "uav_tl.cities", "render", "atlantis"], capture_output=True, text=True)
+    assert out.returncode != 0
+    assert out.stderr.strip().startswith("error: unknown city 'atlantis'") and "\n" not in out.stderr.strip()
