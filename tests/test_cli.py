@@ -41,10 +41,13 @@ def test_no_strategy_lists_the_choices():
         ("+agent.lrr=0.1", "unknown config key(s): agent.lrr"),
         ("env.obs_mode=pixels", "unknown observation mode 'pixels'"),
         ("city.launch_area.cx=-500", "launch area"),
+        ("city=york city.altitude=20", "UAV altitude 20 m is outside [40, 200] m"),
+        ("city=york radio.channel=magic", "radio.channel 'magic' is not one of"),
+        ("city=york city.name=atlantis", "unknown city 'atlantis'"),
     ],
 )
 def test_config_errors_are_clear(tmp_path, override, message):
-    out = train("+strategy=scratch", *SMOKE, override, f"hydra.run.dir={tmp_path}")
+    out = train("+strategy=scratch", *SMOKE, *override.split(), f"hydra.run.dir={tmp_path}")
     assert out.returncode != 0
     assert message in out.stderr + out.stdout
     assert not (tmp_path / "checkpoint.pt").exists()

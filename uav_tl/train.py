@@ -58,13 +58,14 @@ def check_config(cfg: DictConfig) -> None:
 def run(cfg: DictConfig) -> dict:
     # heavy imports after Hydra has parsed the command line
     from uav_tl.radio import RadioMapError
+    from uav_tl.radio.llvm import RayTracerUnavailable
     from uav_tl.training import CheckpointError, Experiment
 
     check_config(cfg)
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     try:
         experiment = Experiment(OmegaConf.to_object(cfg), run_dir)
-    except (ValueError, CheckpointError, RadioMapError) as err:
+    except (ValueError, CheckpointError, RadioMapError, RayTracerUnavailable) as err:
         raise SystemExit(f"uav-tl: {err}") from None
     (run_dir / "config.resolved.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
     results = experiment.run()
