@@ -19,6 +19,10 @@ seed, curve and results are written under ``--out`` so each number can be traced
 
     python benchmarks/converge.py                 # 5 seeds, 5 variants (about 40 min)
     python benchmarks/converge.py --quick         # 2 seeds of the default variant
+    python benchmarks/converge.py --cities york,ottawa,beijing --variants shaped_n5 --seeds 3
+
+``--cities`` trains on built-in cities (their shipped ray-traced maps) instead of
+``synthetic_a``; figures are then prefixed with the city.
 """
 
 from __future__ import annotations
@@ -45,13 +49,17 @@ VARIANTS = {
     "paper_as_written": {"reward": "paper", "n_steps": 30, "obs_mode": "paper"},
 }
 DEFAULT_VARIANTS = "shaped_n5,shaped_n5_k1,shaped_n30,paper_n5,paper_n30"
+DEFAULT_CITY = "synthetic_a"
 
 
-def run_one(variant: str, seed: int, out: str, max_episodes: int, max_wall_s: float) -> dict:
+def run_one(variant: str, seed: int, out: str, max_episodes: int, max_wall_s: float, city: str = DEFAULT_CITY) -> dict:
+    from uav_tl.cities.catalog import CityConfig
     from uav_tl.training import Experiment, ExperimentConfig
 
     v = VARIANTS[variant]
     cfg = ExperimentConfig(seed=seed)
+    if city != DEFAULT_CITY:
+        cfg.city = CityConfig(name=city, source="builtin")
     cfg.env.reward.kind = v["reward"]
     cfg.env.obs_mode = v.get("obs_mode", cfg.env.obs_mode)
     cfg.env.reward.exit_penalty = v.get("exit_penalty", cfg.env.reward.exit_penalty)
@@ -61,12 +69,12 @@ def run_one(variant: str, seed: int, out: str, max_episodes: int, max_wall_s: fl
     cfg.train.max_wall_s = max_wall_s
     cfg.train.stop_on_convergence = False  # keep training for the whole budget: "final" is at its end
     cfg.train.progress = False
-    run_dir = Path(out) / variant / f"seed{seed}"
+    run_dir = Path(out) / (variant if city == DEFAULT_CITY else f"{city}-{variant}") / f"seed{seed}"
     if run_dir.exists():
         raise SystemExit(f"{run_dir} exists: choose another --out")
     r = Experiment(cfg, run_dir).run()
     last = r["final"] or {}
-    return {"variant": variant, "seed": seed, "converged": r["converged"], "t_adapt_episodes": r["t_adapt_episodes"],
+    return {"city": city, "variant": variant, "seed": seed, "converged": r["converged"], "t_adapt_episodes": r["t_adapt_episodes"],
             "t_adapt_wall_s": r["t_adapt_wall_s"], "final_success": last.get("success_rate"),
             "final_regret": last.get("regret_ratio"), "episodes": r["counters"]["episodes"],
             "wall_s": r["counters"]["wall_s"]}
@@ -95,6 +103,7 @@ def main() -> None:
     ap.add_argument("--max-wall-s", type=float, default=150.0, help="training budget per run")
     ap.add_argument("--out", default=None, help="where run folders go (default: a new temp folder)")
     ap.add_argument("--quick", action="store_true", help="2 seeds of shaped_n5, 40 s each")
+    ap.add_argument("--cities", default=DEFAULT_CITY, help="comma-separated built-in cities")
     args = ap.parse_args()
     if args.quick:
         args.seeds, args.variants, args.max_wall_s = 2, "shaped_n5", 40.0
@@ -104,16 +113,21 @@ def main() -> None:
         raise SystemExit(f"unknown variant(s) {unknown}; choose from {', '.join(VARIANTS)}")
     out = args.out or tempfile.mkdtemp(prefix="uav-tl-converge-")
     print(f"run folders: {out}", flush=True)
-    jobs = [(v, s) for v in variants for s in range(args.seeds)]
+    cities = args.cities.split(",")
+    jobs = [(c, v, s) for c in cities for v in variants for s in range(args.seeds)]
     start = time.perf_counter()
     runs: list[dict] = []
     with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as pool:
-        futures = [pool.submit(run_one, v, s, out, args.max_episodes, args.max_wall_s) for v, s in jobs]
+        futures = [pool.submit(run_one, v, s, out, args.max_episodes, args.max_wall_s, c) for c, v, s in jobs]
         for fut in futures:
             r = fut.result()
             runs.append(r)
             print(json.dumps(r), flush=True)
-    summary = {v: summarise([r for r in runs if r["variant"] == v]) for v in variants}
+    def label(c: str, v: str) -> str:
+        return v if c == DEFAULT_CITY else f"{c}_{v}"
+
+    summary = {label(c, v): summarise([r for r in runs if r["variant"] == v and r["city"] == c])
+               for c in cities for v in variants}
     (Path(out) / "summary.json").write_text(json.dumps({"runs": runs, "summary": summary}, indent=2))
     figures = {"total_wall_s": round(time.perf_counter() - start, 1), "seeds": args.seeds}
     for v, s in summary.items():

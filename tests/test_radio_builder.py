@@ -60,13 +60,13 @@ def test_checksum_catches_a_silently_altered_file(tmp_path, radio):
 
 
 def test_fallback_is_loud_and_recorded(monkeypatch, tmp_path):
-    monkeypatch.setattr("uav_tl.radio.llvm.raytracer_available", lambda: (False, "no libLLVM >= 17 (test)"))
+    monkeypatch.setattr("uav_tl.sionna_runtime.raytracer_available", lambda: (False, "no libLLVM >= 17 (test)"))
     radio = RadioConfig(channel="auto", cache_dir=str(tmp_path))
     with pytest.warns(FallbackWarning, match="ray tracer unavailable"):
         rm = city_radio_map(small_city(), radio)
     assert rm.provenance.channel_model == "3gpp-tr36777-uma-av"
     assert "fallback" in rm.provenance.notes and "no libLLVM" in rm.provenance.notes
-    from uav_tl.radio.llvm import RayTracerUnavailable
+    from uav_tl.sionna_runtime import RayTracerUnavailable
 
     with pytest.raises(RayTracerUnavailable):
         city_radio_map(small_city(), RadioConfig(channel="raytrace", cache_dir=str(tmp_path)))
@@ -106,3 +106,37 @@ def test_gain_map_rejects_bad_values():
     with pytest.raises(RadioMapError, match="expected"):
         GainMap(gain_db=np.zeros((2, 2)), origin=(0, 0), cell_size=5, altitude=50, stations=[[0, 0, 1]],
                 channel_model="x", frequency_hz=1e9)
+
+
+def test_a_failed_build_leaves_the_cache_untouched(radio, monkeypatch):
+    city = small_city()
+    gain_map_for(city, radio)
+    before = {p: p.read_bytes() for p in GainMapCache(radio.cache_dir).root.iterdir()}
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("solver crashed")
+
+    monkeypatch.setattr(builder, "analytic_gain_map", broken)
+    with pytest.raises(RuntimeError, match="solver crashed"):
+        gain_map_for(small_city(altitude=70.0), radio)  # a new key: must be computed, and fails
+    after = {p: p.read_bytes() for p in GainMapCache(radio.cache_dir).root.iterdir()}
+    assert after == before  # no partial file, nothing overwritten
+
+
+def test_shipped_maps_match_their_cities():
+    """Every shipped gain map belongs to its built-in city at the default radio settings."""
+    from importlib import resources
+    from pathlib import Path
+
+    from uav_tl.cities.catalog import CityConfig, build_city, builtin_names
+
+    folder = Path(str(resources.files("uav_tl"))) / "data" / "gain_maps"
+    shipped = sorted(folder.glob("*.npz"))
+    assert {p.stem for p in shipped} == set(builtin_names())  # every built-in city has its map
+    for path in shipped:
+        city = build_city(CityConfig(name=path.stem, source="builtin"))
+        gm = GainMap.load(path)
+        assert gm.gain_db.shape == (len(city.stations), *city.window.shape), path.stem
+        assert builder.shipped_gain_map(city, builder.map_key(city, builder.RAYTRACE_MODEL, RadioConfig(),
+                                                              with_versions=False)) is not None, path.stem
+        assert gm.channel_model == "sionna-rt" and gm.info["versions"]["sionna-rt"]

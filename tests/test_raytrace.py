@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from uav_tl.cities import Building, City, Window, rasterise
-from uav_tl.radio import llvm
+from uav_tl import sionna_runtime as llvm
 
 AVAILABLE, REASON = llvm.raytracer_available()
 needs_raytracer = pytest.mark.skipif(not AVAILABLE, reason=REASON)
@@ -260,8 +260,8 @@ def test_find_libllvm_prefers_a_new_enough_version(no_llvm, tmp_path):
 
 
 def test_importing_the_radio_package_does_not_import_the_ray_tracer():
-    code = ("import sys, uav_tl.radio, uav_tl.radio.raytrace, uav_tl.radio.llvm, uav_tl.cities.sionna_scenes\n"
-            "uav_tl.radio.llvm.raytracer_available()\n"
+    code = ("import sys, uav_tl.radio, uav_tl.radio.raytrace, uav_tl.sionna_runtime, uav_tl.cities.sionna_scenes\n"
+            "uav_tl.sionna_runtime.raytracer_available()\n"
             "print(sorted({m.split('.')[0] for m in sys.modules} & {'mitsuba', 'drjit', 'sionna'}))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr

@@ -23,7 +23,7 @@ def _overlay(ax, stations: np.ndarray, launch: Area, target: Area) -> None:
     for area, colour, label in ((launch, "tab:green", "launch area"), (target, "tab:red", "target area")):
         (x0, y0) = area.lo
         ax.add_patch(Rectangle((x0, y0), area.width, area.height, fill=False, lw=2, ls="--", ec=colour, label=label))
-    ax.legend(loc="upper left", fontsize=7, framealpha=0.85)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=3, fontsize=8, frameon=False)
 
 
 def _panel(ax, fig, data: np.ndarray, extent, title: str, cmap: str, label: str, vmin=None, vmax=None) -> None:

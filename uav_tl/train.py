@@ -58,7 +58,7 @@ def check_config(cfg: DictConfig) -> None:
 def run(cfg: DictConfig) -> dict:
     # heavy imports after Hydra has parsed the command line
     from uav_tl.radio import RadioMapError
-    from uav_tl.radio.llvm import RayTracerUnavailable
+    from uav_tl.sionna_runtime import RayTracerUnavailable
     from uav_tl.training import CheckpointError, Experiment
 
     check_config(cfg)

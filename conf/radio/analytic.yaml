@@ -2,6 +2,8 @@
 channel: analytic
 frequency_hz: 450e6
 samples_per_tx: 10000000
+max_no_ray_fraction: 0.02  # coverage check: more rays while a larger share of station-cell pairs got none
+max_samples_per_tx: 40000000
 max_depth: 3
 diffraction: true
 k_factor: 0.0

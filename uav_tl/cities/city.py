@@ -10,15 +10,16 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Optional
 
 import numpy as np
 
+from uav_tl.atomic import atomic_write
+
 from uav_tl.cities.features import CityFeatures, measure_features
-from uav_tl.cities.geometry import Area, Building, GeometryError, Window
+from uav_tl.cities.geometry import Area, Building, Window
 
 ALTITUDE_RANGE = (40.0, 200.0)  # SPEC §1
 LAUNCH_SIZE, TARGET_SIZE = 200.0, 400.0  # SPEC §1
@@ -121,14 +122,8 @@ class City:
             arrays["ground"] = self.ground.astype(np.float32)
         if self.buildings:
             arrays["footprints"] = np.array(json.dumps([[b.footprint.tolist(), b.height, b.base] for b in self.buildings]))
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez_compressed(fh, meta=np.array(json.dumps(meta)), **arrays)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        with atomic_write(path) as fh:
+            np.savez_compressed(fh, meta=np.array(json.dumps(meta)), **arrays)
         return path
 
     @classmethod

@@ -13,6 +13,7 @@ cities as files (:meth:`City.save`). Importing this module imports no sionna/mit
 from __future__ import annotations
 
 import importlib.util
+import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Optional
 
@@ -20,6 +21,7 @@ import numpy as np
 
 from uav_tl.cities.city import City, CityError, place_stations
 from uav_tl.cities.geometry import Window
+from uav_tl.sionna_runtime import import_sionna
 
 SIONNA_SCENES = ("munich", "etoile", "florence", "san_francisco")
 
@@ -77,12 +79,30 @@ def default_window(scene_name: str, cell_size: float = 5.0) -> Window:
     return Window(x0, y0, width, height, cell_size)
 
 
-def _load(scene_name: str, ground_only: bool):
-    from uav_tl.radio.raytrace import _resolve_materials, builtin_scene_xml, sionna
+def scene_shapes(scene_name: str, ground_only: bool = False) -> list[tuple[str, str, bool]]:
+    """(shape id, absolute mesh path, is ground) of a built-in scene's shapes, read from its XML."""
+    path = Path(scene_path(scene_name))
+    ground_ids = set(SCENE_GROUND_SHAPES[scene_name])
+    shapes = []
+    for shape in ET.parse(path).getroot().findall("shape"):
+        sid = shape.attrib.get("id", "")
+        if ground_only and sid not in ground_ids:
+            continue
+        fn = shape.find("string[@name='filename']")
+        shapes.append((sid, str(path.parent / fn.attrib["value"]), sid in ground_ids))
+    missing = ground_ids - {sid for sid, _, _ in shapes}
+    if missing:
+        raise CityError(f"scene {scene_name!r}: ground shapes {sorted(missing)} not found in {path}")
+    return shapes
 
-    rt, mi, dr = sionna()
-    xml = builtin_scene_xml(scene_name, _resolve_materials(None, 450e6), ground_only=ground_only)
-    return rt.load_scene_from_string(xml).mi_scene, mi
+
+def _load(scene_name: str, ground_only: bool):
+    """The scene's meshes as a plain Mitsuba scene (geometry only: heights need no radio materials)."""
+    _, mi, _ = import_sionna()  # sets the Mitsuba variant
+    shapes = "".join(f'<shape type="ply" id="{sid}"><string name="filename" value="{fn}"/>'
+                     '<boolean name="face_normals" value="true"/></shape>'
+                     for sid, fn, _ in scene_shapes(scene_name, ground_only))
+    return mi.load_string(f'<scene version="2.1.0">{shapes}</scene>'), mi
 
 
 def sionna_scene_bbox(scene_name: str) -> tuple[float, float, float, float, float, float]:

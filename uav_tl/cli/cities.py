@@ -2,6 +2,7 @@
 and (re)build their radio maps.
 
     python -m uav_tl.cities list [--json]
+    python -m uav_tl.cities maps [--json]
     python -m uav_tl.cities render york [--out figures/] [--channel analytic]
     python -m uav_tl.cities build [york munich ...] [--samples 1e7] [--ship]
 
@@ -18,9 +19,10 @@ import time
 from importlib import resources
 from pathlib import Path
 
+import numpy as np
+
 from uav_tl.cities import City, CityError
 from uav_tl.cities.catalog import SIONNA_CITIES, CityConfig, build_city, builtin_names, shipped_city_path
-from uav_tl.cities.features import FEATURE_NAMES
 from uav_tl.radio import RadioConfig, RadioMapError, city_radio_map, gain_map_for
 from uav_tl.radio.builder import RAYTRACE_MODEL, map_key
 
@@ -61,6 +63,40 @@ def cmd_list(args) -> None:
           "table, not the real geometry")
 
 
+def cmd_maps(args) -> None:
+    """The shipped radio maps: how they were traced and what they hold."""
+    from uav_tl.radio.builder import radio_map_from_gain, shipped_gain_map
+
+    radio = RadioConfig()
+    rows = []
+    for name in builtin_names():
+        city = _city(name)
+        gm = shipped_gain_map(city, map_key(city, RAYTRACE_MODEL, radio, with_versions=False))
+        if gm is None:
+            rows.append({"city": name, "shipped": False})
+            continue
+        rm = radio_map_from_gain(gm, city, radio)
+        settings = gm.info.get("settings", {})
+        rows.append({"city": name, "shipped": True, "stations": len(city.stations),
+                     "rays_per_station": settings.get("samples_shot_per_tx", gm.samples_per_tx),
+                     "no_ray_fraction": round(gm.no_ray_fraction, 4), "trace_s": round(gm.info.get("seconds", 0.0), 1),
+                     "outage_cells": round(float(rm.outage().mean()), 3), "mean_psi": round(float(rm.psi.mean()), 3),
+                     "median_sinr_db": round(float(np.median(rm.sinr_db)), 1),
+                     "sionna_rt": gm.info.get("versions", {}).get("sionna-rt")})
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return
+    cols = ["city", "stations", "rays_per_station", "no_ray_fraction", "trace_s", "outage_cells", "mean_psi",
+            "median_sinr_db"]
+    print("".join(f"{c:>17}" if i else f"{c:<18}" for i, c in enumerate(cols)))
+    for r in rows:
+        if not r["shipped"]:
+            print(f"{r['city']:<18}{'(no shipped map at the default settings)':>40}")
+            continue
+        print("".join(f"{r[c]:>17.2e}" if c == "rays_per_station" else f"{r[c]:>17}" if i else f"{r[c]:<18}"
+                      for i, c in enumerate(cols)))
+
+
 def cmd_render(args) -> None:
     from uav_tl.figures import render_city
 
@@ -97,6 +133,9 @@ def main(argv=None) -> None:
     p = sub.add_parser("list", help="the built-in cities and their measured features")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_list)
+    p = sub.add_parser("maps", help="the shipped ray-traced maps: rays, no-ray fraction, outage")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_maps)
     p = sub.add_parser("render", help="PNG figures of a city's heights, SINR and outage maps")
     p.add_argument("name")
     p.add_argument("--out", default="figures")

@@ -22,7 +22,7 @@ from typing import Optional
 
 import numpy as np
 
-from uav_tl.cities import City
+from uav_tl.cities import Area, City
 from uav_tl.radio.gain_map import GainMap
 from uav_tl.radio.link import fading_name, fill_missing, noise_power_dbm, outage_probability, serving_sinr_db
 from uav_tl.radio.radio_map import Provenance, RadioMap, RadioMapError
@@ -42,6 +42,9 @@ class RadioConfig:
     channel: str = "auto"
     frequency_hz: float = 450e6
     samples_per_tx: int = 10_000_000
+    # coverage check: shoot more rays while more than this share of station-cell pairs got none
+    max_no_ray_fraction: float = 0.02
+    max_samples_per_tx: int = 40_000_000
     max_depth: int = 3  # reflections
     diffraction: bool = True
     trace_seed: int = 0
@@ -65,7 +68,8 @@ def _model_settings(model: str, radio: RadioConfig) -> dict:
     s = {"model": model, "frequency_hz": float(radio.frequency_hz), "algorithm": ALGORITHM_VERSION}
     if model == RAYTRACE_MODEL:
         s.update(samples_per_tx=int(radio.samples_per_tx), max_depth=int(radio.max_depth),
-                 diffraction=bool(radio.diffraction))
+                 diffraction=bool(radio.diffraction), max_no_ray_fraction=float(radio.max_no_ray_fraction),
+                 max_samples_per_tx=int(radio.max_samples_per_tx))
     return s
 
 
@@ -144,7 +148,8 @@ def trace_gain_map(city: City, radio: RadioConfig) -> GainMap:
     from uav_tl.radio.raytrace import trace_path_gain
 
     res = trace_path_gain(city, frequency_hz=radio.frequency_hz, samples_per_tx=radio.samples_per_tx,
-                          max_depth=radio.max_depth, diffraction=radio.diffraction, seed=radio.trace_seed)
+                          max_depth=radio.max_depth, diffraction=radio.diffraction, seed=radio.trace_seed,
+                          max_no_ray_fraction=radio.max_no_ray_fraction, max_samples_per_tx=radio.max_samples_per_tx)
     info = {"seconds": res.seconds, "no_ray_fraction": res.no_ray_fraction, "versions": res.versions,
             "settings": res.settings}
     return GainMap(gain_db=_to_db(res.path_gain), origin=(city.window.x0, city.window.y0),
@@ -172,7 +177,7 @@ def gain_map_for(city: City, radio: RadioConfig) -> GainMap:
         found = found or cache.get(city, key)
         if found is not None:
             return found
-        from uav_tl.radio.llvm import raytracer_available
+        from uav_tl.sionna_runtime import raytracer_available
 
         ok, reason = raytracer_available()
         if ok:
@@ -182,7 +187,7 @@ def gain_map_for(city: City, radio: RadioConfig) -> GainMap:
             cache.put(city, key, gm)
             return gm
         if radio.channel == "raytrace":
-            from uav_tl.radio.llvm import RayTracerUnavailable
+            from uav_tl.sionna_runtime import RayTracerUnavailable
 
             raise RayTracerUnavailable(reason)
         note = f"fallback: ray tracer unavailable ({reason})"
@@ -234,8 +239,8 @@ class CityMap:
     """What a training run needs from a city: its radio map and its launch and target areas."""
 
     radio_map: RadioMap
-    launch_area: "Area"
-    target_area: "Area"
+    launch_area: Area
+    target_area: Area
     city: Optional[City] = None  # None for sources without geometry (shadowing, file)
 
 

@@ -9,11 +9,12 @@ import dataclasses
 import hashlib
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from uav_tl.atomic import atomic_write
 
 from uav_tl.radio.radio_map import RadioMapError
 
@@ -58,14 +59,8 @@ class GainMap:
         path.parent.mkdir(parents=True, exist_ok=True)
         meta = {k: v for k, v in dataclasses.asdict(self).items() if k not in ("gain_db", "stations")}
         meta.update(format_version=GAIN_FORMAT_VERSION, checksum=self.checksum())
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez_compressed(fh, gain_db=self.gain_db, stations=self.stations, meta=np.array(json.dumps(meta)))
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        with atomic_write(path) as fh:
+            np.savez_compressed(fh, gain_db=self.gain_db, stations=self.stations, meta=np.array(json.dumps(meta)))
         return path
 
     @classmethod

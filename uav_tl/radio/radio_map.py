@@ -11,11 +11,12 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from uav_tl.atomic import atomic_write
 
 FORMAT_VERSION = 1
 
@@ -117,16 +118,9 @@ class RadioMap:
             "provenance": dataclasses.asdict(self.provenance),
             "extra": self.extra,
         }
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez_compressed(
-                    fh, sinr_db=self.sinr_db, psi=self.psi, stations=self.stations, meta=np.array(json.dumps(meta))
-                )
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        with atomic_write(path) as fh:
+            np.savez_compressed(fh, sinr_db=self.sinr_db, psi=self.psi, stations=self.stations,
+                                meta=np.array(json.dumps(meta)))
         return path
 
     @classmethod

@@ -35,7 +35,7 @@ from typing import Optional, Union
 
 import numpy as np
 
-from uav_tl.radio.llvm import RayTracerUnavailable, configure_llvm, raytracer_available
+from uav_tl.sionna_runtime import RayTracerUnavailable, import_sionna, raytracer_available
 
 __all__ = [
     "CONCRETE", "MEDIUM_DRY_GROUND", "MaterialModel", "RayTracerUnavailable", "TraceResult", "builtin_scene_xml",
@@ -106,14 +106,7 @@ class TraceResult:
 
 
 # Sionna, lazily ----------------------------------------------------------------------------
-def sionna():
-    """(sionna.rt, mitsuba, drjit), imported after pointing Dr.Jit at a usable libLLVM."""
-    configure_llvm()
-    import drjit as dr
-    import mitsuba as mi
-    import sionna.rt as rt
-
-    return rt, mi, dr
+sionna = import_sionna
 
 
 def versions() -> dict:
@@ -232,24 +225,11 @@ def extruded_scene_xml(city, directory: str | os.PathLike, materials: dict[str, 
 def builtin_scene_xml(scene_name: str, materials: dict[str, tuple[float, float]], ground_only: bool = False) -> str:
     """Sionna's built-in scene with every material replaced: ground shapes get the ground
     material, all other shapes the building material; mesh paths made absolute."""
-    from uav_tl.cities.sionna_scenes import SCENE_GROUND_SHAPES, scene_path
+    from uav_tl.cities.sionna_scenes import scene_shapes
 
-    path = Path(scene_path(scene_name))
-    ground_ids = set(SCENE_GROUND_SHAPES[scene_name])
-    src = ET.parse(path).getroot()
     root = _scene_root(materials)
-    found = set()
-    for shape in src.findall("shape"):
-        sid = shape.attrib.get("id", "")
-        is_ground = sid in ground_ids
-        if ground_only and not is_ground:
-            continue
-        found |= {sid} & ground_ids
-        fn = shape.find("string[@name='filename']")
-        root.append(_shape_element(sid, str(path.parent / fn.attrib["value"]),
-                                   GROUND_MATERIAL_ID if is_ground else BUILDING_MATERIAL_ID))
-    if found != ground_ids:
-        raise ValueError(f"scene {scene_name!r}: ground shapes {sorted(ground_ids - found)} not found in {path}")
+    for sid, filename, is_ground in scene_shapes(scene_name, ground_only=ground_only):
+        root.append(_shape_element(sid, filename, GROUND_MATERIAL_ID if is_ground else BUILDING_MATERIAL_ID))
     return ET.tostring(root, encoding="unicode")
 
 
@@ -322,7 +302,8 @@ def _use_terrain(city, surface: str, diffraction: bool) -> bool:
 def trace_path_gain(city, frequency_hz: float = 450e6, samples_per_tx: int = 10_000_000, max_depth: int = 3,
                     diffraction: bool = True, seed: int = 0, materials: Optional[dict[str, Material]] = None,
                     refraction: bool = False, chunk_samples: int = 10_000_000,
-                    pattern: str = "hw_dipole", surface: str = "auto") -> TraceResult:
+                    pattern: str = "hw_dipole", surface: str = "auto", max_no_ray_fraction: Optional[float] = None,
+                    max_samples_per_tx: Optional[int] = None) -> TraceResult:
     """Path gain [K, ny, nx] (linear) of every station of ``city`` on its window grid at the UAV altitude.
 
     SBR with up to ``max_depth`` specular reflections, LoS, and wedge diffraction when
@@ -338,6 +319,10 @@ def trace_path_gain(city, frequency_hz: float = 450e6, samples_per_tx: int = 10_
     triangles per cell, area-weighted back onto the grid). Sionna RT 2.2.0 adds (almost) no
     diffracted paths to mesh surfaces, so "auto" takes the plane whenever ``diffraction`` is on,
     and the terrain mesh only without diffraction on varying ground (san_francisco).
+
+    Coverage check: with ``max_no_ray_fraction``, while more than that share of station-cell
+    pairs got no ray, another ``samples_per_tx`` rays per station are shot and averaged in, up to
+    ``max_samples_per_tx`` in all. Cells no ray reached stay at 0 (the caller fills them).
     """
     if samples_per_tx < 1 or chunk_samples < 1:
         raise ValueError("samples_per_tx and chunk_samples must be positive")
@@ -366,7 +351,8 @@ def trace_path_gain(city, frequency_hz: float = 450e6, samples_per_tx: int = 10_
             where = dict(measurement_surface=mesh)
         solver = rt.RadioMapSolver()
         gain = np.zeros((len(city.stations), ny, nx))
-        left, chunk = int(samples_per_tx), 0
+        left, chunk, shot = int(samples_per_tx), 0, 0
+        budget = max(int(max_samples_per_tx or samples_per_tx), int(samples_per_tx))
         while left > 0:
             n = min(left, int(chunk_samples))
             rm = solver(scene, **where, samples_per_tx=n, max_depth=int(max_depth), los=True,
@@ -377,13 +363,18 @@ def trace_path_gain(city, frequency_hz: float = 450e6, samples_per_tx: int = 10_
                 pg = (pg.reshape(-1, ny, nx, 2) * areas).sum(-1) / areas.sum(-1)
             if chunk == 0:
                 _check_grid(rm, w, terrain)
-            gain += pg * (n / samples_per_tx)
+            pg = np.where(np.isfinite(pg), pg, 0.0)
+            gain = (gain * shot + pg * n) / (shot + n)
+            shot += n
             left -= n
             chunk += 1
-    gain = np.where(np.isfinite(gain), gain, 0.0)
+            if (left == 0 and max_no_ray_fraction is not None and float(np.mean(gain <= 0.0)) > max_no_ray_fraction
+                    and shot < budget):
+                left = min(int(samples_per_tx), budget - shot)
     mats = _resolve_materials(materials, frequency_hz)
     settings = {
         "frequency_hz": float(frequency_hz), "samples_per_tx": int(samples_per_tx), "chunks": chunk,
+        "samples_shot_per_tx": int(shot), "max_no_ray_fraction": max_no_ray_fraction,
         "max_depth": int(max_depth), "diffraction": bool(diffraction), "refraction": bool(refraction),
         "seed": int(seed), "scene": city.scene or "extruded footprints",
         "surface": (("terrain-following mesh at ground + altitude"

@@ -134,3 +134,13 @@ def raytracer_available() -> tuple[bool, str]:
         return True, configure_llvm()
     except RayTracerUnavailable as err:
         return False, str(err)
+
+
+def import_sionna():
+    """(sionna.rt, mitsuba, drjit), imported after pointing Dr.Jit at a usable libLLVM."""
+    configure_llvm()
+    import drjit as dr
+    import mitsuba as mi
+    import sionna.rt as rt
+
+    return rt, mi, dr
