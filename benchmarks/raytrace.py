@@ -14,6 +14,12 @@ UAV altitude on the city's 5 m grid:
 * ``munich_s_per_map_1e6_first_call_incl_jit``: the first trace of the process, which also
   compiles Dr.Jit's kernels; the later figures reuse the compiled kernels.
 * ``target_s_per_map``: 30 s; ``target_met_munich`` / ``target_met_twin`` compare against it.
+* ``twin_topup_*``: the twin again with the library's coverage check (another 1e7 rays per
+  station while more than 2 % of pairs got none, up to 4e7): seconds and the no-ray fraction left.
+* Baseline, same run: ``analytic_s_per_map_*`` is the analytic 3GPP channel on the same city
+  and grid; ``raytrace_vs_analytic_cost_*`` the ratio of the two (how much dearer a traced map
+  is), and ``munich_median_abs_gain_diff_db`` the median |ray-traced - analytic| path gain over
+  the station-cell pairs both models reach (how far the fallback is from the tracer).
 
 The figures are printed as one JSON object on the last line of output.
 
@@ -33,6 +39,9 @@ TARGET_S = 30.0
 def main() -> None:
     from uav_tl.cities.procedural import twin_city
     from uav_tl.cities.sionna_scenes import sionna_city
+    import numpy as np
+
+    from uav_tl.radio.analytic import analytic_path_gain
     from uav_tl.radio.raytrace import sionna, trace_path_gain
 
     _, _, dr = sionna()
@@ -53,6 +62,7 @@ def main() -> None:
     print(f"munich 1e6: {r.seconds:.1f} s, no-ray {r.no_ray_fraction:.4f}", flush=True)
 
     r = trace_path_gain(munich, samples_per_tx=10_000_000, **settings)
+    munich_rt = r.path_gain
     out["munich_s_per_map_1e7"] = round(r.seconds, 2)
     out["munich_s_per_station_1e7"] = round(r.seconds / len(munich.stations), 2)
     out["no_ray_fraction_munich_1e7"] = round(r.no_ray_fraction, 4)
@@ -62,6 +72,24 @@ def main() -> None:
     out["twin_s_per_map_1e7"] = round(r.seconds, 2)
     out["no_ray_fraction_twin_1e7"] = round(r.no_ray_fraction, 4)
     print(f"twin 1e7: {r.seconds:.1f} s, no-ray {r.no_ray_fraction:.4f}", flush=True)
+
+    r = trace_path_gain(twin, samples_per_tx=10_000_000, max_no_ray_fraction=0.02, max_samples_per_tx=40_000_000,
+                        **settings)
+    out["twin_topup_s_per_map"] = round(r.seconds, 2)
+    out["twin_topup_rays_per_station"] = r.settings["samples_shot_per_tx"]
+    out["no_ray_fraction_twin_topup"] = round(r.no_ray_fraction, 4)
+    print(f"twin with top-up: {r.seconds:.1f} s, no-ray {r.no_ray_fraction:.4f}", flush=True)
+
+    for name, city in (("munich", munich), ("twin", twin)):
+        t = time.perf_counter()
+        gain = analytic_path_gain(city, settings["frequency_hz"])
+        out[f"analytic_s_per_map_{name}"] = round(time.perf_counter() - t, 3)
+        out[f"raytrace_vs_analytic_cost_{name}"] = round(out[f"{name}_s_per_map_1e7"] / out[f"analytic_s_per_map_{name}"], 1)
+        if name == "munich":
+            both = (munich_rt > 0) & (gain > 0)
+            diff = 10 * np.log10(munich_rt[both]) - 10 * np.log10(gain[both])
+            out["munich_median_abs_gain_diff_db"] = round(float(np.median(np.abs(diff))), 2)
+            out["munich_median_gain_diff_db"] = round(float(np.median(diff)), 2)
 
     out["target_s_per_map"] = TARGET_S
     out["target_met_munich"] = out["munich_s_per_map_1e7"] <= TARGET_S

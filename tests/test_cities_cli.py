@@ -34,3 +34,12 @@ def test_unknown_city_is_one_line():
     out = subprocess.run([sys.executable, "-m", "uav_tl.cities", "render", "atlantis"], capture_output=True, text=True)
     assert out.returncode != 0
     assert out.stderr.strip().startswith("error: unknown city 'atlantis'") and "\n" not in out.stderr.strip()
+
+
+def test_maps_reports_every_shipped_map(capsys):
+    main(["maps", "--json"])
+    rows = json.loads(capsys.readouterr().out)
+    assert all(r["shipped"] for r in rows), [r["city"] for r in rows if not r["shipped"]]
+    for r in rows:
+        assert 0 <= r["no_ray_fraction"] < 0.15 and r["rays_per_station"] >= 1e7
+        assert 0 <= r["outage_cells"] <= 1 and 0 < r["mean_psi"] < 1

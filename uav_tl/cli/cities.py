@@ -26,8 +26,8 @@ from uav_tl.cities.catalog import SIONNA_CITIES, CityConfig, build_city, builtin
 from uav_tl.radio import RadioConfig, RadioMapError, city_radio_map, gain_map_for
 from uav_tl.radio.builder import RAYTRACE_MODEL, map_key
 
-COLUMNS = [("city", 18), ("source", 10), ("area_m2", 10), ("coverage", 9), ("mean_height", 12),
-           ("max_height", 11), ("n_stations", 10), ("uav_altitude", 13), ("shipped_map", 11)]
+COLUMNS = [("city", 18), ("source", 11), ("area_m2", 10), ("coverage", 10), ("mean_height", 13),
+           ("max_height", 12), ("n_stations", 12), ("uav_altitude", 14), ("shipped_map", 13)]
 
 
 def _city(name: str) -> City:
