@@ -7,6 +7,7 @@ defaults:
   - env: relative_shaped
   - agent: ddqn
   - logger: csv
+  - finetune: paper
   - _self_
 
 seed: 0

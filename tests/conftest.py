@@ -11,6 +11,14 @@ torch.set_num_threads(1)
 from uav_tl.radio import Provenance, RadioMap  # noqa: E402
 
 
+@pytest.fixture(autouse=True)
+def own_library(tmp_path, monkeypatch):
+    """Every test (and the processes it starts) gets an empty model library of its own."""
+    path = tmp_path / "model-library"
+    monkeypatch.setenv("UAV_TL_LIBRARY", str(path))
+    return path
+
+
 def make_map(psi: np.ndarray, sinr_db: np.ndarray | None = None, cell: float = 5.0) -> RadioMap:
     psi = np.asarray(psi, dtype=np.float32)
     if sinr_db is None:

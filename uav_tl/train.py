@@ -57,19 +57,23 @@ def check_config(cfg: DictConfig) -> None:
 
 def run(cfg: DictConfig) -> dict:
     # heavy imports after Hydra has parsed the command line
+    from uav_tl.library import LibraryError
     from uav_tl.radio import RadioMapError
     from uav_tl.sionna_runtime import RayTracerUnavailable
-    from uav_tl.training import CheckpointError, Experiment
+    from uav_tl.training import CheckpointError
+    from uav_tl.transfer.strategies import LibraryMissing, run_experiment
 
     check_config(cfg)
     run_dir = Path(HydraConfig.get().runtime.output_dir)
-    try:
-        experiment = Experiment(OmegaConf.to_object(cfg), run_dir)
-    except (ValueError, CheckpointError, RadioMapError, RayTracerUnavailable) as err:
-        raise SystemExit(f"uav-tl: {err}") from None
+    run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "config.resolved.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
-    results = experiment.run()
-    print(f"[uav-tl] {results['city']} / {results['strategy']} / seed {results['seed']}: "
+    try:
+        results = run_experiment(OmegaConf.to_object(cfg), run_dir)
+    except (ValueError, CheckpointError, RadioMapError, RayTracerUnavailable, LibraryMissing, LibraryError) as err:
+        raise SystemExit(f"uav-tl: {err}") from None
+    source = results.get("source")
+    origin = f" from {source['label']}" if source else ""
+    print(f"[uav-tl] {results['city']} / {results['strategy']}{origin} / seed {results['seed']}: "
           f"T_adapt = {results['t_adapt_episodes']} episodes; results in {run_dir}")
     return results
 

@@ -1,5 +1,5 @@
 # @package _global_
-# DDQN from scratch: epsilon from 1.0, the paper's budget of 5 000 episodes.
+# DDQN from scratch: random weights, epsilon from 1.0, the paper's budget of 5 000 episodes.
 strategy:
   name: scratch
 agent:

@@ -207,6 +207,43 @@ class DDQNAgent:
             self.target_updater.step()
             self._last_hard_update_episode = episodes
 
+    # transfer ---------------------------------------------------------------------------
+    def load_network(self, weights: dict[str, torch.Tensor], source: str = "source model") -> None:
+        """Start from another model's Q-network weights (shapes checked) and reset the target
+        network to them: the double-DQN targets then start from the transferred values."""
+        own = self.net.state_dict()
+        wrong = [f"{k} {tuple(weights[k].shape)} != {tuple(v.shape)}" for k, v in own.items()
+                 if k in weights and tuple(weights[k].shape) != tuple(v.shape)]
+        missing, extra = sorted(set(own) - set(weights)), sorted(set(weights) - set(own))
+        if wrong or missing or extra:
+            detail = "; ".join(wrong[:2] + [f"missing {missing[:3]}"] * bool(missing) + [f"unexpected {extra[:3]}"] * bool(extra))
+            raise NetworkMismatch(f"{source} does not fit this run's network {self.net.signature()} ({detail}); "
+                                  "was it trained with another observation mode or hidden sizes?")
+        self.net.load_state_dict(weights)
+        self.reset_target()
+
+    def reset_target(self) -> None:
+        """Target network := online network."""
+        src, tgt = self.loss.value_network_params, self.loss.target_value_network_params
+        for key, s in src.items(True, True):
+            t = tgt.get(key)
+            if t.data_ptr() != s.data_ptr():
+                t.data.copy_(s.data)
+
+    def network_weights(self) -> dict[str, torch.Tensor]:
+        return {k: v.detach().clone() for k, v in self.net.state_dict().items()}
+
+    def set_trunk_frozen(self, frozen: bool) -> None:
+        """Freeze the shared layers (only the value and advantage heads learn) or unfreeze them."""
+        if self.net.trunk[0].weight.requires_grad == (not frozen):
+            return
+        self.net.trunk.requires_grad_(not frozen)
+        self._soft_pairs = None  # rebuilt with the trainable set
+
+    def set_lr_scale(self, scale: float) -> None:
+        for group in self.optimizer.param_groups:
+            group["lr"] = self.cfg.lr * scale
+
     # persistence ------------------------------------------------------------------------
     def state_dict(self) -> dict:
         self.flush_priorities()
@@ -230,6 +267,10 @@ class DDQNAgent:
         self._last_hard_update_episode = state["last_hard_update_episode"]
         if state.get("buffer") is not None:
             self.buffer.load_state_dict(state["buffer"])
+
+
+class NetworkMismatch(ValueError):
+    """Transferred weights do not fit this agent's network."""
 
 
 def adam_kernel_kwargs(device: torch.device) -> dict:

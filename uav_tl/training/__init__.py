@@ -3,10 +3,12 @@
 from uav_tl.training.callbacks import Callback, StopAfterEpisodes
 from uav_tl.training.checkpoint import CheckpointError
 from uav_tl.training.evaluation import EvalConfig, Evaluator
-from uav_tl.training.experiment import Experiment, ExperimentConfig, StrategyConfig, TrainConfig
+from uav_tl.training.experiment import (
+    Experiment, ExperimentConfig, FineTuneConfig, LibraryConfig, StrategyConfig, TrainConfig,
+)
 from uav_tl.training.logging import LoggerConfig
 
 __all__ = [
     "Callback", "CheckpointError", "EvalConfig", "Evaluator", "Experiment", "ExperimentConfig",
-    "LoggerConfig", "StopAfterEpisodes", "StrategyConfig", "TrainConfig",
+    "FineTuneConfig", "LibraryConfig", "LoggerConfig", "StopAfterEpisodes", "StrategyConfig", "TrainConfig",
 ]

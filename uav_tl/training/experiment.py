@@ -12,7 +12,7 @@ import random
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Iterable
+from typing import Iterable, Optional
 
 import numpy as np
 import torch
@@ -36,7 +36,43 @@ CONFIG_FILE = "config.json"
 
 @dataclass
 class StrategyConfig:
-    name: str = "scratch"
+    """Where a run starts from; resolved by :mod:`uav_tl.transfer.strategies` (scratch needs nothing)."""
+
+    name: str = "scratch"  # scratch | naive | selection | mg
+    naive_pick: str = "latest"  # naive: "latest" or "random" library model
+    naive_seed: int = 0
+    tau: float = 0.6  # selection: transfer only if the best similarity reaches tau, else M_G
+    w_height: float = 0.2  # similarity weights (the paper does not publish its own)
+    w_coverage: float = 0.2
+    w_uav_altitude: float = 0.2
+    w_map_size: float = 0.2
+    w_stations: float = 0.2
+    learned_weights: bool = False  # selection: weights fitted on the library's transfer history
+
+
+@dataclass
+class LibraryConfig:
+    path: Optional[str] = None  # None: $UAV_TL_LIBRARY or ~/.local/share/uav-tl/library
+    register: str = "city"  # what the trained model becomes: "city", "fallback" (M_G) or "none"
+
+
+@dataclass
+class FineTuneConfig:
+    """How a transferred model is fine-tuned (only when a run starts from source weights).
+
+    The paper's recipe is epsilon 0.5 and nothing else (``finetune=paper``). The remedies
+    against the fine-tuning dip: fly the transferred policy almost greedily for the first
+    ``prefill_frames`` frames without updates (the buffer fills with its own good rollouts),
+    freeze the shared layers for the first episodes, and a smaller learning rate at first.
+    """
+
+    eps_init: float = 0.5  # SPEC §3
+    prefill_frames: int = 0
+    prefill_epsilon: float = 0.05
+    freeze_episodes: int = 0
+    lr_scale: float = 1.0
+    lr_scale_episodes: int = 0
+    zero_shot_eval: bool = True
 
 
 @dataclass
@@ -58,6 +94,9 @@ class ExperimentConfig:
     device: str = "cpu"
     resume: bool = False
     strategy: StrategyConfig = field(default_factory=StrategyConfig)
+    source: Optional[str] = None  # transfer from this city's library model, whatever the strategy picks
+    finetune: FineTuneConfig = field(default_factory=FineTuneConfig)
+    library: LibraryConfig = field(default_factory=LibraryConfig)
     city: CityConfig = field(default_factory=CityConfig)
     radio: RadioConfig = field(default_factory=RadioConfig)
     env: WorldConfig = field(default_factory=WorldConfig)
@@ -68,8 +107,12 @@ class ExperimentConfig:
 
 
 class Experiment:
-    def __init__(self, cfg: ExperimentConfig, run_dir: str | Path, callbacks: Iterable[Callback] = ()):
+    def __init__(self, cfg: ExperimentConfig, run_dir: str | Path, callbacks: Iterable[Callback] = (),
+                 init_weights: Optional[dict] = None, source: Optional[dict] = None):
+        """``init_weights``: a Q-network state dict to start from (transfer); ``source``: what it
+        is (library entry, similarity decision), recorded in the results."""
         self.cfg, self.run_dir = cfg, Path(run_dir)
+        self.init_weights, self.source = init_weights, source
         self.callbacks = list(callbacks)
         self.checkpoint_path = self.run_dir / CHECKPOINT_FILE
         self.counters = {"frames": 0, "episodes": 0, "updates": 0, "evaluations": 0, "wall_s": 0.0}
@@ -100,6 +143,9 @@ class Experiment:
         self.evaluator = Evaluator(self.radio_map, cfg.env, launch, target, cfg.eval)
         self.agent = DDQNAgent(cfg.agent, obs_dim(cfg.env.obs_mode, cfg.env.patch_size),
                                self.env.action_spec_unbatched, device=cfg.device)
+        if self.init_weights is not None:
+            label = (self.source or {}).get("label", "the source model")
+            self.agent.load_network(self.init_weights, source=label)
         if cfg.resume and self.checkpoint_path.exists():
             self.load(self.checkpoint_path)
         self.run_dir.mkdir(parents=True, exist_ok=True)
@@ -128,7 +174,11 @@ class Experiment:
         cfg, c = self.cfg, self.counters
         bar = tqdm(total=cfg.train.max_episodes, initial=min(c["episodes"], cfg.train.max_episodes), unit="ep",
                    disable=not cfg.train.progress, dynamic_ncols=True)
-        self.agent.set_epsilon_for(c["episodes"])
+        ft, transferred = cfg.finetune, self.init_weights is not None
+        eps0 = ft.eps_init if transferred else None
+        self.agent.set_epsilon_for(c["episodes"], eps0)
+        if transferred and ft.zero_shot_eval and c["evaluations"] == 0:
+            self.evaluate()  # the source's zero-shot performance, at episode 0 of the curve
         start, last_ckpt = time.perf_counter() - c["wall_s"], time.perf_counter()
         next_eval = (c["episodes"] // cfg.eval.every_episodes + 1) * cfg.eval.every_episodes
         last_success = float("nan")
@@ -144,11 +194,17 @@ class Experiment:
                     episode_stats = {f"train/{k}": float(nxt[k][done].float().mean())
                                      for k in ("success", "step_count", "outage_count", "cost")}
                     last_success = episode_stats["train/success"]
-                eps = self.agent.set_epsilon_for(c["episodes"])
+                eps = self.agent.set_epsilon_for(c["episodes"], eps0)
+                prefilling = transferred and c["frames"] <= ft.prefill_frames
+                if transferred:
+                    if prefilling:
+                        eps = float(self.agent.explorer.eps.fill_(ft.prefill_epsilon))
+                    self.agent.set_trunk_frozen(c["episodes"] < ft.freeze_episodes)
+                    self.agent.set_lr_scale(ft.lr_scale if c["episodes"] < ft.lr_scale_episodes else 1.0)
                 self.agent.on_episodes(c["episodes"])
                 self.agent.store(batch)
                 losses = []
-                if self.agent.ready:
+                if self.agent.ready and not prefilling:
                     for _ in range(max(1, batch.numel() // cfg.train.frames_per_update)):
                         losses.append(self.agent.update())
                         c["updates"] += 1
@@ -175,12 +231,12 @@ class Experiment:
             self.collector.shutdown()
         self.save()
         results = self.results()
+        for cb in self.callbacks:  # they may add to the results (e.g. the library entry made)
+            cb.on_end(self, results)
         (self.run_dir / RESULTS_FILE).write_text(json.dumps(results, indent=2))
         if results["t_adapt_episodes"] is not None:
             self.logger.log({"t_adapt_episodes": results["t_adapt_episodes"]}, step=c["episodes"])
         self.logger.close()
-        for cb in self.callbacks:
-            cb.on_end(self, results)
         return results
 
     def _finished(self) -> bool:
@@ -231,10 +287,24 @@ class Experiment:
             "counters": dict(self.counters),
             "final": self.curve[-1] if self.curve else None,
             "curve": self.curve,
+            "source": self.source,
+            "finetune_dip": self.finetune_dip(),
             "radio_map": asdict(self.radio_map.provenance),
             "city_features": self.city_map.city.features().as_dict() if self.city_map.city else None,
             "optimal_cost_mean": float(self.evaluator.optimal_cost.mean()),
         }
+
+    def finetune_dip(self) -> Optional[dict]:
+        """For a transferred run: zero-shot success and the lowest success seen after it."""
+        if self.init_weights is None or not self.curve or self.curve[0]["episodes"] != 0:
+            return None
+        zero, later = self.curve[0], self.curve[1:]
+        if not later:
+            return {"zero_shot_success": zero["success_rate"], "min_success": None, "dip": None}
+        low = min(later, key=lambda p: p["success_rate"])
+        return {"zero_shot_success": zero["success_rate"], "zero_shot_regret": zero["regret_ratio"],
+                "min_success": low["success_rate"], "min_success_at_episodes": low["episodes"],
+                "dip": zero["success_rate"] - low["success_rate"]}
 
     # checkpoints ------------------------------------------------------------------------
     def save(self) -> Path:

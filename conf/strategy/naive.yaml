@@ -1,0 +1,8 @@
+# @package _global_
+# Transfer without selection: a library model of another city, the most recent one
+# (strategy.naive_pick=random for a seeded random one). Epsilon from 0.5, budget 2 000 episodes.
+strategy:
+  name: naive
+  naive_pick: latest
+train:
+  max_episodes: 2000

@@ -1,0 +1,14 @@
+# @package _global_
+# Model selection (SPEC §4): the library model of the most similar city if its similarity
+# reaches tau, else the fallback model M_G. Epsilon from 0.5, budget 2 000 episodes.
+strategy:
+  name: selection
+  tau: 0.6
+  w_height: 0.2
+  w_coverage: 0.2
+  w_uav_altitude: 0.2
+  w_map_size: 0.2
+  w_stations: 0.2
+  learned_weights: false
+train:
+  max_episodes: 2000

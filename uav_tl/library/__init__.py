@@ -1,0 +1,7 @@
+"""The model library (SPEC §4-6): trained Q-networks with their city features, M_G's versions and
+the transfer history, kept on disk for transfer runs, model selection, continual learning and O-RAN."""
+
+from uav_tl.library.sqlite import SQLiteLibrary, open_library
+from uav_tl.library.store import HistoryRecord, LibraryError, ModelEntry, ModelStore
+
+__all__ = ["HistoryRecord", "LibraryError", "ModelEntry", "ModelStore", "SQLiteLibrary", "open_library"]

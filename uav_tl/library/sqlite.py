@@ -1,0 +1,281 @@
+"""The model library on disk: an SQLite index plus one safetensors file per model.
+
+Layout: ``root/index.sqlite`` (WAL journal) and ``root/weights/<id>.safetensors``.
+
+Durability. ``add`` writes the weight file first (temporary file, fsync, rename, fsync of the
+directory) and only then inserts the index row, in one ``BEGIN IMMEDIATE`` transaction that also
+assigns the version, committed with ``synchronous=FULL``. So a writer killed at any moment, or a
+power cut, leaves the index as it was before or after the add; every row points at a complete,
+synced file. What can be left behind is harmless: a weight file without a row, or a temporary
+``.<id>.safetensors.*.tmp``; nothing reads them and :meth:`SQLiteLibrary.gc` removes them.
+Weight files are never changed once written (their names are fresh uuids), so readers in other
+processes need no lock. Each operation opens its own connection, so instances may be shared by
+threads and copied to other processes. WAL needs a local file system (not NFS).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import sqlite3
+import time
+import uuid
+from contextlib import contextmanager
+from dataclasses import fields
+from pathlib import Path
+from typing import Iterator, Optional
+
+import safetensors.torch
+import torch
+
+from uav_tl.atomic import atomic_write
+from uav_tl.library.store import HistoryRecord, LibraryError, ModelEntry, ModelStore, checked_entry
+
+SCHEMA_VERSION = 1
+BUSY_TIMEOUT_S = 30.0
+ORPHAN_MIN_AGE_S = 60.0  # longer than a writer may wait for the lock between its file and its row
+JSON_FIELDS = frozenset({"features", "config", "curve", "network", "extra"})
+MODEL_COLUMNS = tuple(f.name for f in fields(ModelEntry))
+HISTORY_COLUMNS = tuple(f.name for f in fields(HistoryRecord))
+
+SCHEMA = (
+    "CREATE TABLE schema_version (version INTEGER NOT NULL)",
+    """CREATE TABLE models (
+        seq INTEGER PRIMARY KEY AUTOINCREMENT, id TEXT NOT NULL UNIQUE, city TEXT NOT NULL,
+        kind TEXT NOT NULL, version INTEGER NOT NULL, features TEXT NOT NULL, config TEXT NOT NULL,
+        seed INTEGER NOT NULL, strategy TEXT NOT NULL, parent_id TEXT, t_adapt_episodes INTEGER,
+        final_success REAL, final_regret REAL, curve TEXT NOT NULL, network TEXT NOT NULL,
+        created_at REAL NOT NULL, weights_sha256 TEXT NOT NULL, extra TEXT NOT NULL,
+        UNIQUE (city, kind, version))""",
+    """CREATE TABLE history (
+        seq INTEGER PRIMARY KEY AUTOINCREMENT, source_id TEXT, source_city TEXT,
+        target_city TEXT NOT NULL, strategy TEXT NOT NULL, seed INTEGER NOT NULL,
+        t_adapt_episodes INTEGER, zero_shot_success REAL, final_success REAL, final_regret REAL,
+        similarity REAL, scratch_baseline_episodes REAL, run_dir TEXT NOT NULL,
+        created_at REAL NOT NULL, extra TEXT NOT NULL)""",
+    "CREATE INDEX models_kind_city ON models (kind, city)",
+    "CREATE INDEX history_target ON history (target_city)",
+)
+
+
+class SQLiteLibrary(ModelStore):
+    """A :class:`ModelStore` in a directory; created on first open, safe for concurrent processes."""
+
+    def __init__(self, root: str | os.PathLike):
+        self.root = Path(root).expanduser()
+        self.index_path = self.root / "index.sqlite"
+        self.weights_dir = self.root / "weights"
+        try:
+            self.weights_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise LibraryError(f"cannot create model library at {self.root}: {err.strerror or err}") from None
+        self._open_schema()
+
+    def __repr__(self) -> str:
+        return f"SQLiteLibrary({str(self.root)!r})"
+
+    def add(self, entry: ModelEntry, state_dict: dict[str, torch.Tensor]) -> ModelEntry:
+        values = _model_values(checked_entry(entry))
+        entry_id = uuid.uuid4().hex
+        data = _serialise(state_dict, entry_id)
+        path = self._weights_path(entry_id)
+        with atomic_write(path) as fh:
+            fh.write(data)
+        _fsync_dir(self.weights_dir)
+        values.update(id=entry_id, weights_sha256=hashlib.sha256(data).hexdigest())
+        try:
+            with self._transaction() as conn:
+                values["version"] = conn.execute(
+                    "SELECT COALESCE(MAX(version), 0) + 1 FROM models WHERE city = ? AND kind = ?",
+                    (entry.city, entry.kind)).fetchone()[0]
+                values["created_at"] = time.time()
+                conn.execute(f"INSERT INTO models ({', '.join(MODEL_COLUMNS)}) "
+                             f"VALUES ({', '.join('?' * len(MODEL_COLUMNS))})",
+                             [values[c] for c in MODEL_COLUMNS])
+        except Exception:  # not committed; an interrupt (maybe after COMMIT) leaves the file to gc()
+            path.unlink(missing_ok=True)
+            raise
+        return _entry(values)
+
+    def get(self, id: str) -> ModelEntry:
+        found = self._models("WHERE id = ?", (id,))
+        if not found:
+            raise LibraryError(f"no model {id!r} in the library at {self.root}")
+        return found[0]
+
+    def load_weights(self, id: str) -> dict[str, torch.Tensor]:
+        entry = self.get(id)
+        path = self._weights_path(id)
+        what = f"weights of model {id} ({entry.kind} {entry.city} v{entry.version})"
+        try:
+            data = path.read_bytes()
+        except OSError as err:
+            raise LibraryError(f"{what} cannot be read: {path}: {err.strerror or err}") from None
+        if hashlib.sha256(data).hexdigest() != entry.weights_sha256:
+            raise LibraryError(f"{what} are damaged: {path} does not match its recorded sha256")
+        try:
+            return safetensors.torch.load(data)
+        except (safetensors.SafetensorError, ValueError, RuntimeError) as err:  # sha matched: written so
+            raise LibraryError(f"{what} are unreadable: {path}: {type(err).__name__}: {err}") from None
+
+    def list(self, kind: Optional[str] = None, city: Optional[str] = None) -> list[ModelEntry]:
+        where = [(c, v) for c, v in (("kind", kind), ("city", city)) if v is not None]
+        clause = ("WHERE " + " AND ".join(f"{c} = ?" for c, _ in where)) if where else ""
+        return self._models(clause, tuple(v for _, v in where))
+
+    def __len__(self) -> int:
+        with self._connection() as conn:
+            return conn.execute("SELECT COUNT(*) FROM models").fetchone()[0]
+
+    def add_history(self, record: HistoryRecord) -> None:
+        values = {c: _dumps(c, getattr(record, c)) if c == "extra" else _scalar(getattr(record, c))
+                  for c in HISTORY_COLUMNS}
+        with self._transaction() as conn:
+            if values["created_at"] is None:
+                values["created_at"] = time.time()
+            conn.execute(f"INSERT INTO history ({', '.join(HISTORY_COLUMNS)}) "
+                         f"VALUES ({', '.join('?' * len(HISTORY_COLUMNS))})", [values[c] for c in HISTORY_COLUMNS])
+
+    def history(self, target_city: Optional[str] = None) -> list[HistoryRecord]:
+        clause, args = ("WHERE target_city = ?", (target_city,)) if target_city is not None else ("", ())
+        with self._connection() as conn:
+            rows = conn.execute(f"SELECT * FROM history {clause} ORDER BY seq", args).fetchall()
+        return [HistoryRecord(**{c: json.loads(r[c]) if c == "extra" else r[c] for c in HISTORY_COLUMNS})
+                for r in rows]
+
+    def gc(self, min_age_s: float = ORPHAN_MIN_AGE_S) -> list[Path]:
+        """Remove weight files without an index row, and stale temporary files, older than ``min_age_s``."""
+        with self._connection() as conn:
+            known = {r[0] for r in conn.execute("SELECT id FROM models")}
+        removed = []
+        for path in self.weights_dir.iterdir():
+            temporary = path.name.startswith(".") and path.name.endswith(".tmp")
+            orphan = path.suffix == ".safetensors" and path.stem not in known
+            try:
+                if (temporary or orphan) and time.time() - path.stat().st_mtime > min_age_s:
+                    path.unlink()
+                    removed.append(path)
+            except FileNotFoundError:  # renamed into place or removed meanwhile
+                continue
+        return removed
+
+    def _weights_path(self, entry_id: str) -> Path:
+        return self.weights_dir / f"{entry_id}.safetensors"
+
+    def _models(self, clause: str, args: tuple) -> list[ModelEntry]:
+        with self._connection() as conn:
+            rows = conn.execute(f"SELECT * FROM models {clause} ORDER BY seq", args).fetchall()
+        return [_entry({c: r[c] for c in MODEL_COLUMNS}) for r in rows]
+
+    @contextmanager
+    def _connection(self) -> Iterator[sqlite3.Connection]:
+        """A fresh autocommit connection; sqlite errors come out as one-line LibraryErrors."""
+        conn = None
+        try:
+            conn = sqlite3.connect(self.index_path, timeout=BUSY_TIMEOUT_S, isolation_level=None)
+            conn.row_factory = sqlite3.Row
+            conn.execute("PRAGMA synchronous = FULL")
+            yield conn
+        except sqlite3.Error as err:
+            raise LibraryError(f"model library index {self.index_path}: {err} ({type(err).__name__})") from None
+        finally:
+            if conn is not None:
+                conn.close()
+
+    @contextmanager
+    def _transaction(self) -> Iterator[sqlite3.Connection]:
+        """A write transaction that holds the write lock from its start (so reads inside it are current)."""
+        with self._connection() as conn:
+            conn.execute("BEGIN IMMEDIATE")
+            try:
+                yield conn
+                conn.execute("COMMIT")
+            except BaseException:
+                if conn.in_transaction:
+                    conn.execute("ROLLBACK")
+                raise
+
+    def _open_schema(self) -> None:
+        """Refuse foreign or newer files; in an empty file switch to WAL and create the tables."""
+        found = self._schema_version()
+        if found is None:
+            with self._connection() as conn:
+                conn.execute("PRAGMA journal_mode = WAL")  # persistent: set once, with the tables
+            with self._transaction() as conn:  # re-checked under the write lock: the first opener creates
+                if self._schema_version(conn) is None:
+                    for statement in SCHEMA:
+                        conn.execute(statement)
+                    conn.execute("INSERT INTO schema_version (version) VALUES (?)", (SCHEMA_VERSION,))
+            found = self._schema_version()
+        if found != SCHEMA_VERSION:
+            raise LibraryError(f"model library {self.root} has schema version {found}, "
+                               f"this code reads version {SCHEMA_VERSION}")
+
+    def _schema_version(self, conn: Optional[sqlite3.Connection] = None) -> Optional[int]:
+        """The stored schema version; None for an empty file; LibraryError for another database."""
+        if conn is None:
+            with self._connection() as fresh:
+                return self._schema_version(fresh)
+        tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+        if "schema_version" not in tables:
+            if tables:
+                raise LibraryError(f"{self.index_path} is an SQLite database but not a model library "
+                                   f"(tables: {', '.join(sorted(tables))})")
+            return None
+        return conn.execute("SELECT MAX(version) FROM schema_version").fetchone()[0]
+
+
+def open_library(path: str | os.PathLike | None = None) -> SQLiteLibrary:
+    """The library at ``path``, else ``$UAV_TL_LIBRARY``, else ``$XDG_DATA_HOME/uav-tl/library``
+    (``~/.local/share/uav-tl/library``)."""
+    if path is None:
+        path = os.environ.get("UAV_TL_LIBRARY") or (
+            Path(os.environ.get("XDG_DATA_HOME") or Path.home() / ".local" / "share") / "uav-tl" / "library")
+    return SQLiteLibrary(path)
+
+
+def _model_values(entry: ModelEntry) -> dict:
+    return {c: _dumps(c, getattr(entry, c)) if c in JSON_FIELDS else _scalar(getattr(entry, c))
+            for c in MODEL_COLUMNS}
+
+
+def _scalar(value):
+    """numpy / torch scalars as Python numbers, which sqlite can bind."""
+    return value.item() if hasattr(value, "item") else value
+
+
+def _entry(stored: dict) -> ModelEntry:
+    return ModelEntry(**{c: json.loads(v) if c in JSON_FIELDS else v for c, v in stored.items()})
+
+
+def _dumps(name: str, value) -> str:
+    def plain(obj):
+        if hasattr(obj, "tolist"):  # numpy scalars and arrays, tensors
+            return obj.tolist()
+        if isinstance(obj, os.PathLike):
+            return os.fspath(obj)
+        raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
+    try:
+        return json.dumps(value, default=plain)
+    except (TypeError, ValueError) as err:
+        raise LibraryError(f"model library field {name!r} cannot be stored as JSON: {err}") from None
+
+
+def _serialise(state_dict: dict[str, torch.Tensor], entry_id: str) -> bytes:
+    """safetensors bytes of ``state_dict`` (CPU copies, so shared or strided tensors are fine)."""
+    bad = [k for k, v in state_dict.items() if not isinstance(k, str) or not isinstance(v, torch.Tensor)]
+    if bad:
+        raise LibraryError(f"state_dict must map names to tensors; bad items: {', '.join(map(repr, bad[:5]))}")
+    tensors = {k: v.detach().cpu().clone(memory_format=torch.contiguous_format) for k, v in state_dict.items()}
+    return safetensors.torch.save(tensors, metadata={"uav_tl_model": entry_id})
+
+
+def _fsync_dir(path: Path) -> None:
+    """Make a rename in ``path`` durable (POSIX; a no-op elsewhere)."""
+    if os.name == "posix":
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
