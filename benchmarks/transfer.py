@@ -11,8 +11,8 @@ twice in a row) or its budget; all runs' results land under ``--out`` and in the
 transfer history. The baseline of every ratio is scratch on the same city, same seeds, same run.
 
     python benchmarks/transfer.py --target york --seeds 3 --out /tmp/transfer-york
-    python benchmarks/transfer.py --target york --sources birmingham --no-mg-selection \
-        --recipes paper,low_eps,prefill,freeze,small_lr,guarded      # the remedies, one by one
+    python benchmarks/transfer.py --target york --strategies mg --library <out>/library \
+        --recipes paper,low_eps,prefill,freeze,small_lr,guarded      # the remedies, one by one, on M_G
 """
 
 from __future__ import annotations
@@ -48,6 +48,7 @@ def run_one(job: dict) -> dict:
     cfg.city = CityConfig(name=job["city"], source="builtin")
     cfg.strategy.name = job["strategy"]
     cfg.source = job.get("source")
+    cfg.strategy.selectable = job.get("selectable", "converged")
     cfg.library.path = job["library"]
     cfg.library.register = job.get("register", "none")
     cfg.train.progress = False
@@ -89,7 +90,9 @@ def main() -> None:
     ap.add_argument("--max-wall-s", type=float, default=120.0, help="per run")
     ap.add_argument("--recipes", default="paper,guarded", help=f"from {', '.join(RECIPES)}")
     ap.add_argument("--sources", default=",".join(LIBRARY), help="library models to transfer from")
-    ap.add_argument("--no-mg-selection", action="store_true", help="only transfer from --sources")
+    ap.add_argument("--strategies", default="scratch,sources,mg,selection", help="which runs to make")
+    ap.add_argument("--selectable", default="converged", help="strategy.selectable for selection runs")
+    ap.add_argument("--tag", default="", help="suffix of the selection/mg run names")
     ap.add_argument("--library", default=None, help="reuse a built library (skips building one)")
     args = ap.parse_args()
     out = Path(args.out or tempfile.mkdtemp(prefix="uav-tl-transfer-"))
@@ -103,20 +106,22 @@ def main() -> None:
                   "register": "fallback", "max_episodes": 5000})
     if args.library:
         build = []
+    wanted = set(args.strategies.split(","))
     jobs = []
     for s in range(args.seeds):
-        jobs.append({**base, "name": f"scratch/seed{s}", "city": args.target, "strategy": "scratch", "seed": s,
-                     "max_episodes": 5000})
+        if "scratch" in wanted:
+            jobs.append({**base, "name": f"scratch/seed{s}", "city": args.target, "strategy": "scratch", "seed": s,
+                         "max_episodes": 5000})
         for recipe in args.recipes.split(","):
-            for c in args.sources.split(","):
-                jobs.append({**base, "name": f"{recipe}/from-{c}/seed{s}", "city": args.target, "strategy": "naive",
-                             "source": c, "recipe": recipe, "seed": s, "max_episodes": 2000})
-            if args.no_mg_selection:
-                continue
-            jobs.append({**base, "name": f"{recipe}/mg/seed{s}", "city": args.target, "strategy": "mg",
-                         "recipe": recipe, "seed": s, "max_episodes": 2000})
-            jobs.append({**base, "name": f"{recipe}/selection/seed{s}", "city": args.target, "strategy": "selection",
-                         "recipe": recipe, "seed": s, "max_episodes": 2000})
+            if "sources" in wanted:
+                for c in args.sources.split(","):
+                    jobs.append({**base, "name": f"{recipe}/from-{c}/seed{s}", "city": args.target,
+                                 "strategy": "naive", "source": c, "recipe": recipe, "seed": s, "max_episodes": 2000})
+            for strategy in ("mg", "selection"):
+                if strategy in wanted:
+                    jobs.append({**base, "name": f"{recipe}/{strategy}{args.tag}/seed{s}", "city": args.target,
+                                 "strategy": strategy, "recipe": recipe, "seed": s, "max_episodes": 2000,
+                                 "selectable": args.selectable})
     rows = []
     with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as pool:
         for phase in (build, jobs):
@@ -128,7 +133,7 @@ def main() -> None:
     def group(r):
         if r["strategy"] == "scratch":
             return "scratch"
-        what = f"from_{r['source']}" if r["source"] else r["strategy"]
+        what = f"from_{r['source']}" if r["source"] else r["name"].split("/")[1]
         return f"{r['recipe']}_{what}"
 
     groups: dict[str, list] = {}
@@ -136,7 +141,7 @@ def main() -> None:
         groups.setdefault(group(r), []).append(r)
     table = {g: summary(rs) for g, rs in groups.items()}
     (out / "summary.json").write_text(json.dumps({"runs": rows, "table": table}, indent=2))
-    scratch = table["scratch"]["t_adapt_mean"]
+    scratch = table["scratch"]["t_adapt_mean"] if "scratch" in table else float("nan")
     figures = {"target": args.target, "seeds": args.seeds, "total_wall_s": round(time.perf_counter() - start, 1),
                "scratch_t_adapt_mean_episodes": scratch}
     for g, s in table.items():

@@ -4,5 +4,6 @@
 strategy:
   name: naive
   naive_pick: latest
+  selectable: converged
 train:
   max_episodes: 2000

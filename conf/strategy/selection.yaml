@@ -10,5 +10,6 @@ strategy:
   w_map_size: 0.2
   w_stations: 0.2
   learned_weights: false
+  selectable: converged  # only library models that converged in their own city ("all": any)
 train:
   max_episodes: 2000

@@ -39,6 +39,8 @@ class StrategyConfig:
     """Where a run starts from; resolved by :mod:`uav_tl.transfer.strategies` (scratch needs nothing)."""
 
     name: str = "scratch"  # scratch | naive | selection | mg
+    selectable: str = "converged"  # library models naive/selection may pick: "converged" (met the
+    # criterion in their own city) or "all" (the paper's protocol does not say)
     naive_pick: str = "latest"  # naive: "latest" or "random" library model
     naive_seed: int = 0
     tau: float = 0.6  # selection: transfer only if the best similarity reaches tau, else M_G

@@ -52,9 +52,13 @@ def similarity_weights(cfg: ExperimentConfig, library: ModelStore) -> Similarity
                              map_size=s.w_map_size, stations=s.w_stations)
 
 
-def _candidates(library: ModelStore, target_city: str) -> list[ModelEntry]:
-    """Library models of other cities, one per city (a city's own model is not a transfer)."""
-    return [e for e in library.similarity_entries() if e.city != target_city]
+def _candidates(library: ModelStore, target_city: str, selectable: str) -> list[ModelEntry]:
+    """Library models of other cities, one per city (a city's own model is not a transfer);
+    with ``selectable="converged"`` only models that met the criterion in their own city."""
+    if selectable not in ("converged", "all"):
+        raise ValueError(f"strategy.selectable must be 'converged' or 'all', got {selectable!r}")
+    return [e for e in library.similarity_entries()
+            if e.city != target_city and (selectable == "all" or e.converged)]
 
 
 def resolve_start(cfg: ExperimentConfig, features: Optional[CityFeatures], library: Optional[ModelStore]) -> StartingPoint:
@@ -79,9 +83,10 @@ def resolve_start(cfg: ExperimentConfig, features: Optional[CityFeatures], libra
         if entry is None:
             raise LibraryMissing(f"strategy 'mg' needs the fallback model M_G; train it with `{BUILD_HINT}`")
     elif name == "naive":
-        pool = _candidates(library, target)
+        pool = _candidates(library, target, cfg.strategy.selectable)
         if not pool:
-            raise LibraryMissing(f"strategy 'naive' needs a library model of another city; build them with `{BUILD_HINT}`")
+            raise LibraryMissing(f"strategy 'naive' needs a ({cfg.strategy.selectable}) library model of another city; "
+                                 f"build them with `{BUILD_HINT}`")
         if cfg.strategy.naive_pick == "latest":
             entry = max(pool, key=lambda e: e.created_at)
         elif cfg.strategy.naive_pick == "random":
@@ -92,7 +97,7 @@ def resolve_start(cfg: ExperimentConfig, features: Optional[CityFeatures], libra
     else:  # selection
         if features is None:
             raise ValueError(f"city {target!r} has no geometry, so it has no features to select a model by")
-        pool = _candidates(library, target)
+        pool = _candidates(library, target, cfg.strategy.selectable)
         weights = similarity_weights(cfg, library)
         d = select(features, [CityFeatures.from_dict(e.features) for e in pool], tau=cfg.strategy.tau, weights=weights)
         decision = {"similarity": None if d.fallback else float(d.score), "best_score": float(d.score),
