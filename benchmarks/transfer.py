@@ -7,7 +7,8 @@ Protocol (SPEC §4, §7): a library of scratch models of the paper's library cit
 scratch; transfer from each library model (``source=<city>``); M_G; and selection. Transfer
 runs use the paper's fine-tuning recipe (epsilon 0.5) and the remedy (``finetune=guarded``).
 Every run trains until convergence (T_adapt: success >= 90 % and regret <= 1.10 on 256 pairs,
-twice in a row) or its budget; all runs' results land under ``--out`` and in the library's
+twice in a row) or its budget (with ``--dip-episodes N`` transfer runs fly N episodes whatever
+happens, so the dip is measured over the same stretch for every recipe); all runs' results land under ``--out`` and in the library's
 transfer history. The baseline of every ratio is scratch on the same city, same seeds, same run.
 
     python benchmarks/transfer.py --target york --seeds 3 --out /tmp/transfer-york
@@ -54,6 +55,8 @@ def run_one(job: dict) -> dict:
     cfg.train.progress = False
     cfg.train.max_episodes = job["max_episodes"]
     cfg.train.max_wall_s = job["max_wall_s"]
+    if job.get("dip_episodes") and job["strategy"] != "scratch":
+        cfg.train.max_episodes, cfg.train.stop_on_convergence = job["dip_episodes"], False
     if job["strategy"] == "scratch":
         cfg.agent.eps_init = 1.0
     for k, v in RECIPES[job.get("recipe", "paper")].items():
@@ -93,13 +96,15 @@ def main() -> None:
     ap.add_argument("--strategies", default="scratch,sources,mg,selection", help="which runs to make")
     ap.add_argument("--selectable", default="converged", help="strategy.selectable for selection runs")
     ap.add_argument("--tag", default="", help="suffix of the selection/mg run names")
+    ap.add_argument("--dip-episodes", type=int, default=0,
+                    help="fly transfer runs this many episodes without stopping at convergence (dip measurement)")
     ap.add_argument("--library", default=None, help="reuse a built library (skips building one)")
     args = ap.parse_args()
     out = Path(args.out or tempfile.mkdtemp(prefix="uav-tl-transfer-"))
     lib = args.library or str(out / "library")
     print(f"run folders and library: {out}", flush=True)
     start = time.perf_counter()
-    base = {"library": lib, "out": str(out), "max_wall_s": args.max_wall_s}
+    base = {"library": lib, "out": str(out), "max_wall_s": args.max_wall_s, "dip_episodes": args.dip_episodes}
     build = [{**base, "name": f"library/{c}", "city": c, "strategy": "scratch", "seed": 0, "register": "city",
               "max_episodes": 5000} for c in LIBRARY]
     build.append({**base, "name": "library/mg", "city": MG_CITY, "strategy": "scratch", "seed": 0,

@@ -17,7 +17,7 @@ import numpy as np
 from uav_tl.cities import CityFeatures
 from uav_tl.library import HistoryRecord, ModelEntry, ModelStore, open_library
 from uav_tl.training import Callback, Experiment, ExperimentConfig
-from uav_tl.transfer.similarity import SimilarityWeights, select
+from uav_tl.transfer.similarity import Normalisers, SimilarityWeights, select
 
 STRATEGIES = ("scratch", "naive", "selection", "mg")
 BUILD_HINT = "python -m uav_tl.build_library"
@@ -99,7 +99,11 @@ def resolve_start(cfg: ExperimentConfig, features: Optional[CityFeatures], libra
             raise ValueError(f"city {target!r} has no geometry, so it has no features to select a model by")
         pool = _candidates(library, target, cfg.strategy.selectable)
         weights = similarity_weights(cfg, library)
-        d = select(features, [CityFeatures.from_dict(e.features) for e in pool], tau=cfg.strategy.tau, weights=weights)
+        # normalisers over every city of the library (and the new one), whichever models are selectable
+        cities = [CityFeatures.from_dict(e.features) for e in _candidates(library, target, "all")]
+        norms = Normalisers.from_features([*cities, features])
+        d = select(features, [CityFeatures.from_dict(e.features) for e in pool], tau=cfg.strategy.tau, weights=weights,
+                   norms=norms)
         decision = {"similarity": None if d.fallback else float(d.score), "best_score": float(d.score),
                     "tau": d.tau, "fallback": bool(d.fallback), "weights": asdict(weights),
                     "scores": {e.city: float(v) for e, v in zip(pool, d.scores)}}
