@@ -30,13 +30,17 @@ from pathlib import Path
 LIBRARY = ("birmingham", "manchester", "london", "rosslyn")
 MG_CITY = "synthetic_average"
 RECIPES = {  # fine-tuning recipes (FineTuneConfig fields); "guarded" is conf/finetune/guarded.yaml
-    "paper": {},
-    "low_eps": {"eps_init": 0.1},
+    "paper": {"eps_init": 0.5, "prefill_frames": 0, "freeze_episodes": 0, "lr_scale": 1.0, "lr_scale_episodes": 0},
+    "low_eps": {"eps_init": 0.1, "prefill_frames": 0},
     "prefill": {"prefill_frames": 8192, "prefill_epsilon": 0.05},
-    "freeze": {"freeze_episodes": 300},
-    "small_lr": {"lr_scale": 0.3, "lr_scale_episodes": 300},
-    "guarded": {"eps_init": 0.1, "prefill_frames": 8192, "prefill_epsilon": 0.05, "lr_scale": 0.3,
-                "lr_scale_episodes": 300},
+    "freeze": {"freeze_episodes": 300, "prefill_frames": 0},
+    "small_lr": {"lr_scale": 0.3, "lr_scale_episodes": 300, "prefill_frames": 0},
+    "prefill_long": {"prefill_frames": 16384, "prefill_epsilon": 0.05},
+    "prefill_small_lr": {"prefill_frames": 8192, "prefill_epsilon": 0.05, "lr_scale": 0.3, "lr_scale_episodes": 300},
+    "combined": {"eps_init": 0.1, "prefill_frames": 8192, "prefill_epsilon": 0.05, "lr_scale": 0.3,
+                 "lr_scale_episodes": 300},
+    "guarded": {"prefill_frames": 8192, "prefill_epsilon": 0.05},
+
 }
 
 

@@ -7,7 +7,7 @@ defaults:
   - env: relative_shaped
   - agent: ddqn
   - logger: csv
-  - finetune: paper
+  - finetune: guarded
   - _self_
 
 seed: 0

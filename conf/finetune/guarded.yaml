@@ -1,11 +1,12 @@
-# Fine-tuning that guards the transferred policy against the fine-tuning dip: a low starting
-# epsilon, the first 8 192 frames flown by the transferred policy itself (epsilon 0.05, no
-# updates) so the buffer starts with its good rollouts, and a smaller learning rate at first.
-# Measured against the paper's recipe in benchmarks/transfer.py (README).
-eps_init: 0.1
+# Fine-tuning that guards the transferred policy against the fine-tuning dip: the first 8 192
+# frames are flown by the transferred policy itself (epsilon 0.05, no gradient updates), so the
+# replay buffer starts with its own good rollouts; then the paper's recipe (epsilon from 0.5).
+# Chosen over a lower epsilon, frozen layers and a smaller learning rate by
+# benchmarks/transfer.py --dip-episodes 800 (README, "Transfer to York").
+eps_init: 0.5
 prefill_frames: 8192
 prefill_epsilon: 0.05
 freeze_episodes: 0
-lr_scale: 0.3
-lr_scale_episodes: 300
+lr_scale: 1.0
+lr_scale_episodes: 0
 zero_shot_eval: true

@@ -65,11 +65,12 @@ class FineTuneConfig:
     The paper's recipe is epsilon 0.5 and nothing else (``finetune=paper``). The remedies
     against the fine-tuning dip: fly the transferred policy almost greedily for the first
     ``prefill_frames`` frames without updates (the buffer fills with its own good rollouts),
-    freeze the shared layers for the first episodes, and a smaller learning rate at first.
+    a lower starting epsilon, frozen shared layers and a smaller learning rate at first. The
+    default (``finetune=guarded``) is the prefill, the remedy that measured best (README).
     """
 
     eps_init: float = 0.5  # SPEC §3
-    prefill_frames: int = 0
+    prefill_frames: int = 8192
     prefill_epsilon: float = 0.05
     freeze_episodes: int = 0
     lr_scale: float = 1.0
