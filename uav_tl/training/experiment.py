@@ -56,6 +56,7 @@ class StrategyConfig:
 class LibraryConfig:
     path: Optional[str] = None  # None: $UAV_TL_LIBRARY or ~/.local/share/uav-tl/library
     register: str = "city"  # what the trained model becomes: "city", "fallback" (M_G) or "none"
+    history: bool = True  # append every run (scratch baselines too) to the transfer history
 
 
 @dataclass

@@ -140,6 +140,8 @@ class LibraryRecorder(Callback):
                 created_at=0.0, weights_sha256="", extra={"run_dir": str(exp.run_dir)},
             ), exp.agent.network_weights())
             results["library_entry"] = {"id": entry.id, "city": entry.city, "kind": entry.kind, "version": entry.version}
+        if not cfg.library.history:
+            return
         self.library.add_history(HistoryRecord(
             source_id=parent.id if parent else None, source_city=parent.city if parent else None,
             target_city=cfg.city.name, strategy=self.start.strategy, seed=cfg.seed,
@@ -161,7 +163,8 @@ def run_experiment(cfg: ExperimentConfig, run_dir: str | Path, callbacks=()) -> 
     features = None
     if cfg.city.source not in ("shadowing", "file"):
         features = build_city(cfg.city).features()
-    needs_library = cfg.strategy.name != "scratch" or cfg.source is not None or cfg.library.register != "none"
+    needs_library = (cfg.strategy.name != "scratch" or cfg.source is not None or cfg.library.register != "none"
+                     or cfg.library.history)
     library = open_library(cfg.library.path) if needs_library else None
     start = resolve_start(cfg, features, library)
     recorder = [LibraryRecorder(library, start, features)] if library is not None else []
