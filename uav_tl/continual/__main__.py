@@ -1,0 +1,51 @@
+"""``python -m uav_tl.continual new_city=york [cl=paper] [cl.weighting=equal]``: M_G -> M_G^{k+1}."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+import hydra
+from hydra.core.config_store import ConfigStore
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import OmegaConf
+
+from uav_tl.continual.fedavg import CLConfig
+
+
+@dataclass
+class ContinualRunConfig:
+    new_city: str = "york"
+    seed: int = 0
+    library_path: Optional[str] = None
+    cl: CLConfig = field(default_factory=CLConfig)
+
+
+ConfigStore.instance().store(name="continual_schema", node=ContinualRunConfig)
+CONF_DIR = Path(__file__).resolve().parent.parent.parent / "conf"
+
+
+@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="continual")
+def main(cfg) -> None:
+    from uav_tl.library import LibraryError, open_library
+    from uav_tl.continual.fedavg import AggregationError
+    from uav_tl.continual.rapp import update_fallback
+    from uav_tl.transfer.strategies import LibraryMissing
+
+    run = OmegaConf.to_object(cfg)
+    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    try:
+        entry = update_fallback(run.new_city, cl=run.cl, library=open_library(run.library_path), seed=run.seed,
+                                run_dir=run_dir)
+    except (LibraryMissing, LibraryError, AggregationError, ValueError) as err:
+        raise SystemExit(f"uav-tl: {err}") from None
+    (run_dir / "results.json").write_text(json.dumps({"entry": entry.id, "version": entry.version,
+                                                      "parent": entry.parent_id, **entry.extra}, indent=2))
+    print(f"[uav-tl] M_G v{entry.version} (+{run.new_city}, similarity {entry.extra['similarity']:.3f}, "
+          f"w0 {entry.extra['w0']:.3f}): results in {run_dir}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,201 @@
+"""Similarity-weighted federated averaging of M_G with a new city's model (SPEC §5, Algorithm 1).
+
+Two clients train locally, each in its own city with its own replay buffer: M_G in its
+synthetic city, M_new in the new city. Every ``aggregate_every`` rounds their Q-networks are
+averaged, M_G' = w0 M_G + w_new M_new with w0 = S / (S + 1) and w_new = 1 / (S + 1), S the
+similarity of the new city to M_G's city, and both clients continue from M_G'.
+
+At aggregation each client's **target network is reset** to M_G' (its TD targets then start
+from the shared values), while its **optimiser state (Adam moments) and replay buffer are
+kept**: they describe its own city's data, which the next local round continues with.
+Epsilon decays per round: eps = max(eps_min, eps_init * decay ** round). A run killed midway
+resumes from its last checkpoint (both agents with their buffers, the round, the log); the
+worlds start new episodes.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import torch
+from torchrl.collectors import Collector
+
+from uav_tl.agent import AgentConfig, DDQNAgent
+from uav_tl.env import UAVWorld, WorldConfig
+from uav_tl.env.dynamics import obs_dim
+from uav_tl.radio import CityMap
+from uav_tl.training.checkpoint import load_checkpoint, save_checkpoint
+from uav_tl.training.evaluation import EvalConfig, Evaluator
+
+WEIGHTINGS = ("similarity", "equal", "none")
+
+
+class AggregationError(ValueError):
+    """Models that cannot be averaged, or weights that make no sense."""
+
+
+@dataclass
+class CLConfig:
+    rounds: int = 1000  # the paper's
+    local_episodes: int = 10  # per client per round
+    aggregate_every: int = 1  # E
+    eval_every: int = 100  # K rounds
+    weighting: str = "similarity"  # similarity | equal (FedAvg) | none (no CL: clients never averaged)
+    n_steps: int = 10  # SPEC §5
+    learning_starts: int = 1000
+    eps_init: float = 0.5
+    eps_decay: float = 0.99  # per round
+    num_envs: int = 16
+    frames_per_env: int = 16
+    frames_per_update: int = 16
+    checkpoint_every_rounds: int = 10
+
+
+def aggregation_weights(similarity: float, weighting: str = "similarity") -> tuple[float, float]:
+    """(w0 for M_G, w_new for M_new)."""
+    if weighting not in WEIGHTINGS:
+        raise AggregationError(f"cl.weighting {weighting!r} is not one of {', '.join(WEIGHTINGS)}")
+    if not (isinstance(similarity, (int, float)) and math.isfinite(similarity) and 0.0 <= similarity <= 1.0):
+        raise AggregationError(f"similarity must lie in [0, 1], got {similarity!r}")
+    if weighting == "equal":
+        return 0.5, 0.5
+    if weighting == "none":
+        return 1.0, 0.0
+    return similarity / (similarity + 1.0), 1.0 / (similarity + 1.0)
+
+
+def aggregate(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor], w_a: float, w_b: float) -> dict[str, torch.Tensor]:
+    """w_a * a + w_b * b, tensor by tensor; the two state dicts must have the same keys and shapes."""
+    if set(a) != set(b):
+        raise AggregationError(f"models differ in their layers: {sorted(set(a) ^ set(b))[:4]}")
+    wrong = [k for k in a if a[k].shape != b[k].shape]
+    if wrong:
+        k = wrong[0]
+        raise AggregationError(f"models differ in shape at {k}: {tuple(a[k].shape)} vs {tuple(b[k].shape)}")
+    if not math.isclose(w_a + w_b, 1.0, abs_tol=1e-9) or min(w_a, w_b) < 0:
+        raise AggregationError(f"aggregation weights must be >= 0 and sum to 1, got {w_a}, {w_b}")
+    return {k: w_a * a[k].detach() + w_b * b[k].detach() for k in a}
+
+
+class Client:
+    """One federated client: a batched world of its city, its own agent and replay buffer."""
+
+    def __init__(self, name: str, city_map: CityMap, env_cfg: WorldConfig, agent_cfg: AgentConfig, cl: CLConfig,
+                 eval_cfg: EvalConfig, seed: int):
+        self.name, self.cl = name, cl
+        launch, target = city_map.launch_area, city_map.target_area
+        self.env = UAVWorld(city_map.radio_map, env_cfg, launch, target, num_envs=cl.num_envs, seed=seed)
+        self.agent = DDQNAgent(agent_cfg, obs_dim(env_cfg.obs_mode, env_cfg.patch_size), self.env.action_spec_unbatched)
+        self.evaluator = Evaluator(city_map.radio_map, env_cfg, launch, target, eval_cfg)
+        self.collector = Collector(self.env, self.agent.policy, frames_per_batch=cl.num_envs * cl.frames_per_env,
+                                   total_frames=-1, auto_register_policy_transforms=False)
+        self._batches = iter(self.collector)
+        self.episodes = 0
+
+    def train_episodes(self, n: int, eps: float) -> None:
+        """Fly until ``n`` more episodes have finished, updating as in single-city training."""
+        goal = self.episodes + n
+        self.agent.explorer.eps.fill_(eps)
+        while self.episodes < goal:
+            batch = next(self._batches)
+            self.episodes += int(batch["next", "done"].sum())
+            self.agent.on_episodes(self.episodes)
+            self.agent.store(batch)
+            if self.agent.ready:
+                for _ in range(max(1, batch.numel() // self.cl.frames_per_update)):
+                    self.agent.update()
+
+    def close(self) -> None:
+        self.collector.shutdown()
+
+
+class ContinualLearner:
+    """Rounds of local training and aggregation; ``run()`` returns M_G' and the evaluation log.
+
+    ``mg_weights`` starts both clients (M_new may start from its own weights, e.g. the model the
+    TL rApp fine-tuned). ``extra_cities`` are evaluated too (forgetting of earlier cities).
+    """
+
+    def __init__(self, cl: CLConfig, mg_city: CityMap, new_city: CityMap, similarity: float,
+                 mg_weights: dict, new_weights: Optional[dict] = None, env_cfg: Optional[WorldConfig] = None,
+                 agent_cfg: Optional[AgentConfig] = None, eval_cfg: Optional[EvalConfig] = None, seed: int = 0,
+                 run_dir: Optional[str | Path] = None, extra_cities: Optional[dict[str, CityMap]] = None):
+        self.cl, self.seed = cl, seed
+        self.w0, self.w_new = aggregation_weights(similarity, cl.weighting)
+        self.similarity = similarity
+        env_cfg = env_cfg or WorldConfig()
+        agent_cfg = agent_cfg or AgentConfig()
+        agent_cfg = AgentConfig(**{**asdict(agent_cfg), "n_steps": cl.n_steps, "learning_starts": cl.learning_starts})
+        eval_cfg = eval_cfg or EvalConfig()
+        torch.manual_seed(seed)
+        random.seed(seed)
+        np.random.seed(seed)
+        self.mg = Client("mg", mg_city, env_cfg, agent_cfg, cl, eval_cfg, seed)
+        self.new = Client("new", new_city, env_cfg, agent_cfg, cl, eval_cfg, seed + 1)
+        self.mg.agent.load_network(mg_weights, source="M_G")
+        self.new.agent.load_network(new_weights if new_weights is not None else mg_weights, source="M_new")
+        self.extra = {name: Evaluator(cm.radio_map, env_cfg, cm.launch_area, cm.target_area, eval_cfg)
+                      for name, cm in (extra_cities or {}).items()}
+        self.round = 0
+        self.log: list[dict] = []
+        self.checkpoint = Path(run_dir) / "cl_checkpoint.pt" if run_dir else None
+        if self.checkpoint and self.checkpoint.exists():
+            self._load()
+
+    def evaluate(self) -> dict:
+        """M_G (the mg client's model, which is M_G' right after an aggregation) on every city."""
+        actor = self.mg.agent.actor
+        point = {"round": self.round, "mg_city": self.mg.evaluator.evaluate(actor),
+                 "new_city": self.new.evaluator.evaluate(actor)}
+        point.update({name: ev.evaluate(actor) for name, ev in self.extra.items()})
+        self.log.append(point)
+        return point
+
+    def aggregate_now(self) -> None:
+        merged = aggregate(self.mg.agent.network_weights(), self.new.agent.network_weights(), self.w0, self.w_new)
+        for client in (self.mg, self.new):
+            client.agent.load_network(merged, source="M_G'")  # also resets its target network
+
+    def run(self) -> dict:
+        cl = self.cl
+        if not self.log:
+            self.evaluate()  # before any update: the forgetting baseline
+        while self.round < cl.rounds:
+            eps = max(self.mg.agent.cfg.eps_min, cl.eps_init * cl.eps_decay**self.round)
+            self.mg.train_episodes(cl.local_episodes, eps)
+            self.new.train_episodes(cl.local_episodes, eps)
+            self.round += 1
+            if cl.weighting != "none" and self.round % cl.aggregate_every == 0:
+                self.aggregate_now()
+            if self.round % cl.eval_every == 0 or self.round == cl.rounds:
+                self.evaluate()
+            if self.checkpoint and self.round % cl.checkpoint_every_rounds == 0:
+                self._save()
+        if self.checkpoint:
+            self._save()
+        for client in (self.mg, self.new):
+            client.close()
+        return {"weights": self.mg.agent.network_weights(), "log": self.log, "w0": self.w0, "w_new": self.w_new,
+                "similarity": self.similarity, "rounds": self.round}
+
+    def _save(self) -> None:
+        save_checkpoint({"round": self.round, "log": self.log, "mg": self.mg.agent.state_dict(),
+                         "new": self.new.agent.state_dict(), "episodes": [self.mg.episodes, self.new.episodes],
+                         "rng": torch.get_rng_state(), "cl": asdict(self.cl)}, self.checkpoint)
+
+    def _load(self) -> None:
+        state = load_checkpoint(self.checkpoint)
+        if state["mg"]["network"] != self.mg.agent.net.signature():
+            raise AggregationError(f"{self.checkpoint} holds another network; use a new run folder")
+        if {**state["cl"], "rounds": self.cl.rounds} != asdict(self.cl):  # more rounds: fine
+            raise AggregationError(f"{self.checkpoint} was made with another cl config; use a new run folder")
+        self.mg.agent.load_state_dict(state["mg"])
+        self.new.agent.load_state_dict(state["new"])
+        self.mg.episodes, self.new.episodes = state["episodes"]
+        self.round, self.log = state["round"], state["log"]
+        torch.set_rng_state(state["rng"])
