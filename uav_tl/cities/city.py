@@ -16,7 +16,7 @@ from typing import Optional
 
 import numpy as np
 
-from uav_tl.atomic import atomic_write
+from uav_tl.npzfile import read_npz, write_npz
 
 from uav_tl.cities.features import CityFeatures, measure_features
 from uav_tl.cities.geometry import Area, Building, Window
@@ -109,10 +109,8 @@ class City:
 
     # persistence (for cities measured from a mesh, e.g. Sionna's scenes) ------------------
     def save(self, path: str | os.PathLike) -> Path:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
         meta = {
-            "format_version": CITY_FORMAT_VERSION, "name": self.name, "source": self.source,
+            "name": self.name, "source": self.source,
             "window": asdict(self.window), "altitude": self.altitude, "scene": self.scene,
             "launch_area": asdict(self.launch_area), "target_area": asdict(self.target_area),
             "tx_power_dbm": self.tx_power_dbm, "antenna_height": self.antenna_height, "meta": self.meta,
@@ -122,24 +120,11 @@ class City:
             arrays["ground"] = self.ground.astype(np.float32)
         if self.buildings:
             arrays["footprints"] = np.array(json.dumps([[b.footprint.tolist(), b.height, b.base] for b in self.buildings]))
-        with atomic_write(path) as fh:
-            np.savez_compressed(fh, meta=np.array(json.dumps(meta)), **arrays)
-        return path
+        return write_npz(path, meta, CITY_FORMAT_VERSION, **arrays)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "City":
-        path = Path(path)
-        try:
-            with np.load(path, allow_pickle=False) as data:
-                arrays = {k: data[k] for k in data.files}
-            meta = json.loads(str(arrays["meta"]))
-        except FileNotFoundError:
-            raise CityError(f"city file {path} does not exist") from None
-        except Exception as err:
-            raise CityError(f"city file {path} is unreadable or corrupt ({type(err).__name__}: {err})") from None
-        if meta.get("format_version") != CITY_FORMAT_VERSION:
-            raise CityError(f"city file {path} has format version {meta.get('format_version')}, "
-                            f"this library reads {CITY_FORMAT_VERSION}")
+        arrays, meta = read_npz(path, "city", CITY_FORMAT_VERSION, CityError)
         buildings = []
         if "footprints" in arrays:
             buildings = [Building(np.array(fp), h, b) for fp, h, b in json.loads(str(arrays["footprints"]))]

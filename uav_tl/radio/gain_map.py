@@ -7,14 +7,13 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from uav_tl.atomic import atomic_write
+from uav_tl.npzfile import read_npz, write_npz
 
 from uav_tl.radio.radio_map import RadioMapError
 
@@ -55,28 +54,15 @@ class GainMap:
 
     def save(self, path: str | os.PathLike) -> Path:
         """Atomic write with a checksum of the gains, so a damaged file is detected on load."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
         meta = {k: v for k, v in dataclasses.asdict(self).items() if k not in ("gain_db", "stations")}
-        meta.update(format_version=GAIN_FORMAT_VERSION, checksum=self.checksum())
-        with atomic_write(path) as fh:
-            np.savez_compressed(fh, gain_db=self.gain_db, stations=self.stations, meta=np.array(json.dumps(meta)))
-        return path
+        meta["checksum"] = self.checksum()
+        return write_npz(path, meta, GAIN_FORMAT_VERSION, gain_db=self.gain_db, stations=self.stations)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "GainMap":
-        path = Path(path)
-        try:
-            with np.load(path, allow_pickle=False) as data:
-                gain_db, stations, meta = data["gain_db"], data["stations"], json.loads(str(data["meta"]))
-        except FileNotFoundError:
-            raise RadioMapError(f"gain map file {path} does not exist") from None
-        except Exception as err:
-            raise RadioMapError(f"gain map file {path} is unreadable or corrupt ({type(err).__name__}: {err})") from None
-        if meta.pop("format_version", None) != GAIN_FORMAT_VERSION:
-            raise RadioMapError(f"gain map file {path} has another format version")
+        arrays, meta = read_npz(path, "gain map", GAIN_FORMAT_VERSION, RadioMapError)
         checksum = meta.pop("checksum", None)
-        gm = cls(gain_db=gain_db, stations=stations, **meta)
+        gm = cls(gain_db=arrays["gain_db"], stations=arrays["stations"], **meta)
         if gm.checksum() != checksum:
             raise RadioMapError(f"gain map file {path} fails its checksum (damaged)")
         return gm

@@ -9,14 +9,13 @@ Grid convention: arrays are indexed ``[iy, ix]``; cell ``(iy, ix)`` covers
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from uav_tl.atomic import atomic_write
+from uav_tl.npzfile import read_npz, write_npz
 
 FORMAT_VERSION = 1
 
@@ -107,10 +106,7 @@ class RadioMap:
     # persistence ----------------------------------------------------------------------
     def save(self, path: str | os.PathLike) -> Path:
         """Write an ``.npz`` atomically: a reader never sees a half-written file."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
         meta = {
-            "format_version": FORMAT_VERSION,
             "origin": list(self.origin),
             "cell_size": self.cell_size,
             "altitude": self.altitude,
@@ -118,28 +114,11 @@ class RadioMap:
             "provenance": dataclasses.asdict(self.provenance),
             "extra": self.extra,
         }
-        with atomic_write(path) as fh:
-            np.savez_compressed(fh, sinr_db=self.sinr_db, psi=self.psi, stations=self.stations,
-                                meta=np.array(json.dumps(meta)))
-        return path
+        return write_npz(path, meta, FORMAT_VERSION, sinr_db=self.sinr_db, psi=self.psi, stations=self.stations)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "RadioMap":
-        path = Path(path)
-        try:
-            with np.load(path, allow_pickle=False) as data:
-                arrays = {k: data[k] for k in ("sinr_db", "psi", "stations", "meta")}
-        except FileNotFoundError:
-            raise RadioMapError(f"radio map file {path} does not exist") from None
-        except Exception as err:  # zip/npz corruption surfaces as many exception types
-            raise RadioMapError(f"radio map file {path} is unreadable or corrupt ({type(err).__name__}: {err})") from None
-        try:
-            meta = json.loads(str(arrays["meta"]))
-        except json.JSONDecodeError as err:
-            raise RadioMapError(f"radio map file {path}: metadata is not valid JSON ({err})") from None
-        version = meta.get("format_version")
-        if version != FORMAT_VERSION:
-            raise RadioMapError(f"radio map file {path} has format version {version}, this library reads {FORMAT_VERSION}")
+        arrays, meta = read_npz(path, "radio map", FORMAT_VERSION, RadioMapError)
         return cls(
             sinr_db=arrays["sinr_db"],
             psi=arrays["psi"],
