@@ -138,6 +138,14 @@ class DDQNAgent:
         data = rollout.select(*TRANSITION_KEYS)
         self.buffer.extend(data if self.cfg.n_steps > 1 else data.reshape(-1))
 
+    def learn(self, rollout: TensorDictBase, frames_per_update: int, updates: bool = True) -> list[float]:
+        """Store a rollout, then (once the buffer is ready, and unless ``updates`` is False) take
+        one gradient step per ``frames_per_update`` collected frames; returns the losses."""
+        self.store(rollout)
+        if not (updates and self.ready):
+            return []
+        return [self.update() for _ in range(max(1, rollout.numel() // frames_per_update))]
+
     @property
     def ready(self) -> bool:
         return len(self.buffer) >= max(self.cfg.learning_starts, self.cfg.batch_size)

@@ -105,10 +105,7 @@ class Client:
             batch = next(self._batches)
             self.episodes += int(batch["next", "done"].sum())
             self.agent.on_episodes(self.episodes)
-            self.agent.store(batch)
-            if self.agent.ready:
-                for _ in range(max(1, batch.numel() // self.cl.frames_per_update)):
-                    self.agent.update()
+            self.agent.learn(batch, self.cl.frames_per_update)
 
     def close(self) -> None:
         self.collector.shutdown()

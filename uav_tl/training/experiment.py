@@ -206,12 +206,8 @@ class Experiment:
                     self.agent.set_trunk_frozen(c["episodes"] < ft.freeze_episodes)
                     self.agent.set_lr_scale(ft.lr_scale if c["episodes"] < ft.lr_scale_episodes else 1.0)
                 self.agent.on_episodes(c["episodes"])
-                self.agent.store(batch)
-                losses = []
-                if self.agent.ready and not prefilling:
-                    for _ in range(max(1, batch.numel() // cfg.train.frames_per_update)):
-                        losses.append(self.agent.update())
-                        c["updates"] += 1
+                losses = self.agent.learn(batch, cfg.train.frames_per_update, updates=not prefilling)
+                c["updates"] += len(losses)
                 c["wall_s"] = time.perf_counter() - start
                 scalars = {"epsilon": eps, "frames": c["frames"], **episode_stats}
                 if losses:
