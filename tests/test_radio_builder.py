@@ -125,12 +125,10 @@ def test_a_failed_build_leaves_the_cache_untouched(radio, monkeypatch):
 
 def test_shipped_maps_match_their_cities():
     """Every shipped gain map belongs to its built-in city at the default radio settings."""
-    from importlib import resources
-    from pathlib import Path
 
-    from uav_tl.cities.catalog import CityConfig, build_city, builtin_names
+    from uav_tl.cities.catalog import CityConfig, build_city, builtin_names, data_path
 
-    folder = Path(str(resources.files("uav_tl"))) / "data" / "gain_maps"
+    folder = data_path("gain_maps")
     shipped = sorted(folder.glob("*.npz"))
     assert {p.stem for p in shipped} == set(builtin_names())  # every built-in city has its map
     for path in shipped:

@@ -65,12 +65,13 @@ def builtin_names() -> list[str]:
     return [*PAPER_CITIES, "synthetic_average", *SIONNA_CITIES, *OSM_CITIES]
 
 
-def _data_path(*parts: str) -> Path:
+def data_path(*parts: str) -> Path:
+    """A path inside the package's shipped data (``uav_tl/data``)."""
     return Path(str(resources.files("uav_tl").joinpath("data", *parts)))
 
 
 def shipped_city_path(name: str) -> Path:
-    return _data_path("cities", f"{name}.npz")
+    return data_path("cities", f"{name}.npz")
 
 
 def _builtin(name: str, cfg: CityConfig) -> City:
@@ -97,7 +98,7 @@ def _builtin(name: str, cfg: CityConfig) -> City:
     if name in OSM_CITIES:
         from uav_tl.cities.osm import osm_city
 
-        return osm_city(_data_path("osm", OSM_CITIES[name]), name=name, cell_size=cfg.cell_size,
+        return osm_city(data_path("osm", OSM_CITIES[name]), name=name, cell_size=cfg.cell_size,
                         station_seed=cfg.station_seed)
     raise CityError(f"unknown city {name!r}; built-in cities: {', '.join(builtin_names())}")
 

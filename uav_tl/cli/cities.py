@@ -16,13 +16,11 @@ import argparse
 import json
 import sys
 import time
-from importlib import resources
-from pathlib import Path
 
 import numpy as np
 
 from uav_tl.cities import City, CityError
-from uav_tl.cities.catalog import SIONNA_CITIES, CityConfig, build_city, builtin_names, shipped_city_path
+from uav_tl.cities.catalog import SIONNA_CITIES, CityConfig, build_city, builtin_names, data_path, shipped_city_path
 from uav_tl.radio import RadioConfig, RadioMapError, city_radio_map, gain_map_for
 from uav_tl.radio.builder import RAYTRACE_MODEL, map_key
 
@@ -34,10 +32,11 @@ def _city(name: str) -> City:
     return build_city(CityConfig(name=name, source="builtin"))
 
 
-def _shipped(city: City, radio: RadioConfig) -> bool:
+def _shipped(city: City, radio: RadioConfig):
+    """The shipped ray-traced gain map of ``city`` at these settings, or None."""
     from uav_tl.radio.builder import shipped_gain_map
 
-    return shipped_gain_map(city, map_key(city, RAYTRACE_MODEL, radio, with_versions=False)) is not None
+    return shipped_gain_map(city, map_key(city, RAYTRACE_MODEL, radio, with_versions=False))
 
 
 def cmd_list(args) -> None:
@@ -46,7 +45,7 @@ def cmd_list(args) -> None:
     for name in builtin_names():
         city = _city(name)
         rows.append({"city": name, "source": city.source, **city.features().as_dict(),
-                     "shipped_map": _shipped(city, radio)})
+                     "shipped_map": _shipped(city, radio) is not None})
     if args.json:
         print(json.dumps(rows, indent=2))
         return
@@ -65,13 +64,13 @@ def cmd_list(args) -> None:
 
 def cmd_maps(args) -> None:
     """The shipped radio maps: how they were traced and what they hold."""
-    from uav_tl.radio.builder import radio_map_from_gain, shipped_gain_map
+    from uav_tl.radio.builder import radio_map_from_gain
 
     radio = RadioConfig()
     rows = []
     for name in builtin_names():
         city = _city(name)
-        gm = shipped_gain_map(city, map_key(city, RAYTRACE_MODEL, radio, with_versions=False))
+        gm = _shipped(city, radio)
         if gm is None:
             rows.append({"city": name, "shipped": False})
             continue
@@ -110,7 +109,7 @@ def cmd_render(args) -> None:
 def cmd_build(args) -> None:
     names = args.names or builtin_names()
     radio = RadioConfig(channel="raytrace", samples_per_tx=int(args.samples))
-    data = Path(str(resources.files("uav_tl"))) / "data"
+    data = data_path()
     for i, name in enumerate(names, 1):
         start = time.perf_counter()
         if args.ship and name in SIONNA_CITIES and (args.remeasure or not shipped_city_path(name).is_file()):

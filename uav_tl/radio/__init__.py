@@ -1,7 +1,7 @@
 """Radio maps: per-station path gain (ray traced or analytic), SINR and outage probability at the UAV altitude."""
 
 from uav_tl.radio.builder import (
-    CHANNELS, CityMap, FallbackWarning, GainMapCache, RadioConfig, city_radio_map, gain_map_for, city_map_for, radio_map_for,
+    CHANNELS, CityMap, FallbackWarning, GainMapCache, RadioConfig, city_radio_map, gain_map_for, city_map_for,
     radio_map_from_gain,
 )
 from uav_tl.radio.gain_map import GainMap
@@ -12,5 +12,5 @@ from uav_tl.radio.radio_map import FORMAT_VERSION, Provenance, RadioMap, RadioMa
 __all__ = [
     "CHANNELS", "CityMap", "FORMAT_VERSION", "FallbackWarning", "GainMap", "GainMapCache", "Provenance", "RadioConfig",
     "RadioMap", "RadioMapError", "city_map_for", "city_radio_map", "gain_map_for", "noise_power_dbm", "outage_probability",
-    "procedural_radio_map", "radio_map_for", "radio_map_from_gain", "serving_sinr_db",
+    "procedural_radio_map", "radio_map_from_gain", "serving_sinr_db",
 ]

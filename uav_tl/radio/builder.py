@@ -16,7 +16,7 @@ import logging
 import os
 import warnings
 from dataclasses import asdict, dataclass
-from importlib import metadata, resources
+from importlib import metadata
 from pathlib import Path
 from typing import Optional
 
@@ -124,11 +124,13 @@ class GainMapCache:
 
 def shipped_gain_map(city: City, spec_key: str) -> Optional[GainMap]:
     """A gain map shipped with the package (``uav_tl/data/gain_maps``) for this exact city and settings."""
-    path = resources.files("uav_tl") / "data" / "gain_maps" / f"{city.name}.npz"
+    from uav_tl.cities.catalog import data_path
+
+    path = data_path("gain_maps", f"{city.name}.npz")
     if not path.is_file():
         return None
     try:
-        gm = GainMap.load(Path(str(path)))
+        gm = GainMap.load(path)
     except RadioMapError as err:
         warnings.warn(f"ignoring a damaged shipped radio map: {err}", stacklevel=2)
         return None
@@ -269,7 +271,3 @@ def city_map_for(city_cfg, radio: Optional[RadioConfig] = None) -> CityMap:
         return CityMap(rm, _area(city_cfg.launch_area) or launch, _area(city_cfg.target_area) or target)
     city = build_city(city_cfg)
     return CityMap(city_radio_map(city, radio), city.launch_area, city.target_area, city)
-
-
-def radio_map_for(city_cfg, radio: Optional[RadioConfig] = None) -> RadioMap:
-    return city_map_for(city_cfg, radio).radio_map
