@@ -23,7 +23,7 @@ from uav_tl.agent import AgentConfig, DDQNAgent
 from uav_tl.cities.catalog import CityConfig
 from uav_tl.env import UAVWorld, WorldConfig
 from uav_tl.env.dynamics import obs_dim
-from uav_tl.radio import RadioConfig, city_map_for
+from uav_tl.radio import CityMap, RadioConfig, city_map_for
 from uav_tl.training.callbacks import Callback
 from uav_tl.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from uav_tl.training.evaluation import EvalConfig, Evaluator
@@ -112,10 +112,13 @@ class ExperimentConfig:
 
 class Experiment:
     def __init__(self, cfg: ExperimentConfig, run_dir: str | Path, callbacks: Iterable[Callback] = (),
-                 init_weights: Optional[dict] = None, source: Optional[dict] = None):
+                 init_weights: Optional[dict] = None, source: Optional[dict] = None,
+                 city_map: Optional[CityMap] = None):
         """``init_weights``: a Q-network state dict to start from (transfer); ``source``: what it
-        is (library entry, similarity decision), recorded in the results."""
+        is (library entry, similarity decision), recorded in the results; ``city_map``: the
+        city's map if the caller has built it already (else built from ``cfg.city``)."""
         self.cfg, self.run_dir = cfg, Path(run_dir)
+        self._given_city_map = city_map
         self.init_weights, self.source = init_weights, source
         self.callbacks = list(callbacks)
         self.checkpoint_path = self.run_dir / CHECKPOINT_FILE
@@ -136,7 +139,7 @@ class Experiment:
             )
         torch.set_num_threads(cfg.num_threads)
         self._seed_everything(cfg.seed)
-        self.city_map = city_map_for(cfg.city, cfg.radio)
+        self.city_map = self._given_city_map or city_map_for(cfg.city, cfg.radio)
         self.radio_map = self.city_map.radio_map
         if self.radio_map.provenance.channel_model != "sionna-rt":
             print(f"[uav-tl] city {cfg.city.name!r}: radio map from {self.radio_map.provenance.channel_model!r}, "

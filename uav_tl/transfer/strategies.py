@@ -16,6 +16,7 @@ import numpy as np
 
 from uav_tl.cities import CityFeatures
 from uav_tl.library import HistoryRecord, ModelEntry, ModelStore, open_library
+from uav_tl.radio import city_map_for
 from uav_tl.training import Callback, Experiment, ExperimentConfig
 from uav_tl.transfer.similarity import Normalisers, SimilarityWeights, select
 
@@ -158,16 +159,13 @@ class LibraryRecorder(Callback):
 
 def run_experiment(cfg: ExperimentConfig, run_dir: str | Path, callbacks=()) -> dict:
     """One training run of any strategy, recorded in the library."""
-    from uav_tl.cities.catalog import build_city
-
-    features = None
-    if cfg.city.source not in ("shadowing", "file"):
-        features = build_city(cfg.city).features()
+    city_map = city_map_for(cfg.city, cfg.radio)  # built once, for the features and the run
+    features = city_map.city.features() if city_map.city is not None else None
     needs_library = (cfg.strategy.name != "scratch" or cfg.source is not None or cfg.library.register != "none"
                      or cfg.library.history)
     library = open_library(cfg.library.path) if needs_library else None
     start = resolve_start(cfg, features, library)
     recorder = [LibraryRecorder(library, start, features)] if library is not None else []
     exp = Experiment(cfg, run_dir, callbacks=[*callbacks, *recorder], init_weights=start.weights,
-                     source=start.source_info())
+                     source=start.source_info(), city_map=city_map)
     return exp.run()
