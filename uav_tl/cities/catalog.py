@@ -7,6 +7,8 @@ Built-in cities (``source: builtin``, looked up by ``name``):
   paper's library cities (Birmingham, Manchester, London, Rosslyn);
 * Sionna RT's real-city scenes (munich, etoile, florence, san_francisco), measured by ray
   casting and shipped as city files (``uav_tl/data/cities``);
+* ``real_average``: the neutral city for the second experiment's M_G, averaged over the real
+  cities of its library (munich, etoile, san_francisco, kirchberg_osm; florence is held out);
 * ``kirchberg_osm``: a small real OpenStreetMap extract (osmnx's test file ``munich-small.osm``, whose buildings are in Kirchberg an der Iller) (© OpenStreetMap contributors, ODbL).
 
 Other sources: ``procedural`` (targets given in the config), ``osm`` (any ``.osm``/``.osm.bz2``
@@ -30,6 +32,9 @@ SOURCES = ("builtin", "procedural", "osm", "sionna", "shadowing", "file")
 LIBRARY_CITIES = ("birmingham", "manchester", "london", "rosslyn")  # SPEC §7: the paper's initial library
 SIONNA_CITIES = ("munich", "etoile", "florence", "san_francisco")
 OSM_CITIES = {"kirchberg_osm": "munich-small.osm"}  # osmnx's "munich-small" test file lies in Kirchberg an der Iller
+# the second experiment (real geometry): its library, and the city its M_G is trained in
+REAL_LIBRARY_CITIES = ("munich", "etoile", "san_francisco", "kirchberg_osm")
+AVERAGE_CITIES = {"synthetic_average": LIBRARY_CITIES, "real_average": REAL_LIBRARY_CITIES}
 
 
 @dataclass
@@ -62,7 +67,7 @@ class CityConfig:
 def builtin_names() -> list[str]:
     from uav_tl.cities.procedural import PAPER_CITIES
 
-    return [*PAPER_CITIES, "synthetic_average", *SIONNA_CITIES, *OSM_CITIES]
+    return [*PAPER_CITIES, *AVERAGE_CITIES, *SIONNA_CITIES, *OSM_CITIES]
 
 
 def data_path(*parts: str) -> Path:
@@ -84,8 +89,10 @@ def _builtin(name: str, cfg: CityConfig) -> City:
                                           n_stations=cfg.n_stations or targets.n_stations)
         return procedural.procedural_city(name, targets, seed=cfg.layout_seed, cell_size=cfg.cell_size,
                                           station_seed=cfg.station_seed)
-    if name == "synthetic_average":
-        targets = procedural.synthetic_average([procedural.PAPER_CITIES[c] for c in LIBRARY_CITIES])
+    if name in AVERAGE_CITIES:  # features averaged over cities: the twins' targets, else measured
+        targets = procedural.synthetic_average([
+            procedural.PAPER_CITIES[c] if c in procedural.PAPER_CITIES else _builtin(c, CityConfig(name=c)).features()
+            for c in AVERAGE_CITIES[name]])
         return procedural.procedural_city(name, targets, seed=cfg.layout_seed, cell_size=cfg.cell_size,
                                           station_seed=cfg.station_seed)
     if name in SIONNA_CITIES:

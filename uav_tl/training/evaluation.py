@@ -49,10 +49,12 @@ class Evaluator:
         )
         finished = torch.zeros(n, dtype=torch.bool)
         record = {k: torch.zeros(n) for k in ("success", "cost", "step_count", "outage_count", "psi_sum")}
+        episode_return = torch.zeros(n)
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             for _ in range(env.cfg.max_steps):
                 td = env.step(actor(td))
                 done = td["next", "done"].reshape(n)
+                episode_return += td["next", "reward"].reshape(n) * (~finished)
                 new = done & ~finished
                 for k in record:
                     record[k][new] = td["next", k].reshape(n)[new].float()
@@ -69,6 +71,7 @@ class Evaluator:
             "steps": float(record["step_count"].mean()),
             "outage_count": float(record["outage_count"].mean()),
             "psi_sum": float(record["psi_sum"].mean()),
+            "reward": float(episode_return.mean()),  # mean episode return (SPEC §3 reward)
         }
 
     def meets_criterion(self, metrics: dict) -> bool:

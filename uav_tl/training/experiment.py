@@ -38,7 +38,7 @@ CONFIG_FILE = "config.json"
 class StrategyConfig:
     """Where a run starts from; resolved by :mod:`uav_tl.transfer.strategies` (scratch needs nothing)."""
 
-    name: str = "scratch"  # scratch | naive | selection | mg
+    name: str = "scratch"  # scratch | naive | selection | mg | transfer (from source= or source_id=)
     selectable: str = "converged"  # library models naive/selection may pick: "converged" (met the
     # criterion in their own city) or "all" (the paper's protocol does not say)
     naive_pick: str = "latest"  # naive: "latest" or "random" library model
@@ -99,6 +99,7 @@ class ExperimentConfig:
     resume: bool = False
     strategy: StrategyConfig = field(default_factory=StrategyConfig)
     source: Optional[str] = None  # transfer from this city's library model, whatever the strategy picks
+    source_id: Optional[str] = None  # transfer from this library entry (e.g. one version of M_G); wins over source
     finetune: FineTuneConfig = field(default_factory=FineTuneConfig)
     library: LibraryConfig = field(default_factory=LibraryConfig)
     city: CityConfig = field(default_factory=CityConfig)

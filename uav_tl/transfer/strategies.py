@@ -1,4 +1,5 @@
-"""The four strategies of SPEC §4 (scratch, naive transfer, selection, M_G) and a training run
+"""The four strategies of SPEC §4 (scratch, naive transfer, selection, M_G), plain transfer from a
+given model, and a training run
 that starts from what its strategy picks and records the outcome in the model library.
 
     start = resolve_start(cfg, features, library)       # which model, and why
@@ -20,7 +21,7 @@ from uav_tl.radio import city_map_for
 from uav_tl.training import Callback, Experiment, ExperimentConfig
 from uav_tl.transfer.similarity import Normalisers, SimilarityWeights, select
 
-STRATEGIES = ("scratch", "naive", "selection", "mg")
+STRATEGIES = ("scratch", "naive", "selection", "mg", "transfer")
 BUILD_HINT = "python -m uav_tl.build_library"
 
 
@@ -66,13 +67,18 @@ def resolve_start(cfg: ExperimentConfig, features: Optional[CityFeatures], libra
     name, target = cfg.strategy.name, cfg.city.name
     if name not in STRATEGIES:
         raise ValueError(f"unknown strategy {name!r}; choose one of {', '.join(STRATEGIES)}")
-    if name == "scratch" and cfg.source is None:
+    if name == "scratch" and cfg.source is None and cfg.source_id is None:
         return StartingPoint(name)
+    if name == "transfer" and cfg.source is None and cfg.source_id is None:
+        raise ValueError("strategy 'transfer' needs the model to start from: source=<city> or source_id=<library id>")
     if library is None or len(library) == 0:
         raise LibraryMissing(f"strategy {name!r} needs a model library, and it is empty; build one with "
                              f"`{BUILD_HINT}` (or pass library.path=...)")
     decision: dict = {}
-    if cfg.source is not None:
+    if cfg.source_id is not None:
+        entry = library.get(cfg.source_id)  # LibraryError names an unknown id
+        decision = {"forced_source_id": cfg.source_id}
+    elif cfg.source is not None:
         entry = library.best_for_city(cfg.source)
         if entry is None:
             known = sorted({e.city for e in library.similarity_entries()})
@@ -161,7 +167,8 @@ def run_experiment(cfg: ExperimentConfig, run_dir: str | Path, callbacks=()) -> 
     """One training run of any strategy, recorded in the library."""
     city_map = city_map_for(cfg.city, cfg.radio)  # built once, for the features and the run
     features = city_map.city.features() if city_map.city is not None else None
-    needs_library = (cfg.strategy.name != "scratch" or cfg.source is not None or cfg.library.register != "none"
+    needs_library = (cfg.strategy.name != "scratch" or cfg.source is not None or cfg.source_id is not None
+                     or cfg.library.register != "none"
                      or cfg.library.history)
     library = open_library(cfg.library.path) if needs_library else None
     start = resolve_start(cfg, features, library)

@@ -1,0 +1,36 @@
+# Tiny budgets, for CI: every stage, table and figure of the protocol in a few minutes. The
+# numbers mean nothing (nothing trains long enough to converge).
+name: smoke
+library_seeds: [0]
+scratch_episodes: 100
+transfer_episodes: 100
+run_overrides:
+  - train.num_envs=32
+  - agent.learning_starts=300
+  - agent.buffer_size=20000
+  - agent.n_steps=5
+  - eval.every_episodes=50
+  - eval.n_pairs=32
+  - finetune.prefill_frames=512
+cl:
+  rounds: 2
+  local_episodes: 2
+  eval_every: 1
+  learning_starts: 200
+  checkpoint_every_rounds: 1
+cl_seed: 0
+experiments:
+  paper:
+    title: "The paper's cities (statistical twins on ray-traced maps)"
+    library: [birmingham, manchester, london, rosslyn]
+    mg_city: synthetic_average
+    new_cities: [york, ottawa, beijing]
+    seeds: [0, 1]
+    continual: true
+  real:
+    title: "Real geometry (Sionna RT scenes and an OpenStreetMap city; florence held out)"
+    library: [munich, etoile, san_francisco, kirchberg_osm]
+    mg_city: real_average
+    new_cities: [florence]
+    seeds: [0, 1]
+    continual: false

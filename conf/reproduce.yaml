@@ -1,0 +1,17 @@
+# uav-tl: the paper's protocol end to end (python -m uav_tl.reproduce preset=quick).
+defaults:
+  - reproduce_schema
+  - preset: quick
+  - _self_
+
+out: outputs/reproduce/${preset.name}
+jobs: 2
+logger: wandb
+only: null
+report_only: false
+
+hydra:
+  job:
+    chdir: false
+  run:
+    dir: ${out}/invocations/${now:%Y-%m-%d_%H-%M-%S}

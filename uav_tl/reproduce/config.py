@@ -1,0 +1,48 @@
+"""Typed config of the reproduction (``conf/reproduce.yaml``, presets in ``conf/preset/``)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Dict, List, Optional
+
+from hydra.core.config_store import ConfigStore
+
+from uav_tl.continual.fedavg import CLConfig
+
+
+@dataclass
+class ProtocolExperiment:
+    """One run of the paper's protocol: a library, M_G, then new cities one after another."""
+
+    title: str = ""
+    library: List[str] = field(default_factory=list)  # cities trained from scratch into the library
+    mg_city: str = "synthetic_average"  # M_G's neutral city
+    new_cities: List[str] = field(default_factory=list)  # deployed in order; each joins the library
+    seeds: List[int] = field(default_factory=lambda: [0, 1, 2, 3, 4])  # per strategy and new city
+    continual: bool = False  # fold the new cities (all but the last) into M_G, judge on the last
+
+
+@dataclass
+class PresetConfig:
+    name: str = "quick"
+    library_seeds: List[int] = field(default_factory=lambda: [0])  # library models and M_G
+    scratch_episodes: int = 5000  # SPEC §3 budgets
+    transfer_episodes: int = 2000
+    run_overrides: List[str] = field(default_factory=list)  # Hydra overrides of every training run
+    cl: CLConfig = field(default_factory=CLConfig)
+    cl_seed: int = 0
+    experiments: Dict[str, ProtocolExperiment] = field(default_factory=dict)
+
+
+@dataclass
+class ReproduceConfig:
+    preset: PresetConfig = field(default_factory=PresetConfig)
+    out: str = "outputs/reproduce/quick"
+    jobs: int = 2  # training runs at a time (Hydra's joblib launcher)
+    logger: str = "wandb"  # csv | tensorboard | wandb (offline unless logged in): one wandb group per protocol
+    only: Optional[List[str]] = None  # run only these experiments (names of preset.experiments)
+    report_only: bool = False  # write the report from the runs there are, train nothing
+
+
+def register() -> None:
+    ConfigStore.instance().store(name="reproduce_schema", node=ReproduceConfig)

@@ -1,0 +1,474 @@
+"""The paper's protocol (SPEC §7) as a resumable sequence of stages of training runs.
+
+For each experiment of the preset:
+
+1. ``library``: every library city from scratch (registered as a city model) and M_G from
+   scratch in its neutral city (registered as the fallback);
+2. one stage per new city, in order: the selection and naive-transfer decisions are taken with
+   the library as it stands (the same code as ``+strategy=selection`` / ``naive``), then scratch,
+   transfer from each library model and from M_G run over the seeds. The runs from the model
+   that selection picked register their models: the new city joins the library;
+3. ``continual`` (optional): M_G folded with every new city but the last (the CL rApp's
+   ``update_fallback``), each version fine-tuned on the last city over the seeds.
+
+Selection and naive transfer are decisions, not runs of their own: a run's training depends
+only on its start model, city, seed and config, so "selection, seed s" *is* the run from the
+selected model with seed s. Every run is keyed by a hash of its resolved config and of the
+training code; a finished run (``results.json``) is skipped, a killed one resumes from its
+checkpoint, and a changed config is a new run in a new folder.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable, Optional
+
+from omegaconf import OmegaConf
+
+from uav_tl.atomic import write_text
+from uav_tl.reproduce.config import ProtocolExperiment, ReproduceConfig
+
+PACKAGE_DIR = Path(__file__).resolve().parent.parent
+CONF_DIR = PACKAGE_DIR.parent / "conf"
+# code that does not change what a training run computes (a change here does not void runs)
+_NOT_TRAINING = ("reproduce", "oran", "cli", "figures.py")
+
+
+class ProtocolError(RuntimeError):
+    """A protocol that cannot start or continue (bad preset, mixed code versions, failed runs)."""
+
+
+def code_version() -> str:
+    """A hash of everything a training run's numbers depend on: the package's training code, its
+    shipped data and the training configs (not the reproduction's own code or the presets)."""
+    h = hashlib.sha256()
+    files = [p for p in sorted(PACKAGE_DIR.rglob("*")) if p.is_file() and "__pycache__" not in p.parts
+             and (p.suffix == ".py" or "data" in p.relative_to(PACKAGE_DIR).parts[:1])
+             and p.relative_to(PACKAGE_DIR).parts[0] not in _NOT_TRAINING]
+    files += [p for p in sorted(CONF_DIR.rglob("*.yaml")) if p.relative_to(CONF_DIR).parts[0] != "preset"
+              and not p.name.startswith("reproduce")]
+    for p in files:
+        h.update(str(p.relative_to(PACKAGE_DIR.parent)).encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def git_commit() -> Optional[str]:
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=PACKAGE_DIR, capture_output=True, text=True,
+                                timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=PACKAGE_DIR,
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return (commit + ("+dirty" if dirty else "")) if commit else None
+
+
+def compose_training_config(overrides: list[str]):
+    """The resolved training config ``python -m uav_tl.train <overrides>`` would run."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    from uav_tl.config import register_configs
+
+    register_configs()
+    if GlobalHydra.instance().is_initialized():
+        return compose(config_name="config", overrides=overrides)
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return compose(config_name="config", overrides=overrides)
+
+
+def _slug(label: str) -> str:
+    return label.replace("M_G^", "mg").replace("M_G", "mg").replace("/", "-").replace(" ", "")
+
+
+@dataclass
+class RunSpec:
+    experiment: str
+    stage: str
+    city: str
+    label: str  # "scratch", a source city, "M_G", "M_G^1", ...
+    strategy: str  # scratch | transfer | mg
+    seed: int
+    budget: int
+    register: str = "none"
+    source: Optional[str] = None  # the source model's city
+    source_id: Optional[str] = None
+    key: str = ""
+    run_id: str = ""
+    config: dict = field(default_factory=dict)
+
+    def overrides(self, library: Path, logger: list[str], extra: list[str]) -> list[str]:
+        o = [f"+strategy={self.strategy}", f"city={self.city}", f"seed={self.seed}",
+             f"train.max_episodes={self.budget}", f"library.path={library}", f"library.register={self.register}",
+             "library.history=true", "train.progress=false", *logger, *extra]
+        return o + ([f"source_id={self.source_id}"] if self.source_id else [])
+
+    def resolve(self, library: Path, logger: list[str], extra: list[str], code: str) -> RunSpec:
+        cfg = OmegaConf.to_container(compose_training_config(self.overrides(library, logger, extra)), resolve=True)
+        keyed = {k: v for k, v in cfg.items() if k not in ("logger", "resume")}
+        keyed["library"] = {k: v for k, v in cfg["library"].items() if k != "path"}
+        keyed["train"] = {k: v for k, v in cfg["train"].items() if k != "progress"}
+        self.key = hashlib.sha256(json.dumps({"code": code, "config": keyed}, sort_keys=True).encode()).hexdigest()[:16]
+        self.run_id = f"{self.stage}-{_slug(self.label)}-s{self.seed}-{self.key[:10]}"
+        self.config = cfg
+        return self
+
+
+@dataclass
+class StagePlan:
+    """What a new-city stage decided before its runs: the library it saw and the decisions."""
+
+    city: str
+    sources: list[dict]  # [{"city", "id", "converged"}] library city models, in library order
+    mg_id: str
+    decision: dict  # selection: chosen city/id, fallback, tau, scores, weights
+    naive: dict  # str(seed) -> source city
+
+
+class Progress:
+    """Runs done / left and the time left, over the whole protocol; also ``progress.json``."""
+
+    def __init__(self, total: int, path: Path):
+        from tqdm import tqdm
+
+        self.path, self.t0, self.new_done = path, time.time(), 0
+        self.bar = tqdm(total=total, unit="run", desc="protocol", dynamic_ncols=True, file=sys.stderr,
+                        mininterval=1.0 if sys.stderr.isatty() else 30.0)
+        self.stage = ""
+
+    def set_stage(self, stage: str) -> None:
+        self.stage = stage
+        self.bar.set_description(stage)
+
+    def add_done(self, n: int, fresh: bool) -> None:
+        if n <= 0:
+            return
+        self.bar.update(n)
+        self.new_done += n if fresh else 0
+        self.write()
+
+    def eta_s(self) -> Optional[float]:
+        left = self.bar.total - self.bar.n
+        if self.new_done == 0:
+            return None
+        return left * (time.time() - self.t0) / self.new_done
+
+    def write(self) -> None:
+        eta = self.eta_s()
+        write_text(self.path, json.dumps({"stage": self.stage, "done": self.bar.n, "total": self.bar.total,
+                                            "left": self.bar.total - self.bar.n, "elapsed_s": time.time() - self.t0,
+                                            "eta_s": eta}, indent=1))
+
+    def close(self) -> None:
+        self.write()
+        self.bar.close()
+
+
+def log(msg: str) -> None:
+    print(f"[reproduce] {msg}", file=sys.stderr, flush=True)
+
+
+class Protocol:
+    """Runs (or resumes) every experiment of a preset into ``cfg.out``."""
+
+    def __init__(self, cfg: ReproduceConfig, on_stage_done: Optional[Callable[[str, str], None]] = None):
+        self.cfg, self.preset = cfg, cfg.preset
+        self.out = Path(cfg.out).resolve()
+        self.code = code_version()
+        self.group = f"reproduce-{self.preset.name}-{self.code[:8]}"
+        self.on_stage_done = on_stage_done
+        self.failed: list[str] = []
+        self.stage_times: list[dict] = []
+        self.check_inputs()
+
+    # ---------------------------------------------------------------- set-up
+    def experiments(self) -> dict[str, ProtocolExperiment]:
+        names = list(self.preset.experiments)
+        if self.cfg.only:
+            unknown = [n for n in self.cfg.only if n not in names]
+            if unknown:
+                raise ProtocolError(f"only={unknown}: preset {self.preset.name!r} has experiments {', '.join(names)}")
+            names = [n for n in names if n in self.cfg.only]
+        return {n: self.preset.experiments[n] for n in names}
+
+    def check_inputs(self) -> None:
+        from uav_tl.cities.catalog import builtin_names
+
+        known = set(builtin_names())
+        if not self.preset.experiments:
+            raise ProtocolError(f"preset {self.preset.name!r} defines no experiments")
+        for name, exp in self.experiments().items():
+            for what in ("library", "new_cities"):
+                bad = [c for c in getattr(exp, what) if c not in known]
+                if bad:
+                    raise ProtocolError(f"unknown city {bad[0]!r} in preset.experiments.{name}.{what}; "
+                                        f"built-in cities: {', '.join(sorted(known))}")
+            if exp.mg_city not in known:
+                raise ProtocolError(f"unknown city {exp.mg_city!r} in preset.experiments.{name}.mg_city")
+            if not exp.library or not exp.new_cities or not exp.seeds:
+                raise ProtocolError(f"preset.experiments.{name} needs library, new_cities and seeds")
+            if set(exp.library) & set(exp.new_cities):
+                raise ProtocolError(f"preset.experiments.{name}: a city cannot be both in the library and new")
+        if self.cfg.logger not in ("csv", "tensorboard", "wandb"):
+            raise ProtocolError(f"logger={self.cfg.logger!r}: choose csv, tensorboard or wandb")
+
+    def check_manifest(self) -> dict:
+        """One folder, one code version: results of different training code are never mixed."""
+        path = self.out / "manifest.json"
+        mine = {"code_version": self.code, "commit": git_commit(), "preset": self.preset.name,
+                "wandb_group": self.group}
+        if path.exists():
+            old = json.loads(path.read_text())
+            if old.get("code_version") != self.code:
+                raise ProtocolError(
+                    f"{self.out} holds runs of another version of the training code ({old.get('code_version')}, "
+                    f"commit {old.get('commit')}; this is {self.code}); results are never mixed: pass "
+                    f"out=<a new folder>, or remove that one")
+            return old
+        self.out.mkdir(parents=True, exist_ok=True)
+        write_text(path, json.dumps({**mine, "created": time.time()}, indent=1))
+        return mine
+
+    def logger_overrides(self) -> list[str]:
+        return [f"logger={self.cfg.logger}"] + ([f"logger.group={self.group}"] if self.cfg.logger == "wandb" else [])
+
+    def planned_total(self) -> int:
+        n = 0
+        for exp in self.experiments().values():
+            seeds, lib_seeds = len(exp.seeds), len(self.preset.library_seeds)
+            n += len(exp.library) * lib_seeds + 1
+            for i, _ in enumerate(exp.new_cities):
+                n += seeds * (len(exp.library) + i + 2)
+            if exp.continual and len(exp.new_cities) > 1:
+                n += (len(exp.new_cities) - 1) * (1 + seeds)
+        return n
+
+    # ---------------------------------------------------------------- running
+    def run(self) -> None:
+        self.check_manifest()
+        self.progress = Progress(self.planned_total(), self.out / "progress.json")
+        log(f"{self.preset.name} preset -> {self.out} ({self.progress.bar.total} runs; code {self.code}; "
+            f"wandb group {self.group if self.cfg.logger == 'wandb' else '(off)'})")
+        try:
+            for name, exp in self.experiments().items():
+                ExperimentRun(self, name, exp).run()
+        finally:
+            self.progress.close()
+            write_text(self.out / "stage_times.json", json.dumps(self.load_stage_times() + self.stage_times, indent=1))
+            self.stage_times = []
+
+    def load_stage_times(self) -> list[dict]:
+        path = self.out / "stage_times.json"
+        return json.loads(path.read_text()) if path.exists() else []
+
+    def launch(self, experiment: str, stage: str, specs: list[RunSpec], runs_dir: Path) -> None:
+        """Run the specs that have no results yet, ``jobs`` at a time, through Hydra's joblib launcher."""
+        self.progress.set_stage(f"{experiment}/{stage}")
+        runs_dir.mkdir(parents=True, exist_ok=True)
+        for s in specs:
+            d = runs_dir / s.run_id
+            d.mkdir(exist_ok=True)
+            if not (d / "run.json").exists():
+                write_text(d / "run.json", json.dumps({"spec": {k: v for k, v in asdict(s).items() if k != "config"},
+                                                         "config": s.config, "code_version": self.code}, indent=1))
+        done = lambda s: (runs_dir / s.run_id / "results.json").exists()  # noqa: E731
+        pending = [s for s in specs if not done(s)]
+        self.progress.add_done(len(specs) - len(pending), fresh=False)
+        if not pending:
+            return
+        t0 = time.time()
+        logs = self.out / "logs"
+        logs.mkdir(exist_ok=True)
+        cmd = [sys.executable, "-m", "uav_tl.reproduce.worker", "-m", f"runs_dir={runs_dir}",
+               "run=" + ",".join(s.run_id for s in pending), "hydra/launcher=joblib",
+               f"hydra.launcher.n_jobs={max(1, min(self.cfg.jobs, len(pending)))}"]
+        env = {**os.environ, "WANDB_SILENT": "true", "HYDRA_FULL_ERROR": "1"}
+        with open(logs / f"{experiment}-{stage}.log", "a") as fh:
+            proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env)
+            seen = 0
+            while proc.poll() is None:
+                time.sleep(1.0)
+                now = sum(done(s) for s in pending)
+                self.progress.add_done(now - seen, fresh=True)
+                seen = now
+        now = sum(done(s) for s in pending)
+        self.progress.add_done(now - seen, fresh=True)
+        failed = [s.run_id for s in pending if not done(s)]
+        self.failed += failed
+        wall = time.time() - t0
+        self.stage_times.append({"experiment": experiment, "stage": stage, "wall_s": wall, "runs": len(pending)})
+        eta = self.progress.eta_s()
+        log(f"{experiment}/{stage}: {len(pending) - len(failed)} run(s) in {wall:.0f} s"
+            + (f", {len(failed)} FAILED (see {runs_dir}/<run>/error.json and {logs})" if failed else "")
+            + f"; {self.progress.bar.n}/{self.progress.bar.total} done"
+            + (f", about {eta / 60:.0f} min left" if eta is not None else ""))
+        if proc.returncode != 0 and not failed:
+            raise ProtocolError(f"the launcher of {experiment}/{stage} exited with {proc.returncode}; see "
+                                f"{logs / f'{experiment}-{stage}.log'}")
+
+
+class ExperimentRun:
+    def __init__(self, protocol: Protocol, name: str, exp: ProtocolExperiment):
+        self.p, self.name, self.exp = protocol, name, exp
+        self.root = protocol.out / name
+        self.runs_dir = self.root / "runs"
+        self.lib_specs = self.library_specs()
+        lib_hash = hashlib.sha256(",".join(sorted(s.key for s in self.lib_specs)).encode()).hexdigest()[:10]
+        self.library_path = self.root / f"library-{lib_hash}"  # another library config, another library
+        for s in self.lib_specs:
+            s.config["library"]["path"] = str(self.library_path)
+
+    def spec(self, **kw) -> RunSpec:
+        return RunSpec(experiment=self.name, **kw).resolve(
+            getattr(self, "library_path", Path("unset")), self.p.logger_overrides(), list(self.p.preset.run_overrides),
+            self.p.code)
+
+    def library_specs(self) -> list[RunSpec]:
+        pre = self.p.preset
+        specs = [self.spec(stage="library", city=c, label=c, strategy="scratch", seed=s, budget=pre.scratch_episodes,
+                           register="city") for c in self.exp.library for s in pre.library_seeds]
+        # M_G once (each registration is a new version of the fallback)
+        specs.append(self.spec(stage="library", city=self.exp.mg_city, label="M_G", strategy="scratch",
+                               seed=pre.library_seeds[0], budget=pre.scratch_episodes, register="fallback"))
+        return specs
+
+    def library(self):
+        from uav_tl.library import SQLiteLibrary
+
+        return SQLiteLibrary(self.library_path)
+
+    def run(self) -> None:
+        self.root.mkdir(parents=True, exist_ok=True)
+        self.p.launch(self.name, "library", self.lib_specs, self.runs_dir)
+        self.p.failed and self._stop("library")
+        lib = self.library()
+        if lib.fallback() is None or not lib.similarity_entries():
+            raise ProtocolError(f"{self.name}: the library stage left no M_G or no city model in {self.library_path}")
+        for city in self.exp.new_cities:
+            plan = self.plan_stage(city)
+            self.p.launch(self.name, city, self.stage_specs(plan), self.runs_dir)
+            self.p.failed and self._stop(city)
+        if self.exp.continual and len(self.exp.new_cities) > 1:
+            self.run_continual()
+
+    def _stop(self, stage: str) -> None:
+        raise ProtocolError(f"{self.name}/{stage}: {len(self.p.failed)} run(s) failed ({', '.join(self.p.failed[:3])}"
+                            f"{' ...' if len(self.p.failed) > 3 else ''}); fix the cause and run the same command again")
+
+    # ---------------------------------------------------------------- new-city stages
+    def stage_file(self, city: str) -> Path:
+        return self.root / "stages" / f"{city}.json"
+
+    def plan_stage(self, city: str) -> StagePlan:
+        """The decisions of a stage, taken once with the library as it stood and kept (a resumed
+        protocol does not re-decide with a library that later stages have grown)."""
+        path = self.stage_file(city)
+        if path.exists():
+            return StagePlan(**json.loads(path.read_text()))
+        from uav_tl.cities.catalog import CityConfig, build_city
+        from uav_tl.transfer.strategies import resolve_start
+
+        lib = self.library()
+        features = build_city(CityConfig(name=city, source="builtin")).features()
+        extra = [*self.p.logger_overrides(), *self.p.preset.run_overrides]
+        base = [f"city={city}", f"library.path={self.library_path}", *extra]
+
+        def decide(strategy: str, more: list[str]):
+            cfg = OmegaConf.to_object(compose_training_config([f"+strategy={strategy}", *base, *more]))
+            return resolve_start(cfg, features, lib)
+
+        sel = decide("selection", [])
+        naive = {str(s): decide("naive", ["strategy.naive_pick=random", "strategy.selectable=all", f"seed={s}"]).entry.city
+                 for s in self.exp.seeds}
+        mg = lib.fallback()
+        order = [*self.exp.library, *self.exp.new_cities]
+        sources = sorted(({"city": e.city, "id": e.id, "converged": e.converged} for e in lib.similarity_entries()
+                          if e.city != city), key=lambda s: order.index(s["city"]) if s["city"] in order else len(order))
+        decision = {**{k: (None if isinstance(v, float) and v != v else v) for k, v in sel.decision.items()},
+                    "chosen": sel.entry.city if not sel.decision.get("fallback") else "M_G",
+                    "chosen_id": sel.entry.id, "pool": "converged library models (strategy.selectable=converged)"}
+        plan = StagePlan(city=city, sources=sources, mg_id=mg.id, decision=decision, naive=naive)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_text(path, json.dumps(asdict(plan), indent=1))
+        return plan
+
+    def stage_specs(self, plan: StagePlan) -> list[RunSpec]:
+        pre, chosen = self.p.preset, plan.decision["chosen_id"]
+        specs = []
+        for seed in self.exp.seeds:
+            specs.append(self.spec(stage=plan.city, city=plan.city, label="scratch", strategy="scratch", seed=seed,
+                                   budget=pre.scratch_episodes))
+            for src in plan.sources:
+                specs.append(self.spec(stage=plan.city, city=plan.city, label=src["city"], strategy="transfer",
+                                       seed=seed, budget=pre.transfer_episodes, source=src["city"],
+                                       source_id=src["id"], register="city" if src["id"] == chosen else "none"))
+            specs.append(self.spec(stage=plan.city, city=plan.city, label="M_G", strategy="mg", seed=seed,
+                                   budget=pre.transfer_episodes, source=self.exp.mg_city, source_id=plan.mg_id,
+                                   register="city" if plan.mg_id == chosen else "none"))
+        return specs
+
+    def planned(self) -> dict[str, list[RunSpec]]:
+        """The specs of every stage planned so far (the report's view of this experiment)."""
+        out = {"library": self.lib_specs}
+        for city in self.exp.new_cities:
+            if self.stage_file(city).exists():
+                out[city] = self.stage_specs(self.plan_stage(city))
+        if self.exp.continual and len(self.exp.new_cities) > 1 and self.library_path.exists():
+            specs = self.continual_specs()
+            if specs:
+                out["continual"] = specs
+        return out
+
+    # ---------------------------------------------------------------- continual learning
+    def cl_overrides(self) -> list[str]:
+        return [f"cl.{k}={v}" for k, v in asdict(self.p.preset.cl).items()]
+
+    def cl_versions(self) -> list:
+        """M_G and the versions CL made from it, in order (M_G, M_G^1, ...)."""
+        versions = self.library().versions(self.exp.mg_city, "fallback")
+        return versions[:1] + [v for v in versions if v.extra.get("folded")][: len(self.exp.new_cities) - 1]
+
+    def continual_specs(self) -> list[RunSpec]:
+        *_, target = self.exp.new_cities
+        return [self.spec(stage="continual", city=target, label=f"M_G^{k}", strategy="mg", seed=seed,
+                          budget=self.p.preset.transfer_episodes, source=self.exp.mg_city, source_id=v.id)
+                for k, v in enumerate(self.cl_versions()[1:], start=1) for seed in self.exp.seeds]
+
+    def run_continual(self) -> None:
+        *fold, target = self.exp.new_cities
+        cl_hash = hashlib.sha256(json.dumps([self.p.code, asdict(self.p.preset.cl), self.p.preset.cl_seed,
+                                             str(self.library_path)]).encode()).hexdigest()[:10]
+        self.p.progress.set_stage(f"{self.name}/continual")
+        for k, city in enumerate(fold, start=1):
+            run_dir = self.root / "continual" / f"{k}-{city}-{cl_hash}"
+            if (run_dir / "results.json").exists():
+                self.p.progress.add_done(1, fresh=False)
+                continue
+            lib = self.library()
+            folded = lib.fallback().extra.get("folded", [])
+            if folded != fold[:k - 1]:
+                raise ProtocolError(f"{self.name}/continual: M_G in {self.library_path} has folded {folded}, "
+                                    f"expected {fold[:k - 1]}; the library was changed outside the protocol")
+            t0 = time.time()
+            cmd = [sys.executable, "-m", "uav_tl.continual", f"new_city={city}", f"library_path={self.library_path}",
+                   f"seed={self.p.preset.cl_seed}", *self.cl_overrides(), f"hydra.run.dir={run_dir}"]
+            with open(self.p.out / "logs" / f"{self.name}-continual.log", "a") as fh:
+                code = subprocess.call(cmd, stdout=fh, stderr=subprocess.STDOUT)
+            if code != 0 or not (run_dir / "results.json").exists():
+                raise ProtocolError(f"{self.name}/continual: folding {city} into M_G failed (exit {code}); see "
+                                    f"{self.p.out / 'logs' / f'{self.name}-continual.log'}")
+            self.p.stage_times.append({"experiment": self.name, "stage": f"continual-{city}",
+                                       "wall_s": time.time() - t0, "runs": 1})
+            self.p.progress.add_done(1, fresh=True)
+            log(f"{self.name}/continual: M_G^{k} = M_G + {', '.join(fold[:k])} in {time.time() - t0:.0f} s")
+        specs = self.continual_specs()
+        self.p.launch(self.name, "continual", specs, self.runs_dir)
+        self.p.failed and self._stop("continual")

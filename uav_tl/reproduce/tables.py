@@ -1,0 +1,279 @@
+"""The report's tables (Markdown) and the statistics behind them.
+
+T_adapt of a run that did not converge within its budget is counted at the budget (a lower
+bound of its true T_adapt), and every table says how many runs that concerns. Spreads are the
+sample standard deviation over seeds; 95 % confidence intervals of a mean use Student's t; the
+CI of a relative reduction comes from a seed-paired bootstrap (2 000 resamples, fixed seed).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Optional, Sequence
+
+import numpy as np
+
+# SPEC §7: published mean episodes to converge (from scratch, with the best transfer)
+PAPER_SCRATCH = {"york": 1380, "ottawa": 1340, "beijing": 1090}
+PAPER_BEST_TRANSFER = {"york": 880, "ottawa": 750, "beijing": 590}
+PAPER_REDUCTION = "44-56 %"
+
+
+# ------------------------------------------------------------------ statistics
+def t_adapt(run: dict) -> float:
+    return float(run["t_adapt"]) if run["converged"] and run["t_adapt"] is not None else float(run["budget"])
+
+
+def describe(values: Sequence[float]) -> dict:
+    from scipy import stats
+
+    x = np.asarray(values, dtype=np.float64)
+    n = len(x)
+    mean = float(x.mean()) if n else math.nan
+    std = float(x.std(ddof=1)) if n > 1 else 0.0
+    half = float(stats.t.ppf(0.975, n - 1) * std / math.sqrt(n)) if n > 1 else math.nan
+    return {"n": n, "mean": mean, "std": std, "ci95": half, "lo": mean - half, "hi": mean + half}
+
+
+def by_seed(runs: list[dict]) -> dict[int, float]:
+    return {r["seed"]: t_adapt(r) for r in runs}
+
+
+def paired_reduction(ours: list[dict], base: list[dict], n_boot: int = 2000) -> dict:
+    """1 - mean(T_ours) / mean(T_base) over the seeds both have, with a paired bootstrap CI."""
+    a, b = by_seed(ours), by_seed(base)
+    seeds = sorted(set(a) & set(b))
+    x, y = np.array([a[s] for s in seeds]), np.array([b[s] for s in seeds])
+    if not seeds or y.mean() == 0:
+        return {"n": len(seeds), "reduction": math.nan, "lo": math.nan, "hi": math.nan}
+    rng = np.random.default_rng(0)
+    idx = rng.integers(0, len(seeds), size=(n_boot, len(seeds)))
+    ym = y[idx].mean(axis=1)
+    boot = 1 - x[idx].mean(axis=1) / np.where(ym == 0, np.nan, ym)
+    lo, hi = np.nanpercentile(boot, [2.5, 97.5])
+    return {"n": len(seeds), "reduction": float(1 - x.mean() / y.mean()), "lo": float(lo), "hi": float(hi)}
+
+
+def strategy_runs(stage: dict) -> dict[str, list[dict]]:
+    """The runs of a new-city stage by strategy: scratch, each source, M_G, and the derived
+    "selection" (the runs from the selected model) and "naive" (per seed, the run from the
+    model naive transfer picked for that seed)."""
+    out: dict[str, list[dict]] = {}
+    for r in stage["runs"]:
+        out.setdefault(r["label"], []).append(r)
+    chosen = stage["decision"]["chosen"]
+    out["selection"] = list(out.get(chosen, []))
+    out["naive"] = [r for r in stage["runs"] if r["label"] == stage["naive"].get(str(r["seed"]))]
+    return out
+
+
+def outage_rate(point: dict) -> Optional[float]:
+    steps = point.get("steps")
+    return point["outage_count"] / steps if steps else None
+
+
+# ------------------------------------------------------------------ formatting
+def fmt(x: Optional[float], digits: int = 0) -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "nan"
+    return f"{x:,.{digits}f}"
+
+
+def pct(x: Optional[float]) -> str:
+    return "nan" if x is None or not math.isfinite(x) else f"{100 * x:+.0f} %"
+
+
+def markdown_table(header: list[str], rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def not_converged(runs: list[dict]) -> int:
+    return sum(not r["converged"] for r in runs)
+
+
+# ------------------------------------------------------------------ tables
+def features_table(exp: dict) -> str:
+    rows = []
+    for city, f in exp["features"].items():
+        role = ("library" if city in exp["library_cities"] else "M_G's city" if city == exp["mg_city"] else "new")
+        rows.append([f"{city} ({role})", fmt(f["area_m2"] / 1e6, 3), fmt(100 * f["coverage"], 1),
+                     fmt(f["mean_height"], 1), fmt(f["max_height"], 1), fmt(f["n_stations"]), fmt(f["uav_altitude"])])
+    return markdown_table(["city", "area (km²)", "building coverage (%)", "mean height (m)", "max height (m)",
+                           "stations", "UAV altitude (m)"], rows)
+
+
+def similarity_table(exp: dict) -> str:
+    s = exp["similarity"]
+    rows = [[f"{r} (selected: {s['selected'].get(r, 'not yet')})",
+             *(fmt(v, 3) for v in vals)] for r, vals in zip(s["rows"], s["matrix"])]
+    return markdown_table(["new city \\ city", *s["cols"]], rows)
+
+
+def decisions_table(exp: dict) -> str:
+    rows = []
+    for city, st in exp["stages"].items():
+        d = st["decision"]
+        selectable = sum(1 for src in st["sources"] if src["converged"])
+        fallback = " (fallback: best score below tau)" if d.get("fallback") else ""
+        best = max(d["scores"].values()) if d.get("scores") else None
+        rows.append([f"{city} → {d['chosen']}{fallback}", fmt(best, 3) if best is not None else "no candidate (0)",
+                     fmt(d["tau"], 2), f"{selectable} of {len(st['sources'])}",
+                     ", ".join(f"{k} {v:.3f}" for k, v in d["scores"].items()) or "none of 0 converged"])
+    return markdown_table(["decision", "best similarity", "tau", "selectable models (converged)",
+                           "scores of the selectable models"], rows)
+
+
+def convergence_table(stage: dict) -> str:
+    rows = []
+    chosen = stage["decision"]["chosen"]
+    for label, runs in strategy_runs(stage).items():
+        if not runs:
+            continue
+        d = describe([t_adapt(r) for r in runs])
+        name = {"selection": f"selection (→ {chosen})", "naive": "naive (random library model)"}.get(label, label)
+        if label not in ("scratch", "selection", "naive", "M_G"):
+            name = f"transfer from {label}"
+        final = [r["final"].get("success_rate") for r in runs if r["final"].get("success_rate") is not None]
+        rows.append([name, f"{len(runs) - not_converged(runs)}/{len(runs)}", fmt(d["mean"]), fmt(d["std"]),
+                     f"[{fmt(d['lo'])}, {fmt(d['hi'])}]", fmt(float(np.mean([r['episodes'] for r in runs]))),
+                     fmt(float(np.mean(final)), 3) if final else "nan"])
+    return markdown_table(["strategy", "converged", "T_adapt mean (episodes)", "std", "95 % CI",
+                           "episodes flown", "final success"], rows)
+
+
+def improvement_table(exp: dict) -> str:
+    rows = []
+    for city, st in exp["stages"].items():
+        g = strategy_runs(st)
+        sc, sel, nv = (describe([t_adapt(r) for r in g[k]])["mean"] for k in ("scratch", "selection", "naive"))
+        vs_scratch, vs_naive = paired_reduction(g["selection"], g["scratch"]), paired_reduction(g["selection"], g["naive"])
+        paper = (f"{100 * (1 - PAPER_BEST_TRANSFER[city] / PAPER_SCRATCH[city]):.0f} % "
+                 f"({PAPER_SCRATCH[city]} → {PAPER_BEST_TRANSFER[city]})") if city in PAPER_SCRATCH else "not in the paper (0)"
+        rows.append([city, fmt(sc), fmt(sel), fmt(nv),
+                     f"{pct(vs_scratch['reduction'])} [{pct(vs_scratch['lo'])}, {pct(vs_scratch['hi'])}]",
+                     f"{pct(vs_naive['reduction'])} [{pct(vs_naive['lo'])}, {pct(vs_naive['hi'])}]", paper])
+    return markdown_table(["new city", "scratch T_adapt", "selection T_adapt", "naive T_adapt",
+                           "selection vs scratch: reduction [95 % CI]", "selection vs naive: reduction [95 % CI]",
+                           "paper: best transfer vs scratch"], rows)
+
+
+def quality_table(exp: dict) -> str:
+    """Final greedy evaluation of the models each strategy ends with (the best models)."""
+    rows = []
+    for city, st in exp["stages"].items():
+        for label, runs in strategy_runs(st).items():
+            if label not in ("scratch", "selection", "naive", "M_G") or not runs:
+                continue
+            fin = [r["final"] for r in runs if r["final"]]
+            succ = [f["success_rate"] for f in fin]
+            regret = [f["regret_ratio"] for f in fin if f.get("regret_ratio") is not None]
+            outage = [o for f in fin if (o := outage_rate(f)) is not None]
+            rows.append([f"{city}: {label}", f"{len(runs)}", fmt(float(np.mean(succ)), 3),
+                         fmt(float(np.mean(regret)), 3) + (f" ({len(regret)} of {len(fin)} seeds)" if len(regret) < len(fin) else "")
+                         if regret else f"no target reached in {len(fin)} seeds",
+                         fmt(100 * float(np.mean(outage)), 1) if outage else "nan",
+                         fmt(float(np.mean([f["psi_sum"] for f in fin])), 2)])
+    return markdown_table(["new city: strategy", "seeds", "success rate", "regret ratio (cost / optimum)",
+                           "steps in outage (%)", "sum of psi per flight"], rows)
+
+
+def selection_regret_table(exp: dict) -> str:
+    rows = []
+    for city, st in exp["stages"].items():
+        g = strategy_runs(st)
+        sources = {k: v for k, v in g.items() if k not in ("scratch", "selection", "naive") and v}
+        means = {k: describe([t_adapt(r) for r in v])["mean"] for k, v in sources.items()}
+        best = min(means, key=means.get)
+        chosen = st["decision"]["chosen"]
+        a, b = by_seed(g["selection"]), by_seed(sources[best])
+        diff = describe([a[s] - b[s] for s in sorted(set(a) & set(b))])
+        rank = sorted(means.values()).index(means.get(chosen, math.inf)) + 1 if chosen in means else len(means)
+        rows.append([f"{city} → {chosen}", fmt(means.get(chosen)), f"{best} ({fmt(means[best])})",
+                     f"{fmt(diff['mean'])} ± {fmt(diff['ci95'])}", f"{rank} of {len(means)}"])
+    return markdown_table(["new city → selected", "T_adapt of the selected model", "best source in hindsight (T_adapt)",
+                           "selection regret (episodes, mean ± 95 % CI)", "rank of the selected model"], rows)
+
+
+def continual_table(cl: dict) -> str:
+    rows = []
+    by_label: dict[str, list[dict]] = {}
+    for r in cl["runs"]:
+        by_label.setdefault(r["label"], []).append(r)
+    for v in cl["versions"]:
+        runs = by_label.get(v["label"], [])
+        last = v["log"][-1] if v["log"] else {}
+        own_success = (", ".join(f"{k} {last[k]['success_rate']:.2f}" for k in last if k != "round")
+                       or "trained from scratch (0 CL rounds)")
+        d = describe([t_adapt(r) for r in runs]) if runs else None
+        zs = [r["zero_shot_success"] for r in runs if r["zero_shot_success"] is not None]
+        rows.append([f"{v['label']} (v{v['version']}{', +' + ', +'.join(v['folded']) if v['folded'] else ''})",
+                     fmt(v["similarity"], 3) if v["similarity"] is not None else "1.000 (its own city)",
+                     fmt(v["w0"], 3) if v["w0"] is not None else "1.000", own_success,
+                     fmt(float(np.mean(zs)), 3) if zs else "nan",
+                     f"{fmt(d['mean'])} ± {fmt(d['ci95'])} ({len(runs) - not_converged(runs)}/{len(runs)} converged)"
+                     if d else "nan"])
+    return markdown_table(["version", "S_env of the city folded in", "w0", "success after the update (per city)",
+                           f"zero-shot success on {cl['target']}", f"T_adapt on {cl['target']} (mean ± 95 % CI)"], rows)
+
+
+def paper_claims_table(summary: dict, experiment: str = "paper") -> str:
+    exp = summary["experiments"].get(experiment)
+    if not exp or not exp["stages"]:
+        return markdown_table(["claim", "paper", "ours", "verdict"], [["(the paper experiment did not run)", "0", "0", "0"]])
+    stages = exp["stages"]
+    g = {c: strategy_runs(st) for c, st in stages.items()}
+    mean = {c: {k: describe([t_adapt(r) for r in v])["mean"] for k, v in gc.items() if v} for c, gc in g.items()}
+    fewer = [c for c in stages if mean[c]["selection"] < mean[c]["scratch"]]
+    red = {c: paired_reduction(g[c]["selection"], g[c]["scratch"]) for c in stages}
+    red_n = {c: paired_reduction(g[c]["selection"], g[c]["naive"]) for c in stages}
+    worse = [(c, k) for c in stages for k, v in mean[c].items()
+             if k not in ("scratch", "selection", "naive") and v > mean[c]["scratch"]]
+    rows = [
+        ["1. selection needs fewer episodes than scratch in every new city", f"{len(PAPER_SCRATCH)}/{len(PAPER_SCRATCH)} cities",
+         "; ".join(f"{c} {fmt(mean[c]['selection'])} vs {fmt(mean[c]['scratch'])}" for c in stages),
+         f"{'holds' if len(fewer) == len(stages) else 'differs'}: {len(fewer)}/{len(stages)} cities"],
+        ["2. reduction of T_adapt against scratch", PAPER_REDUCTION,
+         "; ".join(f"{c} {pct(red[c]['reduction'])}" for c in stages),
+         f"{sum(0.44 <= red[c]['reduction'] <= 0.56 for c in stages)}/{len(stages)} cities inside 44-56 %, "
+         f"{sum(red[c]['reduction'] > 0.56 for c in stages)} above, {sum(red[c]['reduction'] < 0.44 for c in stages)} below"],
+        ["3. selection against naive transfer", "up to 40 % fewer episodes",
+         "; ".join(f"{c} {pct(red_n[c]['reduction'])}" for c in stages),
+         f"selection better in {sum(red_n[c]['reduction'] > 0 for c in stages)}/{len(stages)} cities, "
+         f"best {pct(max(red_n[c]['reduction'] for c in stages))}"],
+        ["4. a dissimilar source can be worse than scratch", "1 case named (Rosslyn)",
+         "; ".join(f"{k} in {c} ({fmt(mean[c][k])} vs {fmt(mean[c]['scratch'])})" for c, k in worse)
+         or f"no source slower than scratch (0 of {sum(len(v) - 3 for v in mean.values())} source-city pairs)",
+         f"{'holds' if worse else 'not seen'}: {len(worse)} source-city pair(s)"],
+    ]
+    cl = exp.get("cl")
+    if cl and cl["runs"]:
+        by = {}
+        for r in cl["runs"]:
+            by.setdefault(r["label"], []).append(r)
+        last = cl["versions"][-1]["label"]
+        m0, m1 = (describe([t_adapt(r) for r in by.get(k, [])])["mean"] for k in ("M_G", last))
+        z0, z1 = (float(np.mean([r["zero_shot_success"] for r in by.get(k, []) if r["zero_shot_success"] is not None]
+                                or [math.nan])) for k in ("M_G", last))
+        better = m1 < m0 or (m1 == m0 and z1 > z0)
+        rows.append([f"5. CL-updated M_G improves over the original M_G (on {cl['target']})",
+                     "M_G^2 better than M_G (no number published)",
+                     f"T_adapt {fmt(m0)} → {fmt(m1)}; zero-shot success {fmt(z0, 3)} → {fmt(z1, 3)} ({last})",
+                     f"{'holds' if better else 'not seen'}: {pct(1 - m1 / m0) if m0 else '+0 %'} fewer episodes"])
+    else:
+        rows.append(["5. CL-updated M_G improves over the original M_G", "M_G^2 better than M_G", "CL did not run (0)",
+                     "not measured (0)"])
+    return markdown_table(["claim", "paper", "ours", "verdict"], rows)
+
+
+def cost_table(cost: dict) -> str:
+    rows = [[f"{s['experiment']}/{s['stage']}", str(s["runs"]), fmt(s["episodes"]), fmt(s["cpu_hours"], 3),
+             fmt(s["episodes"] * cost["paper_s_per_episode"] / 3600, 2)] for s in cost["stages"]]
+    if cost["cl_updates"]:
+        rows.append(["CL updates of M_G", str(cost["cl_updates"]), f"{fmt(cost['cl_episodes'])} (both clients)",
+                     fmt(cost["cl_update_wall_s"] / 3600, 3), fmt(cost["cl_episodes"] * cost["paper_s_per_episode"] / 3600, 2)])
+    rows.append(["total", str(sum(s["runs"] for s in cost["stages"])), fmt(cost["total_episodes"]),
+                 fmt(cost["total_cpu_hours"], 3), fmt(cost["paper_estimate_hours"], 2)])
+    return markdown_table(["stage", "runs", "episodes", "CPU-hours (ours, 1 core per run)",
+                           f"hours at the paper's {cost['paper_s_per_episode']:g} s/episode"], rows)
