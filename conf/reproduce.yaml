@@ -6,7 +6,7 @@ defaults:
 
 out: outputs/reproduce/${preset.name}
 jobs: 2
-logger: wandb
+tracker: wandb
 only: null
 report_only: false
 

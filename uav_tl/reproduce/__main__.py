@@ -1,4 +1,4 @@
-"""``python -m uav_tl.reproduce [preset=quick|paper|smoke] [out=DIR] [jobs=2] [logger=wandb|csv]``.
+"""``python -m uav_tl.reproduce [preset=quick|paper|smoke] [out=DIR] [jobs=2] [tracker=wandb|csv]``.
 
 Runs (or resumes) the paper's protocol into ``out`` (default ``outputs/reproduce/<preset>``) and
 writes ``report.md`` / ``report.html`` there with its tables and figures. ``report_only=true``

@@ -159,8 +159,8 @@ def collect(protocol: Protocol) -> dict:
         "command": "python -m uav_tl.reproduce " + " ".join(sys.argv[1:]) if sys.argv[1:] else
         f"python -m uav_tl.reproduce preset={protocol.preset.name}",
         "code": {"code_version": protocol.code, "commit": manifest.get("commit"), "versions": versions(),
-                 "wandb_group": protocol.group if protocol.cfg.logger == "wandb" else None,
-                 "logger": protocol.cfg.logger},
+                 "wandb_group": protocol.group if protocol.cfg.tracker == "wandb" else None,
+                 "logger": protocol.cfg.tracker},
         "experiments": experiments, "cost": cost(protocol, experiments),
         "failed_runs": list(protocol.failed),
     })

@@ -39,7 +39,7 @@ class ReproduceConfig:
     preset: PresetConfig = field(default_factory=PresetConfig)
     out: str = "outputs/reproduce/quick"
     jobs: int = 2  # training runs at a time (Hydra's joblib launcher)
-    logger: str = "wandb"  # csv | tensorboard | wandb (offline unless logged in): one wandb group per protocol
+    tracker: str = "wandb"  # the runs' logger: csv | tensorboard | wandb (offline unless logged in; one group per protocol)
     only: Optional[List[str]] = None  # run only these experiments (names of preset.experiments)
     report_only: bool = False  # write the report from the runs there are, train nothing
 

@@ -217,8 +217,8 @@ class Protocol:
                 raise ProtocolError(f"preset.experiments.{name} needs library, new_cities and seeds")
             if set(exp.library) & set(exp.new_cities):
                 raise ProtocolError(f"preset.experiments.{name}: a city cannot be both in the library and new")
-        if self.cfg.logger not in ("csv", "tensorboard", "wandb"):
-            raise ProtocolError(f"logger={self.cfg.logger!r}: choose csv, tensorboard or wandb")
+        if self.cfg.tracker not in ("csv", "tensorboard", "wandb"):
+            raise ProtocolError(f"tracker={self.cfg.tracker!r}: choose csv, tensorboard or wandb")
 
     def check_manifest(self) -> dict:
         """One folder, one code version: results of different training code are never mixed."""
@@ -238,7 +238,7 @@ class Protocol:
         return mine
 
     def logger_overrides(self) -> list[str]:
-        return [f"logger={self.cfg.logger}"] + ([f"logger.group={self.group}"] if self.cfg.logger == "wandb" else [])
+        return [f"logger={self.cfg.tracker}"] + ([f"logger.group={self.group}"] if self.cfg.tracker == "wandb" else [])
 
     def planned_total(self) -> int:
         n = 0
@@ -256,7 +256,7 @@ class Protocol:
         self.check_manifest()
         self.progress = Progress(self.planned_total(), self.out / "progress.json")
         log(f"{self.preset.name} preset -> {self.out} ({self.progress.bar.total} runs; code {self.code}; "
-            f"wandb group {self.group if self.cfg.logger == 'wandb' else '(off)'})")
+            f"wandb group {self.group if self.cfg.tracker == 'wandb' else '(off)'})")
         try:
             for name, exp in self.experiments().items():
                 ExperimentRun(self, name, exp).run()

@@ -10,7 +10,7 @@ from pathlib import Path
 from uav_tl.atomic import write_text
 from uav_tl.reproduce import tables as T
 from uav_tl.reproduce.collect import collect
-from uav_tl.reproduce.protocol import Protocol
+from uav_tl.reproduce.protocol import Protocol, git_commit
 
 METHOD_NOTES = """\
 * **T_adapt** is the number of training episodes until the greedy policy reaches >= 90 % success
@@ -51,18 +51,19 @@ def render(summary: dict, figures: dict[str, list[Path]], out: Path) -> str:
     md = [f"# uav-tl: the paper's protocol, `{pre['name']}` preset", "",
           f"Written {time.strftime('%Y-%m-%d %H:%M:%S %Z')} from the runs in `{summary['out']}`.", "",
           "## Setup", "",
-          T.markdown_table(["item", "value"], [
-              ["command", f"`{summary['command']}`"],
-              ["preset", f"{pre['name']} (budgets: scratch {pre['scratch_episodes']}, transfer {pre['transfer_episodes']} "
-                         f"episodes; CL {pre['cl']['rounds']} rounds)"],
-              ["seeds", "; ".join(f"{k}: {', '.join(map(str, s))}" for k, s in seeds.items())
-               + f"; library models: {', '.join(map(str, pre['library_seeds']))}"],
-              ["git commit", str(code["commit"])], ["training-code version (hash)", code["code_version"]],
-              ["versions", ", ".join(f"{k} {val}" for k, val in v.items() if k not in ("platform",))],
-              ["platform", v.get("platform", "")],
-              ["logger", f"{code['logger']}" + (f" (wandb group `{code['wandb_group']}`)" if code.get("wandb_group") else "")],
-              ["failed runs", f"{len(summary['failed_runs'])} " + ", ".join(summary["failed_runs"][:5])],
-          ]), "", "### Method", "",
+          *(f"- **{k}**: {val}" for k, val in [
+              ("command", f"`{summary['command']}`"),
+              ("preset", f"{pre['name']} (budgets: scratch {pre['scratch_episodes']}, transfer {pre['transfer_episodes']} "
+                         f"episodes; CL {pre['cl']['rounds']} rounds)"),
+              ("seeds", "; ".join(f"{k}: {', '.join(map(str, s))}" for k, s in seeds.items())
+               + f"; library models: {', '.join(map(str, pre['library_seeds']))}"),
+              ("git commit", f"{code['commit']} (when the protocol started); {git_commit()} (this report)"), ("training-code version (hash)", code["code_version"]),
+              ("versions", ", ".join(f"{k} {val}" for k, val in v.items() if k not in ("platform",))),
+              ("platform", v.get("platform", "")),
+              ("logger of the runs launched by this invocation", f"{code['logger']}" + (f" (wandb group `{code['wandb_group']}`)" if code.get("wandb_group") else "")),
+              ("failed runs", f"{len(summary['failed_runs'])} " + ", ".join(summary["failed_runs"][:5])),
+          ]),
+          "", "### Method", "",
           METHOD_NOTES.format(scratch=pre["scratch_episodes"], transfer=pre["transfer_episodes"]), ""]
     for name, e in summary["experiments"].items():
         md += [f"## Experiment `{name}`: {e['title']}", "",

@@ -17,6 +17,7 @@ import numpy as np
 PAPER_SCRATCH = {"york": 1380, "ottawa": 1340, "beijing": 1090}
 PAPER_BEST_TRANSFER = {"york": 880, "ottawa": 750, "beijing": 590}
 PAPER_REDUCTION = "44-56 %"
+DERIVED = ("selection", "naive")  # strategies that are decisions over the runs, not runs of their own
 
 
 # ------------------------------------------------------------------ statistics
@@ -55,15 +56,35 @@ def paired_reduction(ours: list[dict], base: list[dict], n_boot: int = 2000) -> 
 
 
 def strategy_runs(stage: dict) -> dict[str, list[dict]]:
-    """The runs of a new-city stage by strategy: scratch, each source, M_G, and the derived
-    "selection" (the runs from the selected model) and "naive" (per seed, the run from the
-    model naive transfer picked for that seed)."""
-    out: dict[str, list[dict]] = {}
-    for r in stage["runs"]:
-        out.setdefault(r["label"], []).append(r)
-    chosen = stage["decision"]["chosen"]
-    out["selection"] = list(out.get(chosen, []))
-    out["naive"] = [r for r in stage["runs"] if r["label"] == stage["naive"].get(str(r["seed"]))]
+    """The runs of a new city's stage per strategy label, in plotting order.
+
+    Labels: ``scratch``, each library source (in the order of ``stage["library"]``), any other
+    label found (``M_G^1`` ...), ``M_G``, then the derived ``selection`` (the runs whose label
+    is ``decision["chosen"]``, or ``M_G`` when ``decision["fallback"]``) and ``naive`` (for
+    seed s, the run labelled ``stage["naive"][str(s)]`` with seed s). A label with no run is
+    left out. Runs that already carry the label ``selection`` or ``naive`` are kept as they are.
+    """
+    stage = stage or {}
+    runs = [r for r in (stage.get("runs") or []) if isinstance(r, dict)]
+    by: dict[str, list[dict]] = {}
+    for r in runs:
+        by.setdefault(str(r.get("label") or r.get("strategy") or "?"), []).append(r)
+    order = ["scratch", *[str(c) for c in (stage.get("library") or [])]]
+    rest = sorted(k for k in by if k not in order and k not in ("M_G", *DERIVED))
+    out = {k: by[k] for k in [*order, *rest, "M_G"] if k in by}
+    decision = stage.get("decision") or {}
+    chosen = "M_G" if decision.get("fallback") else decision.get("chosen")
+    if "selection" in by:
+        out["selection"] = by["selection"]
+    elif chosen is not None and str(chosen) in by:
+        out["selection"] = list(by[str(chosen)])
+    if "naive" in by:
+        out["naive"] = by["naive"]
+    else:
+        picks = {str(k): str(v) for k, v in (stage.get("naive") or {}).items() if v is not None}
+        naive = [r for r in runs if str(r.get("seed")) in picks and str(r.get("label")) == picks[str(r.get("seed"))]]
+        if naive:
+            out["naive"] = naive
     return out
 
 
@@ -146,7 +167,7 @@ def convergence_table(stage: dict) -> str:
 def improvement_table(exp: dict) -> str:
     rows = []
     for city, st in exp["stages"].items():
-        g = strategy_runs(st)
+        g = {"selection": [], "naive": [], "scratch": [], **strategy_runs(st)}
         sc, sel, nv = (describe([t_adapt(r) for r in g[k]])["mean"] for k in ("scratch", "selection", "naive"))
         vs_scratch, vs_naive = paired_reduction(g["selection"], g["scratch"]), paired_reduction(g["selection"], g["naive"])
         paper = (f"{100 * (1 - PAPER_BEST_TRANSFER[city] / PAPER_SCRATCH[city]):.0f} % "
@@ -182,8 +203,8 @@ def quality_table(exp: dict) -> str:
 def selection_regret_table(exp: dict) -> str:
     rows = []
     for city, st in exp["stages"].items():
-        g = strategy_runs(st)
-        sources = {k: v for k, v in g.items() if k not in ("scratch", "selection", "naive") and v}
+        g = {"selection": [], **strategy_runs(st)}
+        sources = {k: v for k, v in g.items() if k not in ("scratch", *DERIVED) and v}
         means = {k: describe([t_adapt(r) for r in v])["mean"] for k, v in sources.items()}
         best = min(means, key=means.get)
         chosen = st["decision"]["chosen"]
@@ -223,7 +244,7 @@ def paper_claims_table(summary: dict, experiment: str = "paper") -> str:
     if not exp or not exp["stages"]:
         return markdown_table(["claim", "paper", "ours", "verdict"], [["(the paper experiment did not run)", "0", "0", "0"]])
     stages = exp["stages"]
-    g = {c: strategy_runs(st) for c, st in stages.items()}
+    g = {c: {"selection": [], "naive": [], **strategy_runs(st)} for c, st in stages.items()}
     mean = {c: {k: describe([t_adapt(r) for r in v])["mean"] for k, v in gc.items() if v} for c, gc in g.items()}
     fewer = [c for c in stages if mean[c]["selection"] < mean[c]["scratch"]]
     red = {c: paired_reduction(g[c]["selection"], g[c]["scratch"]) for c in stages}

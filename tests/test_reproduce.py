@@ -1,0 +1,109 @@
+"""The reproduction end to end on the smoke preset: every stage, table and figure; resuming
+skips finished runs; bad presets, cities and mixed code versions are refused in one line."""
+
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+SECTIONS = [
+    "## Setup", "### Method", "## Experiment `paper`", "## Experiment `real`", "### City features", "### Radio maps",
+    "### Similarity matrix", "### Selection decisions", "### Convergence per strategy", "#### Learning curves",
+    "### Improvement against scratch and naive transfer", "### Outage and regret of the final models",
+    "### Selection regret", "### Trajectories", "### Continual learning of M_G", "## Against the paper", "## Cost",
+]
+FIGURES = ["radio_maps", "curves", "convergence", "trajectories", "similarity", "mg", "cost"]
+
+
+def reproduce(*args, timeout=1500):
+    env = {**os.environ, "WANDB_MODE": "offline", "WANDB_SILENT": "true"}
+    return subprocess.run([sys.executable, "-m", "uav_tl.reproduce", *args], capture_output=True, text=True,
+                          timeout=timeout, env=env)
+
+
+def tables(text: str) -> list[list[list[str]]]:
+    """Every Markdown table of the report as rows of cells (header and rule dropped)."""
+    out, cur = [], []
+    for line in text.splitlines() + [""]:
+        if line.startswith("|"):
+            cur.append([c.strip() for c in line.strip().strip("|").split("|")])
+        elif cur:
+            out.append([row for row in cur[2:]])
+            cur = []
+    return out
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reproduce") / "smoke"
+    r = reproduce("preset=smoke", f"out={out}", "tracker=csv")
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    return out, r
+
+
+def test_smoke_report_has_every_section_with_numbers(smoke):
+    out, r = smoke
+    text = (out / "report.md").read_text()
+    for section in SECTIONS:
+        assert section in text, f"report lacks {section!r}"
+    found = tables(text)
+    assert len(found) >= 15, len(found)
+    for table in found:
+        assert table, "an empty table"
+        for row in table:
+            for cell in row[1:] if len(row) > 1 else row:
+                assert re.search(r"\d", cell), f"a table cell without a number: {cell!r} in {row}"
+    # the setup names the preset, the seeds, the versions and the commit
+    assert "smoke" in text and "torch 2.14.1" in text and "git commit" in text
+    # every embedded figure exists, and each kind of figure is there
+    images = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
+    for img in images:
+        assert (out / img).is_file() and (out / img).stat().st_size > 5000, img
+    for kind in FIGURES:
+        assert any(kind in Path(i).name for i in images), f"no {kind} figure in the report"
+    assert (out / "report.html").read_text().count("<table>") == len(found)
+    summary = json.loads((out / "summary.json").read_text())  # strict JSON (no NaN)
+    paper = summary["experiments"]["paper"]
+    assert [c for c in paper["stages"]] == ["york", "ottawa", "beijing"]
+    assert all(len(st["runs"]) == st["planned_runs"] for st in paper["stages"].values())
+    # york joined the library before ottawa, and ottawa before beijing
+    assert "york" in paper["stages"]["ottawa"]["library"] and "ottawa" in paper["stages"]["beijing"]["library"]
+    assert [v["label"] for v in paper["cl"]["versions"]] == ["M_G", "M_G^1", "M_G^2"]
+    assert paper["cl"]["versions"][2]["folded"] == ["york", "ottawa"]
+    progress = json.loads((out / "progress.json").read_text())
+    assert progress["done"] == progress["total"] > 0
+
+
+def test_rerun_skips_finished_runs(smoke):
+    out, _ = smoke
+    results = sorted(out.glob("*/runs/*/results.json"))
+    before = {p: p.stat().st_mtime_ns for p in results}
+    r = reproduce("preset=smoke", f"out={out}", "tracker=csv")
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert " run(s) in " not in r.stderr  # no stage launched anything
+    assert {p: p.stat().st_mtime_ns for p in sorted(out.glob("*/runs/*/results.json"))} == before
+
+
+def test_another_code_version_is_refused(smoke, tmp_path):
+    out, _ = smoke
+    copy = tmp_path / "copy"
+    copy.mkdir()
+    manifest = json.loads((out / "manifest.json").read_text())
+    (copy / "manifest.json").write_text(json.dumps({**manifest, "code_version": "0123456789abcdef"}))
+    r = reproduce("preset=smoke", f"out={copy}", "tracker=csv")
+    assert r.returncode != 0
+    assert "another version of the training code" in r.stderr and "out=" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_unknown_preset_and_city_are_clear_errors(tmp_path):
+    r = reproduce("preset=fast", f"out={tmp_path}")
+    assert r.returncode != 0 and "preset" in r.stderr and "quick" in r.stderr  # Hydra lists the presets
+    r = reproduce("preset=smoke", f"out={tmp_path}", "preset.experiments.paper.new_cities=[yrok]")
+    assert r.returncode != 0
+    assert "unknown city 'yrok'" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert not (tmp_path / "paper").exists()
