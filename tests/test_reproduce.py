@@ -86,6 +86,13 @@ def test_rerun_skips_finished_runs(smoke):
     assert r.returncode == 0, r.stderr[-3000:]
     assert " run(s) in " not in r.stderr  # no stage launched anything
     assert {p: p.stat().st_mtime_ns for p in sorted(out.glob("*/runs/*/results.json"))} == before
+    # a run killed before it finished (no results.json, its checkpoint there) is the only one run again
+    killed = next(p for p in results if "/runs/beijing-scratch-s1-" in str(p))
+    killed.unlink()
+    r = reproduce("preset=smoke", f"out={out}", "tracker=csv")
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "paper/beijing: 1 run(s) in" in r.stderr and r.stderr.count(" run(s) in ") == 1, r.stderr[-2000:]
+    assert killed.exists()
 
 
 def test_another_code_version_is_refused(smoke, tmp_path):

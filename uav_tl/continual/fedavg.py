@@ -19,7 +19,7 @@ import math
 import random
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Optional
+from typing import Callable, Optional
 
 import numpy as np
 import torch
@@ -121,8 +121,10 @@ class ContinualLearner:
     def __init__(self, cl: CLConfig, mg_city: CityMap, new_city: CityMap, similarity: float,
                  mg_weights: dict, new_weights: Optional[dict] = None, env_cfg: Optional[WorldConfig] = None,
                  agent_cfg: Optional[AgentConfig] = None, eval_cfg: Optional[EvalConfig] = None, seed: int = 0,
-                 run_dir: Optional[str | Path] = None, extra_cities: Optional[dict[str, CityMap]] = None):
+                 run_dir: Optional[str | Path] = None, extra_cities: Optional[dict[str, CityMap]] = None,
+                 on_evaluation: Optional[Callable[[dict], None]] = None):
         self.cl, self.seed = cl, seed
+        self.on_evaluation = on_evaluation  # called with each evaluation point (progress, logs)
         self.w0, self.w_new = aggregation_weights(similarity, cl.weighting)
         self.similarity = similarity
         env_cfg = env_cfg or WorldConfig()
@@ -151,6 +153,8 @@ class ContinualLearner:
                  "new_city": self.new.evaluator.evaluate(actor)}
         point.update({name: ev.evaluate(actor) for name, ev in self.extra.items()})
         self.log.append(point)
+        if self.on_evaluation is not None:
+            self.on_evaluation(point)
         return point
 
     def aggregate_now(self) -> None:

@@ -104,16 +104,20 @@ class SQLiteLibrary(ModelStore):
             raise LibraryError(f"no model {id!r} in the library at {self.root}")
         return found[0]
 
-    def load_weights(self, id: str) -> dict[str, torch.Tensor]:
+    def weights_bytes(self, id: str) -> bytes:
         entry = self.get(id)
         path = self._weights_path(id)
-        what = f"weights of model {id} ({entry.kind} {entry.city} v{entry.version})"
         try:
             data = path.read_bytes()
         except OSError as err:
-            raise LibraryError(f"{what} cannot be read: {path}: {err.strerror or err}") from None
+            raise LibraryError(f"{_what(entry)} cannot be read: {path}: {err.strerror or err}") from None
         if hashlib.sha256(data).hexdigest() != entry.weights_sha256:
-            raise LibraryError(f"{what} are damaged: {path} does not match its recorded sha256")
+            raise LibraryError(f"{_what(entry)} are damaged: {path} does not match its recorded sha256")
+        return data
+
+    def load_weights(self, id: str) -> dict[str, torch.Tensor]:
+        data = self.weights_bytes(id)
+        path, what = self._weights_path(id), _what(self.get(id))
         try:
             return safetensors.torch.load(data)
         except (safetensors.SafetensorError, ValueError, RuntimeError) as err:  # sha matched: written so
@@ -233,6 +237,10 @@ def open_library(path: str | os.PathLike | None = None) -> SQLiteLibrary:
         path = os.environ.get("UAV_TL_LIBRARY") or (
             Path(os.environ.get("XDG_DATA_HOME") or Path.home() / ".local" / "share") / "uav-tl" / "library")
     return SQLiteLibrary(path)
+
+
+def _what(entry: ModelEntry) -> str:
+    return f"weights of model {entry.id} ({entry.kind} {entry.city} v{entry.version})"
 
 
 def _model_values(entry: ModelEntry) -> dict:

@@ -112,6 +112,13 @@ class ModelStore(abc.ABC):
     def load_weights(self, id: str) -> dict[str, torch.Tensor]:
         """The entry's ``state_dict`` on the CPU, checked against its sha256."""
 
+    def weights_bytes(self, id: str) -> bytes:
+        """The entry's weights as a safetensors file (what dispatch sends); stores that keep the
+        file override this to return it as stored."""
+        import safetensors.torch
+
+        return safetensors.torch.save(self.load_weights(id))
+
     @abc.abstractmethod
     def list(self, kind: Optional[str] = None, city: Optional[str] = None) -> list[ModelEntry]:
         """Entries, oldest first, optionally of one kind and/or city."""

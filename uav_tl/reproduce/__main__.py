@@ -7,6 +7,7 @@ rewrites the report from the runs that are there.
 
 from __future__ import annotations
 
+import signal
 import sys
 from pathlib import Path
 
@@ -24,11 +25,16 @@ def main(cfg: DictConfig) -> None:
     from uav_tl.reproduce.protocol import Protocol, ProtocolError
     from uav_tl.reproduce.report import write_report
 
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit("uav-tl: stopped; run the same command again to resume"))
     rc: ReproduceConfig = OmegaConf.to_object(cfg)
     try:
         protocol = Protocol(rc)
         if not rc.report_only:
             protocol.run()
+        elif not (protocol.out / "manifest.json").exists():
+            raise ProtocolError(f"report_only=true: {protocol.out} holds no protocol run; run without report_only first")
+        else:
+            protocol.check_manifest()
         path = write_report(protocol)
     except ProtocolError as err:
         raise SystemExit(f"uav-tl: {err}") from None

@@ -39,13 +39,14 @@ import numpy as np  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch, Rectangle  # noqa: E402
 
+from uav_tl.reproduce.collect import PAPER_S_PER_EPISODE  # noqa: E402
 from uav_tl.reproduce.tables import DERIVED, strategy_runs  # noqa: E402,F401
+from uav_tl.training.evaluation import EvalConfig  # noqa: E402
 
 DPI = 150
 OFFSET_M = 4.0  # trajectories: shift of the model paths, metres (less than a 5 m cell)
-SUCCESS_THRESHOLD = 0.9  # the convergence criterion's success rate (EvalConfig.success_threshold)
-REGRET_BOUND = 1.10  # and its regret-ratio bound (EvalConfig.regret_bound)
-PAPER_S_PER_EPISODE = 14.0
+SUCCESS_THRESHOLD = EvalConfig.success_threshold  # the convergence criterion's defaults
+REGRET_BOUND = EvalConfig.regret_bound
 SECTIONS = ("radio_maps", "curves", "convergence_bars", "trajectories", "similarity_heatmap", "mg_curves", "cost")
 
 STYLE = {

@@ -294,11 +294,16 @@ class Protocol:
         with open(logs / f"{experiment}-{stage}.log", "a") as fh:
             proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env)
             seen = 0
-            while proc.poll() is None:
-                time.sleep(1.0)
-                now = sum(done(s) for s in pending)
-                self.progress.add_done(now - seen, fresh=True)
-                seen = now
+            try:
+                while proc.poll() is None:
+                    time.sleep(1.0)
+                    now = sum(done(s) for s in pending)
+                    self.progress.add_done(now - seen, fresh=True)
+                    seen = now
+            finally:  # killed or interrupted: stop the runs too (they resume from their checkpoints)
+                if proc.poll() is None:
+                    proc.terminate()
+                    proc.wait(timeout=60)
         now = sum(done(s) for s in pending)
         self.progress.add_done(now - seen, fresh=True)
         failed = [s.run_id for s in pending if not done(s)]
@@ -348,18 +353,20 @@ class ExperimentRun:
     def run(self) -> None:
         self.root.mkdir(parents=True, exist_ok=True)
         self.p.launch(self.name, "library", self.lib_specs, self.runs_dir)
-        self.p.failed and self._stop("library")
+        self.stop_if_failed("library")
         lib = self.library()
         if lib.fallback() is None or not lib.similarity_entries():
             raise ProtocolError(f"{self.name}: the library stage left no M_G or no city model in {self.library_path}")
         for city in self.exp.new_cities:
             plan = self.plan_stage(city)
             self.p.launch(self.name, city, self.stage_specs(plan), self.runs_dir)
-            self.p.failed and self._stop(city)
+            self.stop_if_failed(city)
         if self.exp.continual and len(self.exp.new_cities) > 1:
             self.run_continual()
 
-    def _stop(self, stage: str) -> None:
+    def stop_if_failed(self, stage: str) -> None:
+        if not self.p.failed:
+            return
         raise ProtocolError(f"{self.name}/{stage}: {len(self.p.failed)} run(s) failed ({', '.join(self.p.failed[:3])}"
                             f"{' ...' if len(self.p.failed) > 3 else ''}); fix the cause and run the same command again")
 
@@ -471,4 +478,4 @@ class ExperimentRun:
             log(f"{self.name}/continual: M_G^{k} = M_G + {', '.join(fold[:k])} in {time.time() - t0:.0f} s")
         specs = self.continual_specs()
         self.p.launch(self.name, "continual", specs, self.runs_dir)
-        self.p.failed and self._stop("continual")
+        self.stop_if_failed("continual")

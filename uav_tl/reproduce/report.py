@@ -103,7 +103,10 @@ def render(summary: dict, figures: dict[str, list[Path]], out: Path) -> str:
            f"({cost['protocol_wall_s'] / 60:.1f} min of wall time over all invocations, "
            f"{summary['preset'].get('jobs', 'several')} runs at a time). At the paper's estimate of "
            f"{cost['paper_s_per_episode']:g} s per episode on a laptop GPU the same episodes would take "
-           f"{cost['paper_estimate_hours']:.1f} hours.", "", T.cost_table(cost), "",
+           f"{cost['paper_estimate_hours']:.1f} hours; ours cost "
+           f"{3600 * cost['total_cpu_hours'] / max(cost['total_episodes'], 1):.4f} CPU-seconds per episode "
+           f"(batched environment, {summary['preset'].get('jobs', 1)} runs side by side, 1 thread each).", "",
+           T.cost_table(cost), "",
            _embed(figures.get("cost", []), out), ""]
     return "\n".join(md)
 

@@ -46,7 +46,9 @@ def paired_reduction(ours: list[dict], base: list[dict], n_boot: int = 2000) -> 
     seeds = sorted(set(a) & set(b))
     x, y = np.array([a[s] for s in seeds]), np.array([b[s] for s in seeds])
     if not seeds or y.mean() == 0:
-        return {"n": len(seeds), "reduction": math.nan, "lo": math.nan, "hi": math.nan}
+        zero = bool(seeds) and x.mean() == 0
+        return {"n": len(seeds), "reduction": 0.0 if zero else math.nan, "lo": 0.0 if zero else math.nan,
+                "hi": 0.0 if zero else math.nan, "both_zero": zero}
     rng = np.random.default_rng(0)
     idx = rng.integers(0, len(seeds), size=(n_boot, len(seeds)))
     ym = y[idx].mean(axis=1)
@@ -102,6 +104,13 @@ def fmt(x: Optional[float], digits: int = 0) -> str:
 
 def pct(x: Optional[float]) -> str:
     return "nan" if x is None or not math.isfinite(x) else f"{100 * x:+.0f} %"
+
+
+def reduction(r: dict) -> str:
+    """A paired reduction with its CI; "both 0" when neither needed an episode."""
+    if r.get("both_zero"):
+        return "±0 % (both 0 episodes)"
+    return f"{pct(r['reduction'])} [{pct(r['lo'])}, {pct(r['hi'])}]"
 
 
 def markdown_table(header: list[str], rows: list[list[str]]) -> str:
@@ -173,8 +182,7 @@ def improvement_table(exp: dict) -> str:
         paper = (f"{100 * (1 - PAPER_BEST_TRANSFER[city] / PAPER_SCRATCH[city]):.0f} % "
                  f"({PAPER_SCRATCH[city]} → {PAPER_BEST_TRANSFER[city]})") if city in PAPER_SCRATCH else "not in the paper (0)"
         rows.append([city, fmt(sc), fmt(sel), fmt(nv),
-                     f"{pct(vs_scratch['reduction'])} [{pct(vs_scratch['lo'])}, {pct(vs_scratch['hi'])}]",
-                     f"{pct(vs_naive['reduction'])} [{pct(vs_naive['lo'])}, {pct(vs_naive['hi'])}]", paper])
+                     reduction(vs_scratch), reduction(vs_naive), paper])
     return markdown_table(["new city", "scratch T_adapt", "selection T_adapt", "naive T_adapt",
                            "selection vs scratch: reduction [95 % CI]", "selection vs naive: reduction [95 % CI]",
                            "paper: best transfer vs scratch"], rows)
@@ -249,24 +257,29 @@ def paper_claims_table(summary: dict, experiment: str = "paper") -> str:
     fewer = [c for c in stages if mean[c]["selection"] < mean[c]["scratch"]]
     red = {c: paired_reduction(g[c]["selection"], g[c]["scratch"]) for c in stages}
     red_n = {c: paired_reduction(g[c]["selection"], g[c]["naive"]) for c in stages}
-    worse = [(c, k) for c in stages for k, v in mean[c].items()
-             if k not in ("scratch", "selection", "naive") and v > mean[c]["scratch"]]
+    sources = {c: {k: v for k, v in g[c].items() if k not in ("scratch", *DERIVED) and v} for c in stages}
+    worse = [(c, k) for c in stages for k in sources[c] if mean[c][k] > mean[c]["scratch"]]
+    # a source that never converged within a budget below scratch's T_adapt: its T_adapt is unknown
+    undecided = [(c, k) for c in stages for k, v in sources[c].items()
+                 if (c, k) not in worse and not_converged(v) == len(v) and mean[c][k] <= mean[c]["scratch"]]
     rows = [
         ["1. selection needs fewer episodes than scratch in every new city", f"{len(PAPER_SCRATCH)}/{len(PAPER_SCRATCH)} cities",
          "; ".join(f"{c} {fmt(mean[c]['selection'])} vs {fmt(mean[c]['scratch'])}" for c in stages),
          f"{'holds' if len(fewer) == len(stages) else 'differs'}: {len(fewer)}/{len(stages)} cities"],
         ["2. reduction of T_adapt against scratch", PAPER_REDUCTION,
-         "; ".join(f"{c} {pct(red[c]['reduction'])}" for c in stages),
+         "; ".join(f"{c} {reduction(red[c])}" for c in stages),
          f"{sum(0.44 <= red[c]['reduction'] <= 0.56 for c in stages)}/{len(stages)} cities inside 44-56 %, "
          f"{sum(red[c]['reduction'] > 0.56 for c in stages)} above, {sum(red[c]['reduction'] < 0.44 for c in stages)} below"],
         ["3. selection against naive transfer", "up to 40 % fewer episodes",
-         "; ".join(f"{c} {pct(red_n[c]['reduction'])}" for c in stages),
-         f"selection better in {sum(red_n[c]['reduction'] > 0 for c in stages)}/{len(stages)} cities, "
-         f"best {pct(max(red_n[c]['reduction'] for c in stages))}"],
+         "; ".join(f"{c} {reduction(red_n[c])}" for c in stages),
+         f"selection better in {sum(red_n[c]['reduction'] > 0 for c in stages)}/{len(stages)} cities, equal in "
+         f"{sum(red_n[c]['reduction'] == 0 for c in stages)}, worse in {sum(red_n[c]['reduction'] < 0 for c in stages)}"],
         ["4. a dissimilar source can be worse than scratch", "1 case named (Rosslyn)",
          "; ".join(f"{k} in {c} ({fmt(mean[c][k])} vs {fmt(mean[c]['scratch'])})" for c, k in worse)
          or f"no source slower than scratch (0 of {sum(len(v) - 3 for v in mean.values())} source-city pairs)",
-         f"{'holds' if worse else 'not seen'}: {len(worse)} source-city pair(s)"],
+         f"{'holds' if worse else 'not seen'}: {len(worse)} source-city pair(s)"
+         + (f"; {len(undecided)} undecided ({', '.join(f'{k} in {c}' for c, k in undecided)}: no convergence within "
+            f"the transfer budget, below scratch's T_adapt)" if undecided else "")],
     ]
     cl = exp.get("cl")
     if cl and cl["runs"]:
@@ -277,11 +290,13 @@ def paper_claims_table(summary: dict, experiment: str = "paper") -> str:
         m0, m1 = (describe([t_adapt(r) for r in by.get(k, [])])["mean"] for k in ("M_G", last))
         z0, z1 = (float(np.mean([r["zero_shot_success"] for r in by.get(k, []) if r["zero_shot_success"] is not None]
                                 or [math.nan])) for k in ("M_G", last))
-        better = m1 < m0 or (m1 == m0 and z1 > z0)
+        verdict = (f"holds: {100 * (1 - m1 / m0):.0f} % fewer episodes" if m1 < m0 else
+                   f"holds on zero-shot success only (+{z1 - z0:.3f}; T_adapt {fmt(m1)} both)" if m1 == m0 and z1 > z0
+                   else f"not seen: T_adapt {fmt(m0)} → {fmt(m1)}")
         rows.append([f"5. CL-updated M_G improves over the original M_G (on {cl['target']})",
                      "M_G^2 better than M_G (no number published)",
                      f"T_adapt {fmt(m0)} → {fmt(m1)}; zero-shot success {fmt(z0, 3)} → {fmt(z1, 3)} ({last})",
-                     f"{'holds' if better else 'not seen'}: {pct(1 - m1 / m0) if m0 else '+0 %'} fewer episodes"])
+                     verdict])
     else:
         rows.append(["5. CL-updated M_G improves over the original M_G", "M_G^2 better than M_G", "CL did not run (0)",
                      "not measured (0)"])

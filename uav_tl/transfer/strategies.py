@@ -163,15 +163,16 @@ class LibraryRecorder(Callback):
         ))
 
 
-def run_experiment(cfg: ExperimentConfig, run_dir: str | Path, callbacks=()) -> dict:
-    """One training run of any strategy, recorded in the library."""
+def run_experiment(cfg: ExperimentConfig, run_dir: str | Path, callbacks=(), start: Optional[StartingPoint] = None) -> dict:
+    """One training run of any strategy, recorded in the library. ``start``: a starting point
+    decided elsewhere (e.g. by the Near-RT RIC), instead of :func:`resolve_start`."""
     city_map = city_map_for(cfg.city, cfg.radio)  # built once, for the features and the run
     features = city_map.city.features() if city_map.city is not None else None
     needs_library = (cfg.strategy.name != "scratch" or cfg.source is not None or cfg.source_id is not None
                      or cfg.library.register != "none"
                      or cfg.library.history)
     library = open_library(cfg.library.path) if needs_library else None
-    start = resolve_start(cfg, features, library)
+    start = start or resolve_start(cfg, features, library)
     recorder = [LibraryRecorder(library, start, features)] if library is not None else []
     exp = Experiment(cfg, run_dir, callbacks=[*callbacks, *recorder], init_weights=start.weights,
                      source=start.source_info(), city_map=city_map)
