@@ -105,19 +105,12 @@ class SQLiteLibrary(ModelStore):
         return found[0]
 
     def weights_bytes(self, id: str) -> bytes:
-        entry = self.get(id)
-        path = self._weights_path(id)
-        try:
-            data = path.read_bytes()
-        except OSError as err:
-            raise LibraryError(f"{_what(entry)} cannot be read: {path}: {err.strerror or err}") from None
-        if hashlib.sha256(data).hexdigest() != entry.weights_sha256:
-            raise LibraryError(f"{_what(entry)} are damaged: {path} does not match its recorded sha256")
-        return data
+        return self._checked_bytes(self.get(id))
 
     def load_weights(self, id: str) -> dict[str, torch.Tensor]:
-        data = self.weights_bytes(id)
-        path, what = self._weights_path(id), _what(self.get(id))
+        entry = self.get(id)
+        data = self._checked_bytes(entry)
+        path, what = self._weights_path(id), _what(entry)
         try:
             return safetensors.torch.load(data)
         except (safetensors.SafetensorError, ValueError, RuntimeError) as err:  # sha matched: written so
@@ -163,6 +156,17 @@ class SQLiteLibrary(ModelStore):
             except FileNotFoundError:  # renamed into place or removed meanwhile
                 continue
         return removed
+
+    def _checked_bytes(self, entry: ModelEntry) -> bytes:
+        """The entry's stored safetensors file, checked against its recorded sha256."""
+        path = self._weights_path(entry.id)
+        try:
+            data = path.read_bytes()
+        except OSError as err:
+            raise LibraryError(f"{_what(entry)} cannot be read: {path}: {err.strerror or err}") from None
+        if hashlib.sha256(data).hexdigest() != entry.weights_sha256:
+            raise LibraryError(f"{_what(entry)} are damaged: {path} does not match its recorded sha256")
+        return data
 
     def _weights_path(self, entry_id: str) -> Path:
         return self.weights_dir / f"{entry_id}.safetensors"

@@ -85,6 +85,14 @@ def _experiments(summary: dict) -> dict[str, dict]:
     return {k: v for k, v in ((summary or {}).get("experiments") or {}).items() if isinstance(v, dict)}
 
 
+def _stages(exp: dict):
+    """(city, stage) of every new city that has a stage, in deployment order."""
+    for city in _new_cities(exp):
+        stage = (exp.get("stages") or {}).get(city)
+        if stage:
+            yield city, stage
+
+
 def _new_cities(exp: dict) -> list[str]:
     return list(exp.get("new_cities") or (exp.get("stages") or {}).keys())
 
@@ -249,10 +257,7 @@ def curves(exp: dict, out_dir: Path, name: str = "exp", pdf: bool = False, band:
     """``<name>_curves_<city>.png`` for each new city: success rate and evaluation reward (else
     regret ratio) against training episodes, one line per strategy."""
     paths = []
-    for city in _new_cities(exp):
-        stage = (exp.get("stages") or {}).get(city)
-        if not stage:
-            continue
+    for city, stage in _stages(exp):
         groups = strategy_runs(stage)
         paths += _curve_figure(groups, f"{name}: learning curves in {city}", Path(out_dir) / f"{name}_curves_{_safe_name(city)}.png",
                                stage, pdf=pdf, band=band)
@@ -293,10 +298,7 @@ def _t_values(runs: list[dict]) -> tuple[np.ndarray, np.ndarray]:
 def convergence_bars(exp: dict, out_dir: Path, name: str = "exp", pdf: bool = False) -> list[Path]:
     """``<name>_convergence_<city>.png``: T_adapt per strategy, mean and 95 % CI over seeds."""
     paths = []
-    for city in _new_cities(exp):
-        stage = (exp.get("stages") or {}).get(city)
-        if not stage:
-            continue
+    for city, stage in _stages(exp):
         groups = {k: v for k, v in strategy_runs(stage).items() if len(_t_values(v)[0])}
         if not groups:
             continue
@@ -540,10 +542,7 @@ def load_policy(run_dir):
     from torchrl.data import Categorical
 
     agent = DDQNAgent(cfg.agent, obs_dim(cfg.env.obs_mode, cfg.env.patch_size), Categorical(4, dtype=torch.int64))
-    prefix = "value_network_params.module.0.module."
-    loss_state = state["agent"]["loss"]
-    weights = {k[len(prefix):]: v for k, v in loss_state.items() if k.startswith(prefix)}
-    agent.load_network(weights, source=str(run_dir))
+    agent.load_state_dict({**state["agent"], "buffer": None})  # the networks; the replay buffer is not needed
     return cfg, agent.actor
 
 
@@ -606,10 +605,7 @@ def trajectories(exp: dict, out_dir: Path, name: str = "exp", n_pairs: int = 2, 
     from uav_tl.env.planner import OptimalPlanner, evaluation_pairs
 
     paths = []
-    for city in _new_cities(exp):
-        stage = (exp.get("stages") or {}).get(city)
-        if not stage:
-            continue
+    for city, stage in _stages(exp):
         groups = strategy_runs(stage)
         scratch = _pick_run(groups.get("scratch", []))
         selected = _pick_run(groups.get("selection", []), seed=scratch.get("seed") if scratch else None)

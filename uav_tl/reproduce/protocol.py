@@ -20,6 +20,8 @@ checkpoint, and a changed config is a new run in a new folder.
 
 from __future__ import annotations
 
+import copy
+import functools
 import hashlib
 import json
 import os
@@ -85,6 +87,13 @@ def compose_training_config(overrides: list[str]):
         return compose(config_name="config", overrides=overrides)
 
 
+@functools.lru_cache(maxsize=None)
+def _resolved_training_config(overrides: tuple[str, ...]) -> dict:
+    """Composed once per process for each set of overrides (about 0.1 s each; the protocol plans
+    its runs, and the report plans them again)."""
+    return OmegaConf.to_container(compose_training_config(list(overrides)), resolve=True)
+
+
 def _slug(label: str) -> str:
     return label.replace("M_G^", "mg").replace("M_G", "mg").replace("/", "-").replace(" ", "")
 
@@ -112,7 +121,7 @@ class RunSpec:
         return o + ([f"source_id={self.source_id}"] if self.source_id else [])
 
     def resolve(self, library: Path, logger: list[str], extra: list[str], code: str) -> RunSpec:
-        cfg = OmegaConf.to_container(compose_training_config(self.overrides(library, logger, extra)), resolve=True)
+        cfg = copy.deepcopy(_resolved_training_config(tuple(self.overrides(library, logger, extra))))
         keyed = {k: v for k, v in cfg.items() if k not in ("logger", "resume")}
         keyed["library"] = {k: v for k, v in cfg["library"].items() if k != "path"}
         keyed["train"] = {k: v for k, v in cfg["train"].items() if k != "progress"}
