@@ -1,28 +1,28 @@
-"""Scratch training to convergence on the paper-sized map (960 m x 630 m at 5 m), several seeds.
+"""Scratch training to convergence, per city and per variant, several seeds.
 
-What it compares: the DDQN from scratch on ``synthetic_a`` with
-  * multi-step return length n = 5 against the paper's n = 30, and
-  * the shaped reward (the default) against the paper's reward as written,
-with everything else at the library defaults (relative observations, 20 m steps, 64 UAVs).
-Every run trains for the same wall-clock budget (``--max-wall-s``, 150 s by default).
-T_adapt is read from its evaluation curve: the first evaluation from which the greedy policy
-meets the criterion (success >= 90 % and regret ratio <= 1.10 on 256 fixed launch/target
-pairs) for 2 evaluations in a row. The final regret ratio is the last evaluation's, at the end
-of the budget. ``shaped_n5_k1`` repeats the default with one gradient step per prioritized
-sample (textbook PER) instead of 8.
-Runs are single-threaded, two side by side (``--jobs 2`` on 2 cores): wall seconds are what
-one run takes on a 2-core machine that trains two seeds at once.
+What it compares: the library's default learner (the fenced map edge, the ``patch`` observation,
+lr 3e-4) trained from scratch in each built-in city, against variants that change one thing:
+  * ``relative``   the position-only observation (no radio information in the input),
+  * ``exit``       the paper's map edge (leaving ends the episode with the exit penalty),
+  * ``lr1e-3``     the previous learning rate,
+  * ``n30``        the paper's multi-step return length n = 30 instead of 5,
+  * ``paper``      the paper's world as written (absolute observations, its reward, w_r = 0.8).
+T_adapt is read from each run's evaluation curve with the library's criterion: success >= 95 %
+and captured gain share G >= 0.5 (G = (C_blind - C) / (C_blind - C_opt), see docs/task.md) at
+every evaluation over a window of 150 episodes, on 256 launch/target pairs drawn per city.
+"G at convergence" is the mean G of the evaluations in that window.
+Runs are single-threaded, two side by side (``--jobs 2`` on 2 cores): wall seconds are what one
+run takes on a 2-core machine that trains two seeds at once. A run stops when it converges
+(``--keep-training`` runs out the budget instead) or at ``--max-wall-s``.
 
-Figures per variant: how many seeds converged, the median (and min/max) episodes and wall
-seconds to convergence (T_adapt), and the median final regret ratio. Every run's config,
-seed, curve and results are written under ``--out`` so each number can be traced and re-run.
+Figures per city and variant: how many seeds converged, the median (and min/max) episodes and
+wall seconds to convergence, and the median G at convergence. Every run's config, seed, curve
+and results are written under ``--out`` so each number can be traced and re-run.
 
-    python benchmarks/converge.py                 # 5 seeds, 5 variants (about 40 min)
-    python benchmarks/converge.py --quick         # 2 seeds of the default variant
-    python benchmarks/converge.py --cities york,ottawa,beijing --variants shaped_n5 --seeds 3
-
-``--cities`` trains on built-in cities (their shipped ray-traced maps) instead of
-``synthetic_a``; figures are then prefixed with the city.
+    python benchmarks/converge.py --cities york,ottawa --seeds 5
+    python benchmarks/converge.py --protocol          # every city the reproduction uses (~1 h)
+    python benchmarks/converge.py --quick             # 2 seeds of the default on york, 120 s each
+    python benchmarks/converge.py --cities york --variants default,relative,exit --seeds 3
 """
 
 from __future__ import annotations
@@ -32,52 +32,91 @@ import json
 import statistics
 import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 from pathlib import Path
 
-VARIANTS = {
-    "shaped_n5": {"reward": "shaped", "n_steps": 5},
-    "shaped_n5_k1": {"reward": "shaped", "n_steps": 5, "updates_per_sample": 1},
-    "shaped_n30": {"reward": "shaped", "n_steps": 30},
-    "paper_n5": {"reward": "paper", "n_steps": 5},
-    "paper_n30": {"reward": "paper", "n_steps": 30},
-    # the shaped reward with the exit penalty the first probe used (10 instead of 30)
-    "shaped_n5_exit10": {"reward": "shaped", "n_steps": 5, "exit_penalty": 10.0},
-    "shaped_n30_exit10": {"reward": "shaped", "n_steps": 30, "exit_penalty": 10.0},
-    # the paper exactly as written: absolute observations (position + target), its reward, n = 30
-    "paper_as_written": {"reward": "paper", "n_steps": 30, "obs_mode": "paper"},
+# dotted overrides of ExperimentConfig on top of the library defaults
+VARIANTS: dict[str, dict] = {
+    "default": {},
+    "relative": {"env.obs_mode": "relative"},
+    "exit": {"env.reward.edge": "exit"},
+    "lr1e-3": {"agent.lr": 1e-3},
+    "n30": {"agent.n_steps": 30},
+    "n5": {"agent.n_steps": 5},
+    "paper": {"env": "paper"},
+    "explore25": {"env.explore_starts": 0.25},
+    "tau0.002": {"agent.tau": 0.002},
+    "lr1e-4": {"agent.lr": 1e-4},
+    "batch32": {"agent.batch_size": 32},
+    "no_explore": {"env.explore_starts": 0.0},
+    "average0.001": {"agent.policy_average": 0.001},
+    "no_average": {"agent.policy_average": 0.0},
 }
-DEFAULT_VARIANTS = "shaped_n5,shaped_n5_k1,shaped_n30,paper_n5,paper_n30"
-DEFAULT_CITY = "synthetic_a"
 
 
-def run_one(variant: str, seed: int, out: str, max_episodes: int, max_wall_s: float, city: str = DEFAULT_CITY) -> dict:
+def overrides(variant: str) -> dict:
+    """A variant's overrides; ``a+b`` composes variants (later ones win)."""
+    out: dict = {}
+    for part in variant.split("+"):
+        if part not in VARIANTS:
+            raise SystemExit(f"unknown variant {part!r}; choose from {', '.join(VARIANTS)} (compose with +)")
+        out.update(VARIANTS[part])
+    return out
+# the cities the reproduction trains in: library, new cities, M_G's city and the real scenes;
+# york, ottawa and beijing (the new cities) get more seeds
+PROTOCOL = ("birmingham", "manchester", "london", "rosslyn", "york", "ottawa", "beijing", "synthetic_average",
+            "munich", "etoile", "san_francisco", "florence", "real_average")
+PROTOCOL_EXTRA_SEEDS = ("york", "ottawa", "beijing")
+
+
+def configure(city: str, variant: str, seed: int):
     from uav_tl.cities.catalog import CityConfig
-    from uav_tl.training import Experiment, ExperimentConfig
+    from uav_tl.env.world import paper_world
+    from uav_tl.training import ExperimentConfig
 
-    v = VARIANTS[variant]
     cfg = ExperimentConfig(seed=seed)
-    if city != DEFAULT_CITY:
-        cfg.city = CityConfig(name=city, source="builtin")
-    cfg.env.reward.kind = v["reward"]
-    cfg.env.obs_mode = v.get("obs_mode", cfg.env.obs_mode)
-    cfg.env.reward.exit_penalty = v.get("exit_penalty", cfg.env.reward.exit_penalty)
-    cfg.agent.n_steps = v["n_steps"]
-    cfg.agent.updates_per_sample = v.get("updates_per_sample", cfg.agent.updates_per_sample)
+    cfg.city = CityConfig(name=city, source="builtin")
+    for path, value in overrides(variant).items():
+        if path == "env" and value == "paper":
+            cfg.env = paper_world()
+            continue
+        *parents, leaf = path.split(".")
+        node = cfg
+        for p in parents:
+            node = getattr(node, p)
+        if not hasattr(node, leaf):
+            raise SystemExit(f"variant {variant}: no config field {path}")
+        setattr(node, leaf, value)
+    return cfg
+
+
+def run_one(city: str, variant: str, seed: int, out: str, max_episodes: int, max_wall_s: float,
+            keep_training: bool) -> dict:
+    from uav_tl.training import Experiment
+
+    cfg = configure(city, variant, seed)
     cfg.train.max_episodes = max_episodes
     cfg.train.max_wall_s = max_wall_s
-    cfg.train.stop_on_convergence = False  # keep training for the whole budget: "final" is at its end
+    cfg.train.stop_on_convergence = not keep_training
     cfg.train.progress = False
-    run_dir = Path(out) / (variant if city == DEFAULT_CITY else f"{city}-{variant}") / f"seed{seed}"
+    cfg.library.register = "none"
+    cfg.library.history = False
+    run_dir = Path(out) / f"{city}-{variant}" / f"seed{seed}"
     if run_dir.exists():
         raise SystemExit(f"{run_dir} exists: choose another --out")
     r = Experiment(cfg, run_dir).run()
     last = r["final"] or {}
-    return {"city": city, "variant": variant, "seed": seed, "converged": r["converged"], "t_adapt_episodes": r["t_adapt_episodes"],
-            "t_adapt_wall_s": r["t_adapt_wall_s"], "final_success": last.get("success_rate"),
-            "final_regret": last.get("regret_ratio"), "episodes": r["counters"]["episodes"],
-            "wall_s": r["counters"]["wall_s"]}
+    g_conv = None
+    if r["converged"]:
+        window = [p for p in r["curve"] if r["t_adapt_episodes"] <= p["episodes"] <= r["t_adapt_confirmed_episodes"]]
+        g_conv = statistics.fmean(p["gain_share"] for p in window)
+    return {"city": city, "variant": variant, "seed": seed, "converged": r["converged"],
+            "t_adapt_episodes": r["t_adapt_episodes"], "t_adapt_wall_s": r["t_adapt_wall_s"],
+            "gain_share_at_convergence": g_conv, "final_success": last.get("success_rate"),
+            "final_gain_share": last.get("gain_share"), "final_regret": last.get("regret_ratio"),
+            "episodes": r["counters"]["episodes"], "wall_s": round(r["counters"]["wall_s"], 1),
+            "run_dir": str(run_dir)}
 
 
 def summarise(runs: list[dict]) -> dict:
@@ -86,55 +125,77 @@ def summarise(runs: list[dict]) -> dict:
     if conv:
         eps = [r["t_adapt_episodes"] for r in conv]
         wall = [r["t_adapt_wall_s"] for r in conv]
-        regret = [r["final_regret"] for r in conv if r["final_regret"] is not None] or [float("nan")]
+        g = [r["gain_share_at_convergence"] for r in conv]
         out.update(median_episodes=statistics.median(eps), min_episodes=min(eps), max_episodes=max(eps),
                    median_wall_s=round(statistics.median(wall), 1), min_wall_s=round(min(wall), 1),
-                   max_wall_s=round(max(wall), 1), median_final_regret=round(statistics.median(regret), 4))
+                   max_wall_s=round(max(wall), 1), median_gain_share_at_convergence=round(statistics.median(g), 3))
+    finals = [r["final_gain_share"] for r in runs if r["final_gain_share"] is not None]
     out["median_final_success"] = round(statistics.median(r["final_success"] or 0.0 for r in runs), 3)
+    if finals:
+        out["median_final_gain_share"] = round(statistics.median(finals), 3)
     return out
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--seeds", type=int, default=5)
-    ap.add_argument("--variants", default=DEFAULT_VARIANTS, help=f"from {', '.join(VARIANTS)}")
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--variants", default="default", help=f"from {', '.join(VARIANTS)}; a+b composes two")
+    ap.add_argument("--cities", default="york", help="comma-separated built-in cities")
+    ap.add_argument("--protocol", action="store_true",
+                    help=f"every city the reproduction uses, --seeds each and 5 on {', '.join(PROTOCOL_EXTRA_SEEDS)}")
     ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--max-episodes", type=int, default=100000)
-    ap.add_argument("--max-wall-s", type=float, default=150.0, help="training budget per run")
+    ap.add_argument("--max-episodes", type=int, default=200000)
+    ap.add_argument("--max-wall-s", type=float, default=600.0, help="training budget per run")
+    ap.add_argument("--keep-training", action="store_true", help="run out the budget after converging")
     ap.add_argument("--out", default=None, help="where run folders go (default: a new temp folder)")
-    ap.add_argument("--quick", action="store_true", help="2 seeds of shaped_n5, 40 s each")
-    ap.add_argument("--cities", default=DEFAULT_CITY, help="comma-separated built-in cities")
+    ap.add_argument("--quick", action="store_true", help="2 seeds of the default on york, 120 s each")
     args = ap.parse_args()
     if args.quick:
-        args.seeds, args.variants, args.max_wall_s = 2, "shaped_n5", 40.0
+        args.seeds, args.variants, args.cities, args.max_wall_s = 2, "default", "york", 120.0
     variants = args.variants.split(",")
-    unknown = [v for v in variants if v not in VARIANTS]
+    for v in variants:
+        overrides(v)  # fails early on a typo
+    cities = list(PROTOCOL) if args.protocol else args.cities.split(",")
+    from uav_tl.cities.catalog import builtin_names
+
+    unknown = [c for c in cities if c not in builtin_names()]
     if unknown:
-        raise SystemExit(f"unknown variant(s) {unknown}; choose from {', '.join(VARIANTS)}")
+        raise SystemExit(f"unknown city/cities {unknown}; choose from {', '.join(builtin_names())}")
     out = args.out or tempfile.mkdtemp(prefix="uav-tl-converge-")
     print(f"run folders: {out}", flush=True)
-    cities = args.cities.split(",")
-    jobs = [(c, v, s) for c in cities for v in variants for s in range(args.seeds)]
+
+    def n_seeds(city: str) -> int:
+        return max(args.seeds, 5) if args.protocol and city in PROTOCOL_EXTRA_SEEDS else args.seeds
+
+    # seed-major order: every city's first seed finishes before any city's second
+    jobs = [(c, v, s) for s in range(max(map(n_seeds, cities))) for c in cities for v in variants if s < n_seeds(c)]
     start = time.perf_counter()
     runs: list[dict] = []
     with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as pool:
-        futures = [pool.submit(run_one, v, s, out, args.max_episodes, args.max_wall_s, c) for c, v, s in jobs]
-        for fut in futures:
+        futures = [pool.submit(run_one, c, v, s, out, args.max_episodes, args.max_wall_s, args.keep_training)
+                   for c, v, s in jobs]
+        for fut in as_completed(futures):
             r = fut.result()
             runs.append(r)
             print(json.dumps(r), flush=True)
-    def label(c: str, v: str) -> str:
-        return v if c == DEFAULT_CITY else f"{c}_{v}"
-
-    summary = {label(c, v): summarise([r for r in runs if r["variant"] == v and r["city"] == c])
+    summary = {f"{c}_{v}": summarise([r for r in runs if r["variant"] == v and r["city"] == c])
                for c in cities for v in variants}
     (Path(out) / "summary.json").write_text(json.dumps({"runs": runs, "summary": summary}, indent=2))
-    figures = {"total_wall_s": round(time.perf_counter() - start, 1), "seeds": args.seeds}
-    for v, s in summary.items():
-        figures[f"{v}_converged"] = s["converged"]
-        for key in ("median_episodes", "median_wall_s", "min_wall_s", "max_wall_s", "median_final_regret"):
-            if key in s:
-                figures[f"{v}_{key}"] = s[key]
+    figures: dict = {"total_wall_s": round(time.perf_counter() - start, 1), "max_wall_s_per_run": args.max_wall_s}
+    for v in variants:
+        vr = [r for r in runs if r["variant"] == v]
+        conv = [r for r in vr if r["converged"]]
+        figures[f"{v}_runs_converged"] = f"{len(conv)}/{len(vr)}"
+        cities_conv = [c for c in cities if all(r["converged"] for r in vr if r["city"] == c)]
+        figures[f"{v}_cities_all_seeds_converged"] = f"{len(cities_conv)}/{len(cities)}"
+        per_city = [summary[f"{c}_{v}"].get("median_wall_s") for c in cities]
+        if all(m is not None for m in per_city):
+            figures[f"{v}_max_city_median_wall_s"] = max(per_city)
+    for key, s in summary.items():
+        figures[f"{key}_converged"] = s["converged"]
+        for k in ("median_episodes", "median_wall_s", "median_gain_share_at_convergence"):
+            if k in s:
+                figures[f"{key}_{k}"] = s[k]
     print(json.dumps(figures))
 
 

@@ -4,7 +4,7 @@ defaults:
   - uav_tl_schema
   - city: synthetic_a
   - radio: auto
-  - env: relative_shaped
+  - env: task
   - agent: ddqn
   - logger: csv
   - finetune: guarded

@@ -214,3 +214,30 @@ def test_state_dict_flushes_pending_priorities():
 def test_updates_per_sample_must_be_positive():
     with pytest.raises(ValueError, match="updates_per_sample"):
         DDQNAgent(AgentConfig(updates_per_sample=0), OBS, Categorical(4))
+
+
+def test_policy_average_is_the_greedy_stored_and_resumed_policy():
+    agent = make_agent(policy_average=0.1)
+    online = lambda: {k: v.detach().clone() for k, v in agent.net.state_dict().items()}  # noqa: E731
+    expected = online()
+    for _ in range(5):
+        agent.update()
+        expected = {k: v + 0.1 * (agent.net.state_dict()[k] - v) for k, v in expected.items()}
+    got = agent.network_weights()
+    assert all(torch.allclose(got[k], expected[k], atol=1e-6) for k in expected)
+    assert any(not torch.equal(got[k], v) for k, v in online().items())  # it lags the online network
+    obs = TensorDict({"observation": torch.randn(16, OBS)}, batch_size=[16])
+    q = agent.greedy_actor(obs.clone())["action_value"]
+    assert torch.allclose(q, agent.average_net(obs["observation"])) and agent.greedy_actor is not agent.actor
+
+    state = copy.deepcopy(agent.state_dict())  # a checkpoint restores the average too
+    other = make_agent(policy_average=0.1)
+    other.load_state_dict(state)
+    assert all(torch.equal(other.network_weights()[k], v) for k, v in got.items())
+
+    agent.load_network(online())  # transferred weights start the online, target and average networks
+    assert all(torch.equal(agent.network_weights()[k], v) for k, v in online().items())
+    plain = make_agent(policy_average=0.0)
+    assert plain.average_net is None and plain.greedy_actor is plain.actor
+    with pytest.raises(ValueError, match=r"agent.policy_average must lie in \[0, 1\), got 1.0"):
+        make_agent(policy_average=1.0)

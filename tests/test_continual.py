@@ -10,12 +10,13 @@ from uav_tl.cities import PAPER_CITIES
 from uav_tl.cities.catalog import CityConfig
 from uav_tl.continual import AggregationError, CLConfig, ContinualLearner, aggregate, aggregation_weights
 from uav_tl.continual.rapp import update_fallback
+from uav_tl.env import WorldConfig
 from uav_tl.env.dynamics import obs_dim
 from uav_tl.library import ModelEntry, SQLiteLibrary
 from uav_tl.radio import city_map_for
 from uav_tl.training import EvalConfig
 
-OBS = obs_dim("relative", 5)
+OBS = obs_dim(WorldConfig().obs_mode, WorldConfig().patch_size)  # the default observation
 TINY = CLConfig(rounds=2, local_episodes=2, eval_every=1, num_envs=8, learning_starts=64, frames_per_env=8,
                 frames_per_update=64)
 EVAL = EvalConfig(n_pairs=8)

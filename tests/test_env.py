@@ -48,7 +48,7 @@ def test_gymnasium_checker(obs_mode):
 
 
 def test_shaped_reward_progress_goal_and_exit(flat_map):
-    env = world(flat_map)
+    env = world(flat_map, reward=RewardParams(edge="exit"))  # the default edge is the fence (next tests)
     # UAV 0 flies east towards a target 100 m away; UAV 1 leaves the map to the west.
     out = fly(env, [[52.5, 52.5], [12.5, 52.5]], [[152.5, 52.5], [152.5, 52.5]], [[E, W]])[0]
     r = out["reward"].squeeze(-1)
@@ -66,7 +66,7 @@ def test_shaped_reward_progress_goal_and_exit(flat_map):
 
 
 def test_paper_reward_as_written(flat_map):
-    env = world(flat_map, reward=RewardParams(kind="paper", w_r=0.8))  # env=paper
+    env = world(flat_map, reward=RewardParams(kind="paper", w_r=0.8, edge="exit"))  # env=paper
     out = fly(env, [[52.5, 52.5], [12.5, 52.5]], [[152.5, 52.5], [152.5, 52.5]], [[E, W]])[0]
     assert out["reward"][0].item() == pytest.approx(-80 - 0 - 1)
     assert out["reward"][1].item() == pytest.approx(-160 - 0.8 - 1 - 10000)
@@ -146,7 +146,7 @@ def test_bad_inputs_raise_clear_errors(flat_map):
 def test_gymnasium_make_imports_the_module_itself():
     env = gym.make("uav_tl.env:uav_tl/RadioMap-v0")
     obs, info = env.reset(seed=1)
-    assert obs.shape == (8,) and info["step_count"] == 0
+    assert obs.shape == (33,) and info["step_count"] == 0
 
 
 def test_returned_tensors_do_not_alias_the_state(flat_map):
@@ -165,10 +165,32 @@ def test_returned_tensors_do_not_alias_the_state(flat_map):
 
 
 def test_fence_refuses_a_move_off_the_map(flat_map):
-    env = world(flat_map, reward=RewardParams(edge="fence"))
+    env = world(flat_map)  # the default edge
     out = fly(env, [[52.5, 52.5], [12.5, 52.5]], [[152.5, 52.5], [152.5, 52.5]], [[E, W]])[0]
     assert out["position"][1].tolist() == [12.5, 52.5]  # it stayed
     assert out["terminated"].squeeze(-1).tolist() == [False, False]
     assert out["cost"][1].item() == pytest.approx(1.0)  # the cost of the cell it stays in (psi = 0 here)
     with pytest.raises(ValueError, match="env.reward.edge 'wall' is not one of exit, fence"):
         world(flat_map, reward=RewardParams(edge="wall"))
+
+
+def test_exploring_starts_launch_anywhere_but_evaluation_pairs_are_kept(flat_map):
+    from uav_tl.env.world import draw_launches
+
+    env = world(flat_map, n=4)
+    rng = np.random.default_rng(0)
+    inside = lambda p: (np.abs(p - [LAUNCH.cx, LAUNCH.cy]) <= LAUNCH.width / 2).all(1)  # noqa: E731
+    assert inside(draw_launches(rng, 2000, LAUNCH, env.geo, 0.0)).all()
+    p = draw_launches(rng, 2000, LAUNCH, env.geo, 0.5)
+    lo, hi = np.array(flat_map.origin), np.array(flat_map.origin) + [env.geo.width, env.geo.height]
+    assert ((p >= lo) & (p <= hi)).all()
+    assert np.allclose((p - lo) % env.geo.cell, env.geo.cell / 2)  # cell centres
+    share_outside = 1 - inside(p).mean()
+    launch_share = LAUNCH.width * LAUNCH.height / (env.geo.width * env.geo.height)
+    assert share_outside == pytest.approx(0.5 * (1 - launch_share), abs=0.04)
+    # given start positions (how evaluation flies its pairs) are never replaced
+    explore = world(flat_map, n=2, explore_starts=1.0)
+    out = fly(explore, [[52.5, 52.5], [62.5, 72.5]], [[152.5, 52.5]] * 2, [[E, N]])[0]
+    assert out["position"].tolist() == [[72.5, 52.5], [62.5, 92.5]]
+    with pytest.raises(ValueError, match=r"env.explore_starts must lie in \[0, 1\], got 1.5"):
+        world(flat_map, explore_starts=1.5)

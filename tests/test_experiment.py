@@ -71,7 +71,7 @@ def test_corrupt_checkpoint_and_other_network(tmp_path):
     other = small_config()
     other.resume = True
     other.agent.hidden = [64]
-    with pytest.raises(CheckpointError, match=r"holds a network 8 -> \[128, 128\] -> 4, this run builds 8 -> \[64\] -> 4"):
+    with pytest.raises(CheckpointError, match=r"holds a network 33 -> \[128, 128\] -> 4, this run builds 33 -> \[64\] -> 4"):
         Experiment(other, tmp_path)
     ckpt = tmp_path / "checkpoint.pt"
     ckpt.write_bytes(ckpt.read_bytes()[:1000])  # truncated
@@ -123,5 +123,5 @@ def test_resume_refuses_another_config(tmp_path):
     cfg.resume = True
     Experiment(cfg, tmp_path)
     cfg.agent.lr = 0.01
-    with pytest.raises(CheckpointError, match=r"another config \(agent.lr: 0.001 -> 0.01\)"):
+    with pytest.raises(CheckpointError, match=r"another config \(agent.lr: 0.0003 -> 0.01\)"):
         Experiment(cfg, tmp_path)

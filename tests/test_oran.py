@@ -21,6 +21,7 @@ from hypothesis import HealthCheck, settings
 import schemathesis
 from uav_tl.agent.network import DuelingQNetwork
 from uav_tl.cities import PAPER_CITIES
+from uav_tl.env import WorldConfig
 from uav_tl.env.dynamics import obs_dim
 from uav_tl.library import HistoryRecord, ModelEntry, SQLiteLibrary
 from uav_tl.oran import ORAN, ORANConfig, create_app
@@ -34,7 +35,7 @@ from uav_tl.transfer.learned import learned_weights
 from uav_tl.transfer.similarity import SimilarityWeights, similarity
 from uav_tl.transfer.strategies import resolve_start
 
-OBS = obs_dim("relative", 5)
+OBS = obs_dim(WorldConfig().obs_mode, WorldConfig().patch_size)  # the default observation
 NET = {"obs_dim": OBS, "hidden": [128, 128], "n_actions": 4}
 TOKEN = "test-token-0123"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}

@@ -146,7 +146,7 @@ def test_the_rewards_exact_optimum_flies_the_optimal_routes():
 
 
 def test_python_worlds_equal_hydras_env_groups():
-    """The default world and `paper_world()` are the worlds `env=relative_shaped` and `env=paper` compose."""
+    """The default world and `paper_world()` are the worlds `env=task` and `env=paper` compose."""
     from dataclasses import asdict
 
     from omegaconf import OmegaConf
@@ -154,6 +154,6 @@ def test_python_worlds_equal_hydras_env_groups():
     from uav_tl.env.world import paper_world
     from uav_tl.reproduce.protocol import compose_training_config
 
-    for override, world in (("env=relative_shaped", WorldConfig()), ("env=paper", paper_world())):
+    for override, world in (("env=task", WorldConfig()), ("env=paper", paper_world())):
         env = OmegaConf.to_container(compose_training_config(["+strategy=scratch", override]).env, resolve=True)
         assert env == asdict(world), override

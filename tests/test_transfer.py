@@ -10,6 +10,7 @@ from torchrl.data import OneHot
 
 from uav_tl.agent import AgentConfig, DDQNAgent, NetworkMismatch
 from uav_tl.cities import PAPER_CITIES
+from uav_tl.env import WorldConfig
 from uav_tl.env.dynamics import obs_dim
 from uav_tl.library import ModelEntry, SQLiteLibrary
 from uav_tl.training import Experiment, ExperimentConfig
@@ -17,7 +18,7 @@ from uav_tl.transfer.strategies import LibraryMissing, resolve_start
 
 from conftest import small_config
 
-OBS = obs_dim("relative", 5)
+OBS = obs_dim(WorldConfig().obs_mode, WorldConfig().patch_size)  # the default observation
 
 
 def weights(seed=0, dim=OBS):
@@ -88,7 +89,7 @@ def test_empty_library_is_a_clear_message(tmp_path):
 def test_shape_mismatch_is_one_line(tmp_path):
     cfg = small_config()
     with pytest.raises(NetworkMismatch) as err:
-        Experiment(cfg, tmp_path / "run", init_weights=weights(dim=OBS + 25), source={"label": "library model x v1"})
+        Experiment(cfg, tmp_path / "run", init_weights=weights(dim=obs_dim("relative", 5)), source={"label": "library model x v1"})
     msg = str(err.value)
     assert "library model x v1 does not fit" in msg and "observation mode" in msg and "\n" not in msg
 

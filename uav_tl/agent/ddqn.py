@@ -45,12 +45,12 @@ TRANSITION_KEYS = (
 @dataclass
 class AgentConfig:
     hidden: List[int] = field(default_factory=lambda: [128, 128])
-    lr: float = 1e-3
+    lr: float = 3e-4  # the paper: 1e-3 (docs/task.md, "The learner")
     gamma: float = 0.995  # 0.99 makes hovering in a clear cell beat long routes through outage (README)
-    n_steps: int = 5  # multi-step return length (1 = one-step TD); the paper uses 30 (README)
+    n_steps: int = 10  # multi-step return length (1 = one-step TD); the paper uses 30 (benchmarks/converge.py)
     buffer_size: int = 100_000
     learning_starts: int = 5_000  # transitions in the buffer before the first update
-    batch_size: int = 32
+    batch_size: int = 128  # the paper: 32 (docs/task.md, "The learner")
     alpha: float = 0.6  # prioritisation exponent
     beta: float = 0.4  # importance-sampling exponent
     loss: str = "l2"  # l2 | smooth_l1 | l1
@@ -69,6 +69,12 @@ class AgentConfig:
     # K > 1 a group is drawn from priorities up to K - 1 steps old. Every gradient step is
     # still one DDQN step on batch_size transitions with PER weights and a soft target update.
     updates_per_sample: int = 8
+    # The greedy policy that is evaluated, stored and served: an exponential moving average of
+    # the online network's weights (rate per gradient step; 0 = the online network itself).
+    # The online network still acts (with epsilon) and learns; averaging its recent iterates
+    # removes the evaluation-to-evaluation flips of a greedy policy whose action values are
+    # near ties (benchmarks/converge.py, variant "no_average").
+    policy_average: float = 0.003
 
 
 class DDQNAgent:
@@ -79,9 +85,20 @@ class DDQNAgent:
             raise ValueError(f"agent.target_update must be 'soft' or 'hard', got {cfg.target_update!r}")
         if cfg.updates_per_sample < 1:
             raise ValueError(f"agent.updates_per_sample must be >= 1, got {cfg.updates_per_sample}")
+        if not 0.0 <= cfg.policy_average < 1.0:
+            raise ValueError(f"agent.policy_average must lie in [0, 1), got {cfg.policy_average}")
         self.cfg, self.device = cfg, torch.device(device)
         self.net = DuelingQNetwork(obs_dim, action_spec.space.n, cfg.hidden).to(self.device)
         self.actor = QValueActor(self.net, in_keys=["observation"], spec=action_spec)
+        # the greedy policy (evaluated, stored, served): the online network or its running average
+        self.average_net = None
+        self.greedy_actor = self.actor
+        if cfg.policy_average > 0:
+            self.average_net = DuelingQNetwork(obs_dim, action_spec.space.n, cfg.hidden).to(self.device)
+            self.average_net.load_state_dict(self.net.state_dict())
+            self.average_net.requires_grad_(False)
+            self.greedy_actor = QValueActor(self.average_net, in_keys=["observation"], spec=action_spec)
+            self._average_pairs = (list(self.average_net.parameters()), list(self.net.parameters()))
         self.explorer = EGreedyModule(action_spec, eps_init=cfg.eps_init, eps_end=cfg.eps_min, annealing_num_steps=1)
         self.policy = TensorDictSequential(self.actor, self.explorer)
         self.loss = DQNLoss(self.actor, loss_function=cfg.loss, delay_value=True, double_dqn=True, action_space=action_spec)
@@ -169,6 +186,9 @@ class DDQNAgent:
             self.flush_priorities()
         if self.cfg.target_update == "soft":
             self._soft_update()
+        if self.average_net is not None:
+            avg, online = self._average_pairs
+            torch._foreach_lerp_(avg, [p.data for p in online], self.cfg.policy_average)
         return float(loss.detach())
 
     def _next_batch(self) -> TensorDictBase:
@@ -228,6 +248,8 @@ class DDQNAgent:
             raise NetworkMismatch(f"{source} does not fit this run's network {self.net.signature()} ({detail}); "
                                   "was it trained with another observation mode or hidden sizes?")
         self.net.load_state_dict(weights)
+        if self.average_net is not None:
+            self.average_net.load_state_dict(weights)
         self.reset_target()
 
     def reset_target(self) -> None:
@@ -239,7 +261,9 @@ class DDQNAgent:
                 t.data.copy_(s.data)
 
     def network_weights(self) -> dict[str, torch.Tensor]:
-        return {k: v.detach().clone() for k, v in self.net.state_dict().items()}
+        """The greedy policy's Q-network weights (the running average where there is one)."""
+        net = self.net if self.average_net is None else self.average_net
+        return {k: v.detach().clone() for k, v in net.state_dict().items()}
 
     def set_trunk_frozen(self, frozen: bool) -> None:
         """Freeze the shared layers (only the value and advantage heads learn) or unfreeze them."""
@@ -262,6 +286,7 @@ class DDQNAgent:
             "epsilon": self.epsilon,
             "last_hard_update_episode": self._last_hard_update_episode,
             "buffer": self.buffer.state_dict(),
+            "average": None if self.average_net is None else self.average_net.state_dict(),
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -275,6 +300,9 @@ class DDQNAgent:
         self._last_hard_update_episode = state["last_hard_update_episode"]
         if state.get("buffer") is not None:
             self.buffer.load_state_dict(state["buffer"])
+        if self.average_net is not None:
+            avg = state.get("average")
+            self.average_net.load_state_dict(avg if avg is not None else self.net.state_dict())
 
 
 class NetworkMismatch(ValueError):

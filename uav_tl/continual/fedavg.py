@@ -129,7 +129,10 @@ class ContinualLearner:
         self.similarity = similarity
         env_cfg = env_cfg or WorldConfig()
         agent_cfg = agent_cfg or AgentConfig()
-        agent_cfg = AgentConfig(**{**asdict(agent_cfg), "n_steps": cl.n_steps, "learning_starts": cl.learning_starts})
+        # the clients' models are the online networks: aggregation is the averaging here, and a
+        # running average restarted at every aggregation would lag a round's few updates
+        agent_cfg = AgentConfig(**{**asdict(agent_cfg), "n_steps": cl.n_steps, "learning_starts": cl.learning_starts,
+                                   "policy_average": 0.0})
         eval_cfg = eval_cfg or EvalConfig()
         torch.manual_seed(seed)
         random.seed(seed)
@@ -148,7 +151,7 @@ class ContinualLearner:
 
     def evaluate(self) -> dict:
         """M_G (the mg client's model, which is M_G' right after an aggregation) on every city."""
-        actor = self.mg.agent.actor
+        actor = self.mg.agent.greedy_actor
         point = {"round": self.round, "mg_city": self.mg.evaluator.evaluate(actor),
                  "new_city": self.new.evaluator.evaluate(actor)}
         point.update({name: ev.evaluate(actor) for name, ev in self.extra.items()})

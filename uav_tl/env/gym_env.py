@@ -11,7 +11,7 @@ import numpy as np
 
 from uav_tl.env import dynamics as dyn
 from uav_tl.env.users import Area, MovingUsers
-from uav_tl.env.world import WorldConfig, validate_world
+from uav_tl.env.world import WorldConfig, draw_launches, validate_world
 from uav_tl.radio.procedural import procedural_radio_map
 from uav_tl.radio.radio_map import RadioMap
 
@@ -66,7 +66,7 @@ class RadioMapGymEnv(gym.Env):
         if "launch" in options:
             self.pos = np.asarray(options["launch"], dtype=np.float64)
         else:
-            self.pos = self.launch_area.sample_cell_centres(self.np_random, 1, self.radio_map.origin, self.geo.cell)[0]
+            self.pos = draw_launches(self.np_random, 1, self.launch_area, self.geo, self.cfg.explore_starts)[0]
         if "target" in options:
             self.target = np.asarray(options["target"], dtype=np.float64)
         else:

@@ -36,9 +36,13 @@ class WorldConfig:
     speed: float = 20.0  # m/s (V_max)
     step_time: float = 1.0  # s per move
     max_steps: int = 100
-    obs_mode: str = "relative"  # paper | relative | patch
+    obs_mode: str = "patch"  # paper | relative | patch (relative + psi around the UAV)
     patch_size: int = 5
     patch_stride_cells: int = 0  # 0: one step
+    # exploring starts: the share of episodes that launch from a uniformly drawn cell of the whole map
+    # instead of the launch area, so that a learner meets the target area early; evaluation flies its
+    # own launch/target pairs whatever this is (docs/task.md, "The learner")
+    explore_starts: float = 0.5
     reward: dyn.RewardParams = field(default_factory=dyn.RewardParams)
     users: UserModel = field(default_factory=UserModel)
 
@@ -48,8 +52,10 @@ class WorldConfig:
 
 
 def paper_world() -> WorldConfig:
-    """The paper's task as written (``env=paper``): absolute observations, its reward, w_r = 0.8."""
-    return WorldConfig(obs_mode="paper", reward=dyn.RewardParams(kind="paper", w_r=0.8))
+    """The paper's task as written (``env=paper``): absolute observations, its reward, w_r = 0.8,
+    every episode launched in the launch area, and leaving the map ends the episode."""
+    return WorldConfig(obs_mode="paper", reward=dyn.RewardParams(kind="paper", w_r=0.8, edge="exit"),
+                       explore_starts=0.0)
 
 
 def geometry_of(radio_map: RadioMap, cfg: WorldConfig) -> dyn.Geometry:
@@ -69,11 +75,26 @@ def validate_world(radio_map: RadioMap, cfg: WorldConfig, launch: Area, target: 
         raise ValueError(f"unknown reward {cfg.reward.kind!r}; choose one of {', '.join(dyn.REWARDS)}")
     if cfg.reward.edge not in ("exit", "fence"):
         raise ValueError(f"env.reward.edge {cfg.reward.edge!r} is not one of exit, fence")
+    if not 0.0 <= cfg.explore_starts <= 1.0:
+        raise ValueError(f"env.explore_starts must lie in [0, 1], got {cfg.explore_starts}")
     if cfg.max_steps < 1:
         raise ValueError(f"max_steps must be >= 1, got {cfg.max_steps}")
     launch.check_within("launch area", radio_map.extent)
     target.check_within("target area", radio_map.extent)
     return geometry_of(radio_map, cfg)
+
+
+def draw_launches(rng: np.random.Generator, n: int, launch_area: Area, geo: dyn.Geometry,
+                  explore_starts: float = 0.0) -> np.ndarray:
+    """``n`` launch positions (cell centres): in the launch area, or with probability
+    ``explore_starts`` each, anywhere on the map."""
+    origin = (geo.x0, geo.y0)
+    launch = launch_area.sample_cell_centres(rng, n, origin, geo.cell)
+    if explore_starts > 0:
+        anywhere = rng.random(n) < explore_starts
+        cells = rng.integers(0, (geo.nx, geo.ny), size=(int(anywhere.sum()), 2))
+        launch[anywhere] = np.asarray(origin) + (cells + 0.5) * geo.cell
+    return launch
 
 
 class UAVWorld(EnvBase):
@@ -168,6 +189,9 @@ class UAVWorld(EnvBase):
             "success": self._success.unsqueeze(-1).clone(),
         }
 
+    def _launches(self, n: int) -> np.ndarray:
+        return draw_launches(self.rng, n, self.launch_area, self.geo, self.cfg.explore_starts)
+
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         mask = None if tensordict is None else tensordict.get("_reset", None)
         given_pos = None if tensordict is None else tensordict.get("init_position", None)
@@ -181,8 +205,7 @@ class UAVWorld(EnvBase):
             if given_pos is not None:
                 pos = given_pos.to(self._pos)[slots]
             else:
-                launch = self.launch_area.sample_cell_centres(self.rng, len(idx), self.radio_map.origin, self.geo.cell)
-                pos = torch.as_tensor(launch, dtype=torch.float32, device=self.device)
+                pos = torch.as_tensor(self._launches(len(idx)), dtype=torch.float32, device=self.device)
             if given_tgt is not None:
                 tgt = given_tgt.to(self._target)[slots]
             else:

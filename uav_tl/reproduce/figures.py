@@ -546,7 +546,7 @@ def load_policy(run_dir):
 
     agent = DDQNAgent(cfg.agent, obs_dim(cfg.env.obs_mode, cfg.env.patch_size), Categorical(4, dtype=torch.int64))
     agent.load_state_dict({**state["agent"], "buffer": None})  # the networks; the replay buffer is not needed
-    return cfg, agent.actor
+    return cfg, agent.greedy_actor
 
 
 def greedy_paths(actor, city_map, world_cfg, launches: np.ndarray, targets: np.ndarray) -> list[dict]:

@@ -255,7 +255,7 @@ class Experiment:
     # evaluation -------------------------------------------------------------------------
     def evaluate(self) -> dict:
         c, conv = self.counters, self.convergence
-        metrics = self.evaluator.evaluate(self.agent.actor)
+        metrics = self.evaluator.evaluate(self.agent.greedy_actor)
         c["evaluations"] += 1
         passed = self.evaluator.meets_criterion(metrics)
         point = {"episodes": c["episodes"], "frames": c["frames"], "wall_s": round(c["wall_s"], 3),
@@ -287,6 +287,7 @@ class Experiment:
             "t_adapt_episodes": self.convergence["t_adapt_episodes"],
             "t_adapt_frames": self.convergence["t_adapt_frames"],
             "t_adapt_wall_s": self.convergence["t_adapt_wall_s"],
+            "t_adapt_confirmed_episodes": self.convergence["confirmed_at_episodes"],  # the window's last evaluation
             "criterion": {"success_rate": cfg.eval.success_threshold, "gain_share": cfg.eval.gain_threshold,
                           "window_episodes": cfg.eval.window_episodes, "every_episodes": cfg.eval.every_episodes,
                           "eval_pairs": cfg.eval.n_pairs},
