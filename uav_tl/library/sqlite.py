@@ -204,12 +204,27 @@ class SQLiteLibrary(ModelStore):
                     conn.execute("ROLLBACK")
                 raise
 
+    def _switch_to_wal(self) -> None:
+        """``PRAGMA journal_mode = WAL`` (persistent: set once, with the tables). Changing the mode
+        needs the file to itself and SQLite answers "database is locked" at once, without its busy
+        handler, while another process holds it (several opening a new library together): retry
+        until the busy timeout."""
+        deadline = time.monotonic() + BUSY_TIMEOUT_S
+        while True:
+            try:
+                with self._connection() as conn:
+                    conn.execute("PRAGMA journal_mode = WAL")
+                return
+            except LibraryError as err:
+                if "locked" not in str(err) or time.monotonic() > deadline:
+                    raise
+                time.sleep(0.05)
+
     def _open_schema(self) -> None:
         """Refuse foreign or newer files; in an empty file switch to WAL and create the tables."""
         found = self._schema_version()
         if found is None:
-            with self._connection() as conn:
-                conn.execute("PRAGMA journal_mode = WAL")  # persistent: set once, with the tables
+            self._switch_to_wal()
             with self._transaction() as conn:  # re-checked under the write lock: the first opener creates
                 if self._schema_version(conn) is None:
                     for statement in SCHEMA:
