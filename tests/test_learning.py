@@ -8,7 +8,7 @@ from uav_tl.training import Experiment, ExperimentConfig
 
 @pytest.mark.slow
 def test_scratch_training_converges(tmp_path):
-    cfg = ExperimentConfig(seed=0)  # synthetic_a: 960 m x 630 m, the patch observation, shaped reward, fenced edge, n = 5
+    cfg = ExperimentConfig(seed=0)  # synthetic_a: 960 m x 630 m, the library defaults
     cfg.train.max_episodes = 20000
     cfg.train.progress = False
     cfg.eval.n_pairs = 128

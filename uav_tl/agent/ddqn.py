@@ -98,7 +98,8 @@ class DDQNAgent:
             self.average_net.load_state_dict(self.net.state_dict())
             self.average_net.requires_grad_(False)
             self.greedy_actor = QValueActor(self.average_net, in_keys=["observation"], spec=action_spec)
-            self._average_pairs = (list(self.average_net.parameters()), list(self.net.parameters()))
+            # (average, online) tensors for one foreach lerp per step; load_state_dict copies in place
+            self._average_pairs = ([p.data for p in self.average_net.parameters()], [p.data for p in self.net.parameters()])
         self.explorer = EGreedyModule(action_spec, eps_init=cfg.eps_init, eps_end=cfg.eps_min, annealing_num_steps=1)
         self.policy = TensorDictSequential(self.actor, self.explorer)
         self.loss = DQNLoss(self.actor, loss_function=cfg.loss, delay_value=True, double_dqn=True, action_space=action_spec)
@@ -188,7 +189,7 @@ class DDQNAgent:
             self._soft_update()
         if self.average_net is not None:
             avg, online = self._average_pairs
-            torch._foreach_lerp_(avg, [p.data for p in online], self.cfg.policy_average)
+            torch._foreach_lerp_(avg, online, self.cfg.policy_average)
         return float(loss.detach())
 
     def _next_batch(self) -> TensorDictBase:

@@ -37,7 +37,7 @@ class RewardParams:
     exit_penalty: float = 100.0  # must beat the discounted cost of the longest route: 30 (1 + w_r) / 1.8 (README)
     # the map's edge: "fence" refuses the move (the UAV stays where it is and pays that cell's cost), a
     # geofence; "exit" ends the episode with the exit penalty (the paper's C_out), which a learner
-    # can prefer to a long route through outage (docs/task.md, "The exit trap")
+    # can prefer to a long route through outage (docs/task.md, "The map's edge")
     edge: str = "fence"
     scale: float = 0.1
 

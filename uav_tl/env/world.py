@@ -189,9 +189,6 @@ class UAVWorld(EnvBase):
             "success": self._success.unsqueeze(-1).clone(),
         }
 
-    def _launches(self, n: int) -> np.ndarray:
-        return draw_launches(self.rng, n, self.launch_area, self.geo, self.cfg.explore_starts)
-
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         mask = None if tensordict is None else tensordict.get("_reset", None)
         given_pos = None if tensordict is None else tensordict.get("init_position", None)
@@ -205,7 +202,8 @@ class UAVWorld(EnvBase):
             if given_pos is not None:
                 pos = given_pos.to(self._pos)[slots]
             else:
-                pos = torch.as_tensor(self._launches(len(idx)), dtype=torch.float32, device=self.device)
+                launch = draw_launches(self.rng, len(idx), self.launch_area, self.geo, self.cfg.explore_starts)
+                pos = torch.as_tensor(launch, dtype=torch.float32, device=self.device)
             if given_tgt is not None:
                 tgt = given_tgt.to(self._target)[slots]
             else:
