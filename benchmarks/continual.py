@@ -6,10 +6,11 @@ one ``benchmarks/transfer.py`` builds), for each weighting: fold york, then otta
 with ``update_fallback`` (``--cl quick`` rounds), recording M_G's success and regret on its own
 city, the new city and the earlier cities before and after each update (forgetting). Then
 transfer each version to ``--target`` (beijing) over ``--seeds`` seeds with the library's
-default fine-tuning, recording zero-shot success and T_adapt. The baseline ("no CL") is M_G
+default fine-tuning and a ``--budget`` of 6 000 episodes (as ``benchmarks/transfer.py
+--matrix``), recording zero-shot success and G, and T_adapt. The baseline ("no CL") is M_G
 itself, transferred in the same run.
 
-    python benchmarks/continual.py --library /tmp/transfer-york/library --seeds 3
+    python benchmarks/continual.py --library /tmp/transfer-matrix/library --seeds 3
 """
 
 from __future__ import annotations
@@ -34,12 +35,14 @@ def fold(lib_path: str, weighting: str, rounds: int, seed: int, out: str) -> lis
     steps = []
     for city in ("york", "ottawa"):
         cl = CLConfig(rounds=rounds, eval_every=max(1, rounds // 3), weighting=weighting)
+        t0 = time.perf_counter()
         e = update_fallback(city, cl=cl, library=lib, seed=seed, run_dir=Path(out) / f"cl-{weighting}-{city}")
         before, after = e.extra["log"][0], e.extra["log"][-1]
         steps.append({"weighting": weighting, "version": e.version, "id": e.id, "added": city,
+                      "wall_s": round(time.perf_counter() - t0, 1),
                       "similarity": e.extra["similarity"], "w0": e.extra["w0"],
-                      "before": {k: (v["success_rate"], v["regret_ratio"]) for k, v in before.items() if k != "round"},
-                      "after": {k: (v["success_rate"], v["regret_ratio"]) for k, v in after.items() if k != "round"}})
+                      "before": {k: (v["success_rate"], v["gain_share"], v["regret_ratio"]) for k, v in before.items() if k != "round"},
+                      "after": {k: (v["success_rate"], v["gain_share"], v["regret_ratio"]) for k, v in after.items() if k != "round"}})
     return steps
 
 
@@ -51,12 +54,14 @@ def transfer(job: dict) -> dict:
     cfg = ExperimentConfig(seed=job["seed"])
     cfg.city = CityConfig(name=job["target"], source="builtin")
     cfg.strategy.name = "mg"
-    cfg.train.max_episodes, cfg.train.progress, cfg.train.max_wall_s = 2000, False, 120.0
+    cfg.train.max_episodes, cfg.train.progress, cfg.train.max_wall_s = job["budget"], False, 600.0
     weights = SQLiteLibrary(job["library"]).load_weights(job["id"])
     r = Experiment(cfg, Path(job["out"]) / job["name"], init_weights=weights, source={"label": job["name"]}).run()
     dip = r["finetune_dip"] or {}
     return {"name": job["name"], "label": job["label"], "seed": job["seed"], "t_adapt_episodes": r["t_adapt_episodes"],
-            "episodes": r["counters"]["episodes"], "zero_shot_success": dip.get("zero_shot_success"), "dip": dip.get("dip")}
+            "budget_episodes": job["budget"], "episodes": r["counters"]["episodes"],
+            "zero_shot_success": dip.get("zero_shot_success"), "zero_shot_gain_share": dip.get("zero_shot_gain_share"),
+            "dip": dip.get("dip")}
 
 
 def main() -> None:
@@ -65,6 +70,7 @@ def main() -> None:
     ap.add_argument("--target", default="beijing")
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--rounds", type=int, default=60)
+    ap.add_argument("--budget", type=int, default=6000, help="episodes per transfer run")
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
     out = Path(args.out or tempfile.mkdtemp(prefix="uav-tl-continual-"))
@@ -84,7 +90,7 @@ def main() -> None:
             for st in steps:
                 models.append((f"M_G^{st['version'] - mg0.version} {st['weighting']}", libs[st["weighting"]], st["id"]))
         jobs = [{"name": f"{label.replace(' ', '-').replace('^', '')}/seed{s}", "label": label, "library": lib, "id": i,
-                 "target": args.target, "seed": s, "out": str(out)} for label, lib, i in models for s in range(args.seeds)]
+                 "target": args.target, "seed": s, "out": str(out), "budget": args.budget} for label, lib, i in models for s in range(args.seeds)]
         rows = list(pool.map(transfer, jobs))
     table = {}
     for label, _, _ in models:
@@ -92,7 +98,9 @@ def main() -> None:
         t = [r["t_adapt_episodes"] if r["t_adapt_episodes"] is not None else r["episodes"] for r in rs]
         table[label] = {"t_adapt_runs": t, "t_adapt_mean": round(statistics.mean(t), 1),
                         "t_adapt_std": round(statistics.stdev(t), 1) if len(t) > 1 else 0.0,
-                        "zero_shot_success_mean": round(statistics.mean(r["zero_shot_success"] for r in rs), 3)}
+                        "converged": sum(r["t_adapt_episodes"] is not None for r in rs), "n": len(rs),
+                        "zero_shot_success_mean": round(statistics.mean(r["zero_shot_success"] for r in rs), 3),
+                        "zero_shot_gain_share_mean": round(statistics.mean(r["zero_shot_gain_share"] for r in rs), 3)}
     (out / "summary.json").write_text(json.dumps({"folds": folds, "transfers": rows, "table": table}, indent=2))
     for steps in folds:
         for st in steps:
@@ -103,6 +111,8 @@ def main() -> None:
         key = label.replace(" ", "_").replace("^", "")
         figures[f"{key}_t_adapt_mean_episodes"] = s["t_adapt_mean"]
         figures[f"{key}_zero_shot_success"] = s["zero_shot_success_mean"]
+        figures[f"{key}_zero_shot_gain_share"] = s["zero_shot_gain_share_mean"]
+        figures[f"{key}_converged_runs"] = s["converged"]
     print(json.dumps(figures))
 
 

@@ -114,3 +114,31 @@ def test_unknown_preset_and_city_are_clear_errors(tmp_path):
     assert r.returncode != 0
     assert "unknown city 'yrok'" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert not (tmp_path / "paper").exists()
+
+
+def test_decided_sources_run_only_what_selection_and_naive_picked(tmp_path):
+    """preset.sources=decided: per seed, scratch, the selected model, that seed's naive draw and
+    M_G; no other library model (the quick preset; the full matrix is benchmarks/transfer.py)."""
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from uav_tl.reproduce.config import register
+    from uav_tl.reproduce.protocol import CONF_DIR, ExperimentRun, Protocol, StagePlan
+
+    register()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose(config_name="reproduce", overrides=["preset=smoke", f"out={tmp_path}", "tracker=csv",
+                                                          "preset.sources=decided"])
+    rc = OmegaConf.to_object(cfg)
+    protocol = Protocol(rc)
+    er = ExperimentRun(protocol, "paper", rc.preset.experiments["paper"])
+    sources = [{"city": c, "id": f"id-{c}", "converged": True} for c in ("birmingham", "manchester", "london", "rosslyn")]
+    plan = StagePlan(city="york", sources=sources, mg_id="id-mg",
+                     decision={"chosen": "manchester", "chosen_id": "id-manchester", "fallback": False},
+                     naive={"0": "london", "1": "manchester"})
+    got = sorted((s.seed, s.label) for s in er.stage_specs(plan))
+    assert got == [(0, "M_G"), (0, "london"), (0, "manchester"), (0, "scratch"),
+                   (1, "M_G"), (1, "manchester"), (1, "scratch")]
+    rc.preset.sources = "every"
+    with pytest.raises(Exception, match="preset.sources='every': choose all or decided"):
+        Protocol(rc)

@@ -1,9 +1,12 @@
-# The paper's budgets throughout (SPEC §3, §5): 5 000 episodes from scratch, 2 000 for transfer,
-# 1 000 CL rounds, and 10 seeds per strategy. Hours on 2 CPU cores.
+# The paper's scale: every library model fine-tuned on every new city, 1 000 CL rounds and 10
+# seeds per strategy. Its budgets of 5 000 episodes from scratch and 2 000 for transfer are too
+# short for this task (scratch needs up to 15 000, transfers up to 6 000), so runs get the quick
+# preset's 20 000 and 6 000; they stop at convergence. Hours on 2 CPU cores.
 name: paper
 library_seeds: [0]
-scratch_episodes: 5000
-transfer_episodes: 2000
+scratch_episodes: 20000
+transfer_episodes: 6000
+sources: all
 run_overrides: []
 cl:
   rounds: 1000

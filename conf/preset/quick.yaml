@@ -1,14 +1,19 @@
-# The README's main job: the whole protocol in under 30 minutes on 2 CPU cores. The paper's
-# budgets (runs stop at convergence), 5 seeds on the paper's cities, 3 on the real ones, and
-# 60 CL rounds instead of 1 000.
+# The README's main job: the paper's protocol on the twins of its cities in under 30 minutes on
+# 2 CPU cores. Runs stop at convergence; the budgets are the new task's (scratch needs 2 000-
+# 15 000 episodes, transfers 1 000-6 000: benchmarks/converge.py, benchmarks/transfer.py
+# --matrix). To fit, each new city is fine-tuned only from the models selection and naive
+# transfer pick and from M_G (sources: decided; the full source x target matrix is the transfer
+# benchmark), with 3 seeds, and CL folds with 30 rounds. The real-geometry experiment is
+# preset=real.
 name: quick
 library_seeds: [0]
-scratch_episodes: 5000
-transfer_episodes: 2000
+scratch_episodes: 20000
+transfer_episodes: 6000
+sources: decided
 run_overrides: []
 cl:
-  rounds: 60
-  eval_every: 20
+  rounds: 30
+  eval_every: 10
 cl_seed: 0
 experiments:
   paper:
@@ -16,12 +21,5 @@ experiments:
     library: [birmingham, manchester, london, rosslyn]
     mg_city: synthetic_average
     new_cities: [york, ottawa, beijing]
-    seeds: [0, 1, 2, 3, 4]
-    continual: true
-  real:
-    title: "Real geometry (Sionna RT scenes; florence held out)"
-    library: [munich, etoile, san_francisco]
-    mg_city: real_average
-    new_cities: [florence]
     seeds: [0, 1, 2]
-    continual: false
+    continual: true

@@ -1,9 +1,9 @@
 # @package _global_
 # Transfer without selection: a library model of another city, the most recent one
-# (strategy.naive_pick=random for a seeded random one). Epsilon from 0.5, budget 2 000 episodes.
+# (strategy.naive_pick=random for a seeded random one). Epsilon from 0.5, budget 6 000 episodes.
 strategy:
   name: naive
   naive_pick: latest
   selectable: converged
 train:
-  max_episodes: 2000
+  max_episodes: 6000

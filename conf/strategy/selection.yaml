@@ -1,6 +1,6 @@
 # @package _global_
 # Model selection (SPEC §4): the library model of the most similar city if its similarity
-# reaches tau, else the fallback model M_G. Epsilon from 0.5, budget 2 000 episodes.
+# reaches tau, else the fallback model M_G. Epsilon from 0.5, budget 6 000 episodes.
 strategy:
   name: selection
   tau: 0.6
@@ -12,4 +12,4 @@ strategy:
   learned_weights: false
   selectable: converged  # only library models that converged in their own city ("all": any)
 train:
-  max_episodes: 2000
+  max_episodes: 6000

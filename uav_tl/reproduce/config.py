@@ -29,6 +29,9 @@ class PresetConfig:
     scratch_episodes: int = 5000  # SPEC §3 budgets
     transfer_episodes: int = 2000
     run_overrides: List[str] = field(default_factory=list)  # Hydra overrides of every training run
+    # which library models each new city is fine-tuned from: "all" (every one, so the report can
+    # rank them) or "decided" (only what selection and naive transfer picked, plus M_G)
+    sources: str = "all"
     cl: CLConfig = field(default_factory=CLConfig)
     cl_seed: int = 0
     experiments: Dict[str, ProtocolExperiment] = field(default_factory=dict)

@@ -226,6 +226,8 @@ class Protocol:
                 raise ProtocolError(f"preset.experiments.{name} needs library, new_cities and seeds")
             if set(exp.library) & set(exp.new_cities):
                 raise ProtocolError(f"preset.experiments.{name}: a city cannot be both in the library and new")
+        if self.preset.sources not in ("all", "decided"):
+            raise ProtocolError(f"preset.sources={self.preset.sources!r}: choose all or decided")
         if self.cfg.tracker not in ("csv", "tensorboard", "wandb"):
             raise ProtocolError(f"tracker={self.cfg.tracker!r}: choose csv, tensorboard or wandb")
 
@@ -255,7 +257,8 @@ class Protocol:
             seeds, lib_seeds = len(exp.seeds), len(self.preset.library_seeds)
             n += len(exp.library) * lib_seeds + 1
             for i, _ in enumerate(exp.new_cities):
-                n += seeds * (len(exp.library) + i + 2)
+                sources = len(exp.library) + i
+                n += seeds * ((sources if self.preset.sources == "all" else min(2, sources)) + 2)  # at most
             if exp.continual and len(exp.new_cities) > 1:
                 n += (len(exp.new_cities) - 1) * (1 + seeds)
         return n
@@ -366,9 +369,12 @@ class ExperimentRun:
         lib = self.library()
         if lib.fallback() is None or not lib.similarity_entries():
             raise ProtocolError(f"{self.name}: the library stage left no M_G or no city model in {self.library_path}")
-        for city in self.exp.new_cities:
+        for i, city in enumerate(self.exp.new_cities):
             plan = self.plan_stage(city)
-            self.p.launch(self.name, city, self.stage_specs(plan), self.runs_dir)
+            specs = self.stage_specs(plan)
+            if self.p.preset.sources == "decided":  # the plan knows how many runs the decisions need
+                self.p.progress.bar.total -= len(self.exp.seeds) * (min(2, len(self.exp.library) + i) + 2) - len(specs)
+            self.p.launch(self.name, city, specs, self.runs_dir)
             self.stop_if_failed(city)
         if self.exp.continual and len(self.exp.new_cities) > 1:
             self.run_continual()
@@ -423,6 +429,8 @@ class ExperimentRun:
             specs.append(self.spec(stage=plan.city, city=plan.city, label="scratch", strategy="scratch", seed=seed,
                                    budget=pre.scratch_episodes))
             for src in plan.sources:
+                if pre.sources == "decided" and src["id"] != chosen and src["city"] != plan.naive.get(str(seed)):
+                    continue  # neither selection nor this seed's naive draw picked it
                 specs.append(self.spec(stage=plan.city, city=plan.city, label=src["city"], strategy="transfer",
                                        seed=seed, budget=pre.transfer_episodes, source=src["city"],
                                        source_id=src["id"], register="city" if src["id"] == chosen else "none"))

@@ -57,7 +57,7 @@ def render(summary: dict, figures: dict[str, list[Path]], out: Path) -> str:
           *(f"- **{k}**: {val}" for k, val in [
               ("command", f"`{summary['command']}`"),
               ("preset", f"{pre['name']} (budgets: scratch {pre['scratch_episodes']}, transfer {pre['transfer_episodes']} "
-                         f"episodes; CL {pre['cl']['rounds']} rounds)"),
+                         f"episodes; CL {pre['cl']['rounds']} rounds; sources: {pre.get('sources', 'all')})"),
               ("seeds", "; ".join(f"{k}: {', '.join(map(str, s))}" for k, s in seeds.items())
                + f"; library models: {', '.join(map(str, pre['library_seeds']))}"),
               ("git commit", f"{code['commit']} (when the protocol started); {git_commit()} (this report)"), ("training-code version (hash)", code["code_version"]),
@@ -89,7 +89,10 @@ def render(summary: dict, figures: dict[str, list[Path]], out: Path) -> str:
                    "### Outage and regret of the final models", "", T.quality_table(e), "",
                    "### Selection regret", "",
                    "T_adapt of the selected model minus that of the best source in hindsight (the source with "
-                   "the lowest mean T_adapt, M_G included), seed by seed.", "", T.selection_regret_table(e), "",
+                   "the lowest mean T_adapt, M_G included), seed by seed"
+                   + (" (among the sources this preset ran: selection's and naive transfer's picks and M_G, "
+                      "preset.sources=decided)" if pre.get("sources") == "decided" else "") + ".", "",
+                   T.selection_regret_table(e), "",
                    "### Trajectories", "", _embed(figures.get("trajectories", []), out, f"{name}_"), ""]
         if e.get("cl"):
             cl = e["cl"]

@@ -310,9 +310,11 @@ class Experiment:
             return None
         zero, later = self.curve[0], self.curve[1:]
         if not later:
-            return {"zero_shot_success": zero["success_rate"], "min_success": None, "dip": None}
+            return {"zero_shot_success": zero["success_rate"], "zero_shot_gain_share": zero.get("gain_share"),
+                    "min_success": None, "dip": None}
         low = min(later, key=lambda p: p["success_rate"])
-        return {"zero_shot_success": zero["success_rate"], "zero_shot_regret": zero["regret_ratio"],
+        return {"zero_shot_success": zero["success_rate"], "zero_shot_gain_share": zero.get("gain_share"),
+                "zero_shot_regret": zero["regret_ratio"],
                 "min_success": low["success_rate"], "min_success_at_episodes": low["episodes"],
                 "dip": zero["success_rate"] - low["success_rate"]}
 

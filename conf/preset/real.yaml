@@ -1,0 +1,21 @@
+# The protocol on real geometry (Sionna RT's scenes): a library of munich, etoile and
+# san_francisco, M_G in real_average, florence held out; the quick preset's budgets and
+# sources, 3 seeds (about 12 minutes on 2 CPU cores).
+name: real
+library_seeds: [0]
+scratch_episodes: 20000
+transfer_episodes: 6000
+sources: decided
+run_overrides: []
+cl:
+  rounds: 30
+  eval_every: 10
+cl_seed: 0
+experiments:
+  real:
+    title: "Real geometry (Sionna RT scenes; florence held out)"
+    library: [munich, etoile, san_francisco]
+    mg_city: real_average
+    new_cities: [florence]
+    seeds: [0, 1, 2]
+    continual: false
