@@ -10,7 +10,8 @@ the same seeds (seed 0 is the library model's own run; ``--library-target-seeds`
 where a library city is the target). A cell is the median T_adapt over the
 seeds (a run that never converged counts as its whole budget) divided by the target's scratch
 median: below 1 the source helps, above 1 it hurts. Also the zero-shot success and G of every
-source on every target. Finished runs are kept in ``--out`` and skipped when the command is run
+source on every target, and how well two things rank the cells (Spearman's rho against the
+ratio): the city-feature similarity that selection uses, and the source's zero-shot G. Finished runs are kept in ``--out`` and skipped when the command is run
 again (a killed sweep resumes).
 
 Otherwise, the protocol (SPEC §4, §7): a library of scratch models of the paper's library cities
@@ -134,6 +135,20 @@ def matrix_markdown(table: dict, sources: list[str], targets: list[str]) -> str:
     return "\n".join(lines)
 
 
+def feature_similarity(targets: list[str], sources: list[str]) -> dict:
+    """S(target, source) by the library's city features (equal weights, the selection default),
+    normalised over every city of the matrix and M_G's; M_G is its city."""
+    from uav_tl.cities.catalog import CityConfig, build_city
+    from uav_tl.transfer.similarity import Normalisers, SimilarityWeights, similarity
+
+    names = sorted({*targets, *sources, MG_CITY})
+    feats = {c: build_city(CityConfig(name=c, source="builtin")).features() for c in names}
+    norms = Normalisers.from_features(list(feats.values()))
+    return {(c, t): float(similarity(feats[t], [feats[MG_CITY if c == "M_G" else c]], weights=SimilarityWeights(),
+                                     norms=norms)[0])
+            for t in targets for c in [*sources, "M_G"] if c != t}
+
+
 def matrix(args, out: Path) -> None:
     """The source x target T_adapt matrix (module docstring)."""
     start = time.perf_counter()
@@ -187,6 +202,9 @@ def matrix(args, out: Path) -> None:
                            "zero_shot_success_median": statistics.median(r["zero_shot_success"] for r in rs),
                            "zero_shot_gain_share_median": round(statistics.median(r["zero_shot_gain_share"] for r in rs), 3)}
             cells[(c, t)] = table[t][c]
+    sims = feature_similarity(targets, sources)
+    for (c, t), cell in cells.items():
+        cell["similarity"] = round(sims[(c, t)], 3)
     md = matrix_markdown(table, [*sources, "M_G"], targets)
     (out / "summary.json").write_text(json.dumps({"runs": rows, "table": table, "markdown": md}, indent=2))
     print(md, flush=True)
@@ -199,6 +217,14 @@ def matrix(args, out: Path) -> None:
                "zero_shot_t_adapt_runs": sum(v["zero_shot_t_adapt"] for v in cells.values()),
                "transfer_runs": sum(v["n"] for v in cells.values()),
                "transfer_converged_runs": sum(v["converged"] for v in cells.values())}
+    from scipy.stats import spearmanr
+
+    keys = list(cells)
+    ratio = [cells[k]["ratio_vs_scratch"] for k in keys]
+    for name, x in (("similarity", [cells[k]["similarity"] for k in keys]),
+                    ("zero_shot_gain_share", [cells[k]["zero_shot_gain_share_median"] for k in keys])):
+        rho, p = spearmanr(x, ratio)  # does this predict which source helps? (negative: higher x, faster)
+        figures[f"spearman_{name}_vs_ratio"], figures[f"spearman_{name}_vs_ratio_p"] = round(float(rho), 3), round(float(p), 4)
     for t in targets:
         figures[f"{t}_scratch_t_adapt_median_episodes"] = table[t]["scratch"]["t_adapt_median"]
         for c in [*sources, "M_G"]:

@@ -2,7 +2,8 @@
 # frames are flown by the transferred policy itself (epsilon 0.05, no gradient updates), so the
 # replay buffer starts with its own good rollouts; then the paper's recipe (epsilon from 0.5).
 # Chosen over a lower epsilon, frozen layers and a smaller learning rate by
-# benchmarks/transfer.py --dip-episodes 800 (README, "Transfer to York").
+# benchmarks/transfer.py --dip-episodes 800 on the previous task
+# (benchmarks/results/previous_task/transfer_york_remedies_800*.json); not re-compared on this one.
 eps_init: 0.5
 prefill_frames: 8192
 prefill_epsilon: 0.05

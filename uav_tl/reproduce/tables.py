@@ -309,7 +309,12 @@ def paper_claims_table(summary: dict, experiment: str = "paper") -> str:
         m0, m1 = (describe([t_adapt(r) for r in by.get(k, [])])["mean"] for k in ("M_G", last))
         z0, z1 = (float(np.mean([r["zero_shot_success"] for r in by.get(k, []) if r["zero_shot_success"] is not None]
                                 or [math.nan])) for k in ("M_G", last))
-        verdict = (f"holds: {100 * (1 - m1 / m0):.0f} % fewer episodes" if m1 < m0 else
+        red5 = paired_reduction(by.get(last, []), by.get("M_G", []))
+        ci5 = f"seed-paired 95 % CI [{pct(red5['lo'])}, {pct(red5['hi'])}]"
+        verdict = ((f"holds: {100 * (1 - m1 / m0):.0f} % fewer episodes, {ci5}" if red5["lo"] > 0 else
+                    f"not shown at these seeds: {100 * (1 - m1 / m0):.0f} % fewer episodes on average, but the {ci5} "
+                    f"includes 0")
+                   if m1 < m0 else
                    f"holds on zero-shot success only (+{z1 - z0:.3f}; T_adapt {fmt(m1)} both)" if m1 == m0 and z1 > z0
                    else f"not seen: T_adapt {fmt(m0)} → {fmt(m1)}")
         rows.append([f"5. CL-updated M_G improves over the original M_G (on {cl['target']})",

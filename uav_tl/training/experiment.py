@@ -67,7 +67,8 @@ class FineTuneConfig:
     against the fine-tuning dip: fly the transferred policy almost greedily for the first
     ``prefill_frames`` frames without updates (the buffer fills with its own good rollouts),
     a lower starting epsilon, frozen shared layers and a smaller learning rate at first. The
-    default (``finetune=guarded``) is the prefill, the remedy that measured best (README).
+    default (``finetune=guarded``) is the prefill, the remedy that measured best on the
+    previous task (README, *Status and limits*).
     """
 
     eps_init: float = 0.5  # SPEC §3
