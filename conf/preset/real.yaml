@@ -1,6 +1,6 @@
 # The protocol on real geometry (Sionna RT's scenes): a library of munich, etoile and
 # san_francisco, M_G in real_average, florence held out; the quick preset's budgets and
-# sources, 3 seeds (about 12 minutes on 2 CPU cores).
+# sources, 3 seeds (about 20 minutes on 2 CPU cores).
 name: real
 library_seeds: [0]
 scratch_episodes: 20000
