@@ -81,6 +81,36 @@ def test_corrupt_checkpoint_and_other_network(tmp_path):
         Experiment(cfg, tmp_path)
 
 
+class _RunsCode:
+    """A pickled object whose loading would run code (here: create a file)."""
+
+    def __init__(self, marker):
+        self.marker = marker
+
+    def __reduce__(self):
+        return (open, (str(self.marker), "w"))
+
+
+def test_a_crafted_checkpoint_runs_no_code(tmp_path):
+    """A checkpoint is read with torch.load(weights_only=True): an object that would run code on
+    unpickling is refused in one line, and nothing runs."""
+    import torch
+
+    from uav_tl.training.checkpoint import CHECKPOINT_VERSION
+
+    Experiment(small_config(), tmp_path).run()
+    ckpt, marker = tmp_path / "checkpoint.pt", tmp_path / "pwned"
+    state = torch.load(ckpt, weights_only=True)  # the library's own checkpoints hold no objects
+    assert state["checkpoint_version"] == CHECKPOINT_VERSION
+    torch.save({**state, "payload": _RunsCode(marker)}, ckpt)
+    cfg = small_config()
+    cfg.resume = True
+    with pytest.raises(CheckpointError) as err:
+        Experiment(cfg, tmp_path)
+    assert not marker.exists()
+    assert "which a checkpoint may not" in str(err.value) and "\n" not in str(err.value), str(err.value)
+
+
 def test_killed_run_resumes_with_its_counters(tmp_path):
     run_dir = tmp_path / "run"
     cmd = [sys.executable, "-m", "uav_tl.train", "+strategy=scratch", "+experiment=smoke",

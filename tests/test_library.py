@@ -112,6 +112,15 @@ def test_bad_entries_are_refused(tmp_path):
         lib.add(entry("york"), {"w": [1.0, 2.0]})
     with pytest.raises(LibraryError, match="no model 'nope'"):
         lib.get("nope")
+    for bad in (float("nan"), float("inf"), -float("inf")):  # a diverged model is never stored
+        w = q_network()
+        name = next(k for k, v in w.items() if v.is_floating_point())
+        w[name] = w[name].clone()
+        w[name].view(-1)[0] = bad
+        with pytest.raises(LibraryError, match=f"NaN or inf values \\({name}\\)"):
+            lib.add(entry("york"), w)
+        with pytest.raises(LibraryError, match="NaN or inf"):
+            lib.add(entry("synthetic_average", kind="fallback"), w)
     assert len(lib) == 0 and list((tmp_path / "weights").iterdir()) == []
 
 

@@ -333,6 +333,14 @@ def test_library_uploads_are_checked_and_size_limited(library):
         assert r.status_code == 422 and "do not fit the network" in r.json()["detail"]
         r = client.post("/non-rt/library/models", json=_upload(weights_safetensors_b64="not base64!"), headers=AUTH)
         assert r.status_code == 422 and "not valid base64" in r.json()["detail"]
+        for bad in (float("nan"), float("inf")):  # neither a city model nor a fallback: never stored or served
+            w = weights(7)
+            w["value.weight"] = torch.full_like(w["value.weight"], bad)
+            b64 = base64.b64encode(safetensors.torch.save(w)).decode()
+            for kind in ("city", "fallback"):
+                r = client.post("/non-rt/library/models", json=_upload(weights_safetensors_b64=b64, kind=kind),
+                                headers=AUTH)
+                assert r.status_code == 422 and "NaN or inf values (value.weight)" in r.json()["detail"], r.text
         big = _upload(weights_safetensors_b64=base64.b64encode(b"\0" * 300_000).decode())
         r = client.post("/non-rt/library/models", json=big, headers=AUTH)
         assert r.status_code == 413 and "over the limit of 200000 bytes" in r.json()["detail"]

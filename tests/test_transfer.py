@@ -173,3 +173,23 @@ def test_build_library_trains_once_and_skips_what_is_done(tmp_path):
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0 and "0 city model(s) and 0 M_G run(s) to train; 1 already there" in again.stdout
     assert len(SQLiteLibrary(lib)) == 2
+
+
+def test_a_diverged_run_is_not_registered(tmp_path):
+    """A run whose final weights hold NaN finishes and says so, but never enters the library."""
+    from uav_tl.training import Callback
+    from uav_tl.transfer.strategies import run_experiment
+
+    class Diverge(Callback):
+        def on_end(self, exp, results):  # runs before the library recorder
+            net = exp.agent.average_net if exp.agent.average_net is not None else exp.agent.net  # what is stored
+            with torch.no_grad():
+                next(net.parameters()).fill_(float("nan"))
+
+    cfg = small_config(max_episodes=20)
+    cfg.strategy.name = "scratch"
+    cfg.library.path, cfg.library.register = str(tmp_path / "lib"), "city"
+    r = run_experiment(cfg, tmp_path / "run", callbacks=[Diverge()])
+    assert "NaN or inf" in r["library_entry"]["refused"]
+    assert len(SQLiteLibrary(tmp_path / "lib")) == 0
+    assert (tmp_path / "run" / "results.json").exists()

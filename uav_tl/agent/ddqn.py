@@ -20,6 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import List
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
@@ -286,9 +287,41 @@ class DDQNAgent:
             "optimizer": self.optimizer.state_dict(),
             "epsilon": self.epsilon,
             "last_hard_update_episode": self._last_hard_update_episode,
-            "buffer": self.buffer.state_dict(),
+            "buffer": self._buffer_state(),
             "average": None if self.average_net is None else self.average_net.state_dict(),
         }
+
+    _TREES = ("_sum_tree", "_min_tree")  # the prioritized sampler's segment trees (compiled objects)
+
+    def _buffer_state(self) -> dict:
+        """The replay buffer's state as plain tensors and numbers, so that a checkpoint loads with
+        ``torch.load(weights_only=True)``: each segment tree is kept as its leaf values (its inner
+        nodes follow from them exactly)."""
+        state = self.buffer.state_dict()
+        sampler = state.get("_sampler")
+        if isinstance(sampler, dict):
+            for key in self._TREES:
+                tree = sampler.get(key)
+                if tree is not None and not isinstance(tree, dict):
+                    leaves = np.asarray(tree.at(np.arange(tree.capacity)), dtype=np.float32)
+                    sampler[key] = {"size": int(tree.size), "leaves": torch.from_numpy(leaves.copy())}
+        return state
+
+    def _load_buffer_state(self, state: dict) -> None:
+        sampler = state.get("_sampler")
+        if isinstance(sampler, dict):
+            sampler = dict(sampler)
+            for key in self._TREES:
+                saved = sampler.get(key)
+                if isinstance(saved, dict):
+                    tree = type(getattr(self.buffer._sampler, key))(int(saved["size"]))
+                    leaves = saved["leaves"].numpy()
+                    if tree.capacity != len(leaves):
+                        raise ValueError(f"replay buffer state: {key} has {len(leaves)} leaves, this buffer {tree.capacity}")
+                    tree.update(np.arange(tree.capacity), leaves)
+                    sampler[key] = tree
+            state = {**state, "_sampler": sampler}
+        self.buffer.load_state_dict(state)
 
     def load_state_dict(self, state: dict) -> None:
         self._group, self._batches, self._used = None, [], 0  # a sample of the old buffer
@@ -300,7 +333,7 @@ class DDQNAgent:
         self.explorer.eps.fill_(state["epsilon"])
         self._last_hard_update_episode = state["last_hard_update_episode"]
         if state.get("buffer") is not None:
-            self.buffer.load_state_dict(state["buffer"])
+            self._load_buffer_state(state["buffer"])
         if self.average_net is not None:
             avg = state.get("average")
             self.average_net.load_state_dict(avg if avg is not None else self.net.state_dict())

@@ -289,11 +289,20 @@ def _dumps(name: str, value) -> str:
         raise LibraryError(f"model library field {name!r} cannot be stored as JSON: {err}") from None
 
 
+def non_finite_tensors(state_dict: dict[str, torch.Tensor]) -> list[str]:
+    """Names of the floating-point tensors that hold a NaN or an infinity."""
+    return [k for k, v in state_dict.items() if v.is_floating_point() and not bool(torch.isfinite(v).all())]
+
+
 def _serialise(state_dict: dict[str, torch.Tensor], entry_id: str) -> bytes:
     """safetensors bytes of ``state_dict`` (CPU copies, so shared or strided tensors are fine)."""
     bad = [k for k, v in state_dict.items() if not isinstance(k, str) or not isinstance(v, torch.Tensor)]
     if bad:
         raise LibraryError(f"state_dict must map names to tensors; bad items: {', '.join(map(repr, bad[:5]))}")
+    nonfinite = non_finite_tensors(state_dict)
+    if nonfinite:
+        raise LibraryError(f"the model's weights hold NaN or inf values ({', '.join(nonfinite[:3])}"
+                           f"{' ...' if len(nonfinite) > 3 else ''}); a diverged model is never stored")
     tensors = {k: v.detach().cpu().clone(memory_format=torch.contiguous_format) for k, v in state_dict.items()}
     return safetensors.torch.save(tensors, metadata={"uav_tl_model": entry_id})
 

@@ -326,8 +326,10 @@ class Experiment:
             "counters": dict(self.counters),
             "curve": self.curve,
             "convergence": self.convergence,
-            "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate(),
-                    "env": self.env.rng.bit_generator.state, "users": self.env.users.centres.copy()},
+            # plain tensors, numbers and strings only: the checkpoint loads without unpickling code
+            "rng": {"torch": torch.get_rng_state(), "numpy": _numpy_state_out(np.random.get_state()),
+                    "python": random.getstate(), "env": self.env.rng.bit_generator.state,
+                    "users": torch.from_numpy(self.env.users.centres.copy())},
             "config": asdict(self.cfg),
         }
         path = save_checkpoint(state, self.checkpoint_path)
@@ -347,10 +349,21 @@ class Experiment:
         self.convergence.update(state["convergence"])
         rng = state["rng"]
         torch.set_rng_state(rng["torch"])
-        np.random.set_state(rng["numpy"])
+        np.random.set_state(_numpy_state_in(rng["numpy"]))
         random.setstate(rng["python"])
         self.env.rng.bit_generator.state = rng["env"]
-        self.env.users.centres[:] = rng["users"]
+        self.env.users.centres[:] = rng["users"].numpy()
+
+
+def _numpy_state_out(state: tuple) -> list:
+    """numpy's legacy RNG state with its key array as a tensor (no numpy objects in a checkpoint)."""
+    name, keys, *rest = state
+    return [name, torch.from_numpy(keys.astype(np.int64)), *rest]
+
+
+def _numpy_state_in(state: list) -> tuple:
+    name, keys, *rest = state
+    return (name, keys.numpy().astype(np.uint32), *rest)
 
 
 # settings a resumed run may change: budgets and bookkeeping, not the experiment itself
