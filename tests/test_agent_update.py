@@ -241,3 +241,24 @@ def test_policy_average_is_the_greedy_stored_and_resumed_policy():
     assert plain.average_net is None and plain.greedy_actor is plain.actor
     with pytest.raises(ValueError, match=r"agent.policy_average must lie in \[0, 1\), got 1.0"):
         make_agent(policy_average=1.0)
+
+
+def test_replay_state_is_plain_tensors_and_restores_the_priorities_exactly(tmp_path):
+    """The agent's state (replay buffer included) saves and loads with weights_only=True, and the
+    prioritized sampler's trees come back with the same leaves and totals."""
+    import numpy as np
+
+    agent = make_agent(updates_per_sample=4)
+    for _ in range(3):
+        agent.update()
+    path = tmp_path / "agent.pt"
+    torch.save(agent.state_dict(), path)
+    state = torch.load(path, weights_only=True)
+    other = make_agent(updates_per_sample=4)
+    other.load_state_dict(state)
+    for key in ("_sum_tree", "_min_tree"):
+        a, b = getattr(agent.buffer._sampler, key), getattr(other.buffer._sampler, key)
+        assert a is not b and a.capacity == b.capacity
+        idx = np.arange(a.capacity)
+        assert np.array_equal(a.at(idx), b.at(idx))
+        assert a.query(0, a.capacity) == b.query(0, b.capacity)
