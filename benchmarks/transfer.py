@@ -14,7 +14,7 @@ source on every target, and how well two things rank the cells (Spearman's rho a
 ratio): the city-feature similarity that selection uses, and the source's zero-shot G. Finished runs are kept in ``--out`` and skipped when the command is run
 again (a killed sweep resumes).
 
-Otherwise, the protocol (SPEC §4, §7): a library of scratch models of the paper's library cities
+Otherwise, the paper's protocol on one target city: a library of scratch models of the paper's library cities
 (birmingham, manchester, london, rosslyn; twins on their ray-traced maps) plus M_G trained in
 ``synthetic_average``, all seed 0. Then, on the target city (default york), for each seed:
 scratch; transfer from each library model (``source=<city>``); M_G; and selection. Transfer
@@ -80,11 +80,8 @@ def run_one(job: dict) -> dict:
         cfg.train.max_episodes, cfg.train.stop_on_convergence = job["dip_episodes"], False
     if job["strategy"] == "scratch":
         cfg.agent.eps_init = 1.0
-    if job.get("guarded"):
-        cfg.finetune.prefill_frames, cfg.finetune.prefill_epsilon = 8192, 0.05  # = conf/finetune/guarded.yaml
-    else:
-        for k, v in RECIPES[job.get("recipe", "paper")].items():
-            setattr(cfg.finetune, k, v)
+    for k, v in RECIPES[job.get("recipe", "paper")].items():
+        setattr(cfg.finetune, k, v)
     run_dir = Path(job["out"]) / job["name"]
     done = run_dir / "row.json"
     if done.exists():  # a finished run of an earlier, killed sweep
@@ -153,7 +150,7 @@ def matrix(args, out: Path) -> None:
     """The source x target T_adapt matrix (module docstring)."""
     start = time.perf_counter()
     lib = str(out / "library")
-    base = {"library": lib, "out": str(out), "guarded": True}
+    base = {"library": lib, "out": str(out), "recipe": "guarded"}
     sources = [*LIBRARY, *NEW_CITIES]
     targets = [c for c in args.targets.split(",")] if args.targets else sources
     build = [{**base, "name": f"scratch/{c}/seed0", "city": c, "strategy": "scratch", "seed": 0, "register": "city",

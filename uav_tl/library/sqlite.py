@@ -30,7 +30,7 @@ import safetensors.torch
 import torch
 
 from uav_tl.atomic import atomic_write
-from uav_tl.library.store import HistoryRecord, LibraryError, ModelEntry, ModelStore, checked_entry
+from uav_tl.library.store import HistoryRecord, LibraryError, ModelEntry, ModelStore, checked_entry, non_finite_tensors
 
 SCHEMA_VERSION = 1
 BUSY_TIMEOUT_S = 30.0
@@ -287,11 +287,6 @@ def _dumps(name: str, value) -> str:
         return json.dumps(value, default=plain)
     except (TypeError, ValueError) as err:
         raise LibraryError(f"model library field {name!r} cannot be stored as JSON: {err}") from None
-
-
-def non_finite_tensors(state_dict: dict[str, torch.Tensor]) -> list[str]:
-    """Names of the floating-point tensors that hold a NaN or an infinity."""
-    return [k for k, v in state_dict.items() if v.is_floating_point() and not bool(torch.isfinite(v).all())]
 
 
 def _serialise(state_dict: dict[str, torch.Tensor], entry_id: str) -> bytes:

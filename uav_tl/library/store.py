@@ -68,6 +68,12 @@ class HistoryRecord:
     extra: dict = field(default_factory=dict)
 
 
+def non_finite_tensors(state_dict: dict[str, torch.Tensor]) -> list[str]:
+    """Names of the floating-point tensors that hold a NaN or an infinity (a model with any is
+    never stored or served)."""
+    return [k for k, v in state_dict.items() if v.is_floating_point() and not bool(torch.isfinite(v).all())]
+
+
 def checked_entry(entry: ModelEntry) -> ModelEntry:
     """``entry`` with its kind, city and features checked (a CityFeatures is turned into its dict)."""
     if entry.kind not in KINDS:

@@ -217,7 +217,7 @@ def _upload_tensors(upload: ModelUpload) -> dict:
         raise Invalid(f"the weights do not fit the network {sig.model_dump()}: {detail}")
     if not all(t.is_floating_point() for t in tensors.values()):
         raise Invalid("the weights must be floating-point tensors")
-    from uav_tl.library.sqlite import non_finite_tensors
+    from uav_tl.library import non_finite_tensors
 
     bad = non_finite_tensors(tensors)
     if bad:

@@ -26,7 +26,7 @@ class ProtocolExperiment:
 class PresetConfig:
     name: str = "quick"
     library_seeds: List[int] = field(default_factory=lambda: [0])  # library models and M_G
-    scratch_episodes: int = 5000  # SPEC §3 budgets
+    scratch_episodes: int = 5000  # the paper's budgets; the shipped presets set the new task's (docs/task.md, 7)
     transfer_episodes: int = 2000
     run_overrides: List[str] = field(default_factory=list)  # Hydra overrides of every training run
     # which library models each new city is fine-tuned from: "all" (every one, so the report can

@@ -256,12 +256,16 @@ class Protocol:
         for exp in self.experiments().values():
             seeds, lib_seeds = len(exp.seeds), len(self.preset.library_seeds)
             n += len(exp.library) * lib_seeds + 1
-            for i, _ in enumerate(exp.new_cities):
-                sources = len(exp.library) + i
-                n += seeds * ((sources if self.preset.sources == "all" else min(2, sources)) + 2)  # at most
+            n += sum(self.stage_runs_at_most(exp, i) for i in range(len(exp.new_cities)))
             if exp.continual and len(exp.new_cities) > 1:
                 n += (len(exp.new_cities) - 1) * (1 + seeds)
         return n
+
+    def stage_runs_at_most(self, exp: ProtocolExperiment, i: int) -> int:
+        """Runs of the i-th new city's stage: per seed scratch, M_G and the library's sources (all
+        of them, or with sources=decided at most selection's pick and the seed's naive draw)."""
+        sources = len(exp.library) + i
+        return len(exp.seeds) * ((sources if self.preset.sources == "all" else min(2, sources)) + 2)
 
     # ---------------------------------------------------------------- running
     def run(self) -> None:
@@ -372,8 +376,7 @@ class ExperimentRun:
         for i, city in enumerate(self.exp.new_cities):
             plan = self.plan_stage(city)
             specs = self.stage_specs(plan)
-            if self.p.preset.sources == "decided":  # the plan knows how many runs the decisions need
-                self.p.progress.bar.total -= len(self.exp.seeds) * (min(2, len(self.exp.library) + i) + 2) - len(specs)
+            self.p.progress.bar.total -= self.p.stage_runs_at_most(self.exp, i) - len(specs)  # the plan knows
             self.p.launch(self.name, city, specs, self.runs_dir)
             self.stop_if_failed(city)
         if self.exp.continual and len(self.exp.new_cities) > 1:

@@ -273,27 +273,26 @@ def paper_claims_table(summary: dict, experiment: str = "paper") -> str:
     # a source that never converged within a budget below scratch's T_adapt: its T_adapt is unknown
     undecided = [(c, k) for c in stages for k, v in sources[c].items()
                  if (c, k) not in worse and not_converged(v) == len(v) and mean[c][k] <= mean[c]["scratch"]]
-    if (summary.get("preset") or {}).get("sources") == "decided":
-        worse, undecided = None, []
+    all_sources = (summary.get("preset") or {}).get("sources", "all") == "all"  # else claim 4 is not measured
+    censored = censored_note([r for c in stages for r in g[c]["selection"]])
+    claim4 = ["4. a dissimilar source can be worse than scratch", "1 case named (Rosslyn)"]
     rows = [
         ["1. selection needs fewer episodes than scratch in every new city", f"{len(PAPER_SCRATCH)}/{len(PAPER_SCRATCH)} cities",
          "; ".join(f"{c} {fmt(mean[c]['selection'])} vs {fmt(mean[c]['scratch'])}" for c in stages),
-         f"{'holds' if len(fewer) == len(stages) else 'differs'}: {len(fewer)}/{len(stages)} cities"
-         + censored_note([r for c in stages for r in g[c]["selection"]])],
+         f"{'holds' if len(fewer) == len(stages) else 'differs'}: {len(fewer)}/{len(stages)} cities" + censored],
         ["2. reduction of T_adapt against scratch", PAPER_REDUCTION,
          "; ".join(f"{c} {reduction(red[c])}" for c in stages),
          f"{sum(0.44 <= red[c]['reduction'] <= 0.56 for c in stages)}/{len(stages)} cities inside 44-56 %, "
          f"{sum(red[c]['reduction'] > 0.56 for c in stages)} above, {sum(red[c]['reduction'] < 0.44 for c in stages)} below"
-         + censored_note([r for c in stages for r in g[c]["selection"]])],
+         + censored],
         ["3. selection against naive transfer", "up to 40 % fewer episodes",
          "; ".join(f"{c} {reduction(red_n[c])}" for c in stages),
          f"selection better in {sum(red_n[c]['reduction'] > 0 for c in stages)}/{len(stages)} cities, equal in "
          f"{sum(red_n[c]['reduction'] == 0 for c in stages)}, worse in {sum(red_n[c]['reduction'] < 0 for c in stages)}"],
-        ["4. a dissimilar source can be worse than scratch", "1 case named (Rosslyn)",
-         "only the sources selection and naive transfer picked were run (preset.sources=decided); "
+        [*claim4, "only the sources selection and naive transfer picked were run (preset.sources=decided); "
          "`python benchmarks/transfer.py --matrix` runs every source on every city",
-         "not measured by this preset"] if worse is None else
-        ["4. a dissimilar source can be worse than scratch", "1 case named (Rosslyn)",
+         "not measured by this preset"] if not all_sources else
+        [*claim4,
          "; ".join(f"{k} in {c} ({fmt(mean[c][k])} vs {fmt(mean[c]['scratch'])})" for c, k in worse)
          or f"no source slower than scratch (0 of {sum(len(v) - 3 for v in mean.values())} source-city pairs)",
          f"{'holds' if worse else 'not seen'}: {len(worse)} source-city pair(s)"

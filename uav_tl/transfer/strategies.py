@@ -16,8 +16,7 @@ from typing import Optional
 import numpy as np
 
 from uav_tl.cities import CityFeatures
-from uav_tl.library import HistoryRecord, ModelEntry, ModelStore, open_library
-from uav_tl.library.sqlite import non_finite_tensors
+from uav_tl.library import HistoryRecord, ModelEntry, ModelStore, non_finite_tensors, open_library
 from uav_tl.radio import city_map_for
 from uav_tl.training import Callback, Experiment, ExperimentConfig
 from uav_tl.transfer.similarity import Normalisers, SimilarityWeights, select
@@ -138,13 +137,13 @@ class LibraryRecorder(Callback):
         dip = results.get("finetune_dip") or {}
         parent = self.start.entry
         entry = None
-        weights = exp.agent.network_weights()
+        weights = exp.agent.network_weights() if cfg.library.register != "none" else {}
         bad = non_finite_tensors(weights)
-        if bad and cfg.library.register != "none":  # a diverged run never becomes a source
+        if bad:  # a diverged run never becomes a source
             results["library_entry"] = {"refused": f"the weights hold NaN or inf values ({', '.join(bad[:3])})"}
             print(f"[uav-tl] WARNING: the trained model was NOT registered in the library: its weights hold NaN or "
                   f"inf values ({', '.join(bad[:3])})", flush=True)
-        if cfg.library.register != "none" and self.features is not None and not bad:
+        elif weights and self.features is not None:
             entry = self.library.add(ModelEntry(
                 id="", city=cfg.city.name, kind="fallback" if cfg.library.register == "fallback" else "city",
                 version=0, features=self.features.as_dict(), config=asdict(cfg), seed=cfg.seed,
