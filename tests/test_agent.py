@@ -40,5 +40,5 @@ def test_hard_target_update_every_k_episodes():
 
 
 def test_unknown_target_update_is_refused():
-    with pytest.raises(ValueError, match="agent.target_update must be 'soft' or 'hard'"):
+    with pytest.raises(ValueError, match="agent.target_update='polyak' is not one of soft, hard"):
         DDQNAgent(AgentConfig(target_update="polyak"), 8, Categorical(4))

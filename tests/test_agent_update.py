@@ -1,7 +1,9 @@
 """DDQNAgent.update: grouped prioritized sampling, priority write-back, soft target update, Adam kernel."""
 
 import copy
+import io
 
+import numpy as np
 import pytest
 import torch
 from tensordict import TensorDict
@@ -188,27 +190,37 @@ def test_fused_adam_step_matches_the_default_kernel():
         torch.testing.assert_close(p, q)
 
 
-def test_checkpoint_round_trip_keeps_the_fast_kernel_and_a_fresh_group():
+def test_checkpoint_round_trip_keeps_the_fast_kernel_and_the_current_sample():
     agent = make_agent(updates_per_sample=4)
-    agent.update()
-    state = agent.state_dict()
+    agent.update()  # one batch of a group of four used: three left, priorities not yet written
+    buf = io.BytesIO()
+    torch.save(agent.state_dict(), buf)  # through a file, as a checkpoint (nothing shared with agent)
+    state = torch.load(io.BytesIO(buf.getvalue()), weights_only=True)
     state["optimizer"]["param_groups"][0]["fused"] = None  # as saved by the per-tensor Adam
     other = make_agent(updates_per_sample=4)
     other.update()
     other.load_state_dict(state)
-    assert other._group is None and other.optimizer.param_groups[0]["fused"] is True
+    assert other.optimizer.param_groups[0]["fused"] is True
+    assert other._used == 1 and len(other._batches) == 3
+    rng = torch.get_rng_state(), np.random.get_state()  # the prioritized sampler draws from numpy's
+    for _ in range(5):  # the rest of the saved group, then a new one
+        agent.update()
+    torch.set_rng_state(rng[0])
+    np.random.set_state(rng[1])
     for _ in range(5):
         other.update()
     assert adam_steps(other) == 1 + 5
+    for p, q in zip(agent.net.parameters(), other.net.parameters()):
+        assert torch.equal(p, q)  # the loaded agent goes on exactly as the saved one did
 
 
-def test_state_dict_flushes_pending_priorities():
+def test_state_dict_has_no_side_effects():
     agent = make_agent(updates_per_sample=4)
     calls = Counting(agent)
     agent.update()
     agent.state_dict()
-    assert calls.priority_rows == [agent.cfg.batch_size]
-    assert agent._group is None
+    assert calls.priority_rows == []  # the group's priorities are written when it is used up, as without it
+    assert agent._group is not None and len(agent._batches) == 3
 
 
 def test_updates_per_sample_must_be_positive():
@@ -239,7 +251,7 @@ def test_policy_average_is_the_greedy_stored_and_resumed_policy():
     assert all(torch.equal(agent.network_weights()[k], v) for k, v in online().items())
     plain = make_agent(policy_average=0.0)
     assert plain.average_net is None and plain.greedy_actor is plain.actor
-    with pytest.raises(ValueError, match=r"agent.policy_average must lie in \[0, 1\), got 1.0"):
+    with pytest.raises(ValueError, match=r"agent.policy_average=1.0 is outside its range \[0, 1\)"):
         make_agent(policy_average=1.0)
 
 

@@ -41,7 +41,7 @@ def test_sector_plan_layout_and_gains():
     assert g[1] < g[0] - 20 and g[2] < g[0] - 20
     omni = AntennaPlan(AntennaConfig(sectors=0), sites)
     assert len(omni) == 2 and omni.gain_db(np.array([[100.0, 0.0, 25.0]]))[0, 0] == pytest.approx(2.156, abs=1e-3)
-    with pytest.raises(ValueError, match="radio.antenna.rows must be >= 1"):
+    with pytest.raises(ValueError, match="radio.antenna.rows=0 is outside its range >= 1"):
         AntennaPlan(AntennaConfig(rows=0), sites)
 
 

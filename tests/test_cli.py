@@ -37,12 +37,12 @@ def test_no_strategy_lists_the_choices():
     [
         ("agent.lrr=0.1", "Key 'lrr' not in 'AgentConfig'"),
         ("agent.lr=fast", "could not be converted to Float"),
-        ("city=atlantis", "Could not find 'city/atlantis'"),
+        ("city=atlantis", "unknown city 'atlantis' (available: "),
         ("+agent.lrr=0.1", "unknown config key(s): agent.lrr"),
-        ("env.obs_mode=pixels", "unknown observation mode 'pixels'"),
+        ("env.obs_mode=pixels", "env.obs_mode='pixels' is not one of"),
         ("city.launch_area.cx=-500", "launch area"),
         ("city=york city.altitude=20", "UAV altitude 20 m is outside [40, 200] m"),
-        ("city=york radio.channel=magic", "radio.channel 'magic' is not one of"),
+        ("city=york radio.channel=magic", "radio.channel='magic' is not one of"),
         ("city=york city.name=atlantis", "unknown city 'atlantis'"),
     ],
 )

@@ -17,6 +17,7 @@ from uav_tl.radio import city_map_for
 from uav_tl.training import EvalConfig
 
 OBS = obs_dim(WorldConfig().obs_mode, WorldConfig().patch_size)  # the default observation
+NETWORK = {"obs_dim": OBS, "hidden": [128, 128], "n_actions": 4}  # what the library checks the weights against
 TINY = CLConfig(rounds=2, local_episodes=2, eval_every=1, num_envs=8, learning_starts=64, frames_per_env=8,
                 frames_per_update=64)
 EVAL = EvalConfig(n_pairs=8)
@@ -83,8 +84,9 @@ def test_resume_continues_from_the_last_checkpoint(tmp_path):
 
 def test_versions_and_lineage_in_the_library(tmp_path):
     lib = SQLiteLibrary(tmp_path / "lib")
-    mg0 = lib.add(ModelEntry(city="rosslyn", kind="fallback", features=PAPER_CITIES["rosslyn"].as_dict()), weights(0))
-    lib.add(ModelEntry(city="beijing", kind="city", features=PAPER_CITIES["beijing"].as_dict(), t_adapt_episodes=500),
+    mg0 = lib.add(ModelEntry(city="rosslyn", kind="fallback", features=PAPER_CITIES["rosslyn"].as_dict(), network=NETWORK), weights(0))
+    lib.add(ModelEntry(city="beijing", kind="city", features=PAPER_CITIES["beijing"].as_dict(), t_adapt_episodes=500,
+                       network=NETWORK),
             weights(5))
     mg1 = update_fallback("beijing", cl=TINY, library=lib, eval_cfg=EVAL)
     assert (mg1.version, mg1.parent_id, mg1.extra["folded"]) == (2, mg0.id, ["beijing"])
@@ -104,7 +106,7 @@ def test_command_line_and_missing_mg(tmp_path):
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert out.returncode != 0 and "needs the fallback model M_G" in out.stderr and "Traceback" not in out.stderr
     lib = SQLiteLibrary(tmp_path / "lib")
-    lib.add(ModelEntry(city="rosslyn", kind="fallback", features=PAPER_CITIES["rosslyn"].as_dict()), weights(0))
+    lib.add(ModelEntry(city="rosslyn", kind="fallback", features=PAPER_CITIES["rosslyn"].as_dict(), network=NETWORK), weights(0))
     tiny = [f"cl.{k}={v}" for k, v in TINY.__dict__.items() if k in ("rounds", "local_episodes", "eval_every", "num_envs",
                                                                      "learning_starts", "frames_per_env")]
     out = subprocess.run(cmd + tiny, capture_output=True, text=True, timeout=300)

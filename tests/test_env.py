@@ -131,7 +131,7 @@ def test_batched_world_and_gym_env_agree():
 
 
 def test_bad_inputs_raise_clear_errors(flat_map):
-    with pytest.raises(ValueError, match="unknown observation mode 'pixels'"):
+    with pytest.raises(ValueError, match="env.obs_mode='pixels' is not one of paper, relative, patch"):
         world(flat_map, obs_mode="pixels")
     with pytest.raises(ValueError, match="launch area .* lies outside the map"):
         UAVWorld(flat_map, WorldConfig(), Area(-50, 50, 200, 200), TARGET)
@@ -139,7 +139,7 @@ def test_bad_inputs_raise_clear_errors(flat_map):
         UAVWorld(flat_map, WorldConfig(), LAUNCH, Area(190, 190, 400, 400))
     with pytest.raises(ValueError, match="whole number of 5 m cells"):
         world(flat_map, step_time=0.33)
-    with pytest.raises(ValueError, match="unknown reward 'dense'"):
+    with pytest.raises(ValueError, match="env.reward.kind='dense' is not one of paper, shaped"):
         world(flat_map, reward=RewardParams(kind="dense"))
 
 
@@ -170,7 +170,7 @@ def test_fence_refuses_a_move_off_the_map(flat_map):
     assert out["position"][1].tolist() == [12.5, 52.5]  # it stayed
     assert out["terminated"].squeeze(-1).tolist() == [False, False]
     assert out["cost"][1].item() == pytest.approx(1.0)  # the cost of the cell it stays in (psi = 0 here)
-    with pytest.raises(ValueError, match="env.reward.edge 'wall' is not one of exit, fence"):
+    with pytest.raises(ValueError, match="env.reward.edge='wall' is not one of fence, exit"):
         world(flat_map, reward=RewardParams(edge="wall"))
 
 
@@ -192,5 +192,5 @@ def test_exploring_starts_launch_anywhere_but_evaluation_pairs_are_kept(flat_map
     explore = world(flat_map, n=2, explore_starts=1.0)
     out = fly(explore, [[52.5, 52.5], [62.5, 72.5]], [[152.5, 52.5]] * 2, [[E, N]])[0]
     assert out["position"].tolist() == [[72.5, 52.5], [62.5, 92.5]]
-    with pytest.raises(ValueError, match=r"env.explore_starts must lie in \[0, 1\], got 1.5"):
+    with pytest.raises(ValueError, match=r"env.explore_starts=1.5 is outside its range \[0, 1\]"):
         world(flat_map, explore_starts=1.5)

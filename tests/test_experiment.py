@@ -1,5 +1,6 @@
 import json
 import os
+import random
 import signal
 import subprocess
 import sys
@@ -111,47 +112,58 @@ def test_a_crafted_checkpoint_runs_no_code(tmp_path):
     assert "which a checkpoint may not" in str(err.value) and "\n" not in str(err.value), str(err.value)
 
 
-def test_killed_run_resumes_with_its_counters(tmp_path):
-    run_dir = tmp_path / "run"
-    cmd = [sys.executable, "-m", "uav_tl.train", "+strategy=scratch", "+experiment=smoke",
-           f"hydra.run.dir={run_dir}", "train.checkpoint_every_s=0.5", "train.max_episodes=100000",
-           "train.stop_on_convergence=false"]
+def _without_wall_clock(results: dict) -> dict:
+    drop = {"wall_s", "t_adapt_wall_s"}
+    return {"curve": [{k: v for k, v in p.items() if k not in drop} for p in results["curve"]],
+            "counters": {k: v for k, v in results["counters"].items() if k not in drop},
+            **{k: results[k] for k in ("t_adapt_episodes", "t_adapt_frames", "t_adapt_confirmed_episodes")}}
+
+
+def test_a_run_killed_at_a_random_moment_resumes_exactly(tmp_path):
+    """kill -9 at a random moment, then resume=true: the curve, the counters and T_adapt equal those of
+    the uninterrupted run with the same seed (CPU, one thread). The killed run checkpoints after every
+    batch, the uninterrupted one at its default interval: saving changes nothing either."""
+    moment = random.Random().uniform(0.0, 3.0)  # seconds after its first checkpoint with updates
+    run = [sys.executable, "-m", "uav_tl.train", "+strategy=scratch", "+experiment=smoke", "train.max_episodes=400",
+           "eval.every_episodes=25", "eval.window_episodes=50", "eval.success_threshold=0.2",
+           "eval.gain_threshold=-10"]  # a criterion this budget meets, so that T_adapt is compared too
+    whole = subprocess.run(run + [f"hydra.run.dir={tmp_path / 'whole'}"], capture_output=True, text=True, timeout=300)
+    assert whole.returncode == 0, whole.stderr[-2000:]
+    expected = json.loads((tmp_path / "whole" / "results.json").read_text())
+
+    run_dir = tmp_path / "killed"
+    cmd = run + [f"hydra.run.dir={run_dir}", "train.checkpoint_every_s=0"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     ckpt = run_dir / "checkpoint.pt"
     deadline = time.time() + 120
     try:
         while time.time() < deadline:
-            time.sleep(0.5)
-            if ckpt.exists():
-                state = torch.load(ckpt, weights_only=False)
-                if state["counters"]["updates"] > 0 and state["curve"]:
-                    break
+            time.sleep(0.2)
+            if ckpt.exists() and torch.load(ckpt, weights_only=True)["counters"]["updates"] > 0:
+                time.sleep(moment)
+                break
         else:
             pytest.fail("the run never wrote a checkpoint with updates")
     finally:
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
-    killed = torch.load(ckpt, weights_only=False)["counters"]
-    assert not (run_dir / "results.json").exists()
+    if (run_dir / "results.json").exists():
+        pytest.skip(f"the run finished before the kill at {moment:.2f} s")  # a very slow kill; nothing to compare
+    killed = torch.load(ckpt, weights_only=True)["counters"]
 
-    more = killed["episodes"] + 100
-    out = subprocess.run(cmd[:-2] + [f"train.max_episodes={more}", "resume=true"], capture_output=True, text=True,
-                         timeout=300)
+    out = subprocess.run(cmd + ["resume=true"], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
-    results = json.loads((run_dir / "results.json").read_text())
-    c = results["counters"]
-    assert c["episodes"] >= more > killed["episodes"]
-    assert c["frames"] > killed["frames"] and c["updates"] > killed["updates"]
-    assert c["wall_s"] > killed["wall_s"]
-    episodes = [p["episodes"] for p in results["curve"]]
-    assert episodes == sorted(episodes) and episodes[0] <= killed["episodes"]  # the curve before the kill is kept
+    resumed = json.loads((run_dir / "results.json").read_text())
+    assert 0 < killed["episodes"] < resumed["counters"]["episodes"]
+    assert _without_wall_clock(resumed) == _without_wall_clock(expected), f"killed at episode {killed['episodes']}"
+    assert expected["t_adapt_episodes"] is not None
 
 
 def test_resume_refuses_another_config(tmp_path):
     Experiment(small_config(), tmp_path).run()
     cfg = small_config(max_episodes=200)  # a bigger budget is a legitimate change
     cfg.resume = True
-    Experiment(cfg, tmp_path)
+    Experiment(cfg, tmp_path).close()
     cfg.agent.lr = 0.01
     with pytest.raises(CheckpointError, match=r"another config \(agent.lr: 0.0003 -> 0.01\)"):
         Experiment(cfg, tmp_path)

@@ -11,20 +11,21 @@ import torch
 
 from uav_tl.cities.features import CityFeatures
 from uav_tl.library import HistoryRecord, LibraryError, ModelEntry, SQLiteLibrary, open_library
+from uav_tl.library.store import network_shapes
 
 FEATURES = CityFeatures(area_m2=1.2e6, coverage=0.31, mean_height=18.5, max_height=96.0, n_stations=6,
                         uav_altitude=100.0)
 NETWORK = {"obs_dim": 8, "hidden": [128, 128], "n_actions": 4}
 
 
-def q_network(seed: int = 0) -> dict:
+def q_network(seed: int = 0, network: dict = NETWORK) -> dict:
+    """Random weights of the dueling Q-network ``network`` declares (the library checks the shapes)."""
     gen = torch.Generator().manual_seed(seed)
-    return {"net.0.weight": torch.randn(128, 8, generator=gen), "net.0.bias": torch.randn(128, generator=gen),
-            "net.2.weight": torch.randn(4, 128, generator=gen), "net.2.bias": torch.randn(4, generator=gen)}
+    return {k: torch.randn(shape, generator=gen) for k, shape in network_shapes(network).items()}
 
 
 def entry(city: str, kind: str = "city", **fields) -> ModelEntry:
-    return ModelEntry(city=city, kind=kind, features=FEATURES.as_dict(), network=NETWORK, **fields)
+    return ModelEntry(city=city, kind=kind, features=FEATURES.as_dict(), **{"network": NETWORK, **fields})
 
 
 def same_bits(a: torch.Tensor, b: torch.Tensor) -> bool:
@@ -82,12 +83,13 @@ def test_round_trip(tmp_path):
 
 def test_weights_keep_dtype_layout_and_bits(tmp_path):
     lib = SQLiteLibrary(tmp_path)
-    base = torch.randn(6, 5)
-    state = {"f32_transposed": base.t(), "f16": base.half(), "bf16": base.bfloat16(), "i64": torch.arange(7),
-             "shared_a": base[0], "shared_b": base[1:3], "scalar": torch.tensor(3.5, dtype=torch.float64)}
-    loaded = lib.load_weights(lib.add(entry("york"), state).id)
+    base = torch.randn(5, 6)  # a transposed view, views sharing its storage, several dtypes
+    state = {"trunk.0.weight": base.t(), "trunk.0.bias": base[0].half(), "value.weight": base[1:2],
+             "value.bias": torch.tensor([3.5], dtype=torch.float64), "advantage.weight": base[2:4].bfloat16(),
+             "advantage.bias": torch.arange(2)}
+    loaded = lib.load_weights(lib.add(entry("york", network={"obs_dim": 5, "hidden": [6], "n_actions": 2}), state).id)
     assert all(same_bits(loaded[k], v) for k, v in state.items())
-    assert loaded["f32_transposed"].is_contiguous()
+    assert loaded["trunk.0.weight"].is_contiguous()
 
 
 def test_open_library_location(tmp_path, monkeypatch):
@@ -183,7 +185,7 @@ def test_gc_removes_only_old_orphans(tmp_path):
     for path in (old_orphan, old_tmp, weights / f"{kept.id}.safetensors"):
         os.utime(path, (an_hour_ago, an_hour_ago))
     assert sorted(lib.gc()) == sorted([old_orphan, old_tmp])
-    assert young_orphan.exists() and same_bits(lib.load_weights(kept.id)["net.0.bias"], q_network()["net.0.bias"])
+    assert young_orphan.exists() and same_bits(lib.load_weights(kept.id)["trunk.0.bias"], q_network()["trunk.0.bias"])
 
 
 # ---- processes ------------------------------------------------------------------------------
@@ -191,7 +193,7 @@ def test_gc_removes_only_old_orphans(tmp_path):
 def _context():
     """Forkserver with torch preloaded: each child starts in milliseconds, not seconds."""
     ctx = mp.get_context("forkserver")
-    ctx.set_forkserver_preload(["torch", "uav_tl.library"])
+    ctx.set_forkserver_preload(["torch", "uav_tl.library", "uav_tl.agent.network"])  # what add() imports
     return ctx
 
 
@@ -199,11 +201,13 @@ def _add_forever(root, seed, ready):
     """Add models (two cities) and history records until killed: mostly 1-4 MB, some of a few kB so
     that kills also land inside the index transaction rather than in the weight file."""
     lib, rng = SQLiteLibrary(root), random.Random(seed)
+    network_shapes(NETWORK)  # the first add's one-off imports happen before the clock starts
     ready.set()
     while True:
         city = rng.choice(["york", "ottawa"])
-        numel = rng.randint(256 * 1024, 1024 * 1024) if rng.random() < 0.7 else rng.randint(1, 4096)
-        stored = lib.add(entry(city, seed=seed), {"w": torch.randn(numel), "b": torch.randn(rng.randint(1, 64))})
+        width = rng.randint(512, 1024) if rng.random() < 0.7 else rng.randint(1, 64)  # width**2 floats dominate
+        network = {**NETWORK, "hidden": [width, width]}
+        stored = lib.add(entry(city, seed=seed, network=network), q_network(rng.randrange(1 << 16), network))
         lib.add_history(HistoryRecord(source_id=stored.id, target_city=city, strategy="scratch", seed=seed))
 
 

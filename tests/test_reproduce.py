@@ -140,5 +140,5 @@ def test_decided_sources_run_only_what_selection_and_naive_picked(tmp_path):
     assert got == [(0, "M_G"), (0, "london"), (0, "manchester"), (0, "scratch"),
                    (1, "M_G"), (1, "manchester"), (1, "scratch")]
     rc.preset.sources = "every"
-    with pytest.raises(Exception, match="preset.sources='every': choose all or decided"):
+    with pytest.raises(Exception, match="preset.sources='every' is not one of all, decided"):
         Protocol(rc)

@@ -28,8 +28,8 @@ def weights(seed=0, dim=OBS):
 
 def add(lib, city, kind="city", seed=0, t_adapt=1000, dim=OBS):
     f = PAPER_CITIES.get(city, PAPER_CITIES["york"])
-    return lib.add(ModelEntry(city=city, kind=kind, features=f.as_dict(), seed=seed, t_adapt_episodes=t_adapt),
-                   weights(seed, dim))
+    return lib.add(ModelEntry(city=city, kind=kind, features=f.as_dict(), seed=seed, t_adapt_episodes=t_adapt,
+                              network={"obs_dim": dim, "hidden": [128, 128], "n_actions": 4}), weights(seed, dim))
 
 
 @pytest.fixture

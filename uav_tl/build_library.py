@@ -16,11 +16,24 @@ from __future__ import annotations
 import argparse
 import subprocess
 import sys
+from pathlib import Path
 
 from uav_tl.cities.catalog import LIBRARY_CITIES
 from uav_tl.library import open_library
 
 MG_CITY = "synthetic_average"
+CITY_CONF_DIR = Path(__file__).resolve().parent.parent / "conf" / "city"  # the training runs' city=<name>
+
+
+def known_cities() -> list[str]:
+    return sorted(p.stem for p in CITY_CONF_DIR.glob("*.yaml"))
+
+
+def _seeds(text: str) -> list[int]:
+    try:
+        return [int(s) for s in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
 
 
 def pending(library, cities: list[str], seeds: list[int], kind: str) -> list[tuple[str, int]]:
@@ -41,14 +54,17 @@ def sweep(cities: list[str], seeds: list[int], register: str, root: str, jobs: i
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(prog="python -m uav_tl.build_library", description=__doc__.split("\n\n")[0])
     ap.add_argument("cities", nargs="*", default=list(LIBRARY_CITIES))
-    ap.add_argument("--seeds", default="0", help="comma-separated seeds per city")
+    ap.add_argument("--seeds", default=[0], type=_seeds, help="comma-separated seeds per city")
     ap.add_argument("--jobs", type=int, default=2, help="runs at a time (joblib launcher)")
     ap.add_argument("--library", default=None, help="library folder (default: $UAV_TL_LIBRARY or ~/.local/share/uav-tl/library)")
     ap.add_argument("--no-mg", action="store_true", help="do not train the fallback model M_G")
     argv = list(sys.argv[1:] if argv is None else argv)
     extra = argv[argv.index("--") + 1:] if "--" in argv else []  # Hydra overrides for every run
     args = ap.parse_args(argv[: argv.index("--")] if "--" in argv else argv)
-    seeds = [int(s) for s in args.seeds.split(",")]
+    seeds, available = args.seeds, known_cities()
+    if unknown := [c for c in args.cities if c not in available]:  # before the library folder is made
+        sys.exit(f"uav-tl: unknown {'city' if len(unknown) == 1 else 'cities'} {', '.join(map(repr, unknown))} "
+                 f"(available: {', '.join(available)})")
     library = open_library(args.library)
     root = str(library.root)
     todo = pending(library, args.cities, seeds, "city")

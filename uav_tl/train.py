@@ -14,7 +14,9 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
+from uav_tl.cli.config_errors import config_error
 from uav_tl.config import register_configs
+from uav_tl.ranges import range_errors
 
 CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
 
@@ -44,6 +46,12 @@ def unknown_keys(cfg: DictConfig, schema: DictConfig, prefix: str = "") -> list[
     return out
 
 
+def _interpolated(cfg: DictConfig, key: str) -> bool:
+    *parent, leaf = key.split(".")
+    node = OmegaConf.select(cfg, ".".join(parent)) if parent else cfg
+    return isinstance(node, DictConfig) and leaf in node and OmegaConf.is_interpolation(node, leaf)
+
+
 def check_config(cfg: DictConfig) -> None:
     from uav_tl.training import ExperimentConfig
 
@@ -53,11 +61,18 @@ def check_config(cfg: DictConfig) -> None:
     missing = OmegaConf.missing_keys(cfg)
     if missing:
         raise SystemExit(f"uav-tl: missing config values: {', '.join(sorted(missing))}")
+    errors = range_errors(OmegaConf.to_object(cfg))  # before anything is built
+    own = [e for e in errors if not _interpolated(cfg, e.split("=", 1)[0])]
+    errors = own or errors  # a value copied by ${...} is reported under the key the user set
+    if errors:
+        raise SystemExit(f"uav-tl: {'; '.join(errors)}")
 
 
 def run(cfg: DictConfig) -> dict:
     # heavy imports after Hydra has parsed the command line
+    from uav_tl.atomic import StorageError, write_text
     from uav_tl.library import LibraryError
+    from uav_tl.lock import FolderLocked
     from uav_tl.radio import RadioMapError
     from uav_tl.sionna_runtime import RayTracerUnavailable
     from uav_tl.training import CheckpointError
@@ -65,12 +80,15 @@ def run(cfg: DictConfig) -> dict:
 
     check_config(cfg)
     run_dir = Path(HydraConfig.get().runtime.output_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "config.resolved.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
     try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        write_text(run_dir / "config.resolved.yaml", OmegaConf.to_yaml(cfg, resolve=True))
         results = run_experiment(OmegaConf.to_object(cfg), run_dir)
-    except (ValueError, CheckpointError, RadioMapError, RayTracerUnavailable, LibraryMissing, LibraryError) as err:
+    except (ValueError, CheckpointError, RadioMapError, RayTracerUnavailable, LibraryMissing, LibraryError,
+            FolderLocked, StorageError) as err:
         raise SystemExit(f"uav-tl: {err}") from None
+    except PermissionError as err:
+        raise SystemExit(f"uav-tl: cannot write {err.filename} ({err.strerror}); choose another hydra.run.dir") from None
     source = results.get("source")
     origin = f" from {source['label']}" if source else ""
     print(f"[uav-tl] {results['city']} / {results['strategy']}{origin} / seed {results['seed']}: "
@@ -88,7 +106,10 @@ def main() -> None:
                   for a in argv)
     if not has_strategy(argv) and not helping:
         sys.exit(f"uav-tl: choose a strategy, e.g. +strategy=scratch. Available: {', '.join(strategies())}")
-    sys.argv = [sys.argv[0], *normalise_argv(argv)]
+    argv = normalise_argv(argv)
+    if error := config_error("config", argv):
+        sys.exit(f"uav-tl: {error}")
+    sys.argv = [sys.argv[0], *argv]
     _hydra_main()
 
 

@@ -17,12 +17,12 @@ one call), the soft target update is one ``torch._foreach_lerp_`` over the pairs
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import List
 
 import numpy as np
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictSequential
 from torchrl.data import LazyTensorStorage, TensorDictPrioritizedReplayBuffer, TensorSpec
 from torchrl.modules import EGreedyModule, QValueActor
@@ -30,6 +30,7 @@ from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
 
 from uav_tl.agent.multistep import TerminalAwareMultiStep
 from uav_tl.agent.network import DuelingQNetwork
+from uav_tl.ranges import bounded, check_ranges
 
 # what a transition in the replay buffer keeps
 TRANSITION_KEYS = (
@@ -45,23 +46,23 @@ TRANSITION_KEYS = (
 
 @dataclass
 class AgentConfig:
-    hidden: List[int] = field(default_factory=lambda: [128, 128])
-    lr: float = 3e-4  # the paper: 1e-3 (docs/task.md, "The learner")
-    gamma: float = 0.995  # 0.99 makes hovering in a clear cell beat long routes through outage (README)
-    n_steps: int = 10  # multi-step return length (1 = one-step TD); the paper uses 30 (benchmarks/converge.py)
-    buffer_size: int = 100_000
-    learning_starts: int = 5_000  # transitions in the buffer before the first update
-    batch_size: int = 128  # the paper: 32 (docs/task.md, "The learner")
-    alpha: float = 0.6  # prioritisation exponent
-    beta: float = 0.4  # importance-sampling exponent
-    loss: str = "l2"  # l2 | smooth_l1 | l1
-    grad_clip: float = 10.0
-    target_update: str = "soft"  # soft | hard
-    tau: float = 0.01  # soft update rate per gradient step
-    hard_update_episodes: int = 5  # hard update period, in finished episodes
-    eps_init: float = 1.0
-    eps_decay: float = 0.998  # per finished episode
-    eps_min: float = 0.05
+    hidden: List[int] = bounded(factory=lambda: [128, 128], ge=1)
+    lr: float = bounded(3e-4, gt=0)  # the paper: 1e-3 (docs/task.md, "The learner")
+    gamma: float = bounded(0.995, gt=0, le=1)  # 0.99 makes hovering in a clear cell beat long routes through outage (README)
+    n_steps: int = bounded(10, ge=1)  # multi-step return length (1 = one-step TD); the paper uses 30 (benchmarks/converge.py)
+    buffer_size: int = bounded(100_000, ge=1)
+    learning_starts: int = bounded(5_000, ge=0)  # transitions in the buffer before the first update
+    batch_size: int = bounded(128, ge=1)  # the paper: 32 (docs/task.md, "The learner")
+    alpha: float = bounded(0.6, ge=0)  # prioritisation exponent
+    beta: float = bounded(0.4, ge=0, le=1)  # importance-sampling exponent
+    loss: str = bounded("l2", choices=("l2", "smooth_l1", "l1"))  # l2 | smooth_l1 | l1
+    grad_clip: float = bounded(10.0, ge=0)  # 0: no clipping
+    target_update: str = bounded("soft", choices=("soft", "hard"))  # soft | hard
+    tau: float = bounded(0.01, gt=0, le=1)  # soft update rate per gradient step
+    hard_update_episodes: int = bounded(5, ge=1)  # hard update period, in finished episodes
+    eps_init: float = bounded(1.0, ge=0, le=1)
+    eps_decay: float = bounded(0.998, gt=0, le=1)  # per finished episode
+    eps_min: float = bounded(0.05, ge=0, le=1)
     # gradient steps per prioritized-buffer sample (K). The buffer is sampled once for
     # K * batch_size transitions, with the priorities of that moment; each of the next K
     # update() calls takes the next batch_size of them, and the new td_errors of all the
@@ -69,25 +70,20 @@ class AgentConfig:
     # at store() / state_dict()). K = 1 is the textbook per-step sample-and-update; with
     # K > 1 a group is drawn from priorities up to K - 1 steps old. Every gradient step is
     # still one DDQN step on batch_size transitions with PER weights and a soft target update.
-    updates_per_sample: int = 8
+    updates_per_sample: int = bounded(8, ge=1)
     # The greedy policy that is evaluated, stored and served: an exponential moving average of
     # the online network's weights (rate per gradient step; 0 = the online network itself).
     # The online network still acts (with epsilon) and learns; averaging its recent iterates
     # removes the evaluation-to-evaluation flips of a greedy policy whose action values are
     # near ties (benchmarks/converge.py, variant "no_average").
-    policy_average: float = 0.003
+    policy_average: float = bounded(0.003, ge=0, lt=1)
 
 
 class DDQNAgent:
     """Owns the networks, the exploration module, the loss, the target updater and the buffer."""
 
     def __init__(self, cfg: AgentConfig, obs_dim: int, action_spec: TensorSpec, device: str | torch.device = "cpu"):
-        if cfg.target_update not in ("soft", "hard"):
-            raise ValueError(f"agent.target_update must be 'soft' or 'hard', got {cfg.target_update!r}")
-        if cfg.updates_per_sample < 1:
-            raise ValueError(f"agent.updates_per_sample must be >= 1, got {cfg.updates_per_sample}")
-        if not 0.0 <= cfg.policy_average < 1.0:
-            raise ValueError(f"agent.policy_average must lie in [0, 1), got {cfg.policy_average}")
+        check_ranges(cfg, "agent.")
         self.cfg, self.device = cfg, torch.device(device)
         self.net = DuelingQNetwork(obs_dim, action_spec.space.n, cfg.hidden).to(self.device)
         self.actor = QValueActor(self.net, in_keys=["observation"], spec=action_spec)
@@ -129,6 +125,7 @@ class DDQNAgent:
     def make_buffer(self) -> TensorDictPrioritizedReplayBuffer:
         c = self.cfg
         transform = TerminalAwareMultiStep(c.n_steps, c.gamma, flatten=True) if c.n_steps > 1 else None
+        self._n_step = transform  # holds the last n - 1 steps of each UAV until their windows are complete
         return TensorDictPrioritizedReplayBuffer(
             alpha=c.alpha,
             beta=c.beta,
@@ -280,7 +277,9 @@ class DDQNAgent:
 
     # persistence ------------------------------------------------------------------------
     def state_dict(self) -> dict:
-        self.flush_priorities()
+        """Everything learning depends on, as tensors, numbers and strings, and without side
+        effects: saving a checkpoint does not change the run (the batches of the current sample
+        not used yet and the n-step transform's open windows are saved, not dropped)."""
         return {
             "network": self.net.signature(),
             "loss": self.loss.state_dict(),
@@ -289,6 +288,9 @@ class DDQNAgent:
             "last_hard_update_episode": self._last_hard_update_episode,
             "buffer": self._buffer_state(),
             "average": None if self.average_net is None else self.average_net.state_dict(),
+            "sample": None if self._group is None else {"group": _plain(self._group), "used": self._used},
+            "n_step_window": None if self._n_step is None or self._n_step._buffer is None
+            else _plain(self._n_step._buffer),
         }
 
     _TREES = ("_sum_tree", "_min_tree")  # the prioritized sampler's segment trees (compiled objects)
@@ -337,6 +339,26 @@ class DDQNAgent:
         if self.average_net is not None:
             avg = state.get("average")
             self.average_net.load_state_dict(avg if avg is not None else self.net.state_dict())
+        if state.get("sample") is not None:
+            self._restore_sample(_tensordict(state["sample"]["group"]), int(state["sample"]["used"]))
+        if self._n_step is not None:
+            window = state.get("n_step_window")
+            self._n_step._buffer = None if window is None else _tensordict(window)
+
+    def _restore_sample(self, group: TensorDictBase, used: int) -> None:
+        k, b = self.cfg.updates_per_sample, self.cfg.batch_size
+        view = group.select(*self._loss_keys, "td_error", strict=False)
+        batches = [view] if k == 1 else list(reversed(view.split(b)))
+        self._group, self._used, self._batches = group, used, batches[:len(batches) - used]
+
+
+def _plain(td: TensorDictBase) -> dict:
+    """A tensordict as nested dicts of tensors with its batch size (what a checkpoint may hold)."""
+    return {"batch_size": list(td.batch_size), "data": td.to_dict()}
+
+
+def _tensordict(saved: dict) -> TensorDictBase:
+    return TensorDict(saved["data"], batch_size=saved["batch_size"])
 
 
 class NetworkMismatch(ValueError):

@@ -28,6 +28,7 @@ from typing import Optional
 from uav_tl.cities.city import City, CityError, place_stations, seeded_areas
 from uav_tl.cities.features import CityFeatures
 from uav_tl.cities.geometry import Area
+from uav_tl.ranges import bounded
 
 SOURCES = ("builtin", "procedural", "osm", "sionna", "shadowing", "file")
 LIBRARY_CITIES = ("birmingham", "manchester", "london", "rosslyn")  # SPEC §7: the paper's initial library
@@ -41,30 +42,30 @@ AVERAGE_CITIES = {"synthetic_average": LIBRARY_CITIES, "real_average": REAL_LIBR
 @dataclass
 class CityConfig:
     name: str = "synthetic_a"
-    source: str = "shadowing"
+    source: str = bounded("shadowing", choices=SOURCES)
     # cities with geometry: overrides of the city's own settings (None keeps them)
-    altitude: Optional[float] = None
-    n_stations: Optional[int] = None
-    station_seed: int = 0
-    layout_seed: int = 0  # procedural layouts
-    cell_size: float = 5.0
+    altitude: Optional[float] = bounded(None, gt=0)
+    n_stations: Optional[int] = bounded(None, ge=1)
+    station_seed: int = bounded(0, ge=0)
+    layout_seed: int = bounded(0, ge=0)  # procedural layouts
+    cell_size: float = bounded(5.0, gt=0)
     # source: procedural (targets of the layout)
-    area_m2: Optional[float] = None
-    coverage: Optional[float] = None
-    mean_height: Optional[float] = None
-    max_height: Optional[float] = None
+    area_m2: Optional[float] = bounded(None, gt=0)
+    coverage: Optional[float] = bounded(None, gt=0, lt=1)
+    mean_height: Optional[float] = bounded(None, gt=0)
+    max_height: Optional[float] = bounded(None, gt=0)
     # source: osm
     osm_file: Optional[str] = None
     # source: shadowing (a map without geometry)
-    width_m: float = 960.0
-    height_m: float = 630.0
-    map_seed: int = 0
+    width_m: float = bounded(960.0, gt=0)
+    height_m: float = bounded(630.0, gt=0)
+    map_seed: int = bounded(0, ge=0)
     # source: file
     radio_map_file: Optional[str] = None
     launch_area: Optional[Area] = None
     target_area: Optional[Area] = None
     # built-in cities: launch and target areas drawn from this seed (seeded_areas); None: from the name
-    area_seed: Optional[int] = None
+    area_seed: Optional[int] = bounded(None, ge=0)
 
 
 # built-in cities left out of the task's checks and of the protocol, with the reason

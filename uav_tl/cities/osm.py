@@ -24,6 +24,9 @@ from uav_tl.cities.city import City, CityError, place_stations
 from uav_tl.cities.geometry import Building, Window, polygon_area, rasterise
 
 R_EARTH = 6371008.8  # mean Earth radius (IUGG), m
+# the largest map an OSM file may set (5 km x 5 km; a 5 m grid of it is 1e6 cells): larger extents
+# (a world-sized <bounds>, a stray node far away) are refused before any raster is allocated
+MAX_MAP_AREA_M2 = 25e6
 _METRES = re.compile(r"^\s*(\d+(?:[.,]\d+)?)\s*(m|metres?|meters?)?\s*$", re.I)
 _FEET = re.compile(r"""^\s*(\d+(?:[.,]\d+)?)\s*(?:'|ft|feet)\s*(?:(\d+(?:[.,]\d+)?)\s*(?:"|in))?\s*$""", re.I)
 
@@ -43,6 +46,7 @@ class OsmBuildings:
     ids: list[str]  # "way/<id>" or "relation/<id>", one per building
     origin_latlon: tuple[float, float]  # (lat0, lon0) of the projection, degrees
     bounds: tuple[float, float, float, float]  # (x_min, x_max, y_min, y_max), m
+    bounds_from: str = "<bounds>"  # where the bounds come from: the file's "<bounds>", else its "nodes"
     n_from_height_tag: int = 0
     n_from_levels: int = 0
     n_default_height: int = 0
@@ -213,7 +217,9 @@ def read_osm(path, level_height: float = 3.0, default_levels: float = 3, min_are
     lat_lo, lat_hi, lon_lo, lon_hi = _latlon_extent(root, nodes, path)
     origin = ((lat_lo + lat_hi) / 2, (lon_lo + lon_hi) / 2)
     (x_lo, x_hi), (y_lo, y_hi) = project([lat_lo, lat_hi], [lon_lo, lon_hi], origin)
-    result = OsmBuildings([], [], origin, (float(x_lo), float(x_hi), float(y_lo), float(y_hi)), skipped=skipped)
+    result = OsmBuildings([], [], origin, (float(x_lo), float(x_hi), float(y_lo), float(y_hi)),
+                          bounds_from="<bounds>" if root.find("bounds") is not None else "nodes",
+                          skipped=skipped)
     for osm_id, refs, tags in rings:
         footprint = _footprint(refs, nodes, origin, min_area_m2)
         if isinstance(footprint, str):
@@ -260,15 +266,29 @@ def bounds_window(bounds: tuple[float, float, float, float], cell_size: float) -
     return Window(x_min, y_min, cells[0] * cell_size, cells[1] * cell_size, cell_size)
 
 
+def _check_map_area(path: Path, area_m2: float, what: str) -> None:
+    """Refuse a map larger than :data:`MAX_MAP_AREA_M2` (also NaN or inf) before its raster exists."""
+    if not abs(area_m2) <= MAX_MAP_AREA_M2:
+        raise OsmError(f"OSM file {path}: {what} is {abs(area_m2) / 1e6:,.1f} km², more than the "
+                       f"{MAX_MAP_AREA_M2 / 1e6:g} km² a map may cover; use a smaller extract")
+
+
 def osm_city(path, name: str | None = None, window: Window | None = None, cell_size: float = 5.0,
              altitude: float = 50.0, n_stations: int = 3, station_seed: int = 0, antenna_height: float = 25.0,
              **read_kwargs) -> City:
     """A :class:`City` from an OSM file: its buildings rasterised on ``window`` (default: the
     data's bounds on a ``cell_size`` grid; a given window keeps its own cell size) with
-    street-level stations placed at least min(50 m, 10 % of the window's shorter side) from the edge."""
+    street-level stations placed at least min(50 m, 10 % of the window's shorter side) from the edge.
+    A map over :data:`MAX_MAP_AREA_M2` is refused (:class:`OsmError`) before its raster is made."""
     path = Path(path)
     osm = read_osm(path, **read_kwargs)
-    window = bounds_window(osm.bounds, cell_size) if window is None else window
+    if window is None:
+        x_min, x_max, y_min, y_max = osm.bounds
+        what = "the area of its <bounds>" if osm.bounds_from == "<bounds>" else "the area its nodes span"
+        _check_map_area(path, (x_max - x_min) * (y_max - y_min), what)
+        window = bounds_window(osm.bounds, cell_size)
+    else:
+        _check_map_area(path, window.width * window.height, "the given window's area")
     heights, _ = rasterise(osm.buildings, window)
     margin = min(50.0, 0.1 * min(window.width, window.height))
     stations = place_stations(heights, window, n_stations, seed=station_seed, antenna_height=antenna_height,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
@@ -12,6 +13,7 @@ from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import OmegaConf
 
+from uav_tl.cli.config_errors import config_error
 from uav_tl.continual.fedavg import CLConfig
 
 
@@ -27,8 +29,14 @@ ConfigStore.instance().store(name="continual_schema", node=ContinualRunConfig)
 CONF_DIR = Path(__file__).resolve().parent.parent.parent / "conf"
 
 
+def main() -> None:
+    if error := config_error("continual", sys.argv[1:]):
+        sys.exit(f"uav-tl: {error}")
+    _run()
+
+
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="continual")
-def main(cfg) -> None:
+def _run(cfg) -> None:
     from uav_tl.library import LibraryError, open_library
     from uav_tl.continual.fedavg import AggregationError
     from uav_tl.continual.rapp import update_fallback

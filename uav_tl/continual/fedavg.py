@@ -29,6 +29,7 @@ from uav_tl.agent import AgentConfig, DDQNAgent
 from uav_tl.env import UAVWorld, WorldConfig
 from uav_tl.env.dynamics import obs_dim
 from uav_tl.radio import CityMap
+from uav_tl.ranges import bounded, check_ranges
 from uav_tl.training.checkpoint import load_checkpoint, save_checkpoint
 from uav_tl.training.evaluation import EvalConfig, Evaluator
 
@@ -41,19 +42,19 @@ class AggregationError(ValueError):
 
 @dataclass
 class CLConfig:
-    rounds: int = 1000  # the paper's
-    local_episodes: int = 10  # per client per round
-    aggregate_every: int = 1  # E
-    eval_every: int = 100  # K rounds
-    weighting: str = "similarity"  # similarity | equal (FedAvg) | none (no CL: clients never averaged)
-    n_steps: int = 10  # SPEC §5
-    learning_starts: int = 1000
-    eps_init: float = 0.5
-    eps_decay: float = 0.99  # per round
-    num_envs: int = 16
-    frames_per_env: int = 16
-    frames_per_update: int = 16
-    checkpoint_every_rounds: int = 10
+    rounds: int = bounded(1000, ge=1)  # the paper's
+    local_episodes: int = bounded(10, ge=1)  # per client per round
+    aggregate_every: int = bounded(1, ge=1)  # E
+    eval_every: int = bounded(100, ge=1)  # K rounds
+    weighting: str = bounded("similarity", choices=WEIGHTINGS)  # similarity | equal (FedAvg) | none (no CL: clients never averaged)
+    n_steps: int = bounded(10, ge=1)  # the paper's
+    learning_starts: int = bounded(1000, ge=0)
+    eps_init: float = bounded(0.5, ge=0, le=1)
+    eps_decay: float = bounded(0.99, gt=0, le=1)  # per round
+    num_envs: int = bounded(16, ge=1)
+    frames_per_env: int = bounded(16, ge=1)
+    frames_per_update: int = bounded(16, ge=1)
+    checkpoint_every_rounds: int = bounded(10, ge=1)
 
 
 def aggregation_weights(similarity: float, weighting: str = "similarity") -> tuple[float, float]:
@@ -123,6 +124,7 @@ class ContinualLearner:
                  agent_cfg: Optional[AgentConfig] = None, eval_cfg: Optional[EvalConfig] = None, seed: int = 0,
                  run_dir: Optional[str | Path] = None, extra_cities: Optional[dict[str, CityMap]] = None,
                  on_evaluation: Optional[Callable[[dict], None]] = None):
+        check_ranges(cl, "cl.")
         self.cl, self.seed = cl, seed
         self.on_evaluation = on_evaluation  # called with each evaluation point (progress, logs)
         self.w0, self.w_new = aggregation_weights(similarity, cl.weighting)

@@ -19,13 +19,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from uav_tl.cities.geometry import Area
+from uav_tl.ranges import bounded
 
 
 @dataclass
 class UserModel:
-    n_users: int = 20
-    spread_m: float = 40.0
-    drift_m: float = 60.0
+    n_users: int = bounded(20, ge=1)
+    spread_m: float = bounded(40.0, ge=0)
+    drift_m: float = bounded(60.0, ge=0)
 
 
 class MovingUsers:

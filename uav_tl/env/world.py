@@ -27,22 +27,23 @@ from torchrl.envs import EnvBase
 from uav_tl.env import dynamics as dyn
 from uav_tl.env.users import Area, MovingUsers, UserModel
 from uav_tl.radio.radio_map import RadioMap
+from uav_tl.ranges import bounded, check_ranges
 
 STAT_KEYS = ("step_count", "outage_count", "psi_sum", "cost", "success")
 
 
 @dataclass
 class WorldConfig:
-    speed: float = 20.0  # m/s (V_max)
-    step_time: float = 1.0  # s per move
-    max_steps: int = 100
-    obs_mode: str = "patch"  # paper | relative | patch (relative + psi around the UAV)
-    patch_size: int = 5
-    patch_stride_cells: int = 0  # 0: one step
+    speed: float = bounded(20.0, gt=0)  # m/s (V_max)
+    step_time: float = bounded(1.0, gt=0)  # s per move
+    max_steps: int = bounded(100, ge=1)
+    obs_mode: str = bounded("patch", choices=dyn.OBS_MODES)  # paper | relative | patch (relative + psi around the UAV)
+    patch_size: int = bounded(5, ge=1)
+    patch_stride_cells: int = bounded(0, ge=0)  # 0: one step
     # exploring starts: the share of episodes that launch from a uniformly drawn cell of the whole map
     # instead of the launch area, so that a learner meets the target area early; evaluation flies its
     # own launch/target pairs whatever this is (docs/task.md, "The learner")
-    explore_starts: float = 0.5
+    explore_starts: float = bounded(0.5, ge=0, le=1)
     reward: dyn.RewardParams = field(default_factory=dyn.RewardParams)
     users: UserModel = field(default_factory=UserModel)
 
@@ -70,15 +71,7 @@ def geometry_of(radio_map: RadioMap, cfg: WorldConfig) -> dyn.Geometry:
 
 def validate_world(radio_map: RadioMap, cfg: WorldConfig, launch: Area, target: Area) -> dyn.Geometry:
     """Checks shared by every backend; returns the map's geometry."""
-    dyn.obs_dim(cfg.obs_mode, cfg.patch_size)  # raises on an unknown mode
-    if cfg.reward.kind not in dyn.REWARDS:
-        raise ValueError(f"unknown reward {cfg.reward.kind!r}; choose one of {', '.join(dyn.REWARDS)}")
-    if cfg.reward.edge not in ("exit", "fence"):
-        raise ValueError(f"env.reward.edge {cfg.reward.edge!r} is not one of exit, fence")
-    if not 0.0 <= cfg.explore_starts <= 1.0:
-        raise ValueError(f"env.explore_starts must lie in [0, 1], got {cfg.explore_starts}")
-    if cfg.max_steps < 1:
-        raise ValueError(f"max_steps must be >= 1, got {cfg.max_steps}")
+    check_ranges(cfg, "env.")
     launch.check_within("launch area", radio_map.extent)
     target.check_within("target area", radio_map.extent)
     return geometry_of(radio_map, cfg)
@@ -164,6 +157,21 @@ class UAVWorld(EnvBase):
         self._psi_sum, self._cost, self._success = z(torch.float32), z(torch.float32), z(torch.bool)
         self._obs = None  # observation of (_pos, _target), kept so a partial reset recomputes only its rows
         return seed
+
+    _STATE = ("_pos", "_target", "_steps", "_outages", "_psi_sum", "_cost", "_success")
+
+    def world_state(self) -> dict:
+        """Everything that decides the world's future: each UAV's state, the hotspots' centres and
+        the random generator (tensors, numbers and strings only: it goes into checkpoints)."""
+        return {"tensors": {k.lstrip("_"): getattr(self, k).clone() for k in self._STATE},
+                "users": torch.from_numpy(self.users.centres.copy()), "rng": self.rng.bit_generator.state}
+
+    def load_world_state(self, state: dict) -> None:
+        for k in self._STATE:
+            getattr(self, k).copy_(state["tensors"][k.lstrip("_")])
+        self.users.centres[:] = state["users"].numpy()
+        self.rng.bit_generator.state = state["rng"]
+        self._obs = None  # recomputed from the state
 
     # dynamics ---------------------------------------------------------------------------
     # The state tensors above are private: every tensor handed out is a copy (or freshly computed and

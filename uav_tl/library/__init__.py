@@ -2,7 +2,7 @@
 the transfer history, kept on disk for transfer runs, model selection, continual learning and O-RAN."""
 
 from uav_tl.library.sqlite import SQLiteLibrary, open_library
-from uav_tl.library.store import HistoryRecord, LibraryError, ModelEntry, ModelStore, non_finite_tensors
+from uav_tl.library.store import HistoryRecord, LibraryError, ModelEntry, ModelStore, check_weights, non_finite_tensors
 
-__all__ = ["HistoryRecord", "LibraryError", "ModelEntry", "ModelStore", "SQLiteLibrary", "non_finite_tensors",
-           "open_library"]
+__all__ = ["HistoryRecord", "LibraryError", "ModelEntry", "ModelStore", "SQLiteLibrary", "check_weights",
+           "non_finite_tensors", "open_library"]

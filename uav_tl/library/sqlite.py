@@ -11,6 +11,11 @@ synced file. What can be left behind is harmless: a weight file without a row, o
 Weight files are never changed once written (their names are fresh uuids), so readers in other
 processes need no lock. Each operation opens its own connection, so instances may be shared by
 threads and copied to other processes. WAL needs a local file system (not NFS).
+
+Read-only. An existing library whose folder or index this process may not write (a read-only
+mount) is opened read-only: SQLite ``mode=ro`` (``immutable=1`` where a WAL file cannot be set up
+beside it), no journal switch, no schema writes. Listing, weights and selection work; writes
+raise :class:`~uav_tl.library.store.ReadOnlyLibrary`.
 """
 
 from __future__ import annotations
@@ -30,7 +35,10 @@ import safetensors.torch
 import torch
 
 from uav_tl.atomic import atomic_write
-from uav_tl.library.store import HistoryRecord, LibraryError, ModelEntry, ModelStore, checked_entry, non_finite_tensors
+from uav_tl.library.store import (
+    DamagedWeights, HistoryRecord, LibraryError, MissingWeights, ModelEntry, ModelStore, ReadOnlyLibrary, check_weights,
+    checked_entry,
+)
 
 SCHEMA_VERSION = 1
 BUSY_TIMEOUT_S = 30.0
@@ -60,23 +68,35 @@ SCHEMA = (
 
 
 class SQLiteLibrary(ModelStore):
-    """A :class:`ModelStore` in a directory; created on first open, safe for concurrent processes."""
+    """A :class:`ModelStore` in a directory; created on first open, safe for concurrent processes.
 
-    def __init__(self, root: str | os.PathLike):
+    ``read_only``: open an existing library without writing anything (None: when this process may
+    not write its folder or index)."""
+
+    def __init__(self, root: str | os.PathLike, read_only: Optional[bool] = None):
         self.root = Path(root).expanduser()
         self.index_path = self.root / "index.sqlite"
         self.weights_dir = self.root / "weights"
-        try:
-            self.weights_dir.mkdir(parents=True, exist_ok=True)
-        except OSError as err:
-            raise LibraryError(f"cannot create model library at {self.root}: {err.strerror or err}") from None
+        if read_only is None:
+            read_only = self.index_path.is_file() and not (os.access(self.root, os.W_OK)
+                                                           and os.access(self.index_path, os.W_OK))
+        self.read_only = bool(read_only)
+        self._uri = self._read_only_uri() if self.read_only else None
+        if not self.read_only:
+            try:
+                self.weights_dir.mkdir(parents=True, exist_ok=True)
+            except OSError as err:
+                raise LibraryError(f"cannot create model library at {self.root}: {err.strerror or err}") from None
         self._open_schema()
 
     def __repr__(self) -> str:
-        return f"SQLiteLibrary({str(self.root)!r})"
+        return f"SQLiteLibrary({str(self.root)!r}{', read_only=True' if self.read_only else ''})"
 
     def add(self, entry: ModelEntry, state_dict: dict[str, torch.Tensor]) -> ModelEntry:
-        values = _model_values(checked_entry(entry))
+        self._writable("add a model")
+        entry = checked_entry(entry)
+        check_weights(entry.network, state_dict)
+        values = _model_values(entry)
         entry_id = uuid.uuid4().hex
         data = _serialise(state_dict, entry_id)
         path = self._weights_path(entry_id)
@@ -114,7 +134,7 @@ class SQLiteLibrary(ModelStore):
         try:
             return safetensors.torch.load(data)
         except (safetensors.SafetensorError, ValueError, RuntimeError) as err:  # sha matched: written so
-            raise LibraryError(f"{what} are unreadable: {path}: {type(err).__name__}: {err}") from None
+            raise DamagedWeights(f"{what} are unreadable: {path}: {type(err).__name__}: {err}") from None
 
     def list(self, kind: Optional[str] = None, city: Optional[str] = None) -> list[ModelEntry]:
         where = [(c, v) for c, v in (("kind", kind), ("city", city)) if v is not None]
@@ -126,6 +146,7 @@ class SQLiteLibrary(ModelStore):
             return conn.execute("SELECT COUNT(*) FROM models").fetchone()[0]
 
     def add_history(self, record: HistoryRecord) -> None:
+        self._writable("add a history record")
         values = {c: _dumps(c, getattr(record, c)) if c == "extra" else _scalar(getattr(record, c))
                   for c in HISTORY_COLUMNS}
         with self._transaction() as conn:
@@ -143,6 +164,7 @@ class SQLiteLibrary(ModelStore):
 
     def gc(self, min_age_s: float = ORPHAN_MIN_AGE_S) -> list[Path]:
         """Remove weight files without an index row, and stale temporary files, older than ``min_age_s``."""
+        self._writable("remove orphan files")
         with self._connection() as conn:
             known = {r[0] for r in conn.execute("SELECT id FROM models")}
         removed = []
@@ -157,15 +179,28 @@ class SQLiteLibrary(ModelStore):
                 continue
         return removed
 
+    def check(self) -> None:
+        """LibraryError (one line, naming the index) unless SQLite's ``quick_check`` finds the index intact."""
+        with self._connection() as conn:
+            rows = [str(r[0]) for r in conn.execute("PRAGMA quick_check")]
+        if rows != ["ok"]:
+            found = "; ".join(rows[:3]).replace("\n", " ") + (" ..." if len(rows) > 3 else "")
+            raise LibraryError(f"model library index {self.index_path} is damaged (quick_check: {found})")
+
+    def _writable(self, what: str) -> None:
+        if self.read_only:
+            raise ReadOnlyLibrary(f"the model library at {self.root} is read-only: cannot {what}")
+
     def _checked_bytes(self, entry: ModelEntry) -> bytes:
         """The entry's stored safetensors file, checked against its recorded sha256."""
         path = self._weights_path(entry.id)
         try:
             data = path.read_bytes()
         except OSError as err:
-            raise LibraryError(f"{_what(entry)} cannot be read: {path}: {err.strerror or err}") from None
+            error = MissingWeights if isinstance(err, FileNotFoundError) else DamagedWeights
+            raise error(f"{_what(entry)} cannot be read: {path}: {err.strerror or err}") from None
         if hashlib.sha256(data).hexdigest() != entry.weights_sha256:
-            raise LibraryError(f"{_what(entry)} are damaged: {path} does not match its recorded sha256")
+            raise DamagedWeights(f"{_what(entry)} are damaged: {path} does not match its recorded sha256")
         return data
 
     def _weights_path(self, entry_id: str) -> Path:
@@ -181,9 +216,12 @@ class SQLiteLibrary(ModelStore):
         """A fresh autocommit connection; sqlite errors come out as one-line LibraryErrors."""
         conn = None
         try:
-            conn = sqlite3.connect(self.index_path, timeout=BUSY_TIMEOUT_S, isolation_level=None)
+            if self._uri is not None:
+                conn = sqlite3.connect(self._uri, uri=True, timeout=BUSY_TIMEOUT_S, isolation_level=None)
+            else:
+                conn = sqlite3.connect(self.index_path, timeout=BUSY_TIMEOUT_S, isolation_level=None)
+                conn.execute("PRAGMA synchronous = FULL")
             conn.row_factory = sqlite3.Row
-            conn.execute("PRAGMA synchronous = FULL")
             yield conn
         except sqlite3.Error as err:
             raise LibraryError(f"model library index {self.index_path}: {err} ({type(err).__name__})") from None
@@ -220,9 +258,32 @@ class SQLiteLibrary(ModelStore):
                     raise
                 time.sleep(0.05)
 
+    def _read_only_uri(self) -> str:
+        """``mode=ro``; where SQLite cannot open a WAL-mode index so (no ``-wal`` file, and a folder
+        it may not create one in: a read-only mount), ``immutable=1`` as well."""
+        if not self.index_path.is_file():
+            raise LibraryError(f"no model library at {self.root} to open read-only (no {self.index_path.name})")
+        uri = f"{self.index_path.resolve().as_uri()}?mode=ro"
+        try:
+            conn = sqlite3.connect(uri, uri=True, timeout=BUSY_TIMEOUT_S)
+            try:
+                conn.execute("SELECT COUNT(*) FROM sqlite_master").fetchone()
+            finally:
+                conn.close()
+        except sqlite3.OperationalError as err:
+            if self.index_path.with_name(self.index_path.name + "-wal").exists():
+                # a writer's log is there, which an immutable view would not read
+                raise LibraryError(f"model library index {self.index_path}: {err} (opened read-only)") from None
+            uri += "&immutable=1"
+        except sqlite3.Error:
+            pass  # not SQLite, damaged: _open_schema says so
+        return uri
+
     def _open_schema(self) -> None:
         """Refuse foreign or newer files; in an empty file switch to WAL and create the tables."""
         found = self._schema_version()
+        if found is None and self.read_only:
+            raise LibraryError(f"the model library at {self.root} is empty and read-only: it cannot be created")
         if found is None:
             self._switch_to_wal()
             with self._transaction() as conn:  # re-checked under the write lock: the first opener creates
@@ -249,13 +310,13 @@ class SQLiteLibrary(ModelStore):
         return conn.execute("SELECT MAX(version) FROM schema_version").fetchone()[0]
 
 
-def open_library(path: str | os.PathLike | None = None) -> SQLiteLibrary:
+def open_library(path: str | os.PathLike | None = None, read_only: Optional[bool] = None) -> SQLiteLibrary:
     """The library at ``path``, else ``$UAV_TL_LIBRARY``, else ``$XDG_DATA_HOME/uav-tl/library``
-    (``~/.local/share/uav-tl/library``)."""
+    (``~/.local/share/uav-tl/library``); ``read_only`` as for :class:`SQLiteLibrary`."""
     if path is None:
         path = os.environ.get("UAV_TL_LIBRARY") or (
             Path(os.environ.get("XDG_DATA_HOME") or Path.home() / ".local" / "share") / "uav-tl" / "library")
-    return SQLiteLibrary(path)
+    return SQLiteLibrary(path, read_only=read_only)
 
 
 def _what(entry: ModelEntry) -> str:
@@ -290,14 +351,8 @@ def _dumps(name: str, value) -> str:
 
 
 def _serialise(state_dict: dict[str, torch.Tensor], entry_id: str) -> bytes:
-    """safetensors bytes of ``state_dict`` (CPU copies, so shared or strided tensors are fine)."""
-    bad = [k for k, v in state_dict.items() if not isinstance(k, str) or not isinstance(v, torch.Tensor)]
-    if bad:
-        raise LibraryError(f"state_dict must map names to tensors; bad items: {', '.join(map(repr, bad[:5]))}")
-    nonfinite = non_finite_tensors(state_dict)
-    if nonfinite:
-        raise LibraryError(f"the model's weights hold NaN or inf values ({', '.join(nonfinite[:3])}"
-                           f"{' ...' if len(nonfinite) > 3 else ''}); a diverged model is never stored")
+    """safetensors bytes of ``state_dict`` (checked by :func:`check_weights`; CPU copies, so shared
+    or strided tensors are fine)."""
     tensors = {k: v.detach().cpu().clone(memory_format=torch.contiguous_format) for k, v in state_dict.items()}
     return safetensors.torch.save(tensors, metadata={"uav_tl_model": entry_id})
 

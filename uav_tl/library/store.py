@@ -7,6 +7,8 @@ and a table of :class:`HistoryRecord` rows, one per transfer run.
 from __future__ import annotations
 
 import abc
+import math
+import numbers
 from dataclasses import dataclass, field, replace
 from typing import Optional
 
@@ -19,6 +21,18 @@ KINDS = ("city", "fallback")  # "fallback" is M_G, trained in the synthetic aver
 
 class LibraryError(ValueError):
     """The library cannot do what was asked: unknown entry, damaged file, foreign or corrupt index."""
+
+
+class ReadOnlyLibrary(LibraryError):
+    """A write to a library opened read-only."""
+
+
+class DamagedWeights(LibraryError):
+    """A model's weight file does not match its recorded sha256, or cannot be read."""
+
+
+class MissingWeights(LibraryError):
+    """A model's weight file is not there."""
 
 
 @dataclass(kw_only=True)
@@ -74,8 +88,90 @@ def non_finite_tensors(state_dict: dict[str, torch.Tensor]) -> list[str]:
     return [k for k, v in state_dict.items() if v.is_floating_point() and not bool(torch.isfinite(v).all())]
 
 
+NETWORK_KEYS = ("obs_dim", "hidden", "n_actions")
+
+
+def network_shapes(network: dict) -> dict[str, tuple[int, ...]]:
+    """The state_dict layout (name -> shape) of the :class:`uav_tl.agent.network.DuelingQNetwork`
+    that ``network`` (its ``signature()``) declares. LibraryError if ``network`` is not such a
+    signature."""
+    def positive(v) -> bool:
+        return isinstance(v, numbers.Integral) and not isinstance(v, bool) and v >= 1
+
+    if not isinstance(network, dict) or not network:
+        raise LibraryError("the model has no network signature: pass network={'obs_dim': ..., 'hidden': [...], "
+                           "'n_actions': ...} (the Q-network's signature())")
+    hidden = network.get("hidden")
+    if (set(network) != set(NETWORK_KEYS) or not positive(network["obs_dim"]) or not positive(network["n_actions"])
+            or not isinstance(hidden, (list, tuple)) or not all(map(positive, hidden))):
+        raise LibraryError(f"the network signature {network} is not obs_dim, hidden and n_actions as positive integers")
+    from uav_tl.agent.network import DuelingQNetwork
+
+    with torch.device("meta"):  # the layout only: no memory, no initialisation
+        net = DuelingQNetwork(int(network["obs_dim"]), int(network["n_actions"]), [int(h) for h in hidden])
+    return {k: tuple(v.shape) for k, v in net.state_dict().items()}
+
+
+def check_weights(network: dict, state_dict: dict[str, torch.Tensor]) -> None:
+    """LibraryError (one line) unless ``state_dict`` maps names to finite tensors that are exactly
+    the declared network's, shape for shape."""
+    if not isinstance(state_dict, dict):
+        raise LibraryError(f"state_dict must be a dict of tensors, not {type(state_dict).__name__}")
+    bad = [k for k, v in state_dict.items() if not isinstance(k, str) or not isinstance(v, torch.Tensor)]
+    if bad:
+        raise LibraryError(f"state_dict must map names to tensors; bad items: {', '.join(map(repr, bad[:5]))}")
+    nonfinite = non_finite_tensors(state_dict)
+    if nonfinite:
+        raise LibraryError(f"the model's weights hold NaN or inf values ({', '.join(nonfinite[:3])}"
+                           f"{' ...' if len(nonfinite) > 3 else ''}); a diverged model is never stored")
+    expected = network_shapes(network)
+    got = {k: tuple(v.shape) for k, v in state_dict.items()}
+    problems = [f"{k} is missing (expected shape {shape})" if k not in got else
+                f"{k} has shape {got[k]}, expected {shape}" for k, shape in expected.items() if got.get(k) != shape]
+    problems += [f"{k} (shape {shape}) is not in the network" for k, shape in got.items() if k not in expected]
+    if problems:
+        more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+        raise LibraryError(f"the weights do not fit the network {dict(network)}: {problems[0]}{more}")
+
+
+def _plain(value):
+    """numpy / torch scalars as Python numbers."""
+    if hasattr(value, "item") and not isinstance(value, (int, float)):
+        try:
+            return value.item()
+        except (ValueError, RuntimeError):  # not a scalar: left for the checks to refuse
+            return value
+    return value
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+def _is_finite(value) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _metric_problem(entry: ModelEntry) -> Optional[str]:
+    """What is wrong with the entry's claimed numbers (its seed, metrics and features), or None."""
+    if not _is_int(entry.seed):
+        return f"seed must be an integer, not {entry.seed!r}"
+    if entry.t_adapt_episodes is not None and not (_is_int(entry.t_adapt_episodes) and entry.t_adapt_episodes >= 0):
+        return f"t_adapt_episodes must be None or an integer >= 0, not {entry.t_adapt_episodes!r}"
+    if entry.final_success is not None and not (_is_finite(entry.final_success) and 0 <= entry.final_success <= 1):
+        return f"final_success must be None or a number in [0, 1], not {entry.final_success!r}"
+    if entry.final_regret is not None and not (_is_finite(entry.final_regret) and entry.final_regret >= 0):
+        return f"final_regret must be None or a finite number >= 0, not {entry.final_regret!r}"
+    bad = next((k for k, v in entry.features.items() if not _is_finite(v)), None)
+    if bad is not None:
+        return f"feature {bad} must be a finite number, not {entry.features[bad]!r}"
+    return None
+
+
 def checked_entry(entry: ModelEntry) -> ModelEntry:
-    """``entry`` with its kind, city and features checked (a CityFeatures is turned into its dict)."""
+    """``entry`` with its kind, city, features, seed, claimed metrics and network signature checked
+    (a CityFeatures is turned into its dict, numpy / torch scalars into Python numbers); its id,
+    version, created_at and weights_sha256 are the store's to set."""
     if entry.kind not in KINDS:
         raise LibraryError(f"model kind must be one of {', '.join(KINDS)}, not {entry.kind!r}")
     if not isinstance(entry.city, str) or not entry.city:
@@ -85,7 +181,13 @@ def checked_entry(entry: ModelEntry) -> ModelEntry:
     if missing:
         raise LibraryError(f"features of the {entry.city} model lack {', '.join(missing)} "
                            "(pass CityFeatures.as_dict())")
-    return replace(entry, features=dict(features))
+    claimed = {k: _plain(getattr(entry, k)) for k in ("seed", "t_adapt_episodes", "final_success", "final_regret")}
+    entry = replace(entry, features={k: _plain(v) for k, v in features.items()}, **claimed)
+    problem = _metric_problem(entry)
+    if problem:
+        raise LibraryError(f"the {entry.kind} model of {entry.city}: {problem}")
+    network_shapes(entry.network)  # a declared, well-formed network
+    return entry
 
 
 def best_of(entries: list[ModelEntry]) -> Optional[ModelEntry]:

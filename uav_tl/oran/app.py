@@ -9,7 +9,8 @@ Paths:
 
 Security: writes (A1 policies, jobs, library uploads) need ``Authorization: Bearer <token>``
 (401 without it, 403 with a wrong one, 403 when the service has no token at all). Bodies are
-size-limited (413), input is validated (422 with a one-line ``detail``).
+size-limited (413), input is validated (422 with a one-line ``detail``). A model's damaged weight
+file is a 409, a missing one (or a library that cannot be read) a 503, each with its reason.
 """
 
 from __future__ import annotations
@@ -51,7 +52,7 @@ class ErrorOut(BaseModel):
 
 _DESCRIPTIONS = {401: "the write token is missing", 403: "the write token is wrong, or writes are disabled",
                  404: "not found", 409: "not possible in the current state", 413: "the request body is too large",
-                 422: "invalid input"}
+                 422: "invalid input", 503: "the model library or a model's weight file cannot be read now"}
 
 
 def _errors(*codes: int) -> dict:
@@ -108,6 +109,7 @@ async def _reject(send, status: int, detail: str) -> None:
 def create_app(oran=None, config: Optional[ORANConfig] = None) -> FastAPI:
     """The FastAPI app over ``oran`` (an :class:`~uav_tl.oran.service.ORAN`), or over one made from
     ``config`` that the app starts and closes with its lifespan."""
+    from uav_tl.library import LibraryError
     from uav_tl.oran.service import ORAN
 
     owned = oran is None
@@ -147,6 +149,10 @@ def create_app(oran=None, config: Optional[ORANConfig] = None) -> FastAPI:
     @app.exception_handler(ORANError)
     async def oran_error(request: Request, err: ORANError):
         return JSONResponse({"detail": str(err)}, status_code=err.status)
+
+    @app.exception_handler(LibraryError)
+    async def library_error(request: Request, err: LibraryError):  # what the RICs did not map: the index
+        return JSONResponse({"detail": str(err)}, status_code=503)
 
     @app.exception_handler(StarletteHTTPException)
     async def http_error(request: Request, err: StarletteHTTPException):
@@ -233,7 +239,7 @@ def create_app(oran=None, config: Optional[ORANConfig] = None) -> FastAPI:
             "X-Model-Network": json.dumps(m.get("network") or {}), "X-Dispatch-Latency-Ms": f"{d.latency_ms:.3f}"})
 
     @app.get("/near-rt/decisions/{decision_id}/model", tags=["Near-RT RIC"], response_class=Response,
-             responses={200: BINARY, **_errors(404, 409, 422)}, summary="Dispatch: the decided model's weights")
+             responses={200: BINARY, **_errors(404, 409, 422, 503)}, summary="Dispatch: the decided model's weights")
     def dispatch(decision_id: str = some_id()):
         return _binary(oran.dispatch(decision_id))
 
@@ -249,7 +255,7 @@ def create_app(oran=None, config: Optional[ORANConfig] = None) -> FastAPI:
         return oran.model(model_id)
 
     @app.get("/near-rt/models/{model_id}/weights", tags=["Near-RT RIC"], response_class=Response,
-             responses={200: BINARY, **_errors(404, 422)}, summary="Dispatch: a model's weights")
+             responses={200: BINARY, **_errors(404, 409, 422, 503)}, summary="Dispatch: a model's weights")
     def model_weights(model_id: str = some_id()):
         return _binary(oran.model_weights(model_id))
 
@@ -291,7 +297,7 @@ def create_app(oran=None, config: Optional[ORANConfig] = None) -> FastAPI:
         return oran.cancel_job(job_id)
 
     @app.post(UPLOAD_PATH, tags=["Non-RT RIC"], status_code=201, dependencies=write, response_model=ModelOut,
-              responses=_errors(401, 403, 404, 413, 422), summary="Add a model trained elsewhere to the library")
+              responses=_errors(401, 403, 404, 409, 413, 422), summary="Add a model trained elsewhere to the library")
     def upload(request: ModelUpload = Body(...)):
         return oran.add_model(request)
 

@@ -22,6 +22,13 @@ class Invalid(ORANError):
 
 
 class Conflict(ORANError):
-    """The request is valid but the current state forbids it (an empty library, a finished job)."""
+    """The request is valid but the current state forbids it (an empty library, a finished job,
+    damaged weights, a read-only library)."""
 
     status = 409
+
+
+class Unavailable(ORANError):
+    """The service cannot serve it now: a model's weight file is missing, the library cannot be read."""
+
+    status = 503

@@ -9,7 +9,8 @@
   over every library city plus the new one) and :class:`SelectionXApp` applies the A1 policy in
   effect: tau, weights, which models are selectable and the fallback rule. Together they make
   the same decision as the ``selection`` strategy (:func:`uav_tl.transfer.strategies.resolve_start`).
-* :class:`Dispatch` serves a model's stored safetensors bytes and metadata, checked by sha256.
+* :class:`Dispatch` serves a model's stored safetensors bytes and metadata, checked by sha256
+  (a damaged file is a 409, a missing one a 503).
 
 Every decision is timed (``time.perf_counter``, from the validated request to the decision);
 one over the budget (10 ms by default) is logged and counted.
@@ -31,7 +32,7 @@ import numpy as np
 
 from uav_tl.cities.features import FEATURE_NAMES
 from uav_tl.oran.a1 import MODEL_SELECTION_TYPE_ID, PolicyInstance, PolicyStatus
-from uav_tl.oran.errors import Conflict, NotFound
+from uav_tl.oran.errors import Conflict, NotFound, Unavailable
 from uav_tl.oran.schemas import DecisionRequest
 from uav_tl.transfer.similarity import FACTORS, Normalisers, SimilarityWeights, select
 
@@ -344,7 +345,14 @@ class Dispatch:
         return DispatchedModel(hit[0], hit[1], hit[0]["weights_sha256"], (time.perf_counter() - t0) * 1e3)
 
     def _read(self, model_id: str, summary: dict) -> bytes:
-        data = self.library.weights_bytes(model_id)  # sha256-checked by the library
+        from uav_tl.library.store import DamagedWeights, MissingWeights
+
+        try:
+            data = self.library.weights_bytes(model_id)  # sha256-checked by the library
+        except DamagedWeights as err:
+            raise Conflict(str(err)) from None
+        except MissingWeights as err:
+            raise Unavailable(str(err)) from None
         summary["weights_sha256"] = hashlib.sha256(data).hexdigest()
         return data
 

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Callable, Optional
 
 from uav_tl.oran.errors import Invalid
-from uav_tl.oran.schemas import CL_FIELDS, CL_MIN_ONE, TL_MIN_ONE, TL_RESERVED
+from uav_tl.oran.schemas import CL_FIELDS, TL_RESERVED
 
 
 def _merged(schema_cls, overrides: dict, what: str, which: str):
@@ -54,16 +54,14 @@ def _merged(schema_cls, overrides: dict, what: str, which: str):
         raise Invalid(f"{what} overrides: {str(err).strip().splitlines()[0]}") from None
 
 
-def _at_least_one(cfg, keys: tuple, what: str) -> None:
-    def get(key):
-        obj = cfg
-        for part in key.split("."):
-            obj = getattr(obj, part)
-        return obj
+def _in_range(cfg, what: str) -> None:
+    """The job's whole config within its declared ranges (:mod:`uav_tl.ranges`), e.g. the memory
+    its collections and buffer would take."""
+    from uav_tl.ranges import range_errors
 
-    low = [k for k in keys if get(k) < 1]
-    if low:
-        raise Invalid(f"{what}: {', '.join(low)} must be >= 1")
+    errors = range_errors(cfg)
+    if errors:
+        raise Invalid(f"{what}: {'; '.join(errors)}")
 
 
 def tl_config(params: dict, library_root: Optional[str] = None):
@@ -98,13 +96,13 @@ def tl_config(params: dict, library_root: Optional[str] = None):
     if params.get("max_wall_s") is not None:
         cfg.train.max_wall_s = float(params["max_wall_s"])
     cfg.train.progress = False
-    _at_least_one(cfg, TL_MIN_ONE, "TL job")
+    _in_range(cfg, "TL job")
     return cfg
 
 
 def cl_config(params: dict):
     """The :class:`~uav_tl.continual.CLConfig` of a CL job."""
-    from uav_tl.continual.fedavg import WEIGHTINGS, CLConfig
+    from uav_tl.continual.fedavg import CLConfig
 
     overrides = dict(params.get("overrides") or {})
     for key in CL_FIELDS:
@@ -112,9 +110,7 @@ def cl_config(params: dict):
             raise Invalid(f"CL job: give {key} as its own field, not as an override")
     cl = _merged(CLConfig, overrides, "CL job", "cl")
     cl.rounds, cl.local_episodes, cl.eval_every = (int(params[k]) for k in ("rounds", "local_episodes", "eval_every"))
-    if cl.weighting not in WEIGHTINGS:
-        raise Invalid(f"CL job: weighting {cl.weighting!r} is not one of {', '.join(WEIGHTINGS)}")
-    _at_least_one(cl, CL_MIN_ONE, "CL job")
+    _in_range(cl, "CL job")
     return cl
 
 

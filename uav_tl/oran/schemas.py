@@ -4,7 +4,9 @@ and over HTTP alike, and they give the OpenAPI document its schemas."""
 from __future__ import annotations
 
 import functools
+import math
 import numbers
+import operator
 from typing import Annotated, Any, Literal, Optional, Union
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StringConstraints, model_validator
@@ -208,47 +210,43 @@ def _builtin_cities() -> tuple:
 
 JobCity = Literal[_builtin_cities()]  # jobs train in a city: a built-in one
 
-# settings of a job that must be >= 1 (checked when the job is submitted, and in the schema)
-TL_MIN_ONE = ("train.num_envs", "train.frames_per_env", "train.frames_per_update", "train.max_episodes",
-              "eval.every_episodes", "eval.n_pairs", "eval.window_episodes", "agent.n_steps", "agent.batch_size",
-              "agent.buffer_size", "agent.updates_per_sample", "env.max_steps")
-CL_MIN_ONE = ("num_envs", "frames_per_env", "frames_per_update", "aggregate_every", "n_steps",
-              "checkpoint_every_rounds")
 TL_RESERVED = ("city", "library", "strategy", "source", "resume", "seed")  # the TL rApp sets these itself
 CL_FIELDS = ("rounds", "local_episodes", "eval_every")  # CL job fields of their own
 
 
-def _leaf_schema(tp, key: str, enums: dict, min_one: tuple) -> Optional[dict]:
+def _leaf_schema(tp, rng) -> Optional[dict]:
+    """The JSON schema of one setting of type ``tp`` with allowed range ``rng`` (None: any)."""
     import dataclasses
     import typing
 
     origin, args = typing.get_origin(tp), typing.get_args(tp)
     if origin is Union:
         inner = [a for a in args if a is not type(None)]
-        sub = _leaf_schema(inner[0], key, enums, min_one) if len(inner) == 1 else None
+        sub = _leaf_schema(inner[0], rng) if len(inner) == 1 else None
         return None if sub is None else {"anyOf": [sub, {"type": "null"}]}
     if origin in (list, typing.List):
-        item = _leaf_schema(args[0], key, {}, ()) if args else None
+        item = _leaf_schema(args[0], rng) if args else None
         return None if item is None or "type" not in item or item["type"] == "array" else \
             {"type": "array", "items": item, "maxItems": 16}
+    limits = rng.json_schema() if rng is not None else {}
     if tp is bool:
         return {"type": "boolean"}
-    if tp is int:
-        return {"type": "integer", **({"minimum": 1} if key in min_one else {})}
-    if tp is float:
-        return {"type": "number"}
+    if tp in (int, float):
+        return {"type": "integer" if tp is int else "number", **limits}
     if tp is str:
-        return {"type": "string", "enum": list(enums[key])} if key in enums else {"type": "string", "maxLength": 64}
+        return {"type": "string", **limits} if "enum" in limits else {"type": "string", "maxLength": 64}
     if dataclasses.is_dataclass(tp):
         return None  # nested: flattened by the caller
     return None
 
 
-def config_keys(cls, prefix: str = "", reserved: tuple = (), enums: Optional[dict] = None,
-                min_one: tuple = ()) -> dict[str, dict]:
-    """Dotted keys of a config dataclass with the JSON schema of each value (what an override may set)."""
+def config_keys(cls, prefix: str = "", reserved: tuple = ()) -> dict[str, dict]:
+    """Dotted keys of a config dataclass with the JSON schema of each value (what an override may
+    set), its limits those the dataclass declares (:mod:`uav_tl.ranges`)."""
     import dataclasses
     import typing
+
+    from uav_tl.ranges import field_range
 
     out: dict[str, dict] = {}
     hints = typing.get_type_hints(cls)
@@ -258,9 +256,9 @@ def config_keys(cls, prefix: str = "", reserved: tuple = (), enums: Optional[dic
             continue
         tp = hints[f.name]
         if dataclasses.is_dataclass(tp):
-            out.update(config_keys(tp, key + ".", reserved, enums, min_one))
+            out.update(config_keys(tp, key + ".", reserved))
             continue
-        leaf = _leaf_schema(tp, key, enums or {}, min_one)
+        leaf = _leaf_schema(tp, field_range(f))
         if leaf is not None:
             out[key] = leaf
     return out
@@ -270,15 +268,12 @@ def config_keys(cls, prefix: str = "", reserved: tuple = (), enums: Optional[dic
 def override_keys(which: str) -> dict[str, dict]:
     """The settings a TL (``which="tl"``) or CL job may override, with the JSON schema of each."""
     if which == "tl":
-        from uav_tl.radio import CHANNELS
         from uav_tl.training import ExperimentConfig
 
-        return config_keys(ExperimentConfig, reserved=TL_RESERVED, enums={"radio.channel": CHANNELS},
-                           min_one=TL_MIN_ONE)
-    from uav_tl.continual.fedavg import WEIGHTINGS, CLConfig
+        return config_keys(ExperimentConfig, reserved=TL_RESERVED)
+    from uav_tl.continual.fedavg import CLConfig
 
-    return {k: v for k, v in config_keys(CLConfig, enums={"weighting": WEIGHTINGS}, min_one=CL_MIN_ONE).items()
-            if k not in CL_FIELDS}
+    return {k: v for k, v in config_keys(CLConfig).items() if k not in CL_FIELDS}
 
 
 def value_error(schema: dict, value) -> Optional[str]:
@@ -296,8 +291,12 @@ def value_error(schema: dict, value) -> Optional[str]:
             return f"should be {'an integer' if t == 'integer' else 'a number'}"
         if t == "integer" and isinstance(value, float) and not value.is_integer():
             return "should be an integer"
-        if "minimum" in schema and value < schema["minimum"]:
-            return f"should be >= {schema['minimum']}"
+        if not math.isfinite(value):
+            return "should be a finite number"
+        for key, ok, word in (("minimum", operator.ge, ">="), ("exclusiveMinimum", operator.gt, ">"),
+                              ("maximum", operator.le, "<="), ("exclusiveMaximum", operator.lt, "<")):
+            if key in schema and not ok(value, schema[key]):
+                return f"should be {word} {schema[key]}"
         return None
     if t == "string":
         if not isinstance(value, str):

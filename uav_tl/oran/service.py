@@ -20,7 +20,7 @@ from typing import Optional
 from uav_tl.cities.features import FEATURE_NAMES, CityFeatures
 from uav_tl.oran.a1 import MODEL_SELECTION, MODEL_SELECTION_TYPE_ID, A1Mediator, PolicyStore
 from uav_tl.oran.config import ORANConfig
-from uav_tl.oran.errors import Invalid, NotFound
+from uav_tl.oran.errors import Conflict, Invalid, NotFound
 from uav_tl.oran.jobs import JobStore
 from uav_tl.oran.near_rt import CandidateSource, DispatchedModel, LibraryCandidates, NearRTRIC, model_summary
 from uav_tl.oran.non_rt import NonRTRIC
@@ -38,6 +38,7 @@ class ORAN:
         self.config = config = config or ORANConfig()
         config.validate()
         self.library = open_library(config.library)
+        self.library.check()  # like the job and policy stores below: a damaged index stops the start
         self.state_dir = config.resolved_state_dir(self.library.root)
         self.state_dir.mkdir(parents=True, exist_ok=True)
         self.near_rt = NearRTRIC(candidates or LibraryCandidates(self.library), self.library,
@@ -170,30 +171,33 @@ class ORAN:
         upload = parse(ModelUpload, upload if upload is not None else fields)
         tensors = _upload_tensors(upload)
         from uav_tl.library import LibraryError, ModelEntry
+        from uav_tl.library.store import ReadOnlyLibrary
 
         if upload.parent_id is not None:
             try:
                 self.library.get(upload.parent_id)
             except LibraryError as err:
                 raise NotFound(f"parent_id: {err}") from None
-        entry = self.library.add(ModelEntry(
-            city=upload.city, kind=upload.kind, features=upload.features.to_features().as_dict(),
-            network=upload.network.model_dump(), seed=upload.seed, strategy=upload.strategy,
-            parent_id=upload.parent_id, t_adapt_episodes=upload.t_adapt_episodes,
-            final_success=upload.final_success, final_regret=upload.final_regret, extra={"uploaded": True},
-        ), tensors)
+        try:  # the library checks the weights against the network, and the claimed metrics
+            entry = self.library.add(ModelEntry(
+                city=upload.city, kind=upload.kind, features=upload.features.to_features().as_dict(),
+                network=upload.network.model_dump(), seed=upload.seed, strategy=upload.strategy,
+                parent_id=upload.parent_id, t_adapt_episodes=upload.t_adapt_episodes,
+                final_success=upload.final_success, final_regret=upload.final_regret, extra={"uploaded": True},
+            ), tensors)
+        except ReadOnlyLibrary as err:
+            raise Conflict(str(err)) from None
+        except LibraryError as err:
+            raise Invalid(str(err)) from None
         self.refresh()
         log.info("model %s (%s %s v%d) uploaded", entry.id, entry.kind, entry.city, entry.version)
         return model_summary(entry)
 
 
 def _upload_tensors(upload: ModelUpload) -> dict:
-    """The upload's weights as tensors, checked to fit a dueling Q-network of its ``network`` signature."""
+    """The upload's weights as floating-point tensors (the library checks them against ``network``)."""
     import safetensors
     import safetensors.torch
-    import torch
-
-    from uav_tl.agent.network import DuelingQNetwork
 
     try:
         data = base64.b64decode(upload.weights_safetensors_b64, validate=True)
@@ -203,23 +207,6 @@ def _upload_tensors(upload: ModelUpload) -> dict:
         tensors = safetensors.torch.load(data)
     except (safetensors.SafetensorError, ValueError, RuntimeError, OverflowError) as err:
         raise Invalid(f"weights_safetensors_b64 is not a safetensors file: {str(err)[:200]}") from None
-    sig = upload.network
-    with torch.device("meta"):
-        expected = {k: tuple(v.shape) for k, v in DuelingQNetwork(sig.obs_dim, sig.n_actions, sig.hidden).state_dict().items()}
-    got = {k: tuple(v.shape) for k, v in tensors.items()}
-    if got != expected:
-        missing, extra = sorted(set(expected) - set(got)), sorted(set(got) - set(expected))
-        wrong = sorted(k for k in set(got) & set(expected) if got[k] != expected[k])
-        detail = "; ".join(p for p in (f"missing {', '.join(missing[:4])}" if missing else "",
-                                       f"unexpected {', '.join(extra[:4])}" if extra else "",
-                                       f"{wrong[0]} is {got[wrong[0]]}, expected {expected[wrong[0]]}" if wrong else "")
-                           if p)
-        raise Invalid(f"the weights do not fit the network {sig.model_dump()}: {detail}")
     if not all(t.is_floating_point() for t in tensors.values()):
         raise Invalid("the weights must be floating-point tensors")
-    from uav_tl.library import non_finite_tensors
-
-    bad = non_finite_tensors(tensors)
-    if bad:
-        raise Invalid(f"the weights hold NaN or inf values ({', '.join(bad[:3])}{' ...' if len(bad) > 3 else ''})")
     return tensors

@@ -1,5 +1,6 @@
 """A small SQLite base for the RICs' stores (A1 policies, jobs): WAL, one connection per
-operation (so threads may share a store), ``BEGIN IMMEDIATE`` transactions."""
+operation (so threads may share a store), ``BEGIN IMMEDIATE`` transactions. A store checks its
+file (``PRAGMA quick_check``) when it opens, before writing anything to it."""
 
 from __future__ import annotations
 
@@ -9,16 +10,29 @@ from pathlib import Path
 from typing import Iterator
 
 
+class StoreError(ValueError):
+    """A store's file cannot be used: not SQLite, damaged or unreadable (one line naming the file)."""
+
+
 class SQLiteStore:
     SCHEMA: tuple[str, ...] = ()  # statements run once when the store opens
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        with self._connect() as conn:
-            conn.execute("PRAGMA journal_mode = WAL")
-            for statement in self.SCHEMA:
-                conn.execute(statement)
+        try:
+            with self._connect() as conn:
+                rows = [str(r[0]) for r in conn.execute("PRAGMA quick_check")]
+                if rows != ["ok"]:
+                    found = "; ".join(rows[:3]).replace("\n", " ") + (" ..." if len(rows) > 3 else "")
+                    raise StoreError(f"{self.path} is damaged (quick_check: {found})")
+                conn.execute("PRAGMA journal_mode = WAL")
+                for statement in self.SCHEMA:
+                    conn.execute(statement)
+        except sqlite3.OperationalError as err:  # locked, unreadable, ...
+            raise StoreError(f"{self.path} cannot be opened: {err}") from None
+        except sqlite3.DatabaseError as err:  # "file is not a database", "database disk image is malformed"
+            raise StoreError(f"{self.path} is damaged: {err}") from None
 
     @contextmanager
     def _connect(self) -> Iterator[sqlite3.Connection]:

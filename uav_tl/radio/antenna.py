@@ -27,6 +27,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from uav_tl.ranges import bounded, check_ranges
+
 PATTERNS = ("tr38901", "hw_dipole")
 
 
@@ -34,27 +36,16 @@ PATTERNS = ("tr38901", "hw_dipole")
 class AntennaConfig:
     """The antennas of every site (typed config behind ``radio.antenna``)."""
 
-    sectors: int = 3  # transmitters per site; 0: one omnidirectional vertical half-wave dipole
-    pattern: str = "tr38901"  # element pattern of a sector panel
-    rows: int = 8  # elements in the panel's vertical column
-    spacing_wavelengths: float = 0.5  # vertical element spacing
-    electrical_tilt_deg: float = 10.0  # down-tilt by precoding (degrees below the horizon)
-    mechanical_tilt_deg: float = 0.0  # down-tilt by pitching the panel
+    sectors: int = bounded(3, ge=0)  # transmitters per site; 0: one omnidirectional vertical half-wave dipole
+    pattern: str = bounded("tr38901", choices=PATTERNS)  # element pattern of a sector panel
+    rows: int = bounded(8, ge=1)  # elements in the panel's vertical column
+    spacing_wavelengths: float = bounded(0.5, gt=0)  # vertical element spacing
+    electrical_tilt_deg: float = bounded(10.0, ge=-90, le=90)  # down-tilt by precoding (degrees below the horizon)
+    mechanical_tilt_deg: float = bounded(0.0, ge=-90, le=90)  # down-tilt by pitching the panel
     azimuth_offset_deg: float = 30.0  # boresight of the first sector (from east, counter-clockwise)
 
     def validate(self) -> None:
-        if self.sectors < 0:
-            raise ValueError(f"radio.antenna.sectors must be >= 0 (0: omni dipole), got {self.sectors}")
-        if self.sectors and self.pattern not in PATTERNS:
-            raise ValueError(f"radio.antenna.pattern {self.pattern!r} is not one of {', '.join(PATTERNS)}")
-        if self.rows < 1:
-            raise ValueError(f"radio.antenna.rows must be >= 1, got {self.rows}")
-        if not self.spacing_wavelengths > 0:
-            raise ValueError(f"radio.antenna.spacing_wavelengths must be positive, got {self.spacing_wavelengths}")
-        for name in ("electrical_tilt_deg", "mechanical_tilt_deg"):
-            v = getattr(self, name)
-            if not -90.0 <= v <= 90.0:
-                raise ValueError(f"radio.antenna.{name} must lie in [-90, 90] degrees, got {v}")
+        check_ranges(self, "radio.antenna.")
 
     @property
     def omni(self) -> bool:

@@ -27,6 +27,7 @@ from uav_tl.radio.antenna import AntennaConfig, AntennaPlan
 from uav_tl.radio.gain_map import GainMap
 from uav_tl.radio.link import fading_name, fill_missing, noise_power_dbm, outage_probability, serving_sinr_db
 from uav_tl.radio.radio_map import Provenance, RadioMap, RadioMapError
+from uav_tl.ranges import bounded, check_ranges
 
 log = logging.getLogger(__name__)
 CHANNELS = ("auto", "raytrace", "analytic")
@@ -40,35 +41,27 @@ class FallbackWarning(UserWarning):
 
 @dataclass
 class RadioConfig:
-    channel: str = "auto"
-    frequency_hz: float = 450e6
-    samples_per_tx: int = 10_000_000
+    channel: str = bounded("auto", choices=CHANNELS)
+    frequency_hz: float = bounded(450e6, gt=0)
+    samples_per_tx: int = bounded(10_000_000, ge=1)
     # coverage check: shoot more rays while more than this share of station-cell pairs got none
-    max_no_ray_fraction: float = 0.02
-    max_samples_per_tx: int = 40_000_000
-    max_depth: int = 3  # reflections
+    max_no_ray_fraction: float = bounded(0.02, ge=0, le=1)
+    max_samples_per_tx: int = bounded(40_000_000, ge=1)
+    max_depth: int = bounded(3, ge=0)  # reflections
     diffraction: bool = True
     trace_seed: int = 0
     # fading behind psi: 0 Rayleigh, > 0 Rician with this K (linear). 10 (10 dB): a UAV above the roofs
     # sees its serving station mostly in line of sight (README, "The task")
-    k_factor: float = 10.0
+    k_factor: float = bounded(10.0, ge=0)
     noise_figure_db: float = 7.0
-    bandwidth_hz: float = 1e6
+    bandwidth_hz: float = bounded(1e6, gt=0)
     outage_threshold_db: float = 0.0
-    load: float = 1.0  # share of the interferers' resources in use (1: full buffer)
+    load: float = bounded(1.0, ge=0, le=1)  # share of the interferers' resources in use (1: full buffer)
     cache_dir: Optional[str] = None  # None: $UAV_TL_CACHE or ~/.cache/uav-tl/radio-maps
     antenna: AntennaConfig = field(default_factory=AntennaConfig)  # sectorised sites (uav_tl.radio.antenna)
 
     def validate(self) -> None:
-        self.antenna.validate()
-        if self.channel not in CHANNELS:
-            raise ValueError(f"radio.channel {self.channel!r} is not one of {', '.join(CHANNELS)}")
-        if not self.frequency_hz > 0:
-            raise ValueError(f"radio.frequency_hz must be positive, got {self.frequency_hz}")
-        if not 0.0 <= self.load <= 1.0:
-            raise ValueError(f"radio.load must lie in [0, 1] (share of the interferers' resources in use), got {self.load}")
-        if self.samples_per_tx < 1:
-            raise ValueError(f"radio.samples_per_tx must be >= 1, got {self.samples_per_tx}")
+        check_ranges(self, "radio.")
 
 
 # keys and storage ------------------------------------------------------------------------
@@ -106,8 +99,18 @@ def default_cache_dir() -> Path:
     return Path(os.environ.get("UAV_TL_CACHE") or Path.home() / ".cache" / "uav-tl" / "radio-maps")
 
 
+class CacheWarning(UserWarning):
+    """The radio-map cache cannot be written; maps are made without it."""
+
+
+_UNWRITABLE: set[Path] = set()  # cache folders already warned about in this process
+
+
 class GainMapCache:
-    """One ``.npz`` per key; writes are atomic; a damaged file is reported, ignored and replaced."""
+    """One ``.npz`` per key; writes are atomic; a damaged file is reported, ignored and replaced.
+
+    A cache that cannot be written (a read-only file system, a folder where a file should be) is
+    announced once per folder by a :class:`CacheWarning`, and the maps are made without it."""
 
     def __init__(self, root: str | os.PathLike | None = None):
         self.root = Path(root) if root else default_cache_dir()
@@ -117,7 +120,7 @@ class GainMapCache:
 
     def get(self, city: City, key: str) -> Optional[GainMap]:
         path = self.path(city, key)
-        if not path.exists():
+        if not path.is_file():  # absent, or not a file (put reports what is in the way)
             return None
         try:
             gm = GainMap.load(path)
@@ -126,9 +129,19 @@ class GainMapCache:
             return None
         return gm if gm.info.get("key") == key else None
 
-    def put(self, city: City, key: str, gm: GainMap) -> Path:
+    def put(self, city: City, key: str, gm: GainMap) -> Optional[Path]:
+        """The file written, or None when the cache cannot be written (warned once per folder)."""
         gm.info["key"] = key
-        return gm.save(self.path(city, key))
+        path = self.path(city, key)
+        try:
+            return gm.save(path)
+        except OSError as err:
+            if self.root not in _UNWRITABLE:
+                _UNWRITABLE.add(self.root)
+                warnings.warn(f"radio-map cache {self.root} cannot be written ({path.name}: "
+                              f"{err.strerror or err}); making radio maps without caching them", CacheWarning,
+                              stacklevel=2)
+            return None
 
 
 def shipped_gain_map(city: City, spec_key: str) -> Optional[GainMap]:

@@ -14,14 +14,21 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
+from uav_tl.cli.config_errors import config_error
 from uav_tl.reproduce.config import ReproduceConfig, register
 
 CONF_DIR = Path(__file__).resolve().parent.parent.parent / "conf"
 register()
 
 
+def main() -> None:
+    if error := config_error("reproduce", sys.argv[1:]):
+        sys.exit(f"uav-tl: {error}")
+    _run()
+
+
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="reproduce")
-def main(cfg: DictConfig) -> None:
+def _run(cfg: DictConfig) -> None:
     from uav_tl.reproduce.protocol import Protocol, ProtocolError
     from uav_tl.reproduce.report import write_report
 

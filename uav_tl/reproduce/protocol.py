@@ -35,6 +35,7 @@ from typing import Callable, Optional
 from omegaconf import OmegaConf
 
 from uav_tl.atomic import write_text
+from uav_tl.ranges import range_errors
 from uav_tl.reproduce.config import ProtocolExperiment, ReproduceConfig
 
 PACKAGE_DIR = Path(__file__).resolve().parent.parent
@@ -209,6 +210,9 @@ class Protocol:
         return {n: self.preset.experiments[n] for n in names}
 
     def check_inputs(self) -> None:
+        errors = range_errors(self.cfg)
+        if errors:
+            raise ProtocolError("; ".join(errors))
         from uav_tl.cities.catalog import builtin_names
 
         known = set(builtin_names())
@@ -226,10 +230,6 @@ class Protocol:
                 raise ProtocolError(f"preset.experiments.{name} needs library, new_cities and seeds")
             if set(exp.library) & set(exp.new_cities):
                 raise ProtocolError(f"preset.experiments.{name}: a city cannot be both in the library and new")
-        if self.preset.sources not in ("all", "decided"):
-            raise ProtocolError(f"preset.sources={self.preset.sources!r}: choose all or decided")
-        if self.cfg.tracker not in ("csv", "tensorboard", "wandb"):
-            raise ProtocolError(f"tracker={self.cfg.tracker!r}: choose csv, tensorboard or wandb")
 
     def check_manifest(self) -> dict:
         """One folder, one code version: results of different training code are never mixed."""

@@ -4,6 +4,7 @@ file cannot run code (a checkpoint is a file people share)."""
 
 from __future__ import annotations
 
+import io
 import os
 import pickle
 import re
@@ -11,9 +12,9 @@ from pathlib import Path
 
 import torch
 
-from uav_tl.atomic import atomic_write
+from uav_tl.atomic import write_bytes
 
-CHECKPOINT_VERSION = 2  # 2: no pickled objects (1 held numpy arrays and compiled segment trees)
+CHECKPOINT_VERSION = 3  # 3: the world's and the collector's state (exact resume); 2: no pickled objects
 
 
 class CheckpointError(RuntimeError):
@@ -21,9 +22,12 @@ class CheckpointError(RuntimeError):
 
 
 def save_checkpoint(state: dict, path: str | os.PathLike) -> Path:
+    """Write ``state`` atomically: the previous checkpoint stays whole until the new one is (a full
+    disk is a :class:`~uav_tl.atomic.StorageError` naming the space needed)."""
     path = Path(path)
-    with atomic_write(path) as fh:
-        torch.save({"checkpoint_version": CHECKPOINT_VERSION, **state}, fh)
+    buf = io.BytesIO()
+    torch.save({"checkpoint_version": CHECKPOINT_VERSION, **state}, buf)
+    write_bytes(path, buf.getvalue())
     return path
 
 
@@ -33,11 +37,14 @@ def load_checkpoint(path: str | os.PathLike, expect_network: dict | None = None)
         raise CheckpointError(f"checkpoint {path} does not exist")
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError as err:  # weights_only refused a global: never run it
+    except pickle.UnpicklingError as err:
         found = re.search(r"GLOBAL ([\w.]+)", str(err))
-        what = f"the Python object {found.group(1)}" if found else "a Python object"
-        raise CheckpointError(f"checkpoint {path} holds {what}, which a checkpoint may not (only tensors, numbers "
-                              f"and strings are read; an older uav-tl checkpoint or a crafted file)") from None
+        if not found:  # not a refused object but bytes that are no pickle at all
+            raise CheckpointError(f"checkpoint {path} is corrupt or unreadable (not a checkpoint's data)") from None
+        # weights_only refused a global: it is named, never run
+        raise CheckpointError(f"checkpoint {path} holds the Python object {found.group(1)}, which a checkpoint may "
+                              f"not (only tensors, numbers and strings are read; an older uav-tl checkpoint or a "
+                              f"crafted file)") from None
     except Exception as err:
         raise CheckpointError(f"checkpoint {path} is corrupt or unreadable ({type(err).__name__}: "
                               f"{str(err).splitlines()[0][:200] if str(err) else ''})") from None

@@ -31,25 +31,19 @@ from uav_tl.env.planner import OptimalPlanner, blind_costs, evaluation_pairs
 from uav_tl.env.users import Area
 from uav_tl.env.world import UAVWorld, WorldConfig
 from uav_tl.radio.radio_map import RadioMap
+from uav_tl.ranges import bounded, check_ranges
 
 MIN_GAP = 0.01  # pairs where B - O is below this share of O carry no gain and are left out of G
 
 
 @dataclass
 class EvalConfig:
-    every_episodes: int = 50
-    n_pairs: int = 256
-    seed: int = 12345  # the pairs are the same for every run in the same city that shares this seed
-    success_threshold: float = 0.95
-    gain_threshold: float = 0.5  # G: share of the map's possible gain the policy captures
-    window_episodes: int = 150  # the criterion must hold at every evaluation over this many episodes
-
-    def validate(self) -> None:
-        if self.every_episodes < 1 or self.n_pairs < 1:
-            raise ValueError(f"eval.every_episodes and eval.n_pairs must be >= 1, got {self.every_episodes} "
-                             f"and {self.n_pairs}")
-        if self.window_episodes < 0:
-            raise ValueError(f"eval.window_episodes must be >= 0, got {self.window_episodes}")
+    every_episodes: int = bounded(50, ge=1)
+    n_pairs: int = bounded(256, ge=1)
+    seed: int = bounded(12345, ge=0)  # the pairs are the same for every run in the same city that shares this seed
+    success_threshold: float = bounded(0.95, ge=0, le=1)
+    gain_threshold: float = bounded(0.5, le=1)  # G: share of the map's possible gain the policy captures
+    window_episodes: int = bounded(150, ge=0)  # the criterion must hold at every evaluation over this many episodes
 
     @property
     def evaluations_in_window(self) -> int:
@@ -61,7 +55,7 @@ class Evaluator:
                  keep_costs_to_go: bool = False):
         """``keep_costs_to_go``: keep every pair's whole cost-to-go map (``costs_to_go [P, cells]``,
         for :class:`~uav_tl.env.baselines.OptimalPolicy`) instead of only the launch cell's cost."""
-        cfg.validate()
+        check_ranges(cfg, "eval.")
         self.cfg, self.world = cfg, world
         self.env = UAVWorld(radio_map, world, launch, target, num_envs=cfg.n_pairs, seed=cfg.seed)
         self.launches, self.targets = evaluation_pairs(

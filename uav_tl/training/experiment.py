@@ -16,14 +16,18 @@ from typing import Iterable, Optional
 
 import numpy as np
 import torch
+from tensordict import TensorDict
 from torchrl.collectors import Collector
 from tqdm.auto import tqdm
 
 from uav_tl.agent import AgentConfig, DDQNAgent
+from uav_tl.atomic import STORAGE_ERRNOS, StorageError, write_text
 from uav_tl.cities.catalog import CityConfig
 from uav_tl.env import UAVWorld, WorldConfig
-from uav_tl.env.dynamics import obs_dim
+from uav_tl.env.dynamics import MOVES, obs_dim
+from uav_tl.lock import FolderLock
 from uav_tl.radio import CityMap, RadioConfig, city_map_for
+from uav_tl.ranges import available_memory_bytes, bounded, check_ranges, gib
 from uav_tl.training.callbacks import Callback
 from uav_tl.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from uav_tl.training.evaluation import EvalConfig, Evaluator
@@ -32,30 +36,31 @@ from uav_tl.training.logging import LoggerConfig, MultiLogger
 RESULTS_FILE = "results.json"
 CHECKPOINT_FILE = "checkpoint.pt"
 CONFIG_FILE = "config.json"
+STRATEGIES = ("scratch", "naive", "selection", "mg", "transfer")  # resolved by uav_tl.transfer.strategies
 
 
 @dataclass
 class StrategyConfig:
     """Where a run starts from; resolved by :mod:`uav_tl.transfer.strategies` (scratch needs nothing)."""
 
-    name: str = "scratch"  # scratch | naive | selection | mg | transfer (from source= or source_id=)
-    selectable: str = "converged"  # library models naive/selection may pick: "converged" (met the
+    name: str = bounded("scratch", choices=STRATEGIES)  # scratch | naive | selection | mg | transfer (from source= or source_id=)
+    selectable: str = bounded("converged", choices=("converged", "all"))  # library models naive/selection may pick: "converged" (met the
     # criterion in their own city) or "all" (the paper's protocol does not say)
-    naive_pick: str = "latest"  # naive: "latest" or "random" library model
+    naive_pick: str = bounded("latest", choices=("latest", "random"))  # naive: "latest" or "random" library model
     naive_seed: int = 0
-    tau: float = 0.6  # selection: transfer only if the best similarity reaches tau, else M_G
-    w_height: float = 0.2  # similarity weights (the paper does not publish its own)
-    w_coverage: float = 0.2
-    w_uav_altitude: float = 0.2
-    w_map_size: float = 0.2
-    w_stations: float = 0.2
+    tau: float = bounded(0.6, ge=0, le=1)  # selection: transfer only if the best similarity reaches tau, else M_G
+    w_height: float = bounded(0.2, ge=0)  # similarity weights (the paper does not publish its own)
+    w_coverage: float = bounded(0.2, ge=0)
+    w_uav_altitude: float = bounded(0.2, ge=0)
+    w_map_size: float = bounded(0.2, ge=0)
+    w_stations: float = bounded(0.2, ge=0)
     learned_weights: bool = False  # selection: weights fitted on the library's transfer history
 
 
 @dataclass
 class LibraryConfig:
     path: Optional[str] = None  # None: $UAV_TL_LIBRARY or ~/.local/share/uav-tl/library
-    register: str = "city"  # what the trained model becomes: "city", "fallback" (M_G) or "none"
+    register: str = bounded("city", choices=("city", "fallback", "none"))  # what the trained model becomes: "city", "fallback" (M_G) or "none"
     history: bool = True  # append every run (scratch baselines too) to the transfer history
 
 
@@ -71,31 +76,31 @@ class FineTuneConfig:
     previous task (README, *Status and limits*).
     """
 
-    eps_init: float = 0.5  # SPEC §3
-    prefill_frames: int = 8192
-    prefill_epsilon: float = 0.05
-    freeze_episodes: int = 0
-    lr_scale: float = 1.0
-    lr_scale_episodes: int = 0
+    eps_init: float = bounded(0.5, ge=0, le=1)  # the paper's
+    prefill_frames: int = bounded(8192, ge=0)
+    prefill_epsilon: float = bounded(0.05, ge=0, le=1)
+    freeze_episodes: int = bounded(0, ge=0)
+    lr_scale: float = bounded(1.0, gt=0)
+    lr_scale_episodes: int = bounded(0, ge=0)
     zero_shot_eval: bool = True
 
 
 @dataclass
 class TrainConfig:
-    num_envs: int = 64  # UAVs flown in parallel by the batched world
-    frames_per_env: int = 16  # steps per UAV per collection
-    frames_per_update: int = 16  # collected frames per gradient step
-    max_episodes: int = 5000  # training budget
-    max_wall_s: float = 0.0  # 0: no wall-clock limit
+    num_envs: int = bounded(64, ge=1)  # UAVs flown in parallel by the batched world
+    frames_per_env: int = bounded(16, ge=1)  # steps per UAV per collection
+    frames_per_update: int = bounded(16, ge=1)  # collected frames per gradient step
+    max_episodes: int = bounded(5000, ge=0)  # training budget
+    max_wall_s: float = bounded(0.0, ge=0)  # 0: no wall-clock limit
     stop_on_convergence: bool = True
-    checkpoint_every_s: float = 60.0
+    checkpoint_every_s: float = bounded(60.0, ge=0)
     progress: bool = True
 
 
 @dataclass
 class ExperimentConfig:
-    seed: int = 0
-    num_threads: int = 1  # torch threads per process; run seeds side by side instead
+    seed: int = bounded(0, ge=0)
+    num_threads: int = bounded(1, ge=1)  # torch threads per process; run seeds side by side instead
     device: str = "cpu"
     resume: bool = False
     strategy: StrategyConfig = field(default_factory=StrategyConfig)
@@ -111,6 +116,28 @@ class ExperimentConfig:
     eval: EvalConfig = field(default_factory=EvalConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
 
+    def range_errors(self) -> list[str]:
+        """What fits the ranges setting by setting but not the machine: the memory one collection
+        and the replay buffer take (an estimate; refused above half of the available memory)."""
+        need = memory_estimate_bytes(self)
+        available = available_memory_bytes()
+        if available is None or need <= MEMORY_SHARE * available:
+            return []
+        return [f"train.num_envs={self.train.num_envs} x train.frames_per_env={self.train.frames_per_env} frames per "
+                f"collection and agent.buffer_size={self.agent.buffer_size} need about {gib(need)}, more than half of "
+                f"the {gib(available)} this machine has available"]
+
+
+MEMORY_SHARE = 0.5  # of the available memory one run may plan to use
+
+
+def memory_estimate_bytes(cfg: ExperimentConfig) -> int:
+    """Bytes of one collected batch (the collector's, the n-step copy and the stored one) plus
+    the full replay buffer: float32 observations and next observations and ~100 bytes of
+    actions, rewards, flags and episode statistics per frame."""
+    per_frame = 2 * 4 * obs_dim(cfg.env.obs_mode, cfg.env.patch_size) + 100
+    return per_frame * (3 * cfg.train.num_envs * cfg.train.frames_per_env + cfg.agent.buffer_size)
+
 
 class Experiment:
     def __init__(self, cfg: ExperimentConfig, run_dir: str | Path, callbacks: Iterable[Callback] = (),
@@ -124,21 +151,33 @@ class Experiment:
         self.init_weights, self.source = init_weights, source
         self.callbacks = list(callbacks)
         self.checkpoint_path = self.run_dir / CHECKPOINT_FILE
+        self.lock = FolderLock(self.run_dir, hint="choose another hydra.run.dir")
         self.counters = {"frames": 0, "episodes": 0, "updates": 0, "evaluations": 0, "wall_s": 0.0}
         self.curve: list[dict] = []
         self.convergence = {"streak": 0, "streak_start": None, "t_adapt_episodes": None, "t_adapt_frames": None,
                             "t_adapt_wall_s": None, "confirmed_at_episodes": None}
         self._stop = False
+        self._saved_at_episodes: Optional[int] = None  # of the last checkpoint written or resumed from
         self.setup()
 
     # setup ------------------------------------------------------------------------------
     def setup(self) -> None:
+        check_ranges(self.cfg)
+        self.lock.acquire()  # one writer per run folder, for the run's life
+        try:
+            self._setup()
+        except BaseException:
+            self.close()
+            raise
+
+    def _setup(self) -> None:
         cfg = self.cfg
         if self.checkpoint_path.exists() and not cfg.resume:
             raise CheckpointError(
                 f"run folder {self.run_dir} already holds a checkpoint; pass resume=true to continue it "
                 "or choose another hydra.run.dir"
             )
+        saved = self._read_checkpoint() if cfg.resume and self.checkpoint_path.exists() else None
         torch.set_num_threads(cfg.num_threads)
         self._seed_everything(cfg.seed)
         self.city_map = self._given_city_map or city_map_for(cfg.city, cfg.radio)
@@ -155,15 +194,14 @@ class Experiment:
         if self.init_weights is not None:
             label = (self.source or {}).get("label", "the source model")
             self.agent.load_network(self.init_weights, source=label)
-        if cfg.resume and self.checkpoint_path.exists():
-            self.load(self.checkpoint_path)
-        self.run_dir.mkdir(parents=True, exist_ok=True)
         config = asdict(cfg)
-        (self.run_dir / CONFIG_FILE).write_text(json.dumps(config, indent=2))
+        write_text(self.run_dir / CONFIG_FILE, json.dumps(config, indent=2))
         self.collector = Collector(
             self.env, self.agent.policy, frames_per_batch=cfg.train.num_envs * cfg.train.frames_per_env,
             total_frames=-1, auto_register_policy_transforms=False,
         )
+        if saved is not None:  # after the collector, whose first reset would move the world on
+            self._restore(saved)
         self.logger = MultiLogger(cfg.logger, self.run_dir, exp_name=f"{cfg.city.name}-{cfg.strategy.name}-s{cfg.seed}",
                                   config=config)
         for cb in self.callbacks:
@@ -180,19 +218,32 @@ class Experiment:
 
     # training ---------------------------------------------------------------------------
     def run(self) -> dict:
+        """Train until the budget, the wall-clock limit or convergence; write results.json."""
+        try:
+            return self._run()
+        except OSError as err:  # e.g. a log file on a full disk: one line, and what survives
+            if err.errno not in STORAGE_ERRNOS:
+                raise
+            raise StorageError(f"cannot write {err.filename or 'a run file'} ({err.strerror}). "
+                               f"{self._resume_hint()}") from None
+        finally:
+            self.close()
+
+    def _run(self) -> dict:
         cfg, c = self.cfg, self.counters
         bar = tqdm(total=cfg.train.max_episodes, initial=min(c["episodes"], cfg.train.max_episodes), unit="ep",
                    disable=not cfg.train.progress, dynamic_ncols=True)
         ft, transferred = cfg.finetune, self.init_weights is not None
         eps0 = ft.eps_init if transferred else None
-        self.agent.set_epsilon_for(c["episodes"], eps0)
+        if c["frames"] == 0:  # a resumed run keeps the epsilon it was checkpointed with
+            self.agent.set_epsilon_for(c["episodes"], eps0)
         if transferred and ft.zero_shot_eval and c["evaluations"] == 0:
             self.evaluate()  # the source's zero-shot performance, at episode 0 of the curve
         start, last_ckpt = time.perf_counter() - c["wall_s"], time.perf_counter()
         next_eval = (c["episodes"] // cfg.eval.every_episodes + 1) * cfg.eval.every_episodes
         last_success = float("nan")
         try:
-            for batch in self.collector:
+            for batch in ([] if self._finished() else self.collector):  # a finished run resumed: results only
                 c["frames"] += batch.numel()
                 done = batch["next", "done"].squeeze(-1)
                 n_done = int(done.sum())
@@ -227,22 +278,40 @@ class Experiment:
                     self.evaluate()
                     next_eval = (c["episodes"] // cfg.eval.every_episodes + 1) * cfg.eval.every_episodes
                 if time.perf_counter() - last_ckpt >= cfg.train.checkpoint_every_s:
-                    self.save()
+                    self._save_or_stop()
                     last_ckpt = time.perf_counter()
                 if self._finished():
                     break
         finally:
             bar.close()
-            self.collector.shutdown()
-        self.save()
         results = self.results()
         for cb in self.callbacks:  # they may add to the results (e.g. the library entry made)
             cb.on_end(self, results)
-        (self.run_dir / RESULTS_FILE).write_text(json.dumps(results, indent=2))
+        # the results first: on a full disk they are what matters, and the checkpoint after them
+        # still lets resume=true write them again once there is space
+        try:
+            write_text(self.run_dir / RESULTS_FILE, json.dumps(results, indent=2))
+        except StorageError as err:
+            raise StorageError(f"{err}; T_adapt = {results['t_adapt_episodes']} episodes. "
+                               f"{self._resume_hint()}") from None
+        self._save_or_stop()
         if results["t_adapt_episodes"] is not None:
             self.logger.log({"t_adapt_episodes": results["t_adapt_episodes"]}, step=c["episodes"])
         self.logger.close()
         return results
+
+    def _save_or_stop(self) -> None:
+        try:
+            self.save()
+        except StorageError as err:
+            raise StorageError(f"{err}. {self._resume_hint()}") from None
+
+    def _resume_hint(self) -> str:
+        saved = self._saved_at_episodes
+        if saved is None:
+            return "No checkpoint was written: free space and start again"
+        return (f"The last good checkpoint {self.checkpoint_path} (episode {saved}) is intact: free space and rerun "
+                "with resume=true")
 
     def _finished(self) -> bool:
         t, c = self.cfg.train, self.counters
@@ -321,6 +390,11 @@ class Experiment:
 
     # checkpoints ------------------------------------------------------------------------
     def save(self) -> Path:
+        """Checkpoint everything the rest of the run depends on, at a batch boundary: the agent
+        (replay buffer, open n-step windows and the current sample included), the world (each
+        UAV mid-flight, the hotspots, its generator), the collector's carried-over step, every
+        random generator, the counters, the curve. Resuming from it continues the run exactly
+        (on CPU with the same thread count: README, *Resuming a run*)."""
         state = {
             "agent": self.agent.state_dict(),
             "counters": dict(self.counters),
@@ -328,31 +402,58 @@ class Experiment:
             "convergence": self.convergence,
             # plain tensors, numbers and strings only: the checkpoint loads without unpickling code
             "rng": {"torch": torch.get_rng_state(), "numpy": _numpy_state_out(np.random.get_state()),
-                    "python": random.getstate(), "env": self.env.rng.bit_generator.state,
-                    "users": torch.from_numpy(self.env.users.centres.copy())},
+                    "python": random.getstate()},
+            "world": self.env.world_state(),
+            # the collector's next input (the observation after the last step, resets applied);
+            # torchrl keeps it in a private attribute and rebuilds it with a reset on construction
+            "carrier": _carrier_state(self.collector),
             "config": asdict(self.cfg),
         }
         path = save_checkpoint(state, self.checkpoint_path)
+        self._saved_at_episodes = self.counters["episodes"]
         for cb in self.callbacks:
             cb.on_checkpoint(self, path)
         return path
 
-    def load(self, path: str | Path) -> None:
-        state = load_checkpoint(path, expect_network=self.agent.net.signature())
+    def _read_checkpoint(self) -> dict:
+        """The checkpoint to resume from, checked before anything is built."""
+        cfg = self.cfg
+        network = {"obs_dim": obs_dim(cfg.env.obs_mode, cfg.env.patch_size), "hidden": list(cfg.agent.hidden),
+                   "n_actions": len(MOVES)}  # what DDQNAgent will build (DuelingQNetwork.signature)
+        state = load_checkpoint(self.checkpoint_path, expect_network=network)
         changed = _config_changes(state["config"], asdict(self.cfg))
         if changed:
-            raise CheckpointError(f"checkpoint {path} was made with another config ({'; '.join(changed)}); "
-                                  "resume with the same settings or start a new run folder")
+            raise CheckpointError(f"checkpoint {self.checkpoint_path} was made with another config "
+                                  f"({'; '.join(changed)}); resume with the same settings or start a new run folder")
+        return state
+
+    def _restore(self, state: dict) -> None:
         self.agent.load_state_dict(state["agent"])
         self.counters.update(state["counters"])
         self.curve = list(state["curve"])
         self.convergence.update(state["convergence"])
+        self._saved_at_episodes = self.counters["episodes"]
         rng = state["rng"]
         torch.set_rng_state(rng["torch"])
         np.random.set_state(_numpy_state_in(rng["numpy"]))
         random.setstate(rng["python"])
-        self.env.rng.bit_generator.state = rng["env"]
-        self.env.users.centres[:] = rng["users"].numpy()
+        self.env.load_world_state(state["world"])
+        carrier = state["carrier"]
+        if carrier is not None:
+            self.collector._carrier = TensorDict(carrier["data"], batch_size=carrier["batch_size"],
+                                                 device=self.cfg.device)
+
+    def close(self) -> None:
+        """Stop the collector and free the run folder for another run."""
+        collector, self.collector = getattr(self, "collector", None), None
+        if collector is not None:
+            collector.shutdown()
+        self.lock.release()
+
+
+def _carrier_state(collector: Optional[Collector]) -> Optional[dict]:
+    carrier = getattr(collector, "_carrier", None)
+    return None if carrier is None else {"batch_size": list(carrier.batch_size), "data": carrier.to_dict()}
 
 
 def _numpy_state_out(state: tuple) -> list:

@@ -9,16 +9,18 @@ from typing import List, Optional
 
 from torchrl.record.loggers import CSVLogger, Logger, TensorboardLogger, WandbLogger
 
+from uav_tl.ranges import bounded, check_ranges
+
 BACKENDS = ("csv", "tensorboard", "wandb")
 
 
 @dataclass
 class LoggerConfig:
-    backends: List[str] = field(default_factory=lambda: ["csv"])
+    backends: List[str] = bounded(factory=lambda: ["csv"], choices=BACKENDS)
     project: str = "uav-tl"
     group: Optional[str] = None
     tags: List[str] = field(default_factory=list)
-    wandb_mode: str = "auto"  # auto: online when logged in to wandb, else offline | offline | online
+    wandb_mode: str = bounded("auto", choices=("auto", "offline", "online"))  # auto: online when logged in to wandb, else offline | offline | online
 
 
 def wandb_logged_in() -> bool:
@@ -37,9 +39,7 @@ class MultiLogger:
     """Fans scalars out to every configured TorchRL logger."""
 
     def __init__(self, cfg: LoggerConfig, run_dir: Path, exp_name: str, config: dict | None = None):
-        unknown = [b for b in cfg.backends if b not in BACKENDS]
-        if unknown:
-            raise ValueError(f"unknown logger backend(s) {unknown}; choose from {', '.join(BACKENDS)}")
+        check_ranges(cfg, "logger.")
         self.loggers: list[Logger] = []
         log_dir = str(run_dir / "logs")
         for backend in cfg.backends:

@@ -16,12 +16,12 @@ from typing import Optional
 import numpy as np
 
 from uav_tl.cities import CityFeatures
-from uav_tl.library import HistoryRecord, ModelEntry, ModelStore, non_finite_tensors, open_library
+from uav_tl.library import HistoryRecord, LibraryError, ModelEntry, ModelStore, check_weights, open_library
 from uav_tl.radio import city_map_for
 from uav_tl.training import Callback, Experiment, ExperimentConfig
+from uav_tl.training.experiment import STRATEGIES
 from uav_tl.transfer.similarity import Normalisers, SimilarityWeights, select
 
-STRATEGIES = ("scratch", "naive", "selection", "mg", "transfer")
 BUILD_HINT = "python -m uav_tl.build_library"
 
 
@@ -138,21 +138,24 @@ class LibraryRecorder(Callback):
         parent = self.start.entry
         entry = None
         weights = exp.agent.network_weights() if cfg.library.register != "none" else {}
-        bad = non_finite_tensors(weights)
-        if bad:  # a diverged run never becomes a source
-            results["library_entry"] = {"refused": f"the weights hold NaN or inf values ({', '.join(bad[:3])})"}
-            print(f"[uav-tl] WARNING: the trained model was NOT registered in the library: its weights hold NaN or "
-                  f"inf values ({', '.join(bad[:3])})", flush=True)
-        elif weights and self.features is not None:
-            entry = self.library.add(ModelEntry(
-                id="", city=cfg.city.name, kind="fallback" if cfg.library.register == "fallback" else "city",
-                version=0, features=self.features.as_dict(), config=asdict(cfg), seed=cfg.seed,
-                strategy=self.start.strategy, parent_id=parent.id if parent else None,
-                t_adapt_episodes=results["t_adapt_episodes"], final_success=final.get("success_rate"),
-                final_regret=final.get("regret_ratio"), curve=results["curve"], network=exp.agent.net.signature(),
-                created_at=0.0, weights_sha256="", extra={"run_dir": str(exp.run_dir)},
-            ), weights)
-            results["library_entry"] = {"id": entry.id, "city": entry.city, "kind": entry.kind, "version": entry.version}
+        if weights:
+            try:
+                check_weights(exp.agent.net.signature(), weights)  # also when there is no city to store it under
+                entry = None if self.features is None else self.library.add(ModelEntry(
+                    id="", city=cfg.city.name, kind="fallback" if cfg.library.register == "fallback" else "city",
+                    version=0, features=self.features.as_dict(), config=asdict(cfg), seed=cfg.seed,
+                    strategy=self.start.strategy, parent_id=parent.id if parent else None,
+                    t_adapt_episodes=results["t_adapt_episodes"], final_success=final.get("success_rate"),
+                    final_regret=final.get("regret_ratio"), curve=results["curve"], network=exp.agent.net.signature(),
+                    created_at=0.0, weights_sha256="", extra={"run_dir": str(exp.run_dir)},
+                ), weights)
+            except LibraryError as err:  # a diverged run (NaN weights) or bad claims never become a source
+                results["library_entry"] = {"refused": str(err)}
+                print(f"[uav-tl] WARNING: the trained model was NOT registered in the library: {err}", flush=True)
+            else:
+                if entry is not None:
+                    results["library_entry"] = {"id": entry.id, "city": entry.city, "kind": entry.kind,
+                                                "version": entry.version}
         if not cfg.library.history:
             return
         self.library.add_history(HistoryRecord(

@@ -1,0 +1,255 @@
+"""Bad input, table by table: each case gets a clear one-line error (or exit code and one line) and
+leaves what is stored unchanged.
+
+This module holds the training side: config ranges, the run folder's lock, a full or read-only
+disk, checkpoints. The model library and the O-RAN service (NaN / mis-shaped / impossible
+models, damaged weight files and databases, a read-only library) are in
+``test_bad_input_oran.py``; city files, the radio-map cache and the other commands' config
+errors in ``test_bad_input_inputs.py``; traversal and injection strings, oversized bodies and
+tokens of the service in ``test_oran.py``.
+"""
+
+from __future__ import annotations
+
+import errno
+import hashlib
+import json
+import os
+import subprocess
+import sys
+from contextlib import contextmanager
+from pathlib import Path
+
+import pytest
+import torch
+
+from conftest import small_config
+from uav_tl import atomic
+from uav_tl.atomic import StorageError
+from uav_tl.lock import FolderLock, FolderLocked
+from uav_tl.ranges import ConfigRangeError, range_errors
+from uav_tl.training import CheckpointError, Experiment, ExperimentConfig
+
+
+def snapshot(folder: Path) -> dict:
+    """Every file under ``folder`` with the hash of its bytes."""
+    if not folder.exists():
+        return {}
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def single_line(message: str) -> str:
+    message = message.strip()
+    assert message and "\n" not in message and "Traceback" not in message, message
+    return message
+
+
+# --- config ranges, checked before anything is built ------------------------------------------
+RANGE_CASES = [
+    ("agent.gamma", 2.0, "agent.gamma=2.0 is outside its range (0, 1]"),
+    ("agent.n_steps", 0, "agent.n_steps=0 is outside its range >= 1"),
+    ("agent.batch_size", 0, "agent.batch_size=0 is outside its range >= 1"),
+    ("agent.lr", float("nan"), "agent.lr=nan is not a finite number"),
+    ("agent.lr", -1e-3, "agent.lr=-0.001 is outside its range > 0"),
+    ("agent.hidden", [128, 0], "agent.hidden=[128, 0] (element 0) is outside its range >= 1"),
+    ("train.max_episodes", -5, "train.max_episodes=-5 is outside its range >= 0"),
+    ("train.num_envs", 0, "train.num_envs=0 is outside its range >= 1"),
+    ("train.num_envs", 10**9, "train.num_envs=1000000000 x train.frames_per_env=16 frames per collection"),
+    ("eval.n_pairs", 0, "eval.n_pairs=0 is outside its range >= 1"),
+    ("env.explore_starts", 1.5, "env.explore_starts=1.5 is outside its range [0, 1]"),
+    ("env.reward.edge", "wall", "env.reward.edge='wall' is not one of fence, exit"),
+    ("radio.load", 2.0, "radio.load=2.0 is outside its range [0, 1]"),
+    ("logger.backends", ["csv", "mlflow"], "logger.backends=['csv', 'mlflow'] (element 'mlflow') is not one of"),
+]
+
+
+def _set(cfg, key: str, value) -> None:
+    *path, leaf = key.split(".")
+    obj = cfg
+    for part in path:
+        obj = getattr(obj, part)
+    setattr(obj, leaf, value)
+
+
+@pytest.mark.parametrize("key, value, message", RANGE_CASES, ids=[f"{k}={v}" for k, v, _ in RANGE_CASES])
+def test_a_setting_out_of_range_is_refused_before_anything_is_built(tmp_path, key, value, message):
+    cfg = small_config()
+    _set(cfg, key, value)
+    run_dir = tmp_path / "run"
+    with pytest.raises(ConfigRangeError) as err:
+        Experiment(cfg, run_dir)
+    assert message in single_line(str(err.value))
+    assert not run_dir.exists()  # not even the folder: nothing was built
+
+
+def test_the_defaults_and_every_shipped_config_are_in_range():
+    assert range_errors(ExperimentConfig()) == []
+    assert range_errors(small_config()) == []
+
+
+@pytest.mark.parametrize("override, message", [
+    ("agent.gamma=2", "uav-tl: agent.gamma=2.0 is outside its range (0, 1]"),
+    ("train.num_envs=1000000000", "need about"),
+    ("agent.lr=nan", "uav-tl: agent.lr=nan is not a finite number"),
+])
+def test_the_command_line_says_the_same_in_one_line(tmp_path, override, message):
+    out = subprocess.run([sys.executable, "-m", "uav_tl.train", "+strategy=scratch", "+experiment=smoke", override,
+                          f"hydra.run.dir={tmp_path / 'run'}"], capture_output=True, text=True, timeout=120)
+    assert out.returncode != 0
+    assert message in single_line(out.stderr.strip().splitlines()[-1])
+    assert "Traceback" not in out.stderr
+    assert not (tmp_path / "run" / "checkpoint.pt").exists()
+
+
+@pytest.mark.parametrize("overrides, message", [
+    ({"agent.lr": float("nan")}, "agent.lr=nan: should be a finite number"),
+    ({"agent.gamma": 2}, "agent.gamma=2: should be <= 1"),
+    ({"agent.n_steps": 0}, "agent.n_steps=0: should be >= 1"),
+    ({"train.num_envs": 10**9}, "need about"),
+])
+def test_an_oran_job_override_out_of_range_is_refused_when_submitted(overrides, message):
+    from uav_tl.oran.errors import Invalid
+    from uav_tl.oran.rapps import tl_config
+
+    with pytest.raises(Invalid) as err:
+        tl_config({"city": "ottawa", "overrides": overrides})
+    assert message in single_line(str(err.value))
+
+
+def test_the_service_publishes_the_ranges_in_its_schema():
+    from uav_tl.oran.schemas import override_keys
+
+    keys = override_keys("tl")
+    assert keys["agent.gamma"] == {"type": "number", "exclusiveMinimum": 0, "maximum": 1}
+    assert keys["train.num_envs"] == {"type": "integer", "minimum": 1}
+    assert keys["agent.loss"]["enum"] == ["l2", "smooth_l1", "l1"]
+
+
+# --- one writer per run folder ---------------------------------------------------------------
+def test_a_second_run_into_a_busy_folder_stops_naming_the_holder(tmp_path):
+    first = Experiment(small_config(), tmp_path)
+    before = snapshot(tmp_path)
+    with pytest.raises(FolderLocked) as err:
+        Experiment(small_config(), tmp_path)
+    assert f"in use by another run (PID {os.getpid()})" in single_line(str(err.value))
+    assert snapshot(tmp_path) == before
+    first.close()
+    Experiment(small_config(), tmp_path).close()  # free again once the first is done
+
+
+def test_a_second_process_into_a_busy_folder_exits_with_one_line(tmp_path):
+    with FolderLock(tmp_path):  # this test process holds the folder, as a running training would
+        out = subprocess.run([sys.executable, "-m", "uav_tl.train", "+strategy=scratch", "+experiment=smoke",
+                              f"hydra.run.dir={tmp_path}"], capture_output=True, text=True, timeout=120)
+    assert out.returncode != 0
+    assert f"is in use by another run (PID {os.getpid()})" in single_line(out.stderr.strip().splitlines()[-1])
+    assert not (tmp_path / "checkpoint.pt").exists()
+
+
+def test_a_run_folder_that_cannot_be_written_is_one_line(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    with pytest.raises(FolderLocked) as err:
+        Experiment(small_config(), blocker / "run")
+    assert "cannot be written" in single_line(str(err.value))
+    assert blocker.read_text() == "not a folder"
+
+
+def test_a_read_only_run_folder_is_one_line(tmp_path, monkeypatch):
+    real_open = os.open
+
+    def read_only(path, flags, *args):  # a read-only mount, whoever the user is (root ignores chmod)
+        if str(path).startswith(str(tmp_path)) and flags & (os.O_WRONLY | os.O_RDWR | os.O_CREAT):
+            raise OSError(errno.EROFS, os.strerror(errno.EROFS), str(path))
+        return real_open(path, flags, *args)
+
+    monkeypatch.setattr(os, "open", read_only)
+    with pytest.raises(FolderLocked, match="cannot be written") as err:
+        Experiment(small_config(), tmp_path)
+    assert "Read-only file system" in single_line(str(err.value))
+
+
+# --- a full disk: the last good checkpoint and the results survive ----------------------------
+@contextmanager
+def full_disk(monkeypatch, when):
+    """Writes for which ``when(path)`` is true fail with ENOSPC, as on a full disk."""
+    real = atomic.atomic_write
+
+    @contextmanager
+    def failing(path):
+        if not when(Path(path)):
+            with real(path) as fh:
+                yield fh
+            return
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+
+    monkeypatch.setattr(atomic, "atomic_write", failing)
+    yield
+    monkeypatch.setattr(atomic, "atomic_write", real)
+
+
+def test_a_full_disk_mid_run_keeps_the_last_good_checkpoint_and_resumes(tmp_path, monkeypatch):
+    cfg = small_config(max_episodes=120, checkpoint_every_s=0.0)
+    saves = []
+
+    def second_checkpoint_on(path):
+        saves.append(path.name)
+        return path.name == "checkpoint.pt" and saves.count("checkpoint.pt") >= 2
+
+    exp = Experiment(cfg, tmp_path)
+    with full_disk(monkeypatch, second_checkpoint_on):
+        with pytest.raises(StorageError) as err:
+            exp.run()
+    message = single_line(str(err.value))
+    good = torch.load(tmp_path / "checkpoint.pt", weights_only=True)["counters"]["episodes"]
+    assert f"no space left to write {tmp_path / 'checkpoint.pt'} (needs " in message
+    assert f"The last good checkpoint {tmp_path / 'checkpoint.pt'} (episode {good}) is intact" in message
+    assert not list(tmp_path.glob(".*.tmp"))  # no half-written file left behind
+
+    cfg.resume = True
+    results = Experiment(cfg, tmp_path).run()  # space again: the run goes on from that checkpoint
+    assert results["counters"]["episodes"] >= 120 > good
+    assert json.loads((tmp_path / "results.json").read_text())["counters"] == results["counters"]
+
+
+def test_a_full_disk_at_the_end_names_the_result_and_resume_writes_it(tmp_path, monkeypatch):
+    cfg = small_config(max_episodes=60, checkpoint_every_s=0.0)
+    exp = Experiment(cfg, tmp_path)
+    with full_disk(monkeypatch, lambda p: p.name == "results.json"):
+        with pytest.raises(StorageError) as err:
+            exp.run()
+    message = single_line(str(err.value))
+    assert f"no space left to write {tmp_path / 'results.json'}" in message and "T_adapt = " in message
+    assert "rerun with resume=true" in message and not (tmp_path / "results.json").exists()
+    cfg.resume = True
+    results = Experiment(cfg, tmp_path).run()  # the last checkpoint is of the finished run: its results only
+    assert (tmp_path / "results.json").exists() and results["counters"]["episodes"] >= 60
+
+
+# --- checkpoints -----------------------------------------------------------------------------
+def test_resuming_with_another_config_is_refused_and_the_checkpoint_kept(tmp_path):
+    exp = Experiment(small_config(), tmp_path)
+    exp.save()
+    exp.close()
+    before = snapshot(tmp_path)
+    cfg = small_config()
+    cfg.resume, cfg.agent.gamma = True, 0.9
+    with pytest.raises(CheckpointError, match=r"another config \(agent.gamma: 0.995 -> 0.9\)") as err:
+        Experiment(cfg, tmp_path)
+    single_line(str(err.value))
+    assert snapshot(tmp_path) == before
+
+
+@pytest.mark.parametrize("damage", ["truncated", "garbage", "empty"])
+def test_a_corrupt_checkpoint_is_one_line_and_left_alone(tmp_path, damage):
+    ckpt = tmp_path / "checkpoint.pt"
+    tmp_path.mkdir(exist_ok=True)
+    data = {"truncated": b"PK\x03\x04" + b"\x00" * 40, "garbage": os.urandom(256), "empty": b""}[damage]
+    ckpt.write_bytes(data)
+    cfg = small_config()
+    cfg.resume = True
+    with pytest.raises(CheckpointError, match="is corrupt or unreadable") as err:
+        Experiment(cfg, tmp_path)
+    single_line(str(err.value))
+    assert ckpt.read_bytes() == data

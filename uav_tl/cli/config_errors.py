@@ -1,0 +1,44 @@
+"""Config errors of the Hydra commands in one line.
+
+Hydra reports a bad override over several lines (the options, its search path, a hint to set
+``HYDRA_FULL_ERROR``). Each command composes its config with :func:`config_error` first and
+stops with ``uav-tl: <one line>`` instead. Runs with Hydra's own flags (``--help``, ``--cfg``,
+``-m``, ...) are left to Hydra.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from hydra import compose, initialize_config_dir
+from hydra.errors import HydraException, MissingConfigException
+from omegaconf.errors import OmegaConfBaseException
+
+CONF_DIR = Path(__file__).resolve().parent.parent.parent / "conf"
+
+
+def config_error(config_name: str, argv: list[str]) -> str | None:
+    """The config error Hydra would report for these command-line overrides, in one line; None if
+    there is none."""
+    if any(a.startswith("-") for a in argv):
+        return None
+    try:
+        with initialize_config_dir(version_base="1.3", config_dir=str(CONF_DIR)):
+            compose(config_name, overrides=argv)
+    except MissingConfigException as err:  # an option group's value without a conf/<group>/<value>.yaml
+        group, _, value = (err.missing_cfg_file or "").rpartition("/")
+        if group and err.options is not None:
+            return f"unknown {group} {value!r} (available: {', '.join(err.options)})"
+        return _one_line(err)
+    except (HydraException, OmegaConfBaseException) as err:  # bad keys, values, override syntax
+        return _one_line(err)
+    return None
+
+
+def _one_line(err: BaseException) -> str:
+    """The error's lines and the first line of its cause (where the detail often is), joined by '; '."""
+    lines = [line.strip().rstrip(".") for line in str(err).splitlines() if line.strip()]
+    cause = [line.strip().rstrip(".") for line in str(err.__cause__ or "").splitlines() if line.strip()]
+    if cause and cause[0] not in lines:
+        lines.append(cause[0])
+    return "; ".join(lines)

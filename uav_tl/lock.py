@@ -1,0 +1,67 @@
+"""One writer per folder: an exclusive ``fcntl`` lock held for a run's life.
+
+Two runs started into one run folder would otherwise both train and overwrite each other's
+files. The lock is on ``.lock`` in the folder (it holds the owner's PID, for the message); the
+kernel drops it when the process exits, so a run killed with ``kill -9`` leaves nothing stale.
+"""
+
+from __future__ import annotations
+
+import errno
+import fcntl
+import os
+from pathlib import Path
+
+LOCK_FILE = ".lock"
+
+
+class FolderLocked(RuntimeError):
+    """Another process is writing into this folder, or it cannot be written at all."""
+
+
+class FolderLock:
+    def __init__(self, folder: str | os.PathLike, hint: str = "choose another folder"):
+        self.folder, self.hint = Path(folder), hint
+        self._fd: int | None = None
+
+    @property
+    def held(self) -> bool:
+        return self._fd is not None
+
+    def acquire(self) -> "FolderLock":
+        if self._fd is not None:
+            return self
+        path = self.folder / LOCK_FILE
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as err:
+            raise FolderLocked(f"run folder {self.folder} cannot be written ({err.strerror or err}); "
+                               f"{self.hint}") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as err:
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+            os.close(fd)
+            if err.errno not in (errno.EAGAIN, errno.EACCES):
+                raise FolderLocked(f"run folder {self.folder} cannot be locked ({err.strerror}); {self.hint}") from None
+            raise FolderLocked(f"run folder {self.folder} is in use by another run (PID {holder}); wait for it to "
+                               f"finish or {self.hint}") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        self._fd = fd
+        return self
+
+    def release(self) -> None:
+        if self._fd is not None:
+            fd, self._fd = self._fd, None
+            os.close(fd)  # closing the descriptor drops the lock
+
+    def __enter__(self) -> "FolderLock":
+        return self.acquire()
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+    def __del__(self) -> None:
+        self.release()
