@@ -1,5 +1,5 @@
 """Continual learning of M_G, judged on a third city: M_G, M_G^1 (+york) and M_G^2 (+york,
-+ottawa), with similarity-weighted against equal-weight aggregation (SPEC §5).
++ottawa), with similarity-weighted against equal-weight aggregation (docs/method.md §5).
 
 Starting from a library that holds M_G (trained in synthetic_average) and city models (e.g. the
 one ``benchmarks/transfer.py`` builds), for each weighting: fold york, then ottawa, into M_G
@@ -38,11 +38,25 @@ def fold(lib_path: str, weighting: str, rounds: int, seed: int, out: str) -> lis
         t0 = time.perf_counter()
         e = update_fallback(city, cl=cl, library=lib, seed=seed, run_dir=Path(out) / f"cl-{weighting}-{city}")
         before, after = e.extra["log"][0], e.extra["log"][-1]
-        steps.append({"weighting": weighting, "version": e.version, "id": e.id, "added": city,
-                      "wall_s": round(time.perf_counter() - t0, 1),
-                      "similarity": e.extra["similarity"], "w0": e.extra["w0"],
-                      "before": {k: (v["success_rate"], v["gain_share"], v["regret_ratio"]) for k, v in before.items() if k != "round"},
-                      "after": {k: (v["success_rate"], v["gain_share"], v["regret_ratio"]) for k, v in after.items() if k != "round"}})
+        steps.append(
+            {
+                "weighting": weighting,
+                "version": e.version,
+                "id": e.id,
+                "added": city,
+                "wall_s": round(time.perf_counter() - t0, 1),
+                "similarity": e.extra["similarity"],
+                "w0": e.extra["w0"],
+                "before": {
+                    k: (v["success_rate"], v["gain_share"], v["regret_ratio"])
+                    for k, v in before.items()
+                    if k != "round"
+                },
+                "after": {
+                    k: (v["success_rate"], v["gain_share"], v["regret_ratio"]) for k, v in after.items() if k != "round"
+                },
+            }
+        )
     return steps
 
 
@@ -58,10 +72,17 @@ def transfer(job: dict) -> dict:
     weights = SQLiteLibrary(job["library"]).load_weights(job["id"])
     r = Experiment(cfg, Path(job["out"]) / job["name"], init_weights=weights, source={"label": job["name"]}).run()
     dip = r["finetune_dip"] or {}
-    return {"name": job["name"], "label": job["label"], "seed": job["seed"], "t_adapt_episodes": r["t_adapt_episodes"],
-            "budget_episodes": job["budget"], "episodes": r["counters"]["episodes"],
-            "zero_shot_success": dip.get("zero_shot_success"), "zero_shot_gain_share": dip.get("zero_shot_gain_share"),
-            "dip": dip.get("dip")}
+    return {
+        "name": job["name"],
+        "label": job["label"],
+        "seed": job["seed"],
+        "t_adapt_episodes": r["t_adapt_episodes"],
+        "budget_episodes": job["budget"],
+        "episodes": r["counters"]["episodes"],
+        "zero_shot_success": dip.get("zero_shot_success"),
+        "zero_shot_gain_share": dip.get("zero_shot_gain_share"),
+        "dip": dip.get("dip"),
+    }
 
 
 def main() -> None:
@@ -80,8 +101,16 @@ def main() -> None:
         libs[w] = str(out / f"library-{w}")
         shutil.copytree(args.library, libs[w])
     with ProcessPoolExecutor(2, mp_context=get_context("spawn")) as pool:
-        folds = list(pool.map(fold, [libs["similarity"], libs["equal"]], ["similarity", "equal"],
-                              [args.rounds] * 2, [0, 0], [str(out)] * 2))
+        folds = list(
+            pool.map(
+                fold,
+                [libs["similarity"], libs["equal"]],
+                ["similarity", "equal"],
+                [args.rounds] * 2,
+                [0, 0],
+                [str(out)] * 2,
+            )
+        )
         from uav_tl.library import SQLiteLibrary
 
         mg0 = SQLiteLibrary(libs["similarity"]).versions("synthetic_average", "fallback")[0]
@@ -89,24 +118,44 @@ def main() -> None:
         for steps in folds:
             for st in steps:
                 models.append((f"M_G^{st['version'] - mg0.version} {st['weighting']}", libs[st["weighting"]], st["id"]))
-        jobs = [{"name": f"{label.replace(' ', '-').replace('^', '')}/seed{s}", "label": label, "library": lib, "id": i,
-                 "target": args.target, "seed": s, "out": str(out), "budget": args.budget} for label, lib, i in models for s in range(args.seeds)]
+        jobs = [
+            {
+                "name": f"{label.replace(' ', '-').replace('^', '')}/seed{s}",
+                "label": label,
+                "library": lib,
+                "id": i,
+                "target": args.target,
+                "seed": s,
+                "out": str(out),
+                "budget": args.budget,
+            }
+            for label, lib, i in models
+            for s in range(args.seeds)
+        ]
         rows = list(pool.map(transfer, jobs))
     table = {}
     for label, _, _ in models:
         rs = [r for r in rows if r["label"] == label]
         t = [r["t_adapt_episodes"] if r["t_adapt_episodes"] is not None else r["episodes"] for r in rs]
-        table[label] = {"t_adapt_runs": t, "t_adapt_mean": round(statistics.mean(t), 1),
-                        "t_adapt_std": round(statistics.stdev(t), 1) if len(t) > 1 else 0.0,
-                        "converged": sum(r["t_adapt_episodes"] is not None for r in rs), "n": len(rs),
-                        "zero_shot_success_mean": round(statistics.mean(r["zero_shot_success"] for r in rs), 3),
-                        "zero_shot_gain_share_mean": round(statistics.mean(r["zero_shot_gain_share"] for r in rs), 3)}
+        table[label] = {
+            "t_adapt_runs": t,
+            "t_adapt_mean": round(statistics.mean(t), 1),
+            "t_adapt_std": round(statistics.stdev(t), 1) if len(t) > 1 else 0.0,
+            "converged": sum(r["t_adapt_episodes"] is not None for r in rs),
+            "n": len(rs),
+            "zero_shot_success_mean": round(statistics.mean(r["zero_shot_success"] for r in rs), 3),
+            "zero_shot_gain_share_mean": round(statistics.mean(r["zero_shot_gain_share"] for r in rs), 3),
+        }
     (out / "summary.json").write_text(json.dumps({"folds": folds, "transfers": rows, "table": table}, indent=2))
     for steps in folds:
         for st in steps:
             print(json.dumps(st))
-    figures = {"target": args.target, "seeds": args.seeds, "rounds": args.rounds,
-               "total_wall_s": round(time.perf_counter() - start, 1)}
+    figures = {
+        "target": args.target,
+        "seeds": args.seeds,
+        "rounds": args.rounds,
+        "total_wall_s": round(time.perf_counter() - start, 1),
+    }
     for label, s in table.items():
         key = label.replace(" ", "_").replace("^", "")
         figures[f"{key}_t_adapt_mean_episodes"] = s["t_adapt_mean"]

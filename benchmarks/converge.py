@@ -63,10 +63,25 @@ def overrides(variant: str) -> dict:
             raise SystemExit(f"unknown variant {part!r}; choose from {', '.join(VARIANTS)} (compose with +)")
         out.update(VARIANTS[part])
     return out
+
+
 # the cities the reproduction trains in: library, new cities, M_G's city and the real scenes;
 # york, ottawa and beijing (the new cities) get more seeds
-PROTOCOL = ("birmingham", "manchester", "london", "rosslyn", "york", "ottawa", "beijing", "synthetic_average",
-            "munich", "etoile", "san_francisco", "florence", "real_average")
+PROTOCOL = (
+    "birmingham",
+    "manchester",
+    "london",
+    "rosslyn",
+    "york",
+    "ottawa",
+    "beijing",
+    "synthetic_average",
+    "munich",
+    "etoile",
+    "san_francisco",
+    "florence",
+    "real_average",
+)
 PROTOCOL_EXTRA_SEEDS = ("york", "ottawa", "beijing")
 
 
@@ -91,8 +106,9 @@ def configure(city: str, variant: str, seed: int):
     return cfg
 
 
-def run_one(city: str, variant: str, seed: int, out: str, max_episodes: int, max_wall_s: float,
-            keep_training: bool) -> dict:
+def run_one(
+    city: str, variant: str, seed: int, out: str, max_episodes: int, max_wall_s: float, keep_training: bool
+) -> dict:
     from uav_tl.training import Experiment
 
     cfg = configure(city, variant, seed)
@@ -111,12 +127,21 @@ def run_one(city: str, variant: str, seed: int, out: str, max_episodes: int, max
     if r["converged"]:
         window = [p for p in r["curve"] if r["t_adapt_episodes"] <= p["episodes"] <= r["t_adapt_confirmed_episodes"]]
         g_conv = statistics.fmean(p["gain_share"] for p in window)
-    return {"city": city, "variant": variant, "seed": seed, "converged": r["converged"],
-            "t_adapt_episodes": r["t_adapt_episodes"], "t_adapt_wall_s": r["t_adapt_wall_s"],
-            "gain_share_at_convergence": g_conv, "final_success": last.get("success_rate"),
-            "final_gain_share": last.get("gain_share"), "final_regret": last.get("regret_ratio"),
-            "episodes": r["counters"]["episodes"], "wall_s": round(r["counters"]["wall_s"], 1),
-            "run_dir": str(run_dir)}
+    return {
+        "city": city,
+        "variant": variant,
+        "seed": seed,
+        "converged": r["converged"],
+        "t_adapt_episodes": r["t_adapt_episodes"],
+        "t_adapt_wall_s": r["t_adapt_wall_s"],
+        "gain_share_at_convergence": g_conv,
+        "final_success": last.get("success_rate"),
+        "final_gain_share": last.get("gain_share"),
+        "final_regret": last.get("regret_ratio"),
+        "episodes": r["counters"]["episodes"],
+        "wall_s": round(r["counters"]["wall_s"], 1),
+        "run_dir": str(run_dir),
+    }
 
 
 def summarise(runs: list[dict]) -> dict:
@@ -126,9 +151,15 @@ def summarise(runs: list[dict]) -> dict:
         eps = [r["t_adapt_episodes"] for r in conv]
         wall = [r["t_adapt_wall_s"] for r in conv]
         g = [r["gain_share_at_convergence"] for r in conv]
-        out.update(median_episodes=statistics.median(eps), min_episodes=min(eps), max_episodes=max(eps),
-                   median_wall_s=round(statistics.median(wall), 1), min_wall_s=round(min(wall), 1),
-                   max_wall_s=round(max(wall), 1), median_gain_share_at_convergence=round(statistics.median(g), 3))
+        out.update(
+            median_episodes=statistics.median(eps),
+            min_episodes=min(eps),
+            max_episodes=max(eps),
+            median_wall_s=round(statistics.median(wall), 1),
+            min_wall_s=round(min(wall), 1),
+            max_wall_s=round(max(wall), 1),
+            median_gain_share_at_convergence=round(statistics.median(g), 3),
+        )
     finals = [r["final_gain_share"] for r in runs if r["final_gain_share"] is not None]
     out["median_final_success"] = round(statistics.median(r["final_success"] or 0.0 for r in runs), 3)
     if finals:
@@ -141,8 +172,11 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--variants", default="default", help=f"from {', '.join(VARIANTS)}; a+b composes two")
     ap.add_argument("--cities", default="york", help="comma-separated built-in cities")
-    ap.add_argument("--protocol", action="store_true",
-                    help=f"every city the reproduction uses, --seeds each and 5 on {', '.join(PROTOCOL_EXTRA_SEEDS)}")
+    ap.add_argument(
+        "--protocol",
+        action="store_true",
+        help=f"every city the reproduction uses, --seeds each and 5 on {', '.join(PROTOCOL_EXTRA_SEEDS)}",
+    )
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--max-episodes", type=int, default=200000)
     ap.add_argument("--max-wall-s", type=float, default=600.0, help="training budget per run")
@@ -172,14 +206,19 @@ def main() -> None:
     start = time.perf_counter()
     runs: list[dict] = []
     with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as pool:
-        futures = [pool.submit(run_one, c, v, s, out, args.max_episodes, args.max_wall_s, args.keep_training)
-                   for c, v, s in jobs]
+        futures = [
+            pool.submit(run_one, c, v, s, out, args.max_episodes, args.max_wall_s, args.keep_training)
+            for c, v, s in jobs
+        ]
         for fut in as_completed(futures):
             r = fut.result()
             runs.append(r)
             print(json.dumps(r), flush=True)
-    summary = {f"{c}_{v}": summarise([r for r in runs if r["variant"] == v and r["city"] == c])
-               for c in cities for v in variants}
+    summary = {
+        f"{c}_{v}": summarise([r for r in runs if r["variant"] == v and r["city"] == c])
+        for c in cities
+        for v in variants
+    }
     (Path(out) / "summary.json").write_text(json.dumps({"runs": runs, "summary": summary}, indent=2))
     figures: dict = {"total_wall_s": round(time.perf_counter() - start, 1), "max_wall_s_per_run": args.max_wall_s}
     for v in variants:

@@ -129,9 +129,7 @@ class RawStep(Bench):
 class GymSyncVector(Bench):
     def __init__(self, radio_map, cfg, n: int):
         self.n = n
-        self.env = gym.vector.SyncVectorEnv(
-            [lambda: RadioMapGymEnv(radio_map, cfg, LAUNCH, TARGET) for _ in range(n)]
-        )
+        self.env = gym.vector.SyncVectorEnv([lambda: RadioMapGymEnv(radio_map, cfg, LAUNCH, TARGET) for _ in range(n)])
         self.env.reset(seed=0)
         self.rng = np.random.default_rng(0)
 
@@ -146,8 +144,11 @@ class GymSyncVector(Bench):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="fewer repetitions and shorter runs (~10 s)")
-    parser.add_argument("--cpu-time", action="store_true",
-                        help="time with this process's CPU time instead of wall-clock time (steadier on a busy machine)")
+    parser.add_argument(
+        "--cpu-time",
+        action="store_true",
+        help="time with this process's CPU time instead of wall-clock time (steadier on a busy machine)",
+    )
     args = parser.parse_args()
     global clock
     clock = time.process_time if args.cpu_time else time.perf_counter

@@ -53,9 +53,11 @@ def main(argv=None) -> dict:
         rep["channel_model"] = cm.radio_map.provenance.channel_model
         cities[name] = rep
         pol = rep["policies"]
-        print(f"{name:18s} outage {rep['outage_share']:.2f}  map gap {rep['map_gap']:.3f}  "
-              + "  ".join(f"{k} G {v['gain_share']:+.2f}{'*' if v['passes'] else ''}" for k, v in pol.items()),
-              flush=True)
+        print(
+            f"{name:18s} outage {rep['outage_share']:.2f}  map gap {rep['map_gap']:.3f}  "
+            + "  ".join(f"{k} G {v['gain_share']:+.2f}{'*' if v['passes'] else ''}" for k, v in pol.items()),
+            flush=True,
+        )
     gaps = [c["map_gap"] for c in cities.values()]
     summary = {
         "w_r": world.reward.w_r,

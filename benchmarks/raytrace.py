@@ -37,10 +37,10 @@ TARGET_S = 30.0
 
 
 def main() -> None:
-    from uav_tl.cities.procedural import twin_city
-    from uav_tl.cities.sionna_scenes import sionna_city
     import numpy as np
 
+    from uav_tl.cities.procedural import twin_city
+    from uav_tl.cities.sionna_scenes import sionna_city
     from uav_tl.radio.analytic import analytic_path_gain
     from uav_tl.radio.raytrace import sionna, trace_path_gain
 
@@ -73,8 +73,9 @@ def main() -> None:
     out["no_ray_fraction_twin_1e7"] = round(r.no_ray_fraction, 4)
     print(f"twin 1e7: {r.seconds:.1f} s, no-ray {r.no_ray_fraction:.4f}", flush=True)
 
-    r = trace_path_gain(twin, samples_per_tx=10_000_000, max_no_ray_fraction=0.02, max_samples_per_tx=40_000_000,
-                        **settings)
+    r = trace_path_gain(
+        twin, samples_per_tx=10_000_000, max_no_ray_fraction=0.02, max_samples_per_tx=40_000_000, **settings
+    )
     out["twin_topup_s_per_map"] = round(r.seconds, 2)
     out["twin_topup_rays_per_station"] = r.settings["samples_shot_per_tx"]
     out["no_ray_fraction_twin_topup"] = round(r.no_ray_fraction, 4)
@@ -84,7 +85,9 @@ def main() -> None:
         t = time.perf_counter()
         gain = analytic_path_gain(city, settings["frequency_hz"])
         out[f"analytic_s_per_map_{name}"] = round(time.perf_counter() - t, 3)
-        out[f"raytrace_vs_analytic_cost_{name}"] = round(out[f"{name}_s_per_map_1e7"] / out[f"analytic_s_per_map_{name}"], 1)
+        out[f"raytrace_vs_analytic_cost_{name}"] = round(
+            out[f"{name}_s_per_map_1e7"] / out[f"analytic_s_per_map_{name}"], 1
+        )
         if name == "munich":
             both = (munich_rt > 0) & (gain > 0)
             diff = 10 * np.log10(munich_rt[both]) - 10 * np.log10(gain[both])

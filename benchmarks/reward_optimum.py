@@ -20,8 +20,8 @@ import numpy as np
 
 from uav_tl.cities.catalog import CityConfig
 from uav_tl.env import WorldConfig
-from uav_tl.radio import city_map_for
 from uav_tl.env.planner import OptimalPlanner, evaluation_pairs, reward_optimal_episode
+from uav_tl.radio import city_map_for
 from uav_tl.training import EvalConfig
 
 
@@ -37,8 +37,15 @@ def main() -> None:
     for kind in ("shaped", "paper"):
         cfg = WorldConfig()
         cfg.reward.kind = kind
-        launches, targets = evaluation_pairs(city_map.launch_area, city_map.target_area, ev.n_pairs, ev.seed,
-                                             radio_map.origin, radio_map.cell_size, cfg.step_length)
+        launches, targets = evaluation_pairs(
+            city_map.launch_area,
+            city_map.target_area,
+            ev.n_pairs,
+            ev.seed,
+            radio_map.origin,
+            radio_map.cell_size,
+            cfg.step_length,
+        )
         launches, targets = launches[: args.pairs], targets[: args.pairs]
         optimum = OptimalPlanner(radio_map, cfg.step_length, cfg.reward.w_r).optimal_costs(launches, targets)
         reached, ratio = [], []

@@ -1,4 +1,4 @@
-"""Near-RT RIC decision latency (SPEC §6: a 10 ms - 1 s control loop), in process and over HTTP.
+"""Near-RT RIC decision latency (docs/method.md §6: a 10 ms - 1 s control loop), in process and over HTTP.
 
 What is compared, at libraries of 10, 1 000 and 10 000 entries:
 
@@ -57,12 +57,21 @@ def make_ric(n: int, seed: int, state: str):
     from uav_tl.oran import ORAN, ORANConfig
     from uav_tl.oran.near_rt import StaticCandidates
 
-    mg = {"id": "synthetic-mg", "city": "synthetic_average", "kind": "fallback", "version": 1, "strategy": "synthetic",
-          "features": dict(zip(FEATURES, map(float, random_matrix(1, seed + 2)[0]))), "created_at": 0.0,
-          "weights_sha256": ""}
+    mg = {
+        "id": "synthetic-mg",
+        "city": "synthetic_average",
+        "kind": "fallback",
+        "version": 1,
+        "strategy": "synthetic",
+        "features": dict(zip(FEATURES, map(float, random_matrix(1, seed + 2)[0]))),
+        "created_at": 0.0,
+        "weights_sha256": "",
+    }
     cands = StaticCandidates(random_matrix(n, seed), fallback=mg)
-    return ORAN(ORANConfig(library=os.path.join(state, "lib"), state_dir=os.path.join(state, f"state{n}"),
-                           run_jobs=False), candidates=cands).start()
+    return ORAN(
+        ORANConfig(library=os.path.join(state, "lib"), state_dir=os.path.join(state, f"state{n}"), run_jobs=False),
+        candidates=cands,
+    ).start()
 
 
 def serve(n: int, seed: int, port: int) -> None:
@@ -94,8 +103,11 @@ def bench_inprocess(n: int, seed: int, reps: int, state: str) -> tuple[dict, lis
         cpu.append((time.thread_time_ns() - c0) / 1e6)
     chosen = [ric.decide(f"q{i}", qs[i])["model"]["id"] for i in range(100)]
     ric.close()
-    return {f"inprocess_p50_ms_n{n}": pct(wall, 50), f"inprocess_p99_ms_n{n}": pct(wall, 99),
-            f"inprocess_cpu_p99_ms_n{n}": pct(cpu, 99)}, chosen
+    return {
+        f"inprocess_p50_ms_n{n}": pct(wall, 50),
+        f"inprocess_p99_ms_n{n}": pct(wall, 99),
+        f"inprocess_cpu_p99_ms_n{n}": pct(cpu, 99),
+    }, chosen
 
 
 def free_port() -> int:
@@ -110,8 +122,12 @@ def bench_http(n: int, seed: int, reps: int, threads: int, seconds: float) -> tu
     import httpx
 
     port = free_port()
-    server = subprocess.Popen([sys.executable, __file__, "--serve", str(n), "--seed", str(seed), "--port", str(port)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    server = subprocess.Popen(
+        [sys.executable, __file__, "--serve", str(n), "--seed", str(seed), "--port", str(port)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     url = f"http://127.0.0.1:{port}"
     try:
         deadline = time.monotonic() + 120
@@ -137,8 +153,10 @@ def bench_http(n: int, seed: int, reps: int, threads: int, seconds: float) -> tu
                 wall.append((time.perf_counter_ns() - t0) / 1e6)
                 r.raise_for_status()
                 xapp.append(r.json()["latency_ms"])
-            chosen = [client.post("/near-rt/decisions", content=bodies[i], headers=headers).json()["model"]["id"]
-                      for i in range(100)]
+            chosen = [
+                client.post("/near-rt/decisions", content=bodies[i], headers=headers).json()["model"]["id"]
+                for i in range(100)
+            ]
             breaches = client.get("/near-rt/stats").json()["breaches"]
         counts = [0] * threads
         stop = threading.Event()
@@ -163,10 +181,14 @@ def bench_http(n: int, seed: int, reps: int, threads: int, seconds: float) -> tu
     finally:
         server.terminate()
         server.wait(30)
-    return {f"http_p50_ms_n{n}": pct(wall, 50), f"http_p99_ms_n{n}": pct(wall, 99),
-            f"xapp_p50_ms_n{n}": pct(xapp, 50), f"xapp_p99_ms_n{n}": pct(xapp, 99),
-            f"http_budget_breaches_n{n}": breaches,
-            f"http_throughput_dps_n{n}": round(sum(counts) / elapsed, 1)}, chosen
+    return {
+        f"http_p50_ms_n{n}": pct(wall, 50),
+        f"http_p99_ms_n{n}": pct(wall, 99),
+        f"xapp_p50_ms_n{n}": pct(xapp, 50),
+        f"xapp_p99_ms_n{n}": pct(xapp, 99),
+        f"http_budget_breaches_n{n}": breaches,
+        f"http_throughput_dps_n{n}": round(sum(counts) / elapsed, 1),
+    }, chosen
 
 
 def main() -> None:
@@ -189,9 +211,13 @@ def main() -> None:
             assert chosen_local == chosen_remote, f"in-process and HTTP decisions differ at n={n}"
             result.update(local)
             result.update(remote)
-            print(f"n={n}: in process p50 {local[f'inprocess_p50_ms_n{n}']} ms, p99 {local[f'inprocess_p99_ms_n{n}']} ms; "
-                  f"HTTP p50 {remote[f'http_p50_ms_n{n}']} ms, p99 {remote[f'http_p99_ms_n{n}']} ms; "
-                  f"{remote[f'http_throughput_dps_n{n}']} decisions/s with {args.threads} threads", flush=True)
+            print(
+                f"n={n}: in process p50 {local[f'inprocess_p50_ms_n{n}']} ms, "
+                f"p99 {local[f'inprocess_p99_ms_n{n}']} ms; "
+                f"HTTP p50 {remote[f'http_p50_ms_n{n}']} ms, p99 {remote[f'http_p99_ms_n{n}']} ms; "
+                f"{remote[f'http_throughput_dps_n{n}']} decisions/s with {args.threads} threads",
+                flush=True,
+            )
     result["throughput_threads"] = args.threads
     result["throughput_seconds"] = args.seconds
     result["inprocess_p99_target_met"] = all(result[f"inprocess_p99_ms_n{n}"] <= 1.0 for n in SIZES)

@@ -1,4 +1,4 @@
-"""Latency of city similarity and model selection (SPEC §4, §6: the near-RT RIC's 10 ms - 1 s loop).
+"""Latency of city similarity and model selection (docs/method.md §4.3, §6: the near-RT RIC's 10 ms - 1 s loop).
 
 Measured: wall time (``time.perf_counter_ns``) of one call that scores a new city against every
 library entry (five factors, normalisers over the library plus the new city, equal weights) and
@@ -44,7 +44,10 @@ def random_cities(n: int, rng: np.random.Generator) -> list[CityFeatures]:
 def python_select(new: tuple, rows: list[tuple], tau: float = TAU) -> int | None:
     """The same selection, one entry at a time (rows in FEATURE_NAMES order)."""
     area, cov, mean_h, _, n_st, alt = new
-    lo_h = hi_h = mean_h; lo_a = hi_a = area; lo_alt = hi_alt = alt; n_max = n_st
+    lo_h = hi_h = mean_h
+    lo_a = hi_a = area
+    lo_alt = hi_alt = alt
+    n_max = n_st
     for r in rows:
         lo_a, hi_a = min(lo_a, r[0]), max(hi_a, r[0])
         lo_h, hi_h = min(lo_h, r[2]), max(hi_h, r[2])
@@ -54,9 +57,13 @@ def python_select(new: tuple, rows: list[tuple], tau: float = TAU) -> int | None
     dh, da, dalt, dn = max(hi_h - lo_h, eps), max(hi_a - lo_a, eps), max(hi_alt - lo_alt, eps), max(n_max, eps)
     best, best_s = None, -1.0
     for i, r in enumerate(rows):
-        s = (min(max(1 - abs(mean_h - r[2]) / dh, 0.0), 1.0) + min(max(1 - abs(cov - r[1]), 0.0), 1.0)
-             + min(max(1 - abs(alt - r[5]) / dalt, 0.0), 1.0) + min(max(1 - abs(area - r[0]) / da, 0.0), 1.0)
-             + min(max(1 - abs(n_st - r[4]) / dn, 0.0), 1.0)) / 5
+        s = (
+            min(max(1 - abs(mean_h - r[2]) / dh, 0.0), 1.0)
+            + min(max(1 - abs(cov - r[1]), 0.0), 1.0)
+            + min(max(1 - abs(alt - r[5]) / dalt, 0.0), 1.0)
+            + min(max(1 - abs(area - r[0]) / da, 0.0), 1.0)
+            + min(max(1 - abs(n_st - r[4]) / dn, 0.0), 1.0)
+        ) / 5
         if s > best_s:
             best, best_s = i, s
     return best if best_s >= tau else None
@@ -103,7 +110,8 @@ def bench(n: int, reps: int, slow_reps: int, rng: np.random.Generator) -> dict:
     out[f"select_cpu_p99_ms_n{n}"] = round(percentiles_ms(cpu["select"])[1], 4)
     out[f"speedup_vs_python_loop_n{n}"] = round(out[f"python_loop_p50_ms_n{n}"] / out[f"select_p50_ms_n{n}"], 1)
     out[f"speedup_build_vs_python_loop_objects_n{n}"] = round(
-        out[f"python_loop_objects_p50_ms_n{n}"] / out[f"select_build_p50_ms_n{n}"], 1)
+        out[f"python_loop_objects_p50_ms_n{n}"] / out[f"select_build_p50_ms_n{n}"], 1
+    )
     return out
 
 
@@ -117,8 +125,11 @@ def main() -> None:
     for n in (10, 1_000, 10_000):
         slow = args.reps if n < 10_000 else max(args.reps // 10, 20)
         result.update(bench(n, args.reps, slow, rng))
-        print(f"n={n}: select p50 {result[f'select_p50_ms_n{n}']} ms, p99 {result[f'select_p99_ms_n{n}']} ms; "
-              f"python loop p50 {result[f'python_loop_p50_ms_n{n}']} ms", flush=True)
+        print(
+            f"n={n}: select p50 {result[f'select_p50_ms_n{n}']} ms, p99 {result[f'select_p99_ms_n{n}']} ms; "
+            f"python loop p50 {result[f'python_loop_p50_ms_n{n}']} ms",
+            flush=True,
+        )
     print(json.dumps(result))
 
 

@@ -80,8 +80,9 @@ def collect(frames: int, seed: int = 0):
     cfg = WorldConfig()
     env = UAVWorld(procedural_radio_map(), cfg, LAUNCH, TARGET, num_envs=NUM_ENVS, seed=seed)
     agent = DDQNAgent(AgentConfig(), obs_dim(cfg.obs_mode, cfg.patch_size), env.action_spec_unbatched)
-    collector = Collector(env, agent.policy, frames_per_batch=FRAMES_PER_BATCH, total_frames=-1,
-                          auto_register_policy_transforms=False)
+    collector = Collector(
+        env, agent.policy, frames_per_batch=FRAMES_PER_BATCH, total_frames=-1, auto_register_policy_transforms=False
+    )
     rollouts = []
     for batch in collector:
         rollouts.append(batch.clone())
@@ -185,7 +186,7 @@ def interleaved(contenders: dict, n: int, reps: int, warmup: int) -> dict:
     names = list(contenders)
     out = {k: [] for k in names}
     for r in range(reps):
-        order = names[r % len(names):] + names[: r % len(names)]
+        order = names[r % len(names) :] + names[: r % len(names)]
         for k in order:
             out[k].append(rate(contenders[k], n))
     return out
@@ -198,8 +199,12 @@ def median_ratio(a: list, b: list) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="a few-second run (smaller buffer, fewer updates)")
-    ap.add_argument("--compile", choices=("eager", "aot_eager", "inductor"), default=None,
-                    help="also time the default agent with torch.compile(agent.loss, backend=...)")
+    ap.add_argument(
+        "--compile",
+        choices=("eager", "aot_eager", "inductor"),
+        default=None,
+        help="also time the default agent with torch.compile(agent.loss, backend=...)",
+    )
     args = ap.parse_args()
     torch.set_num_threads(1)
     torch.manual_seed(0)

@@ -24,8 +24,13 @@ def make_map(psi: np.ndarray, sinr_db: np.ndarray | None = None, cell: float = 5
     if sinr_db is None:
         sinr_db = np.where(psi > 0.5, -3.0, 10.0)
     return RadioMap(
-        sinr_db=sinr_db, psi=psi, origin=(0.0, 0.0), cell_size=cell, altitude=100.0,
-        stations=np.array([[0.0, 0.0, 25.0]]), provenance=Provenance("hand-made", 450e6),
+        sinr_db=sinr_db,
+        psi=psi,
+        origin=(0.0, 0.0),
+        cell_size=cell,
+        altitude=100.0,
+        stations=np.array([[0.0, 0.0, 25.0]]),
+        provenance=Provenance("hand-made", 450e6),
     )
 
 
@@ -42,8 +47,15 @@ def small_config(**train):
     from uav_tl.training import ExperimentConfig
 
     cfg = ExperimentConfig()
-    cfg.city = CityConfig(name="synthetic_small", width_m=480, height_m=320, n_stations=3, map_seed=2,
-                          launch_area=Area(60, 60, 100, 100), target_area=Area(360, 200, 200, 200))
+    cfg.city = CityConfig(
+        name="synthetic_small",
+        width_m=480,
+        height_m=320,
+        n_stations=3,
+        map_seed=2,
+        launch_area=Area(60, 60, 100, 100),
+        target_area=Area(360, 200, 200, 200),
+    )
     cfg.train.num_envs = 16
     cfg.train.max_episodes = 60
     cfg.train.progress = False

@@ -37,8 +37,9 @@ def rollout(seed: int = 0) -> TensorDict:
 
 def make_agent(**kw) -> DDQNAgent:
     torch.manual_seed(0)
-    cfg = AgentConfig(**{"hidden": [32, 32], "n_steps": 3, "buffer_size": 1000, "learning_starts": 0,
-                         "batch_size": 8, **kw})
+    cfg = AgentConfig(
+        **{"hidden": [32, 32], "n_steps": 3, "buffer_size": 1000, "learning_starts": 0, "batch_size": 8, **kw}
+    )
     agent = DDQNAgent(cfg, OBS, Categorical(4))
     agent.store(rollout(0))
     agent.store(rollout(1))
@@ -99,11 +100,12 @@ def test_partial_group_is_flushed_on_store_and_unused_rows_are_left_alone():
     after = tree_priority(agent, index)
     s = agent.buffer._sampler
     expected = (group["td_error"][: 2 * b].squeeze(-1) + s._eps) ** s._alpha
-    used_once = torch.tensor([(index[: 2 * b] == i).sum() == 1 and (index[2 * b:] == i).sum() == 0
-                              for i in index[: 2 * b]])
+    used_once = torch.tensor(
+        [(index[: 2 * b] == i).sum() == 1 and (index[2 * b :] == i).sum() == 0 for i in index[: 2 * b]]
+    )
     torch.testing.assert_close(after[: 2 * b][used_once], expected[used_once])
-    unused_only = torch.tensor([(index[: 2 * b] == i).sum() == 0 for i in index[2 * b:]])
-    torch.testing.assert_close(after[2 * b:][unused_only], before[2 * b:][unused_only])  # not zeroed
+    unused_only = torch.tensor([(index[: 2 * b] == i).sum() == 0 for i in index[2 * b :]])
+    torch.testing.assert_close(after[2 * b :][unused_only], before[2 * b :][unused_only])  # not zeroed
     agent.update()  # a fresh group
     assert calls.samples == [4 * b, 4 * b]
 

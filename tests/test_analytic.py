@@ -16,10 +16,17 @@ def wall_city(wall_height: float = 150.0, ground: float = 0.0, altitude: float =
     heights = np.zeros(window.shape)
     heights[8:12, 19:21] = wall_height
     x, y, z = STATION
-    return City(name="wall", source="hand-made", window=window, altitude=altitude,
-                stations=[[x, y, z + ground], [180.0, 10.0, 25.0 + ground]], heights=heights,
-                ground=np.full(window.shape, ground), launch_area=Area(20.0, 20.0, 20.0, 20.0),
-                target_area=Area(180.0, 80.0, 20.0, 20.0))
+    return City(
+        name="wall",
+        source="hand-made",
+        window=window,
+        altitude=altitude,
+        stations=[[x, y, z + ground], [180.0, 10.0, 25.0 + ground]],
+        heights=heights,
+        ground=np.full(window.shape, ground),
+        launch_area=Area(20.0, 20.0, 20.0, 20.0),
+        target_area=Area(180.0, 80.0, 20.0, 20.0),
+    )
 
 
 def test_a_tall_building_blocks_the_cells_behind_it_only():
@@ -48,16 +55,19 @@ def test_line_of_sight_rejects_bad_sampling():
         line_of_sight(wall_city(), samples_per_100m=0.0)
 
 
-@pytest.mark.parametrize("d3d, h, los, fc, env, expected", [
-    (100.0, 100.0, True, 450e6, "urban", 65.0643),  # 28 + 44 + 20 log10(0.45)
-    (100.0, 100.0, False, 450e6, "urban", 72.0060),  # -17.5 + 32 * 2 + 20 log10(6 pi)
-    (1000.0, 50.0, True, 450e6, "urban", 87.0643),
-    (1000.0, 50.0, False, 450e6, "urban", 110.3277),
-    (100.0, 100.0, True, 2e9, "urban", 78.0206),
-    (100.0, 100.0, True, 450e6, "rural", 66.1060),  # 20.3 * 2 + 20 log10(6 pi)
-    (100.0, 100.0, False, 450e6, "rural", 66.1060),  # NLoS formula 62.31 < LoS: floored at LoS
-    (1000.0, 50.0, False, 450e6, "rural", 91.4924),
-])
+@pytest.mark.parametrize(
+    "d3d, h, los, fc, env, expected",
+    [
+        (100.0, 100.0, True, 450e6, "urban", 65.0643),  # 28 + 44 + 20 log10(0.45)
+        (100.0, 100.0, False, 450e6, "urban", 72.0060),  # -17.5 + 32 * 2 + 20 log10(6 pi)
+        (1000.0, 50.0, True, 450e6, "urban", 87.0643),
+        (1000.0, 50.0, False, 450e6, "urban", 110.3277),
+        (100.0, 100.0, True, 2e9, "urban", 78.0206),
+        (100.0, 100.0, True, 450e6, "rural", 66.1060),  # 20.3 * 2 + 20 log10(6 pi)
+        (100.0, 100.0, False, 450e6, "rural", 66.1060),  # NLoS formula 62.31 < LoS: floored at LoS
+        (1000.0, 50.0, False, 450e6, "rural", 91.4924),
+    ],
+)
 def test_path_loss_at_hand_computed_points(d3d, h, los, fc, env, expected):
     assert float(a2g_path_loss_db(d3d, h, los, fc, env)) == pytest.approx(expected, abs=1e-3)
 

@@ -4,8 +4,7 @@ the analytic channel and in Sionna RT."""
 import numpy as np
 import pytest
 
-from uav_tl.radio.antenna import (AntennaConfig, AntennaPlan, array_factor_db, hw_dipole_gain_db,
-                                  tr38901_element_gain_db)
+from uav_tl.radio.antenna import AntennaConfig, AntennaPlan, array_factor_db, hw_dipole_gain_db, tr38901_element_gain_db
 from uav_tl.sionna_runtime import raytracer_available
 
 
@@ -46,8 +45,10 @@ def test_sector_plan_layout_and_gains():
 
 
 def test_mechanical_tilt_points_the_panel_down():
-    plan = AntennaPlan(AntennaConfig(rows=1, electrical_tilt_deg=0.0, mechanical_tilt_deg=20.0,
-                                     azimuth_offset_deg=0.0), np.zeros((1, 3)))
+    plan = AntennaPlan(
+        AntennaConfig(rows=1, electrical_tilt_deg=0.0, mechanical_tilt_deg=20.0, azimuth_offset_deg=0.0),
+        np.zeros((1, 3)),
+    )
     down = np.array([[np.cos(np.deg2rad(20)), 0.0, -np.sin(np.deg2rad(20))]])
     assert plan.gain_db(down)[0, 0] == pytest.approx(8.0)
 
@@ -68,24 +69,37 @@ def test_analytic_channel_has_one_map_per_sector(tmp_path):
 @pytest.mark.skipif(not raytracer_available()[0], reason="Sionna RT cannot run here")
 def test_sionna_radiates_the_same_pattern():
     """A site in free space traced by Sionna RT matches the plan's gain plus free-space loss."""
+    from uav_tl.radio.raytrace import panel_array
     from uav_tl.sionna_runtime import import_sionna
 
     rt, mi, dr = import_sionna()
     scene = rt.load_scene()
     scene.frequency = 450e6
     plan = AntennaPlan(AntennaConfig(mechanical_tilt_deg=5.0), np.array([[0.0, 0.0, 25.0]]))
-    scene.tx_array = rt.PlanarArray(num_rows=plan.rows, num_cols=1, vertical_spacing=plan.cfg.spacing_wavelengths,
-                                    pattern=plan.pattern, polarization="V")
+    scene.tx_array = panel_array(rt, plan)
     scene.rx_array = rt.PlanarArray(num_rows=1, num_cols=1, pattern="iso", polarization="V")
     for i, t in enumerate(plan.transmitters):
-        scene.add(rt.Transmitter(name=f"tx{i}", position=mi.Point3f(*t.position),
-                                 orientation=mi.Point3f(t.yaw, t.pitch, 0.0), power_dbm=30.0))
+        scene.add(
+            rt.Transmitter(
+                name=f"tx{i}",
+                position=mi.Point3f(*t.position),
+                orientation=mi.Point3f(t.yaw, t.pitch, 0.0),
+                power_dbm=30.0,
+            )
+        )
     w = plan.precoding()
     c, n = 10.0, 60
-    rm = rt.RadioMapSolver()(scene, center=mi.Point3f(0, 0, 100.0), orientation=mi.Point3f(0, 0, 0),
-                             size=mi.Point2f(n * c, n * c), cell_size=mi.Point2f(c, c), samples_per_tx=10**6,
-                             precoding_vec=(mi.Float(w.real.astype(np.float32)), mi.Float(w.imag.astype(np.float32))),
-                             max_depth=0, los=True)
+    rm = rt.RadioMapSolver()(
+        scene,
+        center=mi.Point3f(0, 0, 100.0),
+        orientation=mi.Point3f(0, 0, 0),
+        size=mi.Point2f(n * c, n * c),
+        cell_size=mi.Point2f(c, c),
+        samples_per_tx=10**6,
+        precoding_vec=(mi.Float(w.real.astype(np.float32)), mi.Float(w.imag.astype(np.float32))),
+        max_depth=0,
+        los=True,
+    )
     got = 10 * np.log10(np.maximum(np.array(rm.path_gain), 1e-30))
     xs = -n * c / 2 + (np.arange(n) + 0.5) * c
     gx, gy = np.meshgrid(xs, xs)

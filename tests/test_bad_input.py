@@ -22,8 +22,8 @@ from pathlib import Path
 
 import pytest
 import torch
-
 from conftest import small_config
+
 from uav_tl import atomic
 from uav_tl.atomic import StorageError
 from uav_tl.lock import FolderLock, FolderLocked
@@ -35,8 +35,17 @@ def snapshot(folder: Path) -> dict:
     """Every file under ``folder`` with the hash of its bytes."""
     if not folder.exists():
         return {}
-    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(folder.rglob("*")) if p.is_file()}
+    return {
+        str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file()
+    }
+
+
+def train_smoke(*overrides: str) -> subprocess.CompletedProcess:
+    """``python -m uav_tl.train +strategy=scratch +experiment=smoke <overrides>``, as a user types it."""
+    cmd = [sys.executable, "-m", "uav_tl.train", "+strategy=scratch", "+experiment=smoke", *overrides]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=120)
 
 
 def single_line(message: str) -> str:
@@ -88,26 +97,32 @@ def test_the_defaults_and_every_shipped_config_are_in_range():
     assert range_errors(small_config()) == []
 
 
-@pytest.mark.parametrize("override, message", [
-    ("agent.gamma=2", "uav-tl: agent.gamma=2.0 is outside its range (0, 1]"),
-    ("train.num_envs=1000000000", "need about"),
-    ("agent.lr=nan", "uav-tl: agent.lr=nan is not a finite number"),
-])
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("agent.gamma=2", "uav-tl: agent.gamma=2.0 is outside its range (0, 1]"),
+        ("train.num_envs=1000000000", "need about"),
+        ("agent.lr=nan", "uav-tl: agent.lr=nan is not a finite number"),
+    ],
+)
+@pytest.mark.slow
 def test_the_command_line_says_the_same_in_one_line(tmp_path, override, message):
-    out = subprocess.run([sys.executable, "-m", "uav_tl.train", "+strategy=scratch", "+experiment=smoke", override,
-                          f"hydra.run.dir={tmp_path / 'run'}"], capture_output=True, text=True, timeout=120)
+    out = train_smoke(override, f"hydra.run.dir={tmp_path / 'run'}")
     assert out.returncode != 0
     assert message in single_line(out.stderr.strip().splitlines()[-1])
     assert "Traceback" not in out.stderr
     assert not (tmp_path / "run" / "checkpoint.pt").exists()
 
 
-@pytest.mark.parametrize("overrides, message", [
-    ({"agent.lr": float("nan")}, "agent.lr=nan: should be a finite number"),
-    ({"agent.gamma": 2}, "agent.gamma=2: should be <= 1"),
-    ({"agent.n_steps": 0}, "agent.n_steps=0: should be >= 1"),
-    ({"train.num_envs": 10**9}, "need about"),
-])
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        ({"agent.lr": float("nan")}, "agent.lr=nan: should be a finite number"),
+        ({"agent.gamma": 2}, "agent.gamma=2: should be <= 1"),
+        ({"agent.n_steps": 0}, "agent.n_steps=0: should be >= 1"),
+        ({"train.num_envs": 10**9}, "need about"),
+    ],
+)
 def test_an_oran_job_override_out_of_range_is_refused_when_submitted(overrides, message):
     from uav_tl.oran.errors import Invalid
     from uav_tl.oran.rapps import tl_config
@@ -138,10 +153,10 @@ def test_a_second_run_into_a_busy_folder_stops_naming_the_holder(tmp_path):
     Experiment(small_config(), tmp_path).close()  # free again once the first is done
 
 
+@pytest.mark.slow
 def test_a_second_process_into_a_busy_folder_exits_with_one_line(tmp_path):
     with FolderLock(tmp_path):  # this test process holds the folder, as a running training would
-        out = subprocess.run([sys.executable, "-m", "uav_tl.train", "+strategy=scratch", "+experiment=smoke",
-                              f"hydra.run.dir={tmp_path}"], capture_output=True, text=True, timeout=120)
+        out = train_smoke(f"hydra.run.dir={tmp_path}")
     assert out.returncode != 0
     assert f"is in use by another run (PID {os.getpid()})" in single_line(out.stderr.strip().splitlines()[-1])
     assert not (tmp_path / "checkpoint.pt").exists()
@@ -189,6 +204,7 @@ def full_disk(monkeypatch, when):
     monkeypatch.setattr(atomic, "atomic_write", real)
 
 
+@pytest.mark.slow
 def test_a_full_disk_mid_run_keeps_the_last_good_checkpoint_and_resumes(tmp_path, monkeypatch):
     cfg = small_config(max_episodes=120, checkpoint_every_s=0.0)
     saves = []
@@ -213,6 +229,7 @@ def test_a_full_disk_mid_run_keeps_the_last_good_checkpoint_and_resumes(tmp_path
     assert json.loads((tmp_path / "results.json").read_text())["counters"] == results["counters"]
 
 
+@pytest.mark.slow
 def test_a_full_disk_at_the_end_names_the_result_and_resume_writes_it(tmp_path, monkeypatch):
     cfg = small_config(max_episodes=60, checkpoint_every_s=0.0)
     exp = Experiment(cfg, tmp_path)

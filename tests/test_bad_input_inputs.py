@@ -10,17 +10,15 @@ import warnings
 
 import numpy as np
 import pytest
+from test_city import small_city
 
 from uav_tl import atomic
 from uav_tl.cities import osm
 from uav_tl.cities.geometry import Window
 from uav_tl.cities.osm import MAX_MAP_AREA_M2, OsmError, osm_city
-from uav_tl.radio import GainMapCache, RadioConfig, gain_map_for
-from uav_tl.radio import builder
+from uav_tl.radio import GainMapCache, RadioConfig, builder, gain_map_for
 from uav_tl.radio.analytic import CHANNEL_MODEL
 from uav_tl.radio.builder import CacheWarning
-
-from test_city import small_city
 
 M_PER_DEG_LAT, M_PER_DEG_LON = 111195.0, 74403.0  # about 48 N
 
@@ -28,11 +26,15 @@ M_PER_DEG_LAT, M_PER_DEG_LON = 111195.0, 74403.0  # about 48 N
 def osm_text(bounds: str = "", far_node: bool = False) -> str:
     """A 10 m x 10 m building near (48 N, 11 E), with optional <bounds> and a stray node 100 km away."""
     corners = [(0, 0), (10, 0), (10, 10), (0, 10)]
-    nodes = "".join(f'<node id="{i}" lat="{48 + y / M_PER_DEG_LAT:.9f}" lon="{11 + x / M_PER_DEG_LON:.9f}"/>'
-                    for i, (x, y) in enumerate(corners, start=1))
+    nodes = "".join(
+        f'<node id="{i}" lat="{48 + y / M_PER_DEG_LAT:.9f}" lon="{11 + x / M_PER_DEG_LON:.9f}"/>'
+        for i, (x, y) in enumerate(corners, start=1)
+    )
     if far_node:
         nodes += '<node id="9" lat="48.9" lon="12.0"/>'
-    way = '<way id="1"><nd ref="1"/><nd ref="2"/><nd ref="3"/><nd ref="4"/><nd ref="1"/><tag k="building" v="yes"/></way>'
+    way = (
+        '<way id="1"><nd ref="1"/><nd ref="2"/><nd ref="3"/><nd ref="4"/><nd ref="1"/><tag k="building" v="yes"/></way>'
+    )
     return f"<?xml version='1.0'?><osm version='0.6'>{bounds}{nodes}{way}</osm>"
 
 
@@ -41,11 +43,14 @@ def no_raster(*args, **kwargs):
 
 
 # 1. OSM extents --------------------------------------------------------------------------------
-@pytest.mark.parametrize("bounds, far_node, source", [
-    ('<bounds minlat="-90" maxlat="90" minlon="-180" maxlon="180"/>', False, "<bounds>"),  # the whole world
-    ('<bounds minlat="47.97" maxlat="48.03" minlon="10.96" maxlon="11.04"/>', False, "<bounds>"),  # 6.7 x 6 km
-    ("", True, "nodes"),  # no <bounds>: the nodes' extent, stretched by a stray node
-])
+@pytest.mark.parametrize(
+    "bounds, far_node, source",
+    [
+        ('<bounds minlat="-90" maxlat="90" minlon="-180" maxlon="180"/>', False, "<bounds>"),  # the whole world
+        ('<bounds minlat="47.97" maxlat="48.03" minlon="10.96" maxlon="11.04"/>', False, "<bounds>"),  # 6.7 x 6 km
+        ("", True, "nodes"),  # no <bounds>: the nodes' extent, stretched by a stray node
+    ],
+)
 def test_an_oversized_osm_extent_is_refused_before_any_raster(tmp_path, monkeypatch, bounds, far_node, source):
     path = tmp_path / "huge.osm"
     path.write_text(osm_text(bounds, far_node))
@@ -174,11 +179,18 @@ def one_line_failure(r: subprocess.CompletedProcess) -> str:
     return out
 
 
-@pytest.mark.parametrize("module, args, message", [
-    ("uav_tl.reproduce", ["preset=nonexistent"],
-     "uav-tl: unknown preset 'nonexistent' (available: paper, quick, real, smoke)"),
-    ("uav_tl.continual", ["cl=nonexistent"], "uav-tl: unknown cl 'nonexistent' (available: paper, quick)"),
-])
+@pytest.mark.parametrize(
+    "module, args, message",
+    [
+        (
+            "uav_tl.reproduce",
+            ["preset=nonexistent"],
+            "uav-tl: unknown preset 'nonexistent' (available: paper, quick, real, smoke)",
+        ),
+        ("uav_tl.continual", ["cl=nonexistent"], "uav-tl: unknown cl 'nonexistent' (available: paper, quick)"),
+    ],
+)
+@pytest.mark.slow
 def test_hydra_commands_report_config_errors_in_one_line(tmp_path, module, args, message):
     out = one_line_failure(run_module(module, *args, f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path))
     assert message in out
@@ -186,18 +198,23 @@ def test_hydra_commands_report_config_errors_in_one_line(tmp_path, module, args,
 
 
 def test_build_library_names_an_unknown_city_before_touching_the_library(tmp_path, own_library):
-    out = one_line_failure(run_module("uav_tl.build_library", "atlantis", "--library", str(own_library),
-                                      cwd=tmp_path))
+    out = one_line_failure(run_module("uav_tl.build_library", "atlantis", "--library", str(own_library), cwd=tmp_path))
     assert out.startswith("uav-tl: unknown city 'atlantis' (available: ") and "york" in out, out
     assert not own_library.exists()
 
 
-@pytest.mark.parametrize("override, message", [
-    ("jobs=many", "Error merging override jobs=many; Value 'many' of type 'str' could not be converted to Integer"),
-    ("jbos=3", "Could not override 'jbos'; To append to your config use +jbos=3; Key 'jbos' not in 'ReproduceConfig'"),
-    ("preset", "Error parsing override 'preset'; missing EQUAL at '<EOF>'"),
-    ("hydra/launcher=nonexistent", "unknown hydra/launcher 'nonexistent' (available: basic, joblib)"),
-])
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("jobs=many", "Error merging override jobs=many; Value 'many' of type 'str' could not be converted to Integer"),
+        (
+            "jbos=3",
+            "Could not override 'jbos'; To append to your config use +jbos=3; Key 'jbos' not in 'ReproduceConfig'",
+        ),
+        ("preset", "Error parsing override 'preset'; missing EQUAL at '<EOF>'"),
+        ("hydra/launcher=nonexistent", "unknown hydra/launcher 'nonexistent' (available: basic, joblib)"),
+    ],
+)
 def test_other_config_errors_are_one_line_too(override, message):
     from uav_tl.reproduce.__main__ import config_error
 

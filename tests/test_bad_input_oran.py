@@ -37,15 +37,22 @@ def weights(network=NET, seed=0) -> dict:
 
 
 def entry(city="york", kind="city", **fields) -> ModelEntry:
-    fields = {"features": PAPER_CITIES.get(city, PAPER_CITIES["york"]).as_dict(), "network": NET,
-              "t_adapt_episodes": 500, **fields}
+    fields = {
+        "features": PAPER_CITIES.get(city, PAPER_CITIES["york"]).as_dict(),
+        "network": NET,
+        "t_adapt_episodes": 500,
+        **fields,
+    }
     return ModelEntry(city=city, kind=kind, **fields)
 
 
 def stored(lib: SQLiteLibrary) -> tuple:
     """What the library holds: its entries, its history, its files with their bytes."""
-    files = {p.relative_to(lib.root).as_posix(): p.read_bytes() for p in sorted(lib.root.rglob("*"))
-             if p.is_file() and "oran" not in p.parts and not p.name.endswith(("-wal", "-shm"))}
+    files = {
+        p.relative_to(lib.root).as_posix(): p.read_bytes()
+        for p in sorted(lib.root.rglob("*"))
+        if p.is_file() and "oran" not in p.parts and not p.name.endswith(("-wal", "-shm"))
+    }
     return lib.list(), lib.history(), files
 
 
@@ -77,8 +84,11 @@ def client(library):
 def test_network_shapes_are_the_dueling_q_networks():
     from uav_tl.agent.network import DuelingQNetwork
 
-    for sig in (NET, {"obs_dim": 77, "hidden": [128, 128], "n_actions": 4},
-                {"obs_dim": 3, "hidden": [], "n_actions": 2}):
+    for sig in (
+        NET,
+        {"obs_dim": 77, "hidden": [128, 128], "n_actions": 4},
+        {"obs_dim": 3, "hidden": [], "n_actions": 2},
+    ):
         with torch.device("meta"):
             net = DuelingQNetwork(sig["obs_dim"], sig["n_actions"], sig["hidden"])
         assert network_shapes(net.signature()) == {k: tuple(v.shape) for k, v in net.state_dict().items()}
@@ -123,8 +133,17 @@ def test_the_library_refuses_models_that_do_not_fit_or_claim_the_impossible(libr
             library.add(entry("york", kind=kind, **fields), weights())
         one_line(str(err.value))
     assert stored(library) == before
-    made = library.add(entry("york", kind=kind, seed=np.int64(3), t_adapt_episodes=np.int32(7),
-                             final_success=np.float32(0.5), final_regret=torch.tensor(0.25)), weights())
+    made = library.add(
+        entry(
+            "york",
+            kind=kind,
+            seed=np.int64(3),
+            t_adapt_episodes=np.int32(7),
+            final_success=np.float32(0.5),
+            final_regret=torch.tensor(0.25),
+        ),
+        weights(),
+    )
     again = library.get(made.id)  # numpy / torch scalars are fine, and stored as Python numbers
     assert (again.seed, again.t_adapt_episodes, again.final_success, again.final_regret) == (3, 7, 0.5, 0.25)
     assert type(again.seed) is int and type(again.final_success) is float
@@ -135,8 +154,10 @@ def test_a_training_run_whose_model_does_not_fit_is_recorded_as_refused(library,
     from uav_tl.transfer.strategies import LibraryRecorder, StartingPoint
 
     before = stored(library)[0]
-    for signature, final, message in (({**NET, "hidden": [16]}, {"success_rate": 0.5}, "do not fit the network"),
-                                      (NET, {"success_rate": 1.5}, "final_success must be")):
+    for signature, final, message in (
+        ({**NET, "hidden": [16]}, {"success_rate": 0.5}, "do not fit the network"),
+        (NET, {"success_rate": 1.5}, "final_success must be"),
+    ):
         cfg = ExperimentConfig()
         cfg.city.name = "york"
         agent = SimpleNamespace(network_weights=weights, net=SimpleNamespace(signature=lambda s=signature: s))
@@ -150,8 +171,13 @@ def test_a_training_run_whose_model_does_not_fit_is_recorded_as_refused(library,
 
 def _upload(**kw) -> dict:
     w = kw.pop("weights", None) or weights(seed=7)
-    return {"city": "beijing", "features": PAPER_CITIES["beijing"].as_dict(), "network": NET,
-            "weights_safetensors_b64": base64.b64encode(safetensors.torch.save(w)).decode(), **kw}
+    return {
+        "city": "beijing",
+        "features": PAPER_CITIES["beijing"].as_dict(),
+        "network": NET,
+        "weights_safetensors_b64": base64.b64encode(safetensors.torch.save(w)).decode(),
+        **kw,
+    }
 
 
 def _nan_weights():
@@ -249,7 +275,7 @@ def _corrupt(path: Path, how: str) -> None:
         page = 4096
         assert len(data) > 4 * page
         at = (len(data) // page // 2) * page
-        path.write_bytes(data[:at] + rng.randbytes(page) + data[at + page:])
+        path.write_bytes(data[:at] + rng.randbytes(page) + data[at + page :])
 
 
 @pytest.mark.parametrize("how", ["random bytes", "page-corrupted"])
@@ -274,9 +300,26 @@ def test_the_service_refuses_to_start_on_a_damaged_database(tmp_path, library, m
 def test_the_entry_point_exits_with_one_line_on_a_damaged_database(tmp_path, library):
     state = _state(tmp_path, library)
     _corrupt(state / "jobs.sqlite", "page-corrupted")
-    out = subprocess.run([sys.executable, "-m", "uav_tl.oran", "serve", "--library", str(library.root),
-                          "--state-dir", str(state), "--token", TOKEN, "--no-jobs", "--port", "1"],
-                         capture_output=True, text=True, timeout=120)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "uav_tl.oran",
+            "serve",
+            "--library",
+            str(library.root),
+            "--state-dir",
+            str(state),
+            "--token",
+            TOKEN,
+            "--no-jobs",
+            "--port",
+            "1",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert out.returncode != 0 and "Traceback" not in out.stderr
     last = out.stderr.strip().splitlines()[-1]
     assert last.startswith("uav-tl: ") and str(state / "jobs.sqlite") in last and "damaged" in last, out.stderr
@@ -318,9 +361,11 @@ def test_a_read_only_library_reads_and_refuses_writes(read_only, tmp_path):
     assert lib.load_weights(lib.list()[0].id).keys() == weights().keys()
     assert [e.city for e in lib.similarity_entries()] == list(CITIES) and lib.fallback().kind == "fallback"
     lib.check()
-    for write in (lambda: lib.add(entry(), weights()), lambda: lib.add_history(HistoryRecord(target_city="york",
-                                                                                             strategy="scratch")),
-                  lambda: lib.gc(min_age_s=0)):
+    for write in (
+        lambda: lib.add(entry(), weights()),
+        lambda: lib.add_history(HistoryRecord(target_city="york", strategy="scratch")),
+        lambda: lib.gc(min_age_s=0),
+    ):
         with pytest.raises(ReadOnlyLibrary, match="is read-only") as err:
             write()
         assert str(root) in one_line(str(err.value))
@@ -332,8 +377,7 @@ def test_a_read_only_library_reads_and_refuses_writes(read_only, tmp_path):
 
 def test_the_service_serves_a_read_only_library(read_only, tmp_path):
     root, before = read_only
-    cfg = ORANConfig(library=str(root), state_dir=str(tmp_path / "state"), token=TOKEN, run_jobs=False,
-                     freeze_gc=False)
+    cfg = ORANConfig(library=str(root), state_dir=str(tmp_path / "state"), token=TOKEN, run_jobs=False, freeze_gc=False)
     with ORAN(cfg) as oran, TestClient(create_app(oran)) as client:
         assert oran.library.read_only
         models = client.get("/near-rt/models").json()

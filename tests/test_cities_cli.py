@@ -22,6 +22,7 @@ def test_list_prints_every_builtin_city_with_its_features(capsys):
     assert york["coverage"] == pytest.approx(0.4918, rel=0.02) and york["n_stations"] == 8
 
 
+@pytest.mark.slow
 def test_list_shows_how_much_the_map_matters(capsys):
     from uav_tl.cities.catalog import NOT_TASK_CITIES, task_city_names
 
@@ -53,6 +54,7 @@ def test_unknown_city_is_one_line():
     assert out.stderr.strip().startswith("error: unknown city 'atlantis'") and "\n" not in out.stderr.strip()
 
 
+@pytest.mark.slow
 def test_maps_reports_every_shipped_map(capsys):
     main(["maps", "--json"])
     rows = json.loads(capsys.readouterr().out)

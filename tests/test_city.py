@@ -3,7 +3,17 @@
 import numpy as np
 import pytest
 
-from uav_tl.cities import Area, Building, City, CityError, GeometryError, Window, measure_features, place_stations, rasterise
+from uav_tl.cities import (
+    Area,
+    Building,
+    City,
+    CityError,
+    GeometryError,
+    Window,
+    measure_features,
+    place_stations,
+    rasterise,
+)
 from uav_tl.cities.catalog import CityConfig, build_city, builtin_names
 
 
@@ -15,8 +25,17 @@ def small_city(**kw):
     window = Window(0, 0, 200, 100, 5)
     buildings = kw.pop("buildings", [box(20, 20, 60, 60, 10.0), box(100, 0, 120, 100, 30.0)])
     heights, _ = rasterise(buildings, window)
-    args = dict(name="hand", source="test", window=window, altitude=60.0, stations=[[10, 90, 25], [190, 10, 25]],
-                heights=heights, buildings=buildings, launch_area=Area(30, 80, 20, 20), target_area=Area(170, 50, 40, 40))
+    args = dict(
+        name="hand",
+        source="test",
+        window=window,
+        altitude=60.0,
+        stations=[[10, 90, 25], [190, 10, 25]],
+        heights=heights,
+        buildings=buildings,
+        launch_area=Area(30, 80, 20, 20),
+        target_area=Area(170, 50, 40, 40),
+    )
     args.update(kw)
     return City(**args)
 
@@ -58,14 +77,17 @@ def test_stations_spread_on_streets_and_deterministic():
     assert len({tuple(p) for p in a[:, :2]}) == 4
 
 
-@pytest.mark.parametrize("kw, message", [
-    (dict(altitude=30.0), "UAV altitude 30 m is outside [40, 200] m"),
-    (dict(altitude=250.0), "outside [40, 200] m"),
-    (dict(stations=[[10, 90, 25], [500, 10, 25]]), "station 1 at (500, 10) m lies outside the map"),
-    (dict(heights=np.zeros((20, 40)), buildings=[]), "holds no buildings"),
-    (dict(heights=np.zeros((5, 5))), "height raster has shape"),
-    (dict(target_area=Area(190, 50, 40, 40)), "target area"),
-])
+@pytest.mark.parametrize(
+    "kw, message",
+    [
+        (dict(altitude=30.0), "UAV altitude 30 m is outside [40, 200] m"),
+        (dict(altitude=250.0), "outside [40, 200] m"),
+        (dict(stations=[[10, 90, 25], [500, 10, 25]]), "station 1 at (500, 10) m lies outside the map"),
+        (dict(heights=np.zeros((20, 40)), buildings=[]), "holds no buildings"),
+        (dict(heights=np.zeros((5, 5))), "height raster has shape"),
+        (dict(target_area=Area(190, 50, 40, 40)), "target area"),
+    ],
+)
 def test_bad_cities_get_one_line_errors(kw, message):
     with pytest.raises(CityError) as err:
         small_city(**kw)

@@ -7,15 +7,22 @@ from pathlib import Path
 
 import pytest
 
-SMOKE = ["+experiment=smoke", "train.max_episodes=40", "eval.n_pairs=8", "eval.every_episodes=20",
-         "agent.learning_starts=100"]
+SMOKE = [
+    "+experiment=smoke",
+    "train.max_episodes=40",
+    "eval.n_pairs=8",
+    "eval.every_episodes=20",
+    "agent.learning_starts=100",
+]
 
 
 def train(*args, cwd=None, timeout=300):
-    return subprocess.run([sys.executable, "-m", "uav_tl.train", *args], capture_output=True, text=True,
-                          timeout=timeout, cwd=cwd)
+    return subprocess.run(
+        [sys.executable, "-m", "uav_tl.train", *args], capture_output=True, text=True, timeout=timeout, cwd=cwd
+    )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("strategy_arg", ["+strategy=scratch", "strategy=scratch"])
 def test_strategy_forms(tmp_path, strategy_arg):
     out = train(strategy_arg, *SMOKE, f"hydra.run.dir={tmp_path}")
@@ -26,6 +33,7 @@ def test_strategy_forms(tmp_path, strategy_arg):
     assert "seed: 0" in (tmp_path / "config.resolved.yaml").read_text()
 
 
+@pytest.mark.slow
 def test_no_strategy_lists_the_choices():
     out = train("city=synthetic_a")
     assert out.returncode != 0
@@ -46,6 +54,7 @@ def test_no_strategy_lists_the_choices():
         ("city=york city.name=atlantis", "unknown city 'atlantis'"),
     ],
 )
+@pytest.mark.slow
 def test_config_errors_are_clear(tmp_path, override, message):
     out = train("+strategy=scratch", *SMOKE, *override.split(), f"hydra.run.dir={tmp_path}")
     assert out.returncode != 0
@@ -53,10 +62,10 @@ def test_config_errors_are_clear(tmp_path, override, message):
     assert not (tmp_path / "checkpoint.pt").exists()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("launcher", [[], ["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"]])
 def test_multirun(tmp_path, launcher):
-    out = train("-m", "+strategy=scratch", *SMOKE, "seed=0,1", f"hydra.sweep.dir={tmp_path}", *launcher,
-                timeout=600)
+    out = train("-m", "+strategy=scratch", *SMOKE, "seed=0,1", f"hydra.sweep.dir={tmp_path}", *launcher, timeout=600)
     assert out.returncode == 0, out.stderr[-3000:]
     runs = sorted(p.parent.name for p in Path(tmp_path).glob("*/results.json"))
     assert runs == ["synthetic_small-scratch-seed0", "synthetic_small-scratch-seed1"]

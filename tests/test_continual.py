@@ -18,8 +18,9 @@ from uav_tl.training import EvalConfig
 
 OBS = obs_dim(WorldConfig().obs_mode, WorldConfig().patch_size)  # the default observation
 NETWORK = {"obs_dim": OBS, "hidden": [128, 128], "n_actions": 4}  # what the library checks the weights against
-TINY = CLConfig(rounds=2, local_episodes=2, eval_every=1, num_envs=8, learning_starts=64, frames_per_env=8,
-                frames_per_update=64)
+TINY = CLConfig(
+    rounds=2, local_episodes=2, eval_every=1, num_envs=8, learning_starts=64, frames_per_env=8, frames_per_update=64
+)
 EVAL = EvalConfig(n_pairs=8)
 
 
@@ -53,9 +54,12 @@ def test_weights_from_similarity():
 
 
 def maps():
-    return city_map_for(CityConfig(name="rosslyn", source="builtin")), city_map_for(CityConfig(name="beijing", source="builtin"))
+    return city_map_for(CityConfig(name="rosslyn", source="builtin")), city_map_for(
+        CityConfig(name="beijing", source="builtin")
+    )
 
 
+@pytest.mark.slow
 def test_round_schedule(monkeypatch):
     mg_map, new_map = maps()
     cl = CLConfig(**{**TINY.__dict__, "rounds": 6, "aggregate_every": 2, "eval_every": 3, "local_episodes": 1})
@@ -70,6 +74,7 @@ def test_round_schedule(monkeypatch):
     assert all(torch.equal(v, learner.new.agent.network_weights()[k]) for k, v in out["weights"].items())
 
 
+@pytest.mark.slow
 def test_resume_continues_from_the_last_checkpoint(tmp_path):
     mg_map, new_map = maps()
     cl = CLConfig(**{**TINY.__dict__, "checkpoint_every_rounds": 1})
@@ -82,33 +87,59 @@ def test_resume_continues_from_the_last_checkpoint(tmp_path):
     assert out["rounds"] == 3 and [p["round"] for p in out["log"]] == [0, 1, 2, 3]
 
 
+@pytest.mark.slow
 def test_versions_and_lineage_in_the_library(tmp_path):
     lib = SQLiteLibrary(tmp_path / "lib")
-    mg0 = lib.add(ModelEntry(city="rosslyn", kind="fallback", features=PAPER_CITIES["rosslyn"].as_dict(), network=NETWORK), weights(0))
-    lib.add(ModelEntry(city="beijing", kind="city", features=PAPER_CITIES["beijing"].as_dict(), t_adapt_episodes=500,
-                       network=NETWORK),
-            weights(5))
+    mg0 = lib.add(
+        ModelEntry(city="rosslyn", kind="fallback", features=PAPER_CITIES["rosslyn"].as_dict(), network=NETWORK),
+        weights(0),
+    )
+    lib.add(
+        ModelEntry(
+            city="beijing",
+            kind="city",
+            features=PAPER_CITIES["beijing"].as_dict(),
+            t_adapt_episodes=500,
+            network=NETWORK,
+        ),
+        weights(5),
+    )
     mg1 = update_fallback("beijing", cl=TINY, library=lib, eval_cfg=EVAL)
     assert (mg1.version, mg1.parent_id, mg1.extra["folded"]) == (2, mg0.id, ["beijing"])
-    assert 0 <= mg1.extra["similarity"] <= 1 and mg1.extra["w0"] == pytest.approx(mg1.extra["similarity"] / (mg1.extra["similarity"] + 1))
+    assert 0 <= mg1.extra["similarity"] <= 1 and mg1.extra["w0"] == pytest.approx(
+        mg1.extra["similarity"] / (mg1.extra["similarity"] + 1)
+    )
     mg2 = update_fallback("york", cl=TINY, library=lib, eval_cfg=EVAL)
     assert (mg2.version, mg2.parent_id, mg2.extra["folded"]) == (3, mg1.id, ["beijing", "york"])
     assert "beijing" in mg2.extra["log"][-1]  # earlier cities evaluated: forgetting
     assert lib.fallback().id == mg2.id and set(lib.load_weights(mg0.id)) == set(lib.load_weights(mg2.id))
 
 
+@pytest.mark.slow
 def test_command_line_and_missing_mg(tmp_path):
     import subprocess
     import sys
 
-    cmd = [sys.executable, "-m", "uav_tl.continual", "new_city=beijing", f"library_path={tmp_path / 'lib'}",
-           f"hydra.run.dir={tmp_path / 'run'}"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "uav_tl.continual",
+        "new_city=beijing",
+        f"library_path={tmp_path / 'lib'}",
+        f"hydra.run.dir={tmp_path / 'run'}",
+    ]
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert out.returncode != 0 and "needs the fallback model M_G" in out.stderr and "Traceback" not in out.stderr
     lib = SQLiteLibrary(tmp_path / "lib")
-    lib.add(ModelEntry(city="rosslyn", kind="fallback", features=PAPER_CITIES["rosslyn"].as_dict(), network=NETWORK), weights(0))
-    tiny = [f"cl.{k}={v}" for k, v in TINY.__dict__.items() if k in ("rounds", "local_episodes", "eval_every", "num_envs",
-                                                                     "learning_starts", "frames_per_env")]
+    lib.add(
+        ModelEntry(city="rosslyn", kind="fallback", features=PAPER_CITIES["rosslyn"].as_dict(), network=NETWORK),
+        weights(0),
+    )
+    tiny = [
+        f"cl.{k}={v}"
+        for k, v in TINY.__dict__.items()
+        if k in ("rounds", "local_episodes", "eval_every", "num_envs", "learning_starts", "frames_per_env")
+    ]
     out = subprocess.run(cmd + tiny, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     assert "M_G v2 (+beijing" in out.stdout and lib.fallback().version == 2

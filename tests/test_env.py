@@ -2,11 +2,11 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from conftest import make_map
 from gymnasium.utils.env_checker import check_env
 from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
-from conftest import make_map
 from uav_tl.env import Area, RewardParams, UAVWorld, WorldConfig
 from uav_tl.env.gym_env import ENV_ID, RadioMapGymEnv
 from uav_tl.radio import procedural_radio_map
@@ -22,8 +22,13 @@ def world(radio_map, n=2, **cfg):
 def fly(env, starts, targets, actions):
     """Reset to given pairs, then apply ``actions`` ([T, N]); returns the list of step outputs."""
     n = len(starts)
-    td = env.reset(TensorDict(init_position=torch.tensor(starts, dtype=torch.float32),
-                              init_target=torch.tensor(targets, dtype=torch.float32), batch_size=[n]))
+    td = env.reset(
+        TensorDict(
+            init_position=torch.tensor(starts, dtype=torch.float32),
+            init_target=torch.tensor(targets, dtype=torch.float32),
+            batch_size=[n],
+        )
+    )
     outs = []
     for a in actions:
         td["action"] = torch.tensor(a)
@@ -36,8 +41,13 @@ def fly(env, starts, targets, actions):
 @pytest.mark.parametrize("obs_mode", ["paper", "relative", "patch"])
 @pytest.mark.parametrize("n", [1, 64])
 def test_torchrl_specs(obs_mode, n):
-    env = UAVWorld(procedural_radio_map(), WorldConfig(obs_mode=obs_mode), Area(150, 150, 200, 200),
-                   Area(700, 380, 400, 400), num_envs=n)
+    env = UAVWorld(
+        procedural_radio_map(),
+        WorldConfig(obs_mode=obs_mode),
+        Area(150, 150, 200, 200),
+        Area(700, 380, 400, 400),
+        num_envs=n,
+    )
     check_env_specs(env)
 
 

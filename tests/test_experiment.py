@@ -8,11 +8,12 @@ import time
 
 import pytest
 import torch
-
 from conftest import small_config
+
 from uav_tl.training import CheckpointError, Experiment
 
 
+@pytest.mark.slow
 def test_run_writes_results_and_checkpoint(tmp_path):
     results = Experiment(small_config(), tmp_path).run()
     saved = json.loads((tmp_path / "results.json").read_text())
@@ -26,9 +27,14 @@ def test_run_writes_results_and_checkpoint(tmp_path):
 def _fake_evaluations(exp, episodes, passes):
     for ep, ok in zip(episodes, passes):
         exp.counters["episodes"] = ep
-        exp.evaluator.evaluate = lambda actor, ok=ok: {"success_rate": 1.0 if ok else 0.5, "gain_share": 0.8,
-                                                      "regret_ratio": 1.02, "steps": 1.0, "outage_count": 0.0,
-                                                      "psi_sum": 0.0}
+        exp.evaluator.evaluate = lambda actor, ok=ok: {
+            "success_rate": 1.0 if ok else 0.5,
+            "gain_share": 0.8,
+            "regret_ratio": 1.02,
+            "steps": 1.0,
+            "outage_count": 0.0,
+            "psi_sum": 0.0,
+        }
         exp.evaluate()
 
 
@@ -59,6 +65,7 @@ def test_t_adapt_does_not_depend_on_the_evaluation_period(tmp_path):
     assert all(420 <= t < 420 + every for every, t in found.items()), found
 
 
+@pytest.mark.slow
 def test_existing_checkpoint_is_never_overwritten_without_resume(tmp_path):
     Experiment(small_config(), tmp_path).run()
     before = (tmp_path / "checkpoint.pt").read_bytes()
@@ -67,12 +74,15 @@ def test_existing_checkpoint_is_never_overwritten_without_resume(tmp_path):
     assert (tmp_path / "checkpoint.pt").read_bytes() == before
 
 
+@pytest.mark.slow
 def test_corrupt_checkpoint_and_other_network(tmp_path):
     Experiment(small_config(), tmp_path).run()
     other = small_config()
     other.resume = True
     other.agent.hidden = [64]
-    with pytest.raises(CheckpointError, match=r"holds a network 33 -> \[128, 128\] -> 4, this run builds 33 -> \[64\] -> 4"):
+    with pytest.raises(
+        CheckpointError, match=r"holds a network 33 -> \[128, 128\] -> 4, this run builds 33 -> \[64\] -> 4"
+    ):
         Experiment(other, tmp_path)
     ckpt = tmp_path / "checkpoint.pt"
     ckpt.write_bytes(ckpt.read_bytes()[:1000])  # truncated
@@ -92,6 +102,7 @@ class _RunsCode:
         return (open, (str(self.marker), "w"))
 
 
+@pytest.mark.slow
 def test_a_crafted_checkpoint_runs_no_code(tmp_path):
     """A checkpoint is read with torch.load(weights_only=True): an object that would run code on
     unpickling is refused in one line, and nothing runs."""
@@ -114,19 +125,31 @@ def test_a_crafted_checkpoint_runs_no_code(tmp_path):
 
 def _without_wall_clock(results: dict) -> dict:
     drop = {"wall_s", "t_adapt_wall_s"}
-    return {"curve": [{k: v for k, v in p.items() if k not in drop} for p in results["curve"]],
-            "counters": {k: v for k, v in results["counters"].items() if k not in drop},
-            **{k: results[k] for k in ("t_adapt_episodes", "t_adapt_frames", "t_adapt_confirmed_episodes")}}
+    return {
+        "curve": [{k: v for k, v in p.items() if k not in drop} for p in results["curve"]],
+        "counters": {k: v for k, v in results["counters"].items() if k not in drop},
+        **{k: results[k] for k in ("t_adapt_episodes", "t_adapt_frames", "t_adapt_confirmed_episodes")},
+    }
 
 
+@pytest.mark.slow
 def test_a_run_killed_at_a_random_moment_resumes_exactly(tmp_path):
     """kill -9 at a random moment, then resume=true: the curve, the counters and T_adapt equal those of
     the uninterrupted run with the same seed (CPU, one thread). The killed run checkpoints after every
     batch, the uninterrupted one at its default interval: saving changes nothing either."""
     moment = random.Random().uniform(0.0, 3.0)  # seconds after its first checkpoint with updates
-    run = [sys.executable, "-m", "uav_tl.train", "+strategy=scratch", "+experiment=smoke", "train.max_episodes=400",
-           "eval.every_episodes=25", "eval.window_episodes=50", "eval.success_threshold=0.2",
-           "eval.gain_threshold=-10"]  # a criterion this budget meets, so that T_adapt is compared too
+    run = [
+        sys.executable,
+        "-m",
+        "uav_tl.train",
+        "+strategy=scratch",
+        "+experiment=smoke",
+        "train.max_episodes=400",
+        "eval.every_episodes=25",
+        "eval.window_episodes=50",
+        "eval.success_threshold=0.2",
+        "eval.gain_threshold=-10",
+    ]  # a criterion this budget meets, so that T_adapt is compared too
     whole = subprocess.run(run + [f"hydra.run.dir={tmp_path / 'whole'}"], capture_output=True, text=True, timeout=300)
     assert whole.returncode == 0, whole.stderr[-2000:]
     expected = json.loads((tmp_path / "whole" / "results.json").read_text())
@@ -159,6 +182,7 @@ def test_a_run_killed_at_a_random_moment_resumes_exactly(tmp_path):
     assert expected["t_adapt_episodes"] is not None
 
 
+@pytest.mark.slow
 def test_resume_refuses_another_config(tmp_path):
     Experiment(small_config(), tmp_path).run()
     cfg = small_config(max_episodes=200)  # a bigger budget is a legitimate change

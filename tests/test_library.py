@@ -13,8 +13,9 @@ from uav_tl.cities.features import CityFeatures
 from uav_tl.library import HistoryRecord, LibraryError, ModelEntry, SQLiteLibrary, open_library
 from uav_tl.library.store import network_shapes
 
-FEATURES = CityFeatures(area_m2=1.2e6, coverage=0.31, mean_height=18.5, max_height=96.0, n_stations=6,
-                        uav_altitude=100.0)
+FEATURES = CityFeatures(
+    area_m2=1.2e6, coverage=0.31, mean_height=18.5, max_height=96.0, n_stations=6, uav_altitude=100.0
+)
 NETWORK = {"obs_dim": 8, "hidden": [128, 128], "n_actions": 4}
 
 
@@ -29,14 +30,27 @@ def entry(city: str, kind: str = "city", **fields) -> ModelEntry:
 
 
 def same_bits(a: torch.Tensor, b: torch.Tensor) -> bool:
-    return a.dtype == b.dtype and a.shape == b.shape and torch.equal(
-        a.reshape(-1).view(torch.uint8), b.reshape(-1).view(torch.uint8))
+    return (
+        a.dtype == b.dtype
+        and a.shape == b.shape
+        and torch.equal(a.reshape(-1).view(torch.uint8), b.reshape(-1).view(torch.uint8))
+    )
 
 
 def test_round_trip(tmp_path):
     lib = SQLiteLibrary(tmp_path / "lib")
-    slow = lib.add(entry("york", seed=1, t_adapt_episodes=900, final_success=0.8, config={"lr": 1e-3},
-                         curve=[{"episode": 100, "success": 0.2}], extra={"note": "scratch"}), q_network(1))
+    slow = lib.add(
+        entry(
+            "york",
+            seed=1,
+            t_adapt_episodes=900,
+            final_success=0.8,
+            config={"lr": 1e-3},
+            curve=[{"episode": 100, "success": 0.2}],
+            extra={"note": "scratch"},
+        ),
+        q_network(1),
+    )
     fast = lib.add(entry("york", seed=2, t_adapt_episodes=880, final_success=0.7), q_network(2))
     unconverged = lib.add(entry("ottawa", t_adapt_episodes=None, final_success=0.95), q_network(3))  # never converged
     tie = lib.add(entry("beijing", t_adapt_episodes=600, final_success=0.6), q_network(4))
@@ -68,11 +82,24 @@ def test_round_trip(tmp_path):
         assert loaded.keys() == q_network(seed).keys()
         assert all(same_bits(loaded[k], v) for k, v in q_network(seed).items())
 
-    lib.add_history(HistoryRecord(source_id=fast.id, source_city="york", target_city="ottawa", strategy="full",
-                                  seed=3, t_adapt_episodes=750, zero_shot_success=0.1, final_success=0.9,
-                                  final_regret=0.05, similarity=0.81, run_dir="runs/a", extra={"tau": 0.6}))
+    lib.add_history(
+        HistoryRecord(
+            source_id=fast.id,
+            source_city="york",
+            target_city="ottawa",
+            strategy="full",
+            seed=3,
+            t_adapt_episodes=750,
+            zero_shot_success=0.1,
+            final_success=0.9,
+            final_regret=0.05,
+            similarity=0.81,
+            run_dir="runs/a",
+            extra={"tau": 0.6},
+        )
+    )
     lib.add_history(HistoryRecord(target_city="beijing", strategy="scratch", run_dir="runs/b"))
-    ottawa, = lib.history("ottawa")
+    (ottawa,) = lib.history("ottawa")
     assert ottawa.source_id == fast.id and ottawa.similarity == 0.81 and ottawa.extra == {"tau": 0.6}
     assert ottawa.scratch_baseline_episodes is None and ottawa.created_at > 0
     assert [r.target_city for r in lib.history()] == ["ottawa", "beijing"] and lib.history("york") == []
@@ -84,9 +111,14 @@ def test_round_trip(tmp_path):
 def test_weights_keep_dtype_layout_and_bits(tmp_path):
     lib = SQLiteLibrary(tmp_path)
     base = torch.randn(5, 6)  # a transposed view, views sharing its storage, several dtypes
-    state = {"trunk.0.weight": base.t(), "trunk.0.bias": base[0].half(), "value.weight": base[1:2],
-             "value.bias": torch.tensor([3.5], dtype=torch.float64), "advantage.weight": base[2:4].bfloat16(),
-             "advantage.bias": torch.arange(2)}
+    state = {
+        "trunk.0.weight": base.t(),
+        "trunk.0.bias": base[0].half(),
+        "value.weight": base[1:2],
+        "value.bias": torch.tensor([3.5], dtype=torch.float64),
+        "advantage.weight": base[2:4].bfloat16(),
+        "advantage.bias": torch.arange(2),
+    }
     loaded = lib.load_weights(lib.add(entry("york", network={"obs_dim": 5, "hidden": [6], "n_actions": 2}), state).id)
     assert all(same_bits(loaded[k], v) for k, v in state.items())
     assert loaded["trunk.0.weight"].is_contiguous()
@@ -190,6 +222,7 @@ def test_gc_removes_only_old_orphans(tmp_path):
 
 # ---- processes ------------------------------------------------------------------------------
 
+
 def _context():
     """Forkserver with torch preloaded: each child starts in milliseconds, not seconds."""
     ctx = mp.get_context("forkserver")
@@ -229,6 +262,7 @@ def _check_consistent(lib: SQLiteLibrary) -> list[ModelEntry]:
     return entries
 
 
+@pytest.mark.slow
 def test_writer_killed_mid_write_leaves_a_consistent_library(tmp_path):
     ctx, rng, root = _context(), random.Random(1234), tmp_path / "lib"
     SQLiteLibrary(root)

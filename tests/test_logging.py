@@ -1,7 +1,9 @@
 import csv
 import time
 
+import pytest
 from conftest import small_config
+
 from uav_tl.training import Experiment
 
 
@@ -10,6 +12,7 @@ def read_csv(path):
         return [(int(float(step)), float(value)) for step, value in csv.reader(fh)]
 
 
+@pytest.mark.slow
 def test_csv_logger_writes_curves(tmp_path):
     Experiment(small_config(), tmp_path).run()
     scalars = next((tmp_path / "logs").glob("*/scalars"))
@@ -20,6 +23,7 @@ def test_csv_logger_writes_curves(tmp_path):
     assert read_csv(scalars / "loss.csv")
 
 
+@pytest.mark.slow
 def test_tensorboard_and_wandb_offline(tmp_path, monkeypatch):
     monkeypatch.delenv("WANDB_API_KEY", raising=False)
     monkeypatch.setenv("HOME", str(tmp_path))  # no ~/.netrc: not logged in, so offline

@@ -14,11 +14,11 @@ from dataclasses import asdict
 import numpy as np
 import pytest
 import safetensors.torch
+import schemathesis
 import torch
 from fastapi.testclient import TestClient
 from hypothesis import HealthCheck, settings
 
-import schemathesis
 from uav_tl.agent.network import DuelingQNetwork
 from uav_tl.cities import PAPER_CITIES
 from uav_tl.env import WorldConfig
@@ -41,10 +41,20 @@ TOKEN = "test-token-0123"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 LIBRARY_CITIES = ("birmingham", "manchester", "london", "rosslyn")
 # budgets for jobs that must finish in seconds (a few evaluations on a small worker)
-TINY_TL = {"train.num_envs": 16, "eval.n_pairs": 8, "eval.every_episodes": 20, "agent.learning_starts": 100,
-           "agent.buffer_size": 5000, "train.stop_on_convergence": False}
-TINY_CL = {"rounds": 1, "local_episodes": 2, "eval_every": 1,
-           "overrides": {"num_envs": 4, "learning_starts": 50, "frames_per_env": 8}}
+TINY_TL = {
+    "train.num_envs": 16,
+    "eval.n_pairs": 8,
+    "eval.every_episodes": 20,
+    "agent.learning_starts": 100,
+    "agent.buffer_size": 5000,
+    "train.stop_on_convergence": False,
+}
+TINY_CL = {
+    "rounds": 1,
+    "local_episodes": 2,
+    "eval_every": 1,
+    "overrides": {"num_envs": 4, "learning_starts": 50, "frames_per_env": 8},
+}
 
 
 def weights(seed=0):
@@ -54,8 +64,9 @@ def weights(seed=0):
 
 def add(lib, city, kind="city", t_adapt=1000, seed=0, features=None):
     f = features or PAPER_CITIES.get(city, PAPER_CITIES["york"]).as_dict()
-    return lib.add(ModelEntry(city=city, kind=kind, features=f, seed=seed, t_adapt_episodes=t_adapt, network=NET),
-                   weights(seed))
+    return lib.add(
+        ModelEntry(city=city, kind=kind, features=f, seed=seed, t_adapt_episodes=t_adapt, network=NET), weights(seed)
+    )
 
 
 @pytest.fixture
@@ -112,7 +123,9 @@ def test_decision_is_the_selection_strategys(library, selectable):
             ours = oran.decide(city, PAPER_CITIES[city])
             theirs = resolve_start(selection_cfg(city, selectable=selectable), PAPER_CITIES[city], library)
             assert ours["model"]["id"] == theirs.entry.id
-            assert {s["city"]: s["score"] for s in ours["scores"]} == pytest.approx(theirs.decision["scores"], abs=1e-12)
+            assert {s["city"]: s["score"] for s in ours["scores"]} == pytest.approx(
+                theirs.decision["scores"], abs=1e-12
+            )
             assert ours["fallback"] == theirs.decision["fallback"] and city not in {s["city"] for s in ours["scores"]}
             assert ("beijing" in {s["city"] for s in ours["scores"]}) == (selectable == "all")
     assert {s["city"] for s in ours["scores"]} >= set(LIBRARY_CITIES)
@@ -185,7 +198,11 @@ def test_a1_policy_types_and_instances(client):
     r = client.put(f"/a1-p/policytypes/{SEL}/policies/a", json={"tau": 0.7}, headers=AUTH)
     assert r.status_code == 202 and r.json()["enforceStatus"] == "ENFORCED"
     assert client.get(f"/a1-p/policytypes/{SEL}/policies/a").json() == {
-        "tau": 0.7, "weights": asdict(SimilarityWeights()), "fallback": "mg", "selectable": "converged"}
+        "tau": 0.7,
+        "weights": asdict(SimilarityWeights()),
+        "fallback": "mg",
+        "selectable": "converged",
+    }
     client.put(f"/a1-p/policytypes/{SEL}/policies/b", json={"tau": 0.5}, headers=AUTH)
     assert client.get(f"/a1-p/policytypes/{SEL}/policies").json() == ["a", "b"]
     status = client.get(f"/a1-p/policytypes/{SEL}/policies/a/status").json()
@@ -201,8 +218,11 @@ def test_the_a1_policy_changes_the_decision(client, ric):
     default = decide(client)
     assert default["model"]["city"] == "manchester" and default["tau"] == 0.6 and not default["fallback"]
     # tau: above the best score -> the fallback rule (M_G), then best_match, then scratch
-    for rule, outcome, kind in (("mg", "fallback", "fallback"), ("best_match", "best_match", "city"),
-                                ("scratch", "scratch", None)):
+    for rule, outcome, kind in (
+        ("mg", "fallback", "fallback"),
+        ("best_match", "best_match", "city"),
+        ("scratch", "scratch", None),
+    ):
         client.put(f"/a1-p/policytypes/{SEL}/policies/strict", json={"tau": 0.9, "fallback": rule}, headers=AUTH)
         d = decide(client)
         assert d["tau"] == 0.9 and d["fallback"] and d["outcome"] == outcome
@@ -233,11 +253,19 @@ def test_learned_weights_are_enforced_once_the_history_allows(ric, library):
     for target in ("york", "ottawa", "beijing"):
         library.add_history(HistoryRecord(target_city=target, strategy="scratch", t_adapt_episodes=1000))
         for source in LIBRARY_CITIES:
-            library.add_history(HistoryRecord(
-                source_id="x", source_city=source, target_city=target, strategy="naive",
-                t_adapt_episodes=int(rng.integers(200, 1200)),
-                extra={"source_features": PAPER_CITIES[source].as_dict(),
-                       "target_features": PAPER_CITIES[target].as_dict()}))
+            library.add_history(
+                HistoryRecord(
+                    source_id="x",
+                    source_city=source,
+                    target_city=target,
+                    strategy="naive",
+                    t_adapt_episodes=int(rng.integers(200, 1200)),
+                    extra={
+                        "source_features": PAPER_CITIES[source].as_dict(),
+                        "target_features": PAPER_CITIES[target].as_dict(),
+                    },
+                )
+            )
     d = ric.decide("york", PAPER_CITIES["york"])  # the library changed: the policy is enforced again
     assert ric.policy_status(SEL, "learned")["enforceStatus"] == "ENFORCED"
     assert d["weights_mode"] == "learned" and d["policy_instance_id"] == "learned"
@@ -254,12 +282,14 @@ def test_policies_survive_a_restart(library):
 
 
 # security and validation -----------------------------------------------------------------------------
-WRITES = [("put", f"/a1-p/policytypes/{SEL}/policies/x", {"tau": 0.5}),
-          ("delete", f"/a1-p/policytypes/{SEL}/policies/x", None),
-          ("post", "/non-rt/jobs/tl", {"city": "ottawa", "episodes": 10}),
-          ("post", "/non-rt/jobs/cl", {"city": "ottawa", "rounds": 1}),
-          ("delete", "/non-rt/jobs/abc", None),
-          ("post", "/non-rt/library/models", {"city": "x"})]
+WRITES = [
+    ("put", f"/a1-p/policytypes/{SEL}/policies/x", {"tau": 0.5}),
+    ("delete", f"/a1-p/policytypes/{SEL}/policies/x", None),
+    ("post", "/non-rt/jobs/tl", {"city": "ottawa", "episodes": 10}),
+    ("post", "/non-rt/jobs/cl", {"city": "ottawa", "rounds": 1}),
+    ("delete", "/non-rt/jobs/abc", None),
+    ("post", "/non-rt/library/models", {"city": "x"}),
+]
 
 
 def _send(client, method, path, body, headers=None):
@@ -284,30 +314,59 @@ def test_writes_without_the_token_are_refused(client, library):
 
 
 def test_bad_input_is_a_422_with_a_clear_message(client):
-    bad = [("post", "/near-rt/decisions", {"city": "york", "features": {**york(), "coverage": 1.5}},
-            "body.features.coverage: Input should be less than or equal to 1"),
-           ("post", "/near-rt/decisions", {"city": "york", "features": {**york(), "n_stations": 2.5}},
-            "body.features.n_stations: Input should be an integer"),
-           ("post", "/near-rt/decisions", {"city": "../etc", "features": york()}, "body.city: String should match"),
-           ("put", f"/a1-p/policytypes/{SEL}/policies/p", {"tau": 2}, "body.tau: Input should be less than or equal to 1"),
-           ("put", f"/a1-p/policytypes/{SEL}/policies/p", {"weights": {"height": 0, "coverage": 0, "uav_altitude": 0,
-                                                                       "map_size": 0, "stations": 0}}, "must not all be zero"),
-           ("put", f"/a1-p/policytypes/{SEL}/policies/p", {"tau": 0.5, "surprise": 1}, "body.surprise: Extra inputs"),
-           ("put", f"/a1-p/policytypes/{SEL}/policies/bad%20id", {"tau": 0.5}, "path.policy_instance_id"),
-           ("post", "/non-rt/jobs/tl", {"city": "atlantis"}, "body.city: Input should be 'birmingham'"),
-           ("post", "/non-rt/jobs/tl", {"city": "ottawa", "overrides": {"train.nope": 1}}, "train.nope: no such setting"),
-           ("post", "/non-rt/jobs/tl", {"city": "ottawa", "overrides": {"train.num_envs": "many"}},
-            "train.num_envs='many': should be an integer"),
-           ("post", "/non-rt/jobs/tl", {"city": "ottawa", "overrides": {"library.path": "/"}}, "may not set library.path"),
-           ("post", "/non-rt/jobs/tl", {"city": "ottawa", "overrides": {"train.num_envs": 0}}, "train.num_envs=0: should be >= 1"),
-           ("post", "/non-rt/jobs/cl", {"city": "ottawa", "overrides": {"weighting": "max"}},
-            "weighting='max': should be one of similarity, equal, none")]
+    bad = [
+        (
+            "post",
+            "/near-rt/decisions",
+            {"city": "york", "features": {**york(), "coverage": 1.5}},
+            "body.features.coverage: Input should be less than or equal to 1",
+        ),
+        (
+            "post",
+            "/near-rt/decisions",
+            {"city": "york", "features": {**york(), "n_stations": 2.5}},
+            "body.features.n_stations: Input should be an integer",
+        ),
+        ("post", "/near-rt/decisions", {"city": "../etc", "features": york()}, "body.city: String should match"),
+        ("put", f"/a1-p/policytypes/{SEL}/policies/p", {"tau": 2}, "body.tau: Input should be less than or equal to 1"),
+        (
+            "put",
+            f"/a1-p/policytypes/{SEL}/policies/p",
+            {"weights": {"height": 0, "coverage": 0, "uav_altitude": 0, "map_size": 0, "stations": 0}},
+            "must not all be zero",
+        ),
+        ("put", f"/a1-p/policytypes/{SEL}/policies/p", {"tau": 0.5, "surprise": 1}, "body.surprise: Extra inputs"),
+        ("put", f"/a1-p/policytypes/{SEL}/policies/bad%20id", {"tau": 0.5}, "path.policy_instance_id"),
+        ("post", "/non-rt/jobs/tl", {"city": "atlantis"}, "body.city: Input should be 'birmingham'"),
+        ("post", "/non-rt/jobs/tl", {"city": "ottawa", "overrides": {"train.nope": 1}}, "train.nope: no such setting"),
+        (
+            "post",
+            "/non-rt/jobs/tl",
+            {"city": "ottawa", "overrides": {"train.num_envs": "many"}},
+            "train.num_envs='many': should be an integer",
+        ),
+        ("post", "/non-rt/jobs/tl", {"city": "ottawa", "overrides": {"library.path": "/"}}, "may not set library.path"),
+        (
+            "post",
+            "/non-rt/jobs/tl",
+            {"city": "ottawa", "overrides": {"train.num_envs": 0}},
+            "train.num_envs=0: should be >= 1",
+        ),
+        (
+            "post",
+            "/non-rt/jobs/cl",
+            {"city": "ottawa", "overrides": {"weighting": "max"}},
+            "weighting='max': should be one of similarity, equal, none",
+        ),
+    ]
     for method, path, body, message in bad:
         r = _send(client, method, path, body, AUTH)
         assert r.status_code == 422, (path, body, r.text)
         assert message in r.json()["detail"] and "\n" not in r.json()["detail"], (message, r.json()["detail"])
-    for body, message in (({"city": "ottawa", "source_id": "nope"}, "no model 'nope'"),
-                          ({"city": "ottawa", "decision_id": "nope"}, "no decision 'nope'")):
+    for body, message in (
+        ({"city": "ottawa", "source_id": "nope"}, "no model 'nope'"),
+        ({"city": "ottawa", "decision_id": "nope"}, "no decision 'nope'"),
+    ):
         r = client.post("/non-rt/jobs/tl", json=body, headers=AUTH)
         assert r.status_code == 404 and message in r.json()["detail"]
     r = client.post("/near-rt/decisions", content=b"{not json", headers={"content-type": "application/json"})
@@ -315,14 +374,21 @@ def test_bad_input_is_a_422_with_a_clear_message(client):
 
 
 def _upload(**kw):
-    body = {"city": "beijing", "features": PAPER_CITIES["beijing"].as_dict(), "network": NET,
-            "weights_safetensors_b64": base64.b64encode(safetensors.torch.save(weights(7))).decode(), **kw}
+    body = {
+        "city": "beijing",
+        "features": PAPER_CITIES["beijing"].as_dict(),
+        "network": NET,
+        "weights_safetensors_b64": base64.b64encode(safetensors.torch.save(weights(7))).decode(),
+        **kw,
+    }
     return body
 
 
 def test_library_uploads_are_checked_and_size_limited(library):
-    with ORAN(config(library, max_body_bytes=4096, max_upload_bytes=200_000)) as oran, \
-            TestClient(create_app(oran)) as client:
+    with (
+        ORAN(config(library, max_body_bytes=4096, max_upload_bytes=200_000)) as oran,
+        TestClient(create_app(oran)) as client,
+    ):
         r = client.post("/non-rt/library/models", json=_upload(t_adapt_episodes=500), headers=AUTH)
         assert r.status_code == 201, r.text
         made = r.json()
@@ -338,8 +404,9 @@ def test_library_uploads_are_checked_and_size_limited(library):
             w["value.weight"] = torch.full_like(w["value.weight"], bad)
             b64 = base64.b64encode(safetensors.torch.save(w)).decode()
             for kind in ("city", "fallback"):
-                r = client.post("/non-rt/library/models", json=_upload(weights_safetensors_b64=b64, kind=kind),
-                                headers=AUTH)
+                r = client.post(
+                    "/non-rt/library/models", json=_upload(weights_safetensors_b64=b64, kind=kind), headers=AUTH
+                )
                 assert r.status_code == 422 and "NaN or inf values (value.weight)" in r.json()["detail"], r.text
         big = _upload(weights_safetensors_b64=base64.b64encode(b"\0" * 300_000).decode())
         r = client.post("/non-rt/library/models", json=big, headers=AUTH)
@@ -377,18 +444,30 @@ def test_job_store_recovery_after_a_restart(tmp_path):
     assert len(store.get(first.id).log) == 256 * 1024
 
 
+@pytest.mark.slow
 def test_deploy_over_http(library, capsys):
     """The whole scenario against a uvicorn thread with job worker processes: decision, TL job,
     dispatch, CL job (tiny budgets). ``python -m uav_tl.oran deploy`` runs the same against ORAN."""
     from uav_tl.oran.deploy import deploy
 
-    with ORAN(ORANConfig(library=str(library.root), token=TOKEN, run_jobs=True)) as oran, \
-            BackgroundServer(create_app(oran)) as url, RICClient(url, token=TOKEN) as http:
+    with (
+        ORAN(ORANConfig(library=str(library.root), token=TOKEN, run_jobs=True)) as oran,
+        BackgroundServer(create_app(oran)) as url,
+        RICClient(url, token=TOKEN) as http,
+    ):
         timeline = deploy(http, "ottawa", tl={"episodes": 40, "overrides": TINY_TL}, cl=TINY_CL)
     out = capsys.readouterr().out
     assert [s["step"].split()[0] for s in timeline["steps"]] == ["1", "2", "3", "4", "5"]
-    for text in ("1 features reported", "2 selection decision", "3 TL job", "4 model dispatched", "5 CL job",
-                 "loads into the Q-network", "M_G v1 -> v2", "total"):
+    for text in (
+        "1 features reported",
+        "2 selection decision",
+        "3 TL job",
+        "4 model dispatched",
+        "5 CL job",
+        "loads into the Q-network",
+        "M_G v1 -> v2",
+        "total",
+    ):
         assert text in out, text
     made = library.latest("city", "ottawa")
     decision = timeline["steps"][1]["decision"]
@@ -409,8 +488,20 @@ def _free_port() -> int:
 
 def _serve(lib_root, state_dir, port, log):
     env = {**os.environ, "UAV_TL_ORAN_TOKEN": TOKEN}
-    cmd = [sys.executable, "-m", "uav_tl.oran", "serve", "--port", str(port), "--library", str(lib_root),
-           "--state-dir", str(state_dir), "--log-level", "warning"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "uav_tl.oran",
+        "serve",
+        "--port",
+        str(port),
+        "--library",
+        str(lib_root),
+        "--state-dir",
+        str(state_dir),
+        "--log-level",
+        "warning",
+    ]
     proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
     ric = RICClient(f"http://127.0.0.1:{port}", token=TOKEN, timeout=10)
     deadline = time.monotonic() + 60
@@ -420,7 +511,7 @@ def _serve(lib_root, state_dir, port, log):
             return proc, ric
         except Exception:
             if proc.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError(f"the server did not start: {open(log.name).read()[-2000:]}")
+                raise RuntimeError(f"the server did not start: {open(log.name).read()[-2000:]}") from None
             time.sleep(0.2)
 
 
@@ -431,6 +522,7 @@ def _until(what, timeout=60.0):
         time.sleep(0.2)
 
 
+@pytest.mark.slow
 def test_restart_of_a_real_server_while_jobs_run_and_wait(library, tmp_path):
     """uvicorn in a subprocess on a free loopback port: kill -9 it while a TL job runs and a CL job
     waits; the next server retries the TL job and runs the CL job; then it stops cleanly."""
@@ -519,13 +611,20 @@ def test_openapi_fuzzing_finds_no_server_error(library):
         failures, calls = [], []
         for op in operations:
             for mode in (GenerationMode.POSITIVE, GenerationMode.NEGATIVE):
+
                 @given(case=op.as_strategy(generation_mode=mode))
-                @settings(max_examples=FUZZ_EXAMPLES, deadline=None, database=None, derandomize=True,
-                          phases=[Phase.explicit, Phase.generate], suppress_health_check=list(HealthCheck))
-                def run(case):
+                @settings(
+                    max_examples=FUZZ_EXAMPLES,
+                    deadline=None,
+                    database=None,
+                    derandomize=True,
+                    phases=[Phase.explicit, Phase.generate],
+                    suppress_health_check=list(HealthCheck),
+                )
+                def run(case):  # called at once below, so `op` is this iteration's
                     # a library upload's weights must be base64 safetensors that fit the network: more
                     # than its JSON schema can say, so schema-valid uploads may get a 422
-                    excluded = [positive_data_acceptance] if op.path == "/non-rt/library/models" else []
+                    excluded = [positive_data_acceptance] if op.path == "/non-rt/library/models" else []  # noqa: B023
                     response = case.call_and_validate(headers=AUTH, excluded_checks=excluded)
                     calls.append(response.status_code)
 
@@ -533,7 +632,10 @@ def test_openapi_fuzzing_finds_no_server_error(library):
                     run()
                 except Unsatisfiable:  # no parameters and no body: nothing negative to send
                     assert mode == GenerationMode.NEGATIVE and op.method == "get", op.label
-                except (Exception, BaseExceptionGroup) as err:  # collect every operation's failure, then report them together
+                except (
+                    Exception,
+                    BaseExceptionGroup,
+                ) as err:  # collect every operation's failure, then report them together
                     failures.append(f"{op.label} ({mode}): {str(err)[:1500]}")
         assert not failures, "\n\n".join(failures)
         assert calls and max(calls) < 500 and len(calls) >= 2 * len(operations)
@@ -543,12 +645,20 @@ def test_openapi_fuzzing_finds_no_server_error(library):
 
 # the command line ---------------------------------------------------------------------------------
 def test_cli_messages(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "uav_tl.oran", "deploy", "--city", "ottawa", "--library",
-                          str(tmp_path / "empty")], capture_output=True, text=True, timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-m", "uav_tl.oran", "deploy", "--city", "ottawa", "--library", str(tmp_path / "empty")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert out.returncode != 0 and "Traceback" not in out.stderr
     assert "is empty; build it with `python -m uav_tl.build_library`" in out.stderr
-    cheap = subprocess.run([sys.executable, "-c", "import sys, uav_tl.oran; print('torch' in sys.modules)"],
-                           capture_output=True, text=True, timeout=60)
+    cheap = subprocess.run(
+        [sys.executable, "-c", "import sys, uav_tl.oran; print('torch' in sys.modules)"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert cheap.stdout.strip() == "False"
 
 
@@ -584,8 +694,20 @@ def test_job_params_are_stored_resolved(ric):
     assert json.loads(json.dumps(p)) == p
     from uav_tl.oran.rapps import tl_config
 
-    ric.put_policy(SEL, "x", {"tau": 0.3, "weights": {"height": 1, "coverage": 0, "uav_altitude": 0, "map_size": 0,
-                                                      "stations": 0}, "selectable": "all"})
+    ric.put_policy(
+        SEL,
+        "x",
+        {
+            "tau": 0.3,
+            "weights": {"height": 1, "coverage": 0, "uav_altitude": 0, "map_size": 0, "stations": 0},
+            "selectable": "all",
+        },
+    )
     cfg = tl_config(ric.submit_tl(city="ottawa", episodes=10)["params"])
-    assert (cfg.strategy.tau, cfg.strategy.w_height, cfg.strategy.w_coverage, cfg.strategy.selectable) == (0.3, 1, 0, "all")
+    assert (cfg.strategy.tau, cfg.strategy.w_height, cfg.strategy.w_coverage, cfg.strategy.selectable) == (
+        0.3,
+        1,
+        0,
+        "all",
+    )
     assert cfg.train.max_episodes == 10 and cfg.city.name == "ottawa" and cfg.resume

@@ -18,8 +18,9 @@ EXTRACT = Path(__file__).parent / "data" / "munich-small.osm"
 TEXT = EXTRACT.read_text(encoding="utf-8")
 WAYS = dict(re.findall(r'<way id="(\d+)"[^>]*>(.*?)</way>', TEXT, re.S))
 RELATIONS = dict(re.findall(r'<relation id="(\d+)"[^>]*>(.*?)</relation>', TEXT, re.S))
-NODES = {i: (float(lat), float(lon))
-         for i, lat, lon in re.findall(r'<node id="(\d+)" lat="([^"]+)" lon="([^"]+)"', TEXT)}
+NODES = {
+    i: (float(lat), float(lon)) for i, lat, lon in re.findall(r'<node id="(\d+)" lat="([^"]+)" lon="([^"]+)"', TEXT)
+}
 # Candidates the file itself rejects: a one-node way, an outline clipped into a self-intersecting
 # ring, a 0.007 m2 sliver triangle, and a Berlin building relation whose member ways are absent.
 EXPECTED_SKIPS = {"275490779": "too few nodes", "275490781": "self-intersecting", "514007867": "too small"}
@@ -78,8 +79,10 @@ def test_bz2_reads_the_same(tmp_path):
     packed.write_bytes(bz2.compress(EXTRACT.read_bytes()))
     plain, zipped = read_osm(EXTRACT), read_osm(packed)
     assert zipped.ids == plain.ids and zipped.skipped == plain.skipped
-    assert all(np.array_equal(a.footprint, b.footprint) and a.height == b.height
-               for a, b in zip(plain.buildings, zipped.buildings))
+    assert all(
+        np.array_equal(a.footprint, b.footprint) and a.height == b.height
+        for a, b in zip(plain.buildings, zipped.buildings)
+    )
 
 
 def test_osm_city_features_match_rasterised_buildings():
@@ -121,8 +124,9 @@ def osm_file(tmp_path, ways, relations="", name="city.osm"):
         refs += [] if tags.pop("_open", False) else refs[:1]
         body = "".join(f'<nd ref="{r}"/>' for r in refs) + "".join(f'<tag k="{k}" v="{v}"/>' for k, v in tags.items())
         way_xml.append(f'<way id="{wid}">{body}</way>')
-    nodes = [f'<node id="{i}" lat="{48 + y / 111195.0:.9f}" lon="{11 + x / 74403.0:.9f}"/>'
-             for (x, y), i in node_ids.items()]
+    nodes = [
+        f'<node id="{i}" lat="{48 + y / 111195.0:.9f}" lon="{11 + x / 74403.0:.9f}"/>' for (x, y), i in node_ids.items()
+    ]
     path = tmp_path / name
     path.write_text(f"<?xml version='1.0'?><osm version='0.6'>{''.join(nodes + way_xml)}{relations}</osm>")
     return path
@@ -131,17 +135,36 @@ def osm_file(tmp_path, ways, relations="", name="city.osm"):
 SQUARE = [(0, 0), (10, 0), (10, 10), (0, 10)]
 
 
-@pytest.mark.parametrize("value, metres", [("12", 12), ("12.5", 12.5), ("12 m", 12), ("12m", 12), ("12,5", 12.5),
-                                           ("40'", 12.192), ("40 ft", 12.192), ("40'6\"", 12.3444), ("tall", None),
-                                           ("0", None), ("12-15", None), ("", None)])
+@pytest.mark.parametrize(
+    "value, metres",
+    [
+        ("12", 12),
+        ("12.5", 12.5),
+        ("12 m", 12),
+        ("12m", 12),
+        ("12,5", 12.5),
+        ("40'", 12.192),
+        ("40 ft", 12.192),
+        ("40'6\"", 12.3444),
+        ("tall", None),
+        ("0", None),
+        ("12-15", None),
+        ("", None),
+    ],
+)
 def test_parse_height(value, metres):
     assert parse_height(value) == (None if metres is None else pytest.approx(metres))
 
 
 def test_height_tags_levels_and_fallbacks(tmp_path):
-    tagged = [{"building": "yes", "height": "12,5"}, {"building": "yes", "building:levels": "4", "roof:levels": "1"},
-              {"building": "house", "height": "tall", "building:levels": "2"}, {"building": "yes", "height": "n/a"},
-              {"building": "no"}, {"highway": "residential"}]
+    tagged = [
+        {"building": "yes", "height": "12,5"},
+        {"building": "yes", "building:levels": "4", "roof:levels": "1"},
+        {"building": "house", "height": "tall", "building:levels": "2"},
+        {"building": "yes", "height": "n/a"},
+        {"building": "no"},
+        {"highway": "residential"},
+    ]
     osm = read_osm(osm_file(tmp_path, [(t, [(x + 20 * i, y) for x, y in SQUARE]) for i, t in enumerate(tagged)]))
     assert [b.height for b in osm.buildings] == pytest.approx([12.5, 15.0, 6.0, 9.0])
     assert (osm.n_from_height_tag, osm.n_from_levels, osm.n_default_height, osm.n_bad_height_tag) == (1, 2, 1, 2)
@@ -149,11 +172,18 @@ def test_height_tags_levels_and_fallbacks(tmp_path):
 
 
 def test_multipolygon_outer_ring_joined_from_open_ways(tmp_path):
-    pieces = [({"_open": True}, [(0, 0), (10, 0), (10, 10)]), ({"_open": True}, [(0, 0), (0, 10), (10, 10)]),
-              ({"building": "no"}, [(4, 4), (6, 4), (6, 6)])]  # way 2 runs the other way round; way 3: a courtyard
+    pieces = [
+        ({"_open": True}, [(0, 0), (10, 0), (10, 10)]),
+        ({"_open": True}, [(0, 0), (0, 10), (10, 10)]),
+        ({"building": "no"}, [(4, 4), (6, 4), (6, 6)]),
+    ]  # way 2 runs the other way round; way 3: a courtyard
     members = "".join(f'<member type="way" ref="{w}" role="{r}"/>' for w, r in [(1, "outer"), (2, ""), (3, "inner")])
-    path = osm_file(tmp_path, pieces, f'<relation id="7">{members}<tag k="type" v="multipolygon"/>'
-                    '<tag k="building" v="yes"/><tag k="height" v="20 m"/></relation>')
+    path = osm_file(
+        tmp_path,
+        pieces,
+        f'<relation id="7">{members}<tag k="type" v="multipolygon"/>'
+        '<tag k="building" v="yes"/><tag k="height" v="20 m"/></relation>',
+    )
     osm = read_osm(path)
     assert osm.ids == ["relation/7"] and osm.buildings[0].height == 20.0
     assert osm.buildings[0].area_m2 == pytest.approx(100.0, rel=1e-3)  # inner ring ignored: courtyard filled

@@ -2,8 +2,8 @@ import itertools
 
 import numpy as np
 import pytest
-
 from conftest import make_map
+
 from uav_tl.env import Area, RewardParams, WorldConfig
 from uav_tl.env import dynamics as dyn
 from uav_tl.env.planner import OptimalPlanner, evaluation_pairs
@@ -75,8 +75,15 @@ def test_shaped_reward_has_the_planners_optimum(seed):
     radio_map = procedural_radio_map(width_m=320, height_m=240, n_stations=3, seed=seed)
     cfg = WorldConfig()
     planner = OptimalPlanner(radio_map, cfg.step_length, cfg.reward.w_r)
-    launches, targets = evaluation_pairs(Area(60, 60, 100, 100), Area(230, 160, 150, 150), 5, seed,
-                                         radio_map.origin, radio_map.cell_size, cfg.step_length)
+    launches, targets = evaluation_pairs(
+        Area(60, 60, 100, 100),
+        Area(230, 160, 150, 150),
+        5,
+        seed,
+        radio_map.origin,
+        radio_map.cell_size,
+        cfg.step_length,
+    )
     optimum = planner.optimal_costs(launches, targets)
     for launch, target, best in zip(launches, targets, optimum):
         reached, cost = reward_optimal_episode(radio_map, cfg, launch, target)

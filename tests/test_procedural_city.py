@@ -5,8 +5,15 @@ import pytest
 
 from uav_tl.cities.city import CityError
 from uav_tl.cities.features import CityFeatures
-from uav_tl.cities.procedural import (PAPER_CITIES, TWIN_ALTITUDES, average_city, procedural_city,
-                                      synthetic_average, twin_city, twin_targets)
+from uav_tl.cities.procedural import (
+    PAPER_CITIES,
+    TWIN_ALTITUDES,
+    average_city,
+    procedural_city,
+    synthetic_average,
+    twin_city,
+    twin_targets,
+)
 
 LIBRARY = ("birmingham", "manchester", "london", "rosslyn")
 
@@ -83,16 +90,29 @@ def test_random_targets_are_met():
     rng = np.random.default_rng(0)
     for seed in range(12):
         mean = rng.uniform(4.0, 40.0)
-        target = CityFeatures(rng.uniform(3.2e5, 1.5e6), rng.uniform(0.1, 0.85), mean, mean * rng.uniform(1.2, 10.0),
-                              int(rng.integers(1, 12)), rng.uniform(40.0, 200.0))
+        target = CityFeatures(
+            rng.uniform(3.2e5, 1.5e6),
+            rng.uniform(0.1, 0.85),
+            mean,
+            mean * rng.uniform(1.2, 10.0),
+            int(rng.integers(1, 12)),
+            rng.uniform(40.0, 200.0),
+        )
         assert_hits(procedural_city(f"random{seed}", target, seed=seed), target)
 
 
-@pytest.mark.parametrize("change", [
-    dict(coverage=0.95), dict(coverage=0.0), dict(max_height=5.0), dict(mean_height=1.0),
-    dict(uav_altitude=20.0), dict(n_stations=0),
-    dict(area_m2=3e5, coverage=0.05, mean_height=2.0, max_height=3000.0),
-])
+@pytest.mark.parametrize(
+    "change",
+    [
+        dict(coverage=0.95),
+        dict(coverage=0.0),
+        dict(max_height=5.0),
+        dict(mean_height=1.0),
+        dict(uav_altitude=20.0),
+        dict(n_stations=0),
+        dict(area_m2=3e5, coverage=0.05, mean_height=2.0, max_height=3000.0),
+    ],
+)
 def test_unreachable_targets_raise(change):
     with pytest.raises(CityError):
         procedural_city("bad", replace(PAPER_CITIES["york"], **change))

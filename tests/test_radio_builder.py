@@ -5,12 +5,19 @@ import warnings
 
 import numpy as np
 import pytest
-
-from uav_tl.radio import FallbackWarning, GainMap, GainMapCache, RadioConfig, RadioMapError, city_radio_map, gain_map_for
-from uav_tl.radio import builder
-from uav_tl.radio.link import noise_power_dbm
-
 from test_city import small_city
+
+from uav_tl.radio import (
+    FallbackWarning,
+    GainMap,
+    GainMapCache,
+    RadioConfig,
+    RadioMapError,
+    builder,
+    city_radio_map,
+    gain_map_for,
+)
+from uav_tl.radio.link import noise_power_dbm
 
 
 @pytest.fixture
@@ -85,8 +92,15 @@ def test_sinr_and_psi_from_a_hand_made_gain_map():
     gain = np.full((2, ny, nx), -100.0)
     gain[1] = -110.0
     gain[0, 3, 4] = np.nan  # no ray: filled with the median of its neighbours (-100 dB)
-    gm = GainMap(gain_db=gain, origin=(0, 0), cell_size=5.0, altitude=60.0, stations=city.stations,
-                 channel_model="hand", frequency_hz=450e6)
+    gm = GainMap(
+        gain_db=gain,
+        origin=(0, 0),
+        cell_size=5.0,
+        altitude=60.0,
+        stations=city.stations,
+        channel_model="hand",
+        frequency_hz=450e6,
+    )
     radio = RadioConfig(k_factor=0.0)  # Rayleigh
     rm = builder.radio_map_from_gain(gm, city, radio)
     serving, interf = 10 ** ((30 - 100) / 10), 10 ** ((30 - 110) / 10)
@@ -101,11 +115,25 @@ def test_sinr_and_psi_from_a_hand_made_gain_map():
 
 def test_gain_map_rejects_bad_values():
     with pytest.raises(RadioMapError, match="<= 0 dB"):
-        GainMap(gain_db=np.full((1, 2, 2), 3.0), origin=(0, 0), cell_size=5, altitude=50, stations=[[0, 0, 1]],
-                channel_model="x", frequency_hz=1e9)
+        GainMap(
+            gain_db=np.full((1, 2, 2), 3.0),
+            origin=(0, 0),
+            cell_size=5,
+            altitude=50,
+            stations=[[0, 0, 1]],
+            channel_model="x",
+            frequency_hz=1e9,
+        )
     with pytest.raises(RadioMapError, match="expected"):
-        GainMap(gain_db=np.zeros((2, 2)), origin=(0, 0), cell_size=5, altitude=50, stations=[[0, 0, 1]],
-                channel_model="x", frequency_hz=1e9)
+        GainMap(
+            gain_db=np.zeros((2, 2)),
+            origin=(0, 0),
+            cell_size=5,
+            altitude=50,
+            stations=[[0, 0, 1]],
+            channel_model="x",
+            frequency_hz=1e9,
+        )
 
 
 def test_a_failed_build_leaves_the_cache_untouched(radio, monkeypatch):
@@ -135,6 +163,10 @@ def test_shipped_maps_match_their_cities():
         city = build_city(CityConfig(name=path.stem, source="builtin"))
         gm = GainMap.load(path)
         assert gm.gain_db.shape == (3 * len(city.stations), *city.window.shape), path.stem  # 3 sectors per site
-        assert builder.shipped_gain_map(city, builder.map_key(city, builder.RAYTRACE_MODEL, RadioConfig(),
-                                                              with_versions=False)) is not None, path.stem
+        assert (
+            builder.shipped_gain_map(
+                city, builder.map_key(city, builder.RAYTRACE_MODEL, RadioConfig(), with_versions=False)
+            )
+            is not None
+        ), path.stem
         assert gm.channel_model == "sionna-rt" and gm.info["versions"]["sionna-rt"]

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
-
 from conftest import make_map
+
 from uav_tl.radio import RadioMap, RadioMapError, noise_power_dbm, outage_probability, serving_sinr_db
 
 
@@ -28,8 +28,15 @@ def test_save_load_roundtrip(tmp_path, flat_map):
     ],
 )
 def test_malformed_maps_name_the_field(flat_map, field, value, match):
-    kwargs = dict(sinr_db=flat_map.sinr_db, psi=flat_map.psi, origin=flat_map.origin, cell_size=5.0,
-                  altitude=100.0, stations=flat_map.stations, provenance=flat_map.provenance)
+    kwargs = dict(
+        sinr_db=flat_map.sinr_db,
+        psi=flat_map.psi,
+        origin=flat_map.origin,
+        cell_size=5.0,
+        altitude=100.0,
+        stations=flat_map.stations,
+        provenance=flat_map.provenance,
+    )
     kwargs[field] = value
     with pytest.raises(RadioMapError, match=match):
         RadioMap(**kwargs)

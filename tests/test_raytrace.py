@@ -6,8 +6,8 @@ import sys
 import numpy as np
 import pytest
 
-from uav_tl.cities import Building, City, Window, rasterise
 from uav_tl import sionna_runtime as llvm
+from uav_tl.cities import Building, City, Window, rasterise
 from uav_tl.radio.antenna import AntennaConfig
 
 AVAILABLE, REASON = llvm.raytracer_available()
@@ -30,14 +30,16 @@ def tiny_city() -> City:
     window = Window(0.0, 0.0, 200.0, 150.0, 5.0)
     buildings = [box(45, 5, 60, 45, 35.0), box(*TOWER, 60.0), box(120, 90, 150, 120, 20.0)]
     heights, _ = rasterise(buildings, window)
-    return City("tiny", "procedural", window, ALTITUDE, np.array([STATION_SW, STATION_NE]), heights,
-                buildings=buildings)
+    return City(
+        "tiny", "procedural", window, ALTITUDE, np.array([STATION_SW, STATION_NE]), heights, buildings=buildings
+    )
 
 
 OMNI = AntennaConfig(sectors=0)  # the geometry tests below use one dipole per station
 
+
 def block_mean(a, iy, ix, r=1):
-    return float(a[iy - r:iy + r + 1, ix - r:ix + r + 1].mean())
+    return float(a[iy - r : iy + r + 1, ix - r : ix + r + 1].mean())
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +47,9 @@ def traces():
     from uav_tl.radio.raytrace import trace_path_gain
 
     city = tiny_city()
-    return city, {f: trace_path_gain(city, antenna=OMNI, frequency_hz=f, samples_per_tx=100_000, seed=1) for f in (450e6, 900e6)}
+    return city, {
+        f: trace_path_gain(city, antenna=OMNI, frequency_hz=f, samples_per_tx=100_000, seed=1) for f in (450e6, 900e6)
+    }
 
 
 # the ray tracer --------------------------------------------------------------------------------
@@ -117,8 +121,9 @@ def test_sectorised_sites_trace_one_map_per_sector():
     from uav_tl.radio.raytrace import trace_path_gain
 
     city = tiny_city()
-    r = trace_path_gain(city, samples_per_tx=100_000, diffraction=False, seed=2,
-                        antenna=AntennaConfig(azimuth_offset_deg=90.0))
+    r = trace_path_gain(
+        city, samples_per_tx=100_000, diffraction=False, seed=2, antenna=AntennaConfig(azimuth_offset_deg=90.0)
+    )
     assert r.path_gain.shape == (6, *city.window.shape)
     assert r.settings["antenna"]["transmitters"] == 6 and r.settings["antenna"]["sectors"] == 3
     # the SW station's sector 0 points north, along the open strip x < 40 m; sector 1 at 210 deg, off the map
@@ -199,9 +204,14 @@ def test_sionna_city_separates_terrain_from_buildings():
     city = sionna_city("san_francisco")
     assert city.ground is not None and np.ptp(city.ground) > 30  # hills
     assert city.features().max_height < 110  # above terrain, not above sea level (the scene tops at 170 m)
-    np.testing.assert_allclose(city.stations[:, 2] - 25.0, city.ground[
-        ((city.stations[:, 1] - city.window.y0) // 5).astype(int),
-        ((city.stations[:, 0] - city.window.x0) // 5).astype(int)], atol=1e-4)
+    np.testing.assert_allclose(
+        city.stations[:, 2] - 25.0,
+        city.ground[
+            ((city.stations[:, 1] - city.window.y0) // 5).astype(int),
+            ((city.stations[:, 0] - city.window.x0) // 5).astype(int),
+        ],
+        atol=1e-4,
+    )
 
 
 # geometry without the ray tracer ----------------------------------------------------------------
@@ -282,9 +292,11 @@ def test_find_libllvm_prefers_a_new_enough_version(no_llvm, tmp_path):
 
 
 def test_importing_the_radio_package_does_not_import_the_ray_tracer():
-    code = ("import sys, uav_tl.radio, uav_tl.radio.raytrace, uav_tl.sionna_runtime, uav_tl.cities.sionna_scenes\n"
-            "uav_tl.sionna_runtime.raytracer_available()\n"
-            "print(sorted({m.split('.')[0] for m in sys.modules} & {'mitsuba', 'drjit', 'sionna'}))")
+    code = (
+        "import sys, uav_tl.radio, uav_tl.radio.raytrace, uav_tl.sionna_runtime, uav_tl.cities.sionna_scenes\n"
+        "uav_tl.sionna_runtime.raytracer_available()\n"
+        "print(sorted({m.split('.')[0] for m in sys.modules} & {'mitsuba', 'drjit', 'sionna'}))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().splitlines()[-1] == "[]"

@@ -11,18 +11,32 @@ from pathlib import Path
 import pytest
 
 SECTIONS = [
-    "## Setup", "### Method", "## Experiment `paper`", "## Experiment `real`", "### City features", "### Radio maps",
-    "### Similarity matrix", "### Selection decisions", "### Convergence per strategy", "#### Learning curves",
-    "### Improvement against scratch and naive transfer", "### Outage and regret of the final models",
-    "### Selection regret", "### Trajectories", "### Continual learning of M_G", "## Against the paper", "## Cost",
+    "## Setup",
+    "### Method",
+    "## Experiment `paper`",
+    "## Experiment `real`",
+    "### City features",
+    "### Radio maps",
+    "### Similarity matrix",
+    "### Selection decisions",
+    "### Convergence per strategy",
+    "#### Learning curves",
+    "### Improvement against scratch and naive transfer",
+    "### Outage and regret of the final models",
+    "### Selection regret",
+    "### Trajectories",
+    "### Continual learning of M_G",
+    "## Against the paper",
+    "## Cost",
 ]
 FIGURES = ["radio_maps", "curves", "convergence", "trajectories", "similarity", "mg", "cost"]
 
 
 def reproduce(*args, timeout=1500):
     env = {**os.environ, "WANDB_MODE": "offline", "WANDB_SILENT": "true"}
-    return subprocess.run([sys.executable, "-m", "uav_tl.reproduce", *args], capture_output=True, text=True,
-                          timeout=timeout, env=env)
+    return subprocess.run(
+        [sys.executable, "-m", "uav_tl.reproduce", *args], capture_output=True, text=True, timeout=timeout, env=env
+    )
 
 
 def tables(text: str) -> list[list[list[str]]]:
@@ -45,6 +59,7 @@ def smoke(tmp_path_factory):
     return out, r
 
 
+@pytest.mark.slow
 def test_smoke_report_has_every_section_with_numbers(smoke):
     out, r = smoke
     text = (out / "report.md").read_text()
@@ -78,23 +93,23 @@ def test_smoke_report_has_every_section_with_numbers(smoke):
     assert progress["done"] == progress["total"] > 0
 
 
+@pytest.mark.slow
 def test_rerun_skips_finished_runs(smoke):
+    """Running the command again runs only what has no results: here one run, as if killed
+    before it finished (its checkpoint there, no results.json); every finished run is left alone."""
     out, _ = smoke
     results = sorted(out.glob("*/runs/*/results.json"))
-    before = {p: p.stat().st_mtime_ns for p in results}
-    r = reproduce("preset=smoke", f"out={out}", "tracker=csv")
-    assert r.returncode == 0, r.stderr[-3000:]
-    assert " run(s) in " not in r.stderr  # no stage launched anything
-    assert {p: p.stat().st_mtime_ns for p in sorted(out.glob("*/runs/*/results.json"))} == before
-    # a run killed before it finished (no results.json, its checkpoint there) is the only one run again
     killed = next(p for p in results if "/runs/beijing-scratch-s1-" in str(p))
+    finished = {p: p.stat().st_mtime_ns for p in results if p != killed}
     killed.unlink()
     r = reproduce("preset=smoke", f"out={out}", "tracker=csv")
     assert r.returncode == 0, r.stderr[-3000:]
     assert "paper/beijing: 1 run(s) in" in r.stderr and r.stderr.count(" run(s) in ") == 1, r.stderr[-2000:]
     assert killed.exists()
+    assert {p: p.stat().st_mtime_ns for p in finished} == finished
 
 
+@pytest.mark.slow
 def test_another_code_version_is_refused(smoke, tmp_path):
     out, _ = smoke
     copy = tmp_path / "copy"
@@ -107,6 +122,7 @@ def test_another_code_version_is_refused(smoke, tmp_path):
     assert len(r.stderr.strip().splitlines()) == 1, r.stderr
 
 
+@pytest.mark.slow
 def test_unknown_preset_and_city_are_clear_errors(tmp_path):
     r = reproduce("preset=fast", f"out={tmp_path}")
     assert r.returncode != 0 and "preset" in r.stderr and "quick" in r.stderr  # Hydra lists the presets
@@ -127,18 +143,33 @@ def test_decided_sources_run_only_what_selection_and_naive_picked(tmp_path):
 
     register()
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = compose(config_name="reproduce", overrides=["preset=smoke", f"out={tmp_path}", "tracker=csv",
-                                                          "preset.sources=decided"])
+        cfg = compose(
+            config_name="reproduce",
+            overrides=["preset=smoke", f"out={tmp_path}", "tracker=csv", "preset.sources=decided"],
+        )
     rc = OmegaConf.to_object(cfg)
     protocol = Protocol(rc)
     er = ExperimentRun(protocol, "paper", rc.preset.experiments["paper"])
-    sources = [{"city": c, "id": f"id-{c}", "converged": True} for c in ("birmingham", "manchester", "london", "rosslyn")]
-    plan = StagePlan(city="york", sources=sources, mg_id="id-mg",
-                     decision={"chosen": "manchester", "chosen_id": "id-manchester", "fallback": False},
-                     naive={"0": "london", "1": "manchester"})
+    sources = [
+        {"city": c, "id": f"id-{c}", "converged": True} for c in ("birmingham", "manchester", "london", "rosslyn")
+    ]
+    plan = StagePlan(
+        city="york",
+        sources=sources,
+        mg_id="id-mg",
+        decision={"chosen": "manchester", "chosen_id": "id-manchester", "fallback": False},
+        naive={"0": "london", "1": "manchester"},
+    )
     got = sorted((s.seed, s.label) for s in er.stage_specs(plan))
-    assert got == [(0, "M_G"), (0, "london"), (0, "manchester"), (0, "scratch"),
-                   (1, "M_G"), (1, "manchester"), (1, "scratch")]
+    assert got == [
+        (0, "M_G"),
+        (0, "london"),
+        (0, "manchester"),
+        (0, "scratch"),
+        (1, "M_G"),
+        (1, "manchester"),
+        (1, "scratch"),
+    ]
     rc.preset.sources = "every"
     with pytest.raises(Exception, match="preset.sources='every' is not one of all, decided"):
         Protocol(rc)

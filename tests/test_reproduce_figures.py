@@ -6,7 +6,6 @@ import copy
 
 import numpy as np
 import pytest
-
 from conftest import small_config
 
 from uav_tl.reproduce import figures as F
@@ -30,8 +29,14 @@ def real_run(tmp_path_factory):
 def _curve(episodes, success, regret=True, reward=True):
     pts = []
     for e, s in zip(episodes, success):
-        p = {"episodes": e, "success_rate": s, "regret_ratio": (1.0 + 0.3 * (1 - s)) if (regret and s > 0) else None,
-             "steps": 40.0, "outage_count": 3.0, "psi_sum": 5.0}
+        p = {
+            "episodes": e,
+            "success_rate": s,
+            "regret_ratio": (1.0 + 0.3 * (1 - s)) if (regret and s > 0) else None,
+            "steps": 40.0,
+            "outage_count": 3.0,
+            "psi_sum": 5.0,
+        }
         if reward:
             p["reward"] = -10.0 + 9.0 * s
         pts.append(p)
@@ -42,48 +47,114 @@ def _run(city, label, seed, t_adapt, budget=400, speed=1.0, run_dir=None, strate
     eps = [int(e) for e in np.linspace(0, budget if t_adapt is None else t_adapt + 50, 6)]
     succ = [min(1.0, 0.1 + speed * i / 5) if t_adapt is not None else 0.1 * i / 5 for i in range(6)]
     curve = _curve(eps, succ)
-    return {"key": f"{city}-{label}-{seed}", "city": city, "label": label, "strategy": strategy,
-            "source": None if label == "scratch" else label, "seed": seed, "t_adapt": t_adapt,
-            "converged": t_adapt is not None, "budget": budget, "episodes": eps[-1], "wall_s": 3.0, "curve": curve,
-            "final": curve[-1], "zero_shot_success": curve[0]["success_rate"], "run_dir": run_dir}
+    return {
+        "key": f"{city}-{label}-{seed}",
+        "city": city,
+        "label": label,
+        "strategy": strategy,
+        "source": None if label == "scratch" else label,
+        "seed": seed,
+        "t_adapt": t_adapt,
+        "converged": t_adapt is not None,
+        "budget": budget,
+        "episodes": eps[-1],
+        "wall_s": 3.0,
+        "curve": curve,
+        "final": curve[-1],
+        "zero_shot_success": curve[0]["success_rate"],
+        "run_dir": run_dir,
+    }
 
 
 @pytest.fixture(scope="module")
 def summary(real_run):
     run_dir, results = real_run
     city = results["city"]  # synthetic_small: a map without geometry
-    real = {"key": "real", "city": city, "label": "scratch", "strategy": "scratch", "source": None, "seed": 0,
-            "t_adapt": results["t_adapt_episodes"], "converged": results["converged"], "budget": 40,
-            "episodes": results["counters"]["episodes"], "wall_s": results["counters"]["wall_s"],
-            "curve": results["curve"], "final": results["final"], "zero_shot_success": None, "run_dir": str(run_dir)}
-    selected = dict(real, label="york", strategy="transfer", source="york", key="real-york")
-    runs = [real, selected,
-            _run(city, "scratch", 1, 300, strategy="scratch"),
-            _run(city, "york", 1, None),  # did not converge
-            _run(city, "M_G", 0, 200, speed=1.5, strategy="mg"), _run(city, "M_G", 1, 250, strategy="mg")]
-    log = [{"round": r, "mg_city": {"success_rate": 0.5 + r / 400, "regret_ratio": None},
-            "new_city": {"success_rate": 0.2 + r / 300, "regret_ratio": 1.2}} for r in (0, 50, 100)]
-    exp = {
-        "title": "test experiment", "library_cities": ["york"], "mg_city": "synthetic_average", "new_cities": [city],
-        "features": {"york": {"uav_altitude": 50.0, "n_stations": 8}},
-        "similarity": {"rows": [city], "cols": ["york", "other"], "matrix": [[0.72, None]], "tau": 0.6,
-                       "selected": {city: "york"}},
-        "library_runs": [],
-        "stages": {city: {"library": ["york"], "decision": {"chosen": "york", "fallback": False, "tau": 0.6},
-                          "naive": {"0": "york", "1": "M_G"}, "runs": runs}},
-        "cl": {"versions": [{"label": "M_G", "version": 1, "folded": [], "log": []},
-                            {"label": "M_G^1", "version": 2, "folded": [city], "log": log}],
-               "target": city,
-               "runs": [_run(city, lab, s, t, strategy="mg") for lab, t in (("M_G", 300), ("M_G^1", 200))
-                        for s in (0, 1)]},
+    real = {
+        "key": "real",
+        "city": city,
+        "label": "scratch",
+        "strategy": "scratch",
+        "source": None,
+        "seed": 0,
+        "t_adapt": results["t_adapt_episodes"],
+        "converged": results["converged"],
+        "budget": 40,
+        "episodes": results["counters"]["episodes"],
+        "wall_s": results["counters"]["wall_s"],
+        "curve": results["curve"],
+        "final": results["final"],
+        "zero_shot_success": None,
+        "run_dir": str(run_dir),
     }
-    return {"preset": {"name": "test", "seeds": [0, 1]},
-            "experiments": {"paper": exp},
-            "cost": {"stages": [{"experiment": "paper", "stage": "library", "cpu_hours": 0.01, "wall_s": 36.0,
-                                 "episodes": 800, "runs": 2},
-                                {"experiment": "paper", "stage": city, "cpu_hours": 0.02, "wall_s": 72.0,
-                                 "episodes": 1600, "runs": 6}],
-                     "total_cpu_hours": 0.03, "total_episodes": 2400, "paper_s_per_episode": 14.0}}
+    selected = dict(real, label="york", strategy="transfer", source="york", key="real-york")
+    runs = [
+        real,
+        selected,
+        _run(city, "scratch", 1, 300, strategy="scratch"),
+        _run(city, "york", 1, None),  # did not converge
+        _run(city, "M_G", 0, 200, speed=1.5, strategy="mg"),
+        _run(city, "M_G", 1, 250, strategy="mg"),
+    ]
+    log = [
+        {
+            "round": r,
+            "mg_city": {"success_rate": 0.5 + r / 400, "regret_ratio": None},
+            "new_city": {"success_rate": 0.2 + r / 300, "regret_ratio": 1.2},
+        }
+        for r in (0, 50, 100)
+    ]
+    exp = {
+        "title": "test experiment",
+        "library_cities": ["york"],
+        "mg_city": "synthetic_average",
+        "new_cities": [city],
+        "features": {"york": {"uav_altitude": 50.0, "n_stations": 8}},
+        "similarity": {
+            "rows": [city],
+            "cols": ["york", "other"],
+            "matrix": [[0.72, None]],
+            "tau": 0.6,
+            "selected": {city: "york"},
+        },
+        "library_runs": [],
+        "stages": {
+            city: {
+                "library": ["york"],
+                "decision": {"chosen": "york", "fallback": False, "tau": 0.6},
+                "naive": {"0": "york", "1": "M_G"},
+                "runs": runs,
+            }
+        },
+        "cl": {
+            "versions": [
+                {"label": "M_G", "version": 1, "folded": [], "log": []},
+                {"label": "M_G^1", "version": 2, "folded": [city], "log": log},
+            ],
+            "target": city,
+            "runs": [_run(city, lab, s, t, strategy="mg") for lab, t in (("M_G", 300), ("M_G^1", 200)) for s in (0, 1)],
+        },
+    }
+    return {
+        "preset": {"name": "test", "seeds": [0, 1]},
+        "experiments": {"paper": exp},
+        "cost": {
+            "stages": [
+                {
+                    "experiment": "paper",
+                    "stage": "library",
+                    "cpu_hours": 0.01,
+                    "wall_s": 36.0,
+                    "episodes": 800,
+                    "runs": 2,
+                },
+                {"experiment": "paper", "stage": city, "cpu_hours": 0.02, "wall_s": 72.0, "episodes": 1600, "runs": 6},
+            ],
+            "total_cpu_hours": 0.03,
+            "total_episodes": 2400,
+            "paper_s_per_episode": 14.0,
+        },
+    }
 
 
 def _check_png(path):
@@ -133,8 +204,9 @@ def test_optimal_path_matches_the_planner(real_run):
     cfg = F._run_config(real_run[0])
     cm = F._city_map(cfg.city, cfg.radio)
     rm = cm.radio_map
-    launches, targets = evaluation_pairs(cm.launch_area, cm.target_area, 4, 0, rm.origin, rm.cell_size,
-                                         cfg.env.step_length)
+    launches, targets = evaluation_pairs(
+        cm.launch_area, cm.target_area, 4, 0, rm.origin, rm.cell_size, cfg.env.step_length
+    )
     planner = OptimalPlanner(rm, cfg.env.step_length, cfg.env.reward.w_r)
     costs = planner.optimal_costs(launches, targets)
     for launch, target, c in zip(launches, targets, costs):

@@ -1,4 +1,5 @@
-"""City similarity and model selection (SPEC §4, §7): hand-computed factors, tau, fallback, fitted weights."""
+"""City similarity and model selection (docs/method.md §4.2-4.3, §7.1): hand-computed factors, tau, fallback,
+fitted weights."""
 
 import numpy as np
 import pytest
@@ -20,7 +21,7 @@ from uav_tl.transfer import (
 NAMES = list(PAPER_CITIES)
 ALL = [PAPER_CITIES[n] for n in NAMES]
 
-# Normalisers over the seven paper cities (SPEC §7), by hand:
+# Normalisers over the seven paper cities (docs/method.md §7.1), by hand:
 H_MAX = 31.20 - 9.82  # mean height: Rosslyn - York = 21.38 m
 ALT_MAX = 200 - 40  # UAV altitude: London - Beijing = 160 m
 A_MAX = 1290853.62 - 305200.00  # area: London - Rosslyn = 985653.62 m^2
@@ -28,7 +29,9 @@ N_MAX = 10  # most stations: London
 
 
 def _score(new: str, other: str) -> tuple[np.ndarray, float]:
-    return factor_scores(PAPER_CITIES[new], ALL)[NAMES.index(other)], float(similarity(PAPER_CITIES[new], ALL)[NAMES.index(other)])
+    return factor_scores(PAPER_CITIES[new], ALL)[NAMES.index(other)], float(
+        similarity(PAPER_CITIES[new], ALL)[NAMES.index(other)]
+    )
 
 
 def test_normalisers_of_the_paper_cities():
@@ -89,7 +92,9 @@ def test_matrix_of_the_paper_cities_is_symmetric_with_unit_diagonal():
 
 def test_vectorised_equals_a_loop_over_entries():
     rng = np.random.default_rng(3)
-    lib = [CityFeatures(*rng.uniform([1e5, 0.1, 5, 20, 1, 30], [2e6, 0.9, 40, 300, 12, 200]).tolist()) for _ in range(50)]
+    lib = [
+        CityFeatures(*rng.uniform([1e5, 0.1, 5, 20, 1, 30], [2e6, 0.9, 40, 300, 12, 200]).tolist()) for _ in range(50)
+    ]
     new = lib[7]
     norms = Normalisers.from_features(lib)
     w = SimilarityWeights(0.5, 0.1, 0.2, 0.0, 0.7)

@@ -48,8 +48,11 @@ def test_blind_reference_is_the_exact_mean_over_fewest_steps_paths():
 
 
 def test_blind_policies_never_read_the_map():
-    td = TensorDict(position=torch.tensor([[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]),
-                    target=torch.tensor([[100.0, 40.0], [5.0, -60.0], [-100.0, 100.0]]), batch_size=[3])
+    td = TensorDict(
+        position=torch.tensor([[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]),
+        target=torch.tensor([[100.0, 40.0], [5.0, -60.0], [-100.0, 100.0]]),
+        batch_size=[3],
+    )
     act = lambda kind: BlindPolicy(kind, 20.0)(td.clone())["action"].tolist()  # noqa: E731
     assert act("axis_greedy") == [2, 1, 3]  # east, south, west (a tie goes east-west)
     assert act("x_then_y") == [2, 1, 3]  # the second pair has no east-west offset left to fly
@@ -100,6 +103,7 @@ def reports():
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", task_city_names())
 def test_the_map_decides_the_path(reports, name):
     rep = reports[name]
@@ -110,6 +114,7 @@ def test_the_map_decides_the_path(reports, name):
     assert rep["policies"]["optimum"]["passes"] and rep["policies"]["optimum"]["success_rate"] == 1.0
 
 
+@pytest.mark.slow
 def test_the_map_gap_is_large_in_half_the_cities(reports):
     gaps = [r["map_gap"] for r in reports.values()]
     assert sum(g >= 1.25 for g in gaps) >= len(gaps) / 2, gaps

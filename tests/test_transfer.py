@@ -6,6 +6,7 @@ import sys
 
 import pytest
 import torch
+from conftest import small_config
 from torchrl.data import OneHot
 
 from uav_tl.agent import AgentConfig, DDQNAgent, NetworkMismatch
@@ -15,8 +16,6 @@ from uav_tl.env.dynamics import obs_dim
 from uav_tl.library import ModelEntry, SQLiteLibrary
 from uav_tl.training import Experiment, ExperimentConfig
 from uav_tl.transfer.strategies import LibraryMissing, resolve_start
-
-from conftest import small_config
 
 OBS = obs_dim(WorldConfig().obs_mode, WorldConfig().patch_size)  # the default observation
 
@@ -28,8 +27,17 @@ def weights(seed=0, dim=OBS):
 
 def add(lib, city, kind="city", seed=0, t_adapt=1000, dim=OBS):
     f = PAPER_CITIES.get(city, PAPER_CITIES["york"])
-    return lib.add(ModelEntry(city=city, kind=kind, features=f.as_dict(), seed=seed, t_adapt_episodes=t_adapt,
-                              network={"obs_dim": dim, "hidden": [128, 128], "n_actions": 4}), weights(seed, dim))
+    return lib.add(
+        ModelEntry(
+            city=city,
+            kind=kind,
+            features=f.as_dict(),
+            seed=seed,
+            t_adapt_episodes=t_adapt,
+            network={"obs_dim": dim, "hidden": [128, 128], "n_actions": 4},
+        ),
+        weights(seed, dim),
+    )
 
 
 @pytest.fixture
@@ -52,7 +60,7 @@ def cfg_for(city, strategy, **kw):
 def test_selection_picks_the_most_similar_city(library):
     start = resolve_start(cfg_for("york", "selection"), PAPER_CITIES["york"], library)
     assert start.entry.city == "manchester" and not start.decision["fallback"]
-    assert start.decision["scores"]["manchester"] == pytest.approx(0.716, abs=1e-3)  # SPEC §4, equal weights
+    assert start.decision["scores"]["manchester"] == pytest.approx(0.716, abs=1e-3)  # docs/method.md §4.3
     assert start.weights is not None and set(start.weights) == set(weights())
 
 
@@ -70,8 +78,10 @@ def test_naive_forced_source_and_own_city_excluded(library):
     latest = add(library, "york")  # the target's own model is never a transfer source
     assert latest.city == "york"
     assert resolve_start(cfg_for("york", "naive"), PAPER_CITIES["york"], library).entry.city == "rosslyn"
-    picked = {resolve_start(cfg_for("york", "naive", naive_pick="random", seed=s), None, library).entry.city
-              for s in range(12)}
+    picked = {
+        resolve_start(cfg_for("york", "naive", naive_pick="random", seed=s), None, library).entry.city
+        for s in range(12)
+    }
     assert len(picked) > 1 and "york" not in picked
     forced = resolve_start(cfg_for("york", "selection", source="london"), PAPER_CITIES["york"], library)
     assert forced.entry.city == "london" and forced.decision == {"forced_source": "london"}
@@ -89,7 +99,12 @@ def test_empty_library_is_a_clear_message(tmp_path):
 def test_shape_mismatch_is_one_line(tmp_path):
     cfg = small_config()
     with pytest.raises(NetworkMismatch) as err:
-        Experiment(cfg, tmp_path / "run", init_weights=weights(dim=obs_dim("relative", 5)), source={"label": "library model x v1"})
+        Experiment(
+            cfg,
+            tmp_path / "run",
+            init_weights=weights(dim=obs_dim("relative", 5)),
+            source={"label": "library model x v1"},
+        )
     msg = str(err.value)
     assert "library model x v1 does not fit" in msg and "observation mode" in msg and "\n" not in msg
 
@@ -128,14 +143,24 @@ def test_transfer_run_starts_from_the_source_and_measures_the_dip(tmp_path):
     assert dip["dip"] == pytest.approx(dip["zero_shot_success"] - min(p["success_rate"] for p in r["curve"][1:]))
 
 
-TINY = ["train.max_episodes=40", "train.num_envs=16", "eval.n_pairs=8", "eval.every_episodes=20",
-        "agent.learning_starts=100", "agent.buffer_size=5000", "train.progress=false"]
+TINY = [
+    "train.max_episodes=40",
+    "train.num_envs=16",
+    "eval.n_pairs=8",
+    "eval.every_episodes=20",
+    "agent.learning_starts=100",
+    "agent.buffer_size=5000",
+    "train.progress=false",
+]
 
 
 def train(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "uav_tl.train", *args], capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "uav_tl.train", *args], capture_output=True, text=True, timeout=timeout
+    )
 
 
+@pytest.mark.slow
 def test_command_lines_exactly_as_typed(tmp_path, own_library):
     out = train("+strategy=selection", "city=ottawa", *TINY, f"hydra.run.dir={tmp_path / 'a'}")
     assert out.returncode != 0 and "Traceback" not in out.stderr
@@ -143,8 +168,13 @@ def test_command_lines_exactly_as_typed(tmp_path, own_library):
     # a library model (rosslyn) and M_G, trained from scratch on tiny budgets
     out = train("+strategy=scratch", "city=rosslyn", *TINY, f"hydra.run.dir={tmp_path / 'b'}")
     assert out.returncode == 0, out.stderr[-2000:]
-    out = train("+strategy=scratch", "city=synthetic_average", "library.register=fallback", *TINY,
-                f"hydra.run.dir={tmp_path / 'c'}")
+    out = train(
+        "+strategy=scratch",
+        "city=synthetic_average",
+        "library.register=fallback",
+        *TINY,
+        f"hydra.run.dir={tmp_path / 'c'}",
+    )
     assert out.returncode == 0, out.stderr[-2000:]
     out = train("+strategy=selection", "city=ottawa", *TINY, f"hydra.run.dir={tmp_path / 'd'}")
     assert out.returncode == 0, out.stderr[-2000:]
@@ -161,6 +191,7 @@ def test_command_lines_exactly_as_typed(tmp_path, own_library):
     assert hist[-1].source_city == "rosslyn" and hist[-1].zero_shot_success is not None
 
 
+@pytest.mark.slow
 def test_build_library_trains_once_and_skips_what_is_done(tmp_path):
     lib = tmp_path / "lib"
     cmd = [sys.executable, "-m", "uav_tl.build_library", "rosslyn", "--library", str(lib), "--jobs", "2", "--", *TINY]

@@ -16,13 +16,13 @@ from __future__ import annotations
 import argparse
 import subprocess
 import sys
-from pathlib import Path
 
+from uav_tl import CONF_DIR
 from uav_tl.cities.catalog import LIBRARY_CITIES
 from uav_tl.library import open_library
 
 MG_CITY = "synthetic_average"
-CITY_CONF_DIR = Path(__file__).resolve().parent.parent / "conf" / "city"  # the training runs' city=<name>
+CITY_CONF_DIR = CONF_DIR / "city"  # the training runs' city=<name>
 
 
 def known_cities() -> list[str]:
@@ -42,11 +42,24 @@ def pending(library, cities: list[str], seeds: list[int], kind: str) -> list[tup
 
 
 def sweep(cities: list[str], seeds: list[int], register: str, root: str, jobs: int, extra: list[str]) -> int:
-    cmd = [sys.executable, "-m", "uav_tl.train", "-m", "+strategy=scratch", f"city={','.join(cities)}",
-           f"seed={','.join(map(str, seeds))}", f"library.path={root}", f"library.register={register}",
-           "resume=true", "train.progress=false", f"hydra.sweep.dir={root}/runs/{register}",
-           "hydra.sweep.subdir=${city.name}-seed${seed}", "hydra/launcher=joblib", f"hydra.launcher.n_jobs={jobs}",
-           *extra]
+    cmd = [
+        sys.executable,
+        "-m",
+        "uav_tl.train",
+        "-m",
+        "+strategy=scratch",
+        f"city={','.join(cities)}",
+        f"seed={','.join(map(str, seeds))}",
+        f"library.path={root}",
+        f"library.register={register}",
+        "resume=true",
+        "train.progress=false",
+        f"hydra.sweep.dir={root}/runs/{register}",
+        "hydra.sweep.subdir=${city.name}-seed${seed}",
+        "hydra/launcher=joblib",
+        f"hydra.launcher.n_jobs={jobs}",
+        *extra,
+    ]
     print("[build_library] " + " ".join(cmd), flush=True)
     return subprocess.call(cmd)
 
@@ -56,29 +69,39 @@ def main(argv=None) -> None:
     ap.add_argument("cities", nargs="*", default=list(LIBRARY_CITIES))
     ap.add_argument("--seeds", default=[0], type=_seeds, help="comma-separated seeds per city")
     ap.add_argument("--jobs", type=int, default=2, help="runs at a time (joblib launcher)")
-    ap.add_argument("--library", default=None, help="library folder (default: $UAV_TL_LIBRARY or ~/.local/share/uav-tl/library)")
+    ap.add_argument(
+        "--library", default=None, help="library folder (default: $UAV_TL_LIBRARY or ~/.local/share/uav-tl/library)"
+    )
     ap.add_argument("--no-mg", action="store_true", help="do not train the fallback model M_G")
     argv = list(sys.argv[1:] if argv is None else argv)
-    extra = argv[argv.index("--") + 1:] if "--" in argv else []  # Hydra overrides for every run
+    extra = argv[argv.index("--") + 1 :] if "--" in argv else []  # Hydra overrides for every run
     args = ap.parse_args(argv[: argv.index("--")] if "--" in argv else argv)
     seeds, available = args.seeds, known_cities()
     if unknown := [c for c in args.cities if c not in available]:  # before the library folder is made
-        sys.exit(f"uav-tl: unknown {'city' if len(unknown) == 1 else 'cities'} {', '.join(map(repr, unknown))} "
-                 f"(available: {', '.join(available)})")
+        sys.exit(
+            f"uav-tl: unknown {'city' if len(unknown) == 1 else 'cities'} {', '.join(map(repr, unknown))} "
+            f"(available: {', '.join(available)})"
+        )
     library = open_library(args.library)
     root = str(library.root)
     todo = pending(library, args.cities, seeds, "city")
     mg_todo = [] if args.no_mg else pending(library, [MG_CITY], seeds, "fallback")
-    print(f"[build_library] library {root}: {len(todo)} city model(s) and {len(mg_todo)} M_G run(s) to train; "
-          f"{len(args.cities) * len(seeds) - len(todo)} already there", flush=True)
+    print(
+        f"[build_library] library {root}: {len(todo)} city model(s) and {len(mg_todo)} M_G run(s) to train; "
+        f"{len(args.cities) * len(seeds) - len(todo)} already there",
+        flush=True,
+    )
     status = 0
     for cities_seeds, register in ((todo, "city"), (mg_todo, "fallback")):
         for seed in sorted({s for _, s in cities_seeds}):
             cities = [c for c, s in cities_seeds if s == seed]
             status |= sweep(cities, [seed], register, root, args.jobs, extra)
     library = open_library(args.library)
-    print(f"[build_library] now {len(library.list(kind='city'))} city model(s), "
-          f"{len(library.list(kind='fallback'))} M_G version(s)", flush=True)
+    print(
+        f"[build_library] now {len(library.list(kind='city'))} city model(s), "
+        f"{len(library.list(kind='fallback'))} M_G version(s)",
+        flush=True,
+    )
     sys.exit(status)
 
 

@@ -18,8 +18,17 @@ from uav_tl.radio import RadioMap  # noqa: E402
 
 
 def _overlay(ax, stations: np.ndarray, launch: Area, target: Area) -> None:
-    ax.scatter(stations[:, 0], stations[:, 1], marker="^", s=70, c="white", edgecolors="black", linewidths=1.2,
-               label="station", zorder=5)
+    ax.scatter(
+        stations[:, 0],
+        stations[:, 1],
+        marker="^",
+        s=70,
+        c="white",
+        edgecolors="black",
+        linewidths=1.2,
+        label="station",
+        zorder=5,
+    )
     for area, colour, label in ((launch, "tab:green", "launch area"), (target, "tab:red", "target area")):
         (x0, y0) = area.lo
         ax.add_patch(Rectangle((x0, y0), area.width, area.height, fill=False, lw=2, ls="--", ec=colour, label=label))
@@ -35,8 +44,15 @@ def _panel(ax, fig, data: np.ndarray, extent, title: str, cmap: str, label: str,
     fig.colorbar(im, ax=ax, label=label, shrink=0.85)
 
 
-def render_city(city: Optional[City], radio_map: RadioMap, launch: Area, target: Area, out_dir: str | Path,
-                name: str, dpi: int = 150) -> list[Path]:
+def render_city(
+    city: Optional[City],
+    radio_map: RadioMap,
+    launch: Area,
+    target: Area,
+    out_dir: str | Path,
+    name: str,
+    dpi: int = 150,
+) -> list[Path]:
     """Write ``<name>_heights.png`` (if the city has geometry), ``<name>_sinr.png``, ``<name>_outage.png``
     and ``<name>_maps.png`` (all panels side by side); returns the paths."""
     out_dir = Path(out_dir)
@@ -46,12 +62,42 @@ def render_city(city: Optional[City], radio_map: RadioMap, launch: Area, target:
     panels = []
     if city is not None:
         x0, x1, y0, y1 = city.window.extent
-        panels.append(("heights", city.heights, (x0, x1, y0, y1), f"{name}: building height", "viridis",
-                       "height above ground (m)", 0, None))
-    panels.append(("sinr", radio_map.sinr_db, radio_map.extent, f"{name}: mean SINR ({sub})", "RdYlGn",
-                   "SINR of the serving station (dB)", -10, 30))
-    panels.append(("outage", radio_map.psi, radio_map.extent, f"{name}: outage probability ({prov.fading})", "magma_r",
-                   "psi = Pr(SINR <= 0 dB)", 0, 1))
+        panels.append(
+            (
+                "heights",
+                city.heights,
+                (x0, x1, y0, y1),
+                f"{name}: building height",
+                "viridis",
+                "height above ground (m)",
+                0,
+                None,
+            )
+        )
+    panels.append(
+        (
+            "sinr",
+            radio_map.sinr_db,
+            radio_map.extent,
+            f"{name}: mean SINR ({sub})",
+            "RdYlGn",
+            "SINR of the serving station (dB)",
+            -10,
+            30,
+        )
+    )
+    panels.append(
+        (
+            "outage",
+            radio_map.psi,
+            radio_map.extent,
+            f"{name}: outage probability ({prov.fading})",
+            "magma_r",
+            "psi = Pr(SINR <= 0 dB)",
+            0,
+            1,
+        )
+    )
     paths = []
     for key, data, extent, title, cmap, label, vmin, vmax in panels:
         fig, ax = plt.subplots(figsize=(7, 5))
@@ -62,7 +108,7 @@ def render_city(city: Optional[City], radio_map: RadioMap, launch: Area, target:
         fig.savefig(paths[-1], dpi=dpi)
         plt.close(fig)
     fig, axes = plt.subplots(1, len(panels), figsize=(6.5 * len(panels), 5))
-    for ax, (key, data, extent, title, cmap, label, vmin, vmax) in zip(np.atleast_1d(axes), panels):
+    for ax, (_key, data, extent, title, cmap, label, vmin, vmax) in zip(np.atleast_1d(axes), panels):
         _panel(ax, fig, data, extent, title, cmap, label, vmin, vmax)
         _overlay(ax, radio_map.stations, launch, target)
     fig.tight_layout()

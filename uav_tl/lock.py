@@ -36,8 +36,9 @@ class FolderLock:
             self.folder.mkdir(parents=True, exist_ok=True)
             fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
         except OSError as err:
-            raise FolderLocked(f"run folder {self.folder} cannot be written ({err.strerror or err}); "
-                               f"{self.hint}") from None
+            raise FolderLocked(
+                f"run folder {self.folder} cannot be written ({err.strerror or err}); {self.hint}"
+            ) from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError as err:
@@ -45,8 +46,10 @@ class FolderLock:
             os.close(fd)
             if err.errno not in (errno.EAGAIN, errno.EACCES):
                 raise FolderLocked(f"run folder {self.folder} cannot be locked ({err.strerror}); {self.hint}") from None
-            raise FolderLocked(f"run folder {self.folder} is in use by another run (PID {holder}); wait for it to "
-                               f"finish or {self.hint}") from None
+            raise FolderLocked(
+                f"run folder {self.folder} is in use by another run (PID {holder}); wait for it to "
+                f"finish or {self.hint}"
+            ) from None
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
         self._fd = fd

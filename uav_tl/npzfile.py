@@ -22,8 +22,9 @@ def write_npz(path: str | os.PathLike, meta: dict, version: int, **arrays: np.nd
     return path
 
 
-def read_npz(path: str | os.PathLike, what: str, version: int,
-             error: type[Exception] = ValueError) -> tuple[dict[str, np.ndarray], dict]:
+def read_npz(
+    path: str | os.PathLike, what: str, version: int, error: type[Exception] = ValueError
+) -> tuple[dict[str, np.ndarray], dict]:
     """(arrays, metadata) of a file written by :func:`write_npz` with this format ``version``."""
     path = Path(path)
     try:

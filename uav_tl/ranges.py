@@ -9,8 +9,9 @@ and :func:`check_ranges` walks a whole config (nested dataclasses, lists) before
 built, so ``agent.gamma=2`` stops with one line naming the key, the value and the range instead
 of a loss that diverges later. Every float must be finite. A dataclass may add rules that tie
 several fields together in a ``range_errors(self) -> list[str]`` method (messages with keys
-relative to it), checked once its fields are in range. The command line, the Python API and the O-RAN job overrides all use this, and
-the O-RAN API publishes the same ranges in its JSON schema (:meth:`Range.json_schema`).
+relative to it), checked once its fields are in range. The command line, the Python API and the
+O-RAN job overrides all use this, and the O-RAN API publishes the same ranges in its JSON schema
+(:meth:`Range.json_schema`).
 """
 
 from __future__ import annotations
@@ -39,10 +40,16 @@ class Range:
     def describe(self) -> str:
         if self.choices is not None:
             return f"one of {', '.join(map(str, self.choices))}"
-        low = None if self.ge is None and self.gt is None else ("[" if self.ge is not None else "(",
-                                                                  _num(self.ge if self.ge is not None else self.gt))
-        high = None if self.le is None and self.lt is None else (_num(self.le if self.le is not None else self.lt),
-                                                                   "]" if self.le is not None else ")")
+        low = (
+            None
+            if self.ge is None and self.gt is None
+            else ("[" if self.ge is not None else "(", _num(self.ge if self.ge is not None else self.gt))
+        )
+        high = (
+            None
+            if self.le is None and self.lt is None
+            else (_num(self.le if self.le is not None else self.lt), "]" if self.le is not None else ")")
+        )
         if low and high:
             return f"{low[0]}{low[1]}, {high[0]}{high[1]}"
         if low:
@@ -57,8 +64,12 @@ class Range:
             return None if value in self.choices else f"is not {self.describe()}"
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             return None  # the type is the schema's business (OmegaConf checks it)
-        if (self.ge is not None and not value >= self.ge) or (self.gt is not None and not value > self.gt) \
-                or (self.le is not None and not value <= self.le) or (self.lt is not None and not value < self.lt):
+        if (
+            (self.ge is not None and not value >= self.ge)
+            or (self.gt is not None and not value > self.gt)
+            or (self.le is not None and not value <= self.le)
+            or (self.lt is not None and not value < self.lt)
+        ):
             return f"is outside its range {self.describe()}"
         return None
 
@@ -76,9 +87,16 @@ def _num(x: float) -> str:
     return f"{x:g}" if isinstance(x, float) else str(x)
 
 
-def bounded(default: Any = dataclasses.MISSING, *, factory: Any = dataclasses.MISSING,
-            ge: Optional[float] = None, gt: Optional[float] = None, le: Optional[float] = None,
-            lt: Optional[float] = None, choices: Optional[Sequence] = None) -> Any:
+def bounded(
+    default: Any = dataclasses.MISSING,
+    *,
+    factory: Any = dataclasses.MISSING,
+    ge: Optional[float] = None,
+    gt: Optional[float] = None,
+    le: Optional[float] = None,
+    lt: Optional[float] = None,
+    choices: Optional[Sequence] = None,
+) -> Any:
     """A dataclass field with an allowed range (for a list: the range of each element)."""
     rng = Range(ge=ge, gt=gt, le=le, lt=lt, choices=tuple(choices) if choices is not None else None)
     return dataclasses.field(default=default, default_factory=factory, metadata={RANGE: rng})

@@ -20,20 +20,26 @@ ENV_VAR = "DRJIT_LIBLLVM_PATH"
 MIN_VERSION = 17
 VERSIONS = (21, 20, 19, 18, 17)  # newest first
 DPKG_PACKAGES = tuple(f"libllvm{v}" for v in VERSIONS)
-SEARCH_GLOBS = tuple(
-    pattern.format(arch=arch, v=v)
-    for v in VERSIONS
-    for arch in ("x86_64-linux-gnu", "aarch64-linux-gnu")
-    for pattern in (
-        "/usr/lib/{arch}/libLLVM.so.{v}*",
-        "/usr/lib/{arch}/libLLVM-{v}.so*",
-        "/usr/lib/llvm-{v}/lib/libLLVM.so*",
-        "/usr/lib/llvm-{v}/lib/libLLVM-{v}.so*",
+SEARCH_GLOBS = (
+    tuple(
+        pattern.format(arch=arch, v=v)
+        for v in VERSIONS
+        for arch in ("x86_64-linux-gnu", "aarch64-linux-gnu")
+        for pattern in (
+            "/usr/lib/{arch}/libLLVM.so.{v}*",
+            "/usr/lib/{arch}/libLLVM-{v}.so*",
+            "/usr/lib/llvm-{v}/lib/libLLVM.so*",
+            "/usr/lib/llvm-{v}/lib/libLLVM-{v}.so*",
+        )
     )
-) + tuple(f"/usr/lib64/libLLVM.so.{v}*" for v in VERSIONS) + tuple(f"/usr/lib64/libLLVM-{v}.so*" for v in VERSIONS)
+    + tuple(f"/usr/lib64/libLLVM.so.{v}*" for v in VERSIONS)
+    + tuple(f"/usr/lib64/libLLVM-{v}.so*" for v in VERSIONS)
+)
 
-FIX = (f"install LLVM >= {MIN_VERSION} with `apt-get install libllvm19` (Debian/Ubuntu) "
-       f"or set {ENV_VAR} to a libLLVM.so of version >= {MIN_VERSION}")
+FIX = (
+    f"install LLVM >= {MIN_VERSION} with `apt-get install libllvm19` (Debian/Ubuntu) "
+    f"or set {ENV_VAR} to a libLLVM.so of version >= {MIN_VERSION}"
+)
 
 
 class RayTracerUnavailable(RuntimeError):
@@ -93,8 +99,10 @@ def configure_llvm() -> str:
         loaded = _loaded_libllvm() or os.environ.get(ENV_VAR, "")
         version = llvm_version(loaded) if loaded else None
         if version is not None and version < MIN_VERSION:
-            raise RayTracerUnavailable(f"drjit was imported with LLVM {version} ({loaded}), which crashes it; "
-                                       f"call configure_llvm() before importing drjit/mitsuba, and {FIX}")
+            raise RayTracerUnavailable(
+                f"drjit was imported with LLVM {version} ({loaded}), which crashes it; "
+                f"call configure_llvm() before importing drjit/mitsuba, and {FIX}"
+            )
         return loaded or "libLLVM chosen when drjit was imported (not visible here)"
     user = os.environ.get(ENV_VAR)
     if user and os.path.isfile(user):

@@ -14,11 +14,10 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
+from uav_tl import CONF_DIR
 from uav_tl.cli.config_errors import config_error
 from uav_tl.config import register_configs
 from uav_tl.ranges import range_errors
-
-CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
 
 
 def strategies() -> list[str]:
@@ -26,7 +25,8 @@ def strategies() -> list[str]:
 
 
 def normalise_argv(argv: list[str]) -> list[str]:
-    """``strategy=x`` -> ``+strategy=x`` (``strategy`` is not in the defaults list; see NOTES)."""
+    """``strategy=x`` -> ``+strategy=x``: ``strategy`` is not in conf/config.yaml's defaults list (with it there,
+    ``+strategy=`` fails with "Multiple values for strategy"), so Hydra accepts it only as an addition."""
     return ["+" + a if a.startswith("strategy=") else a for a in argv]
 
 
@@ -84,15 +84,27 @@ def run(cfg: DictConfig) -> dict:
         run_dir.mkdir(parents=True, exist_ok=True)
         write_text(run_dir / "config.resolved.yaml", OmegaConf.to_yaml(cfg, resolve=True))
         results = run_experiment(OmegaConf.to_object(cfg), run_dir)
-    except (ValueError, CheckpointError, RadioMapError, RayTracerUnavailable, LibraryMissing, LibraryError,
-            FolderLocked, StorageError) as err:
+    except (
+        ValueError,
+        CheckpointError,
+        RadioMapError,
+        RayTracerUnavailable,
+        LibraryMissing,
+        LibraryError,
+        FolderLocked,
+        StorageError,
+    ) as err:
         raise SystemExit(f"uav-tl: {err}") from None
     except PermissionError as err:
-        raise SystemExit(f"uav-tl: cannot write {err.filename} ({err.strerror}); choose another hydra.run.dir") from None
+        raise SystemExit(
+            f"uav-tl: cannot write {err.filename} ({err.strerror}); choose another hydra.run.dir"
+        ) from None
     source = results.get("source")
     origin = f" from {source['label']}" if source else ""
-    print(f"[uav-tl] {results['city']} / {results['strategy']}{origin} / seed {results['seed']}: "
-          f"T_adapt = {results['t_adapt_episodes']} episodes; results in {run_dir}")
+    print(
+        f"[uav-tl] {results['city']} / {results['strategy']}{origin} / seed {results['seed']}: "
+        f"T_adapt = {results['t_adapt_episodes']} episodes; results in {run_dir}"
+    )
     return results
 
 
@@ -102,8 +114,9 @@ _hydra_main = hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_n
 
 def main() -> None:
     argv = sys.argv[1:]
-    helping = any(a in ("-h", "--help", "--hydra-help", "--info", "--cfg", "-c") or a.startswith("--info")
-                  for a in argv)
+    helping = any(
+        a in ("-h", "--help", "--hydra-help", "--info", "--cfg", "-c") or a.startswith("--info") for a in argv
+    )
     if not has_strategy(argv) and not helping:
         sys.exit(f"uav-tl: choose a strategy, e.g. +strategy=scratch. Available: {', '.join(strategies())}")
     argv = normalise_argv(argv)

@@ -1,4 +1,5 @@
-# Statistical twin of the paper's Beijing (SPEC §7): 0.56 km2, 47% coverage, mean 10.4 m, max 23 m, 3 stations, UAV 40 m.
+# Statistical twin of the paper's Beijing (docs/method.md §7.1): 0.56 km2, 47% coverage, mean 10.4 m, max 23 m,
+# 3 stations, UAV 40 m.
 # Twins are statistical twins, not the real geometry. Overrides: altitude, n_stations, station_seed, layout_seed.
 name: beijing
 source: builtin

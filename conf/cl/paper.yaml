@@ -1,4 +1,4 @@
-# The paper's continual learning (SPEC §5): 1 000 rounds of 10 local episodes per client,
+# The paper's continual learning (docs/method.md §5): 1 000 rounds of 10 local episodes per client,
 # aggregation every round, multi-step 10, replay from 1 000 transitions, evaluation every 100 rounds.
 rounds: 1000
 local_episodes: 10

@@ -1,4 +1,4 @@
-# The paper's recipe (SPEC §3): start from the transferred weights with epsilon 0.5; nothing else.
+# The paper's recipe (docs/method.md §3): start from the transferred weights with epsilon 0.5; nothing else.
 eps_init: 0.5
 prefill_frames: 0
 prefill_epsilon: 0.05

@@ -1,5 +1,5 @@
 # @package _global_
-# Model selection (SPEC §4): the library model of the most similar city if its similarity
+# Model selection (docs/method.md §4.3): the library model of the most similar city if its similarity
 # reaches tau, else the fallback model M_G. Epsilon from 0.5, budget 6 000 episodes.
 strategy:
   name: selection

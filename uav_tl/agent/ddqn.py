@@ -48,8 +48,12 @@ TRANSITION_KEYS = (
 class AgentConfig:
     hidden: List[int] = bounded(factory=lambda: [128, 128], ge=1)
     lr: float = bounded(3e-4, gt=0)  # the paper: 1e-3 (docs/task.md, "The learner")
-    gamma: float = bounded(0.995, gt=0, le=1)  # 0.99 makes hovering in a clear cell beat long routes through outage (README)
-    n_steps: int = bounded(10, ge=1)  # multi-step return length (1 = one-step TD); the paper uses 30 (benchmarks/converge.py)
+    gamma: float = bounded(
+        0.995, gt=0, le=1
+    )  # 0.99 makes hovering in a clear cell beat long routes through outage (README)
+    n_steps: int = bounded(
+        10, ge=1
+    )  # multi-step return length (1 = one-step TD); the paper uses 30 (benchmarks/converge.py)
     buffer_size: int = bounded(100_000, ge=1)
     learning_starts: int = bounded(5_000, ge=0)  # transitions in the buffer before the first update
     batch_size: int = bounded(128, ge=1)  # the paper: 32 (docs/task.md, "The learner")
@@ -96,10 +100,15 @@ class DDQNAgent:
             self.average_net.requires_grad_(False)
             self.greedy_actor = QValueActor(self.average_net, in_keys=["observation"], spec=action_spec)
             # (average, online) tensors for one foreach lerp per step; load_state_dict copies in place
-            self._average_pairs = ([p.data for p in self.average_net.parameters()], [p.data for p in self.net.parameters()])
+            self._average_pairs = (
+                [p.data for p in self.average_net.parameters()],
+                [p.data for p in self.net.parameters()],
+            )
         self.explorer = EGreedyModule(action_spec, eps_init=cfg.eps_init, eps_end=cfg.eps_min, annealing_num_steps=1)
         self.policy = TensorDictSequential(self.actor, self.explorer)
-        self.loss = DQNLoss(self.actor, loss_function=cfg.loss, delay_value=True, double_dqn=True, action_space=action_spec)
+        self.loss = DQNLoss(
+            self.actor, loss_function=cfg.loss, delay_value=True, double_dqn=True, action_space=action_spec
+        )
         self.loss.make_value_estimator(gamma=cfg.gamma)
         if cfg.target_update == "soft":
             self.target_updater = SoftUpdate(self.loss, tau=cfg.tau)
@@ -230,7 +239,10 @@ class DDQNAgent:
 
     def on_episodes(self, episodes: int) -> None:
         """Hard target updates every ``hard_update_episodes`` finished episodes."""
-        if self.cfg.target_update == "hard" and episodes - self._last_hard_update_episode >= self.cfg.hard_update_episodes:
+        if (
+            self.cfg.target_update == "hard"
+            and episodes - self._last_hard_update_episode >= self.cfg.hard_update_episodes
+        ):
             self.target_updater.step()
             self._last_hard_update_episode = episodes
 
@@ -239,13 +251,20 @@ class DDQNAgent:
         """Start from another model's Q-network weights (shapes checked) and reset the target
         network to them: the double-DQN targets then start from the transferred values."""
         own = self.net.state_dict()
-        wrong = [f"{k} {tuple(weights[k].shape)} != {tuple(v.shape)}" for k, v in own.items()
-                 if k in weights and tuple(weights[k].shape) != tuple(v.shape)]
+        wrong = [
+            f"{k} {tuple(weights[k].shape)} != {tuple(v.shape)}"
+            for k, v in own.items()
+            if k in weights and tuple(weights[k].shape) != tuple(v.shape)
+        ]
         missing, extra = sorted(set(own) - set(weights)), sorted(set(weights) - set(own))
         if wrong or missing or extra:
-            detail = "; ".join(wrong[:2] + [f"missing {missing[:3]}"] * bool(missing) + [f"unexpected {extra[:3]}"] * bool(extra))
-            raise NetworkMismatch(f"{source} does not fit this run's network {self.net.signature()} ({detail}); "
-                                  "was it trained with another observation mode or hidden sizes?")
+            detail = "; ".join(
+                wrong[:2] + [f"missing {missing[:3]}"] * bool(missing) + [f"unexpected {extra[:3]}"] * bool(extra)
+            )
+            raise NetworkMismatch(
+                f"{source} does not fit this run's network {self.net.signature()} ({detail}); "
+                "was it trained with another observation mode or hidden sizes?"
+            )
         self.net.load_state_dict(weights)
         if self.average_net is not None:
             self.average_net.load_state_dict(weights)
@@ -289,7 +308,8 @@ class DDQNAgent:
             "buffer": self._buffer_state(),
             "average": None if self.average_net is None else self.average_net.state_dict(),
             "sample": None if self._group is None else {"group": _plain(self._group), "used": self._used},
-            "n_step_window": None if self._n_step is None or self._n_step._buffer is None
+            "n_step_window": None
+            if self._n_step is None or self._n_step._buffer is None
             else _plain(self._n_step._buffer),
         }
 
@@ -319,7 +339,9 @@ class DDQNAgent:
                     tree = type(getattr(self.buffer._sampler, key))(int(saved["size"]))
                     leaves = saved["leaves"].numpy()
                     if tree.capacity != len(leaves):
-                        raise ValueError(f"replay buffer state: {key} has {len(leaves)} leaves, this buffer {tree.capacity}")
+                        raise ValueError(
+                            f"replay buffer state: {key} has {len(leaves)} leaves, this buffer {tree.capacity}"
+                        )
                     tree.update(np.arange(tree.capacity), leaves)
                     sampler[key] = tree
             state = {**state, "_sampler": sampler}
@@ -349,7 +371,7 @@ class DDQNAgent:
         k, b = self.cfg.updates_per_sample, self.cfg.batch_size
         view = group.select(*self._loss_keys, "td_error", strict=False)
         batches = [view] if k == 1 else list(reversed(view.split(b)))
-        self._group, self._used, self._batches = group, used, batches[:len(batches) - used]
+        self._group, self._used, self._batches = group, used, batches[: len(batches) - used]
 
 
 def _plain(td: TensorDictBase) -> dict:

@@ -9,7 +9,8 @@ Built-in cities (``source: builtin``, looked up by ``name``):
   casting and shipped as city files (``uav_tl/data/cities``);
 * ``real_average``: the neutral city for the second experiment's M_G, averaged over the real
   cities of its library (munich, etoile, san_francisco; florence is held out);
-* ``kirchberg_osm``: a small real OpenStreetMap extract (osmnx's test file ``munich-small.osm``, whose buildings are in Kirchberg an der Iller) (© OpenStreetMap contributors, ODbL).
+* ``kirchberg_osm``: a small real OpenStreetMap extract (osmnx's test file ``munich-small.osm``,
+  whose buildings are in Kirchberg an der Iller) (© OpenStreetMap contributors, ODbL).
 
 Other sources: ``procedural`` (targets given in the config), ``osm`` (any ``.osm``/``.osm.bz2``
 file), and two without geometry: ``shadowing`` (a log-distance map with correlated shadowing,
@@ -31,7 +32,7 @@ from uav_tl.cities.geometry import Area
 from uav_tl.ranges import bounded
 
 SOURCES = ("builtin", "procedural", "osm", "sionna", "shadowing", "file")
-LIBRARY_CITIES = ("birmingham", "manchester", "london", "rosslyn")  # SPEC §7: the paper's initial library
+LIBRARY_CITIES = ("birmingham", "manchester", "london", "rosslyn")  # the paper's initial library (docs/method.md §7.2)
 SIONNA_CITIES = ("munich", "etoile", "florence", "san_francisco")
 OSM_CITIES = {"kirchberg_osm": "munich-small.osm"}  # osmnx's "munich-small" test file lies in Kirchberg an der Iller
 # the second experiment (real geometry): its library, and the city its M_G is trained in
@@ -71,7 +72,7 @@ class CityConfig:
 # built-in cities left out of the task's checks and of the protocol, with the reason
 NOT_TASK_CITIES = {
     "kirchberg_osm": "its map is 225 m across (11 x 11 moves): trips are a few moves long and no detour pays "
-                     "(map gap 1.02 at any outage weight), so it stays an example of OSM import only",
+    "(map gap 1.02 at any outage weight), so it stays an example of OSM import only",
 }
 
 
@@ -101,16 +102,26 @@ def _builtin(name: str, cfg: CityConfig) -> City:
     if name in procedural.PAPER_CITIES:
         targets = procedural.twin_targets(name)
         if cfg.altitude is not None or cfg.n_stations is not None:
-            targets = dataclasses.replace(targets, uav_altitude=cfg.altitude or targets.uav_altitude,
-                                          n_stations=cfg.n_stations or targets.n_stations)
-        return procedural.procedural_city(name, targets, seed=cfg.layout_seed, cell_size=cfg.cell_size,
-                                          station_seed=cfg.station_seed)
+            targets = dataclasses.replace(
+                targets,
+                uav_altitude=cfg.altitude or targets.uav_altitude,
+                n_stations=cfg.n_stations or targets.n_stations,
+            )
+        return procedural.procedural_city(
+            name, targets, seed=cfg.layout_seed, cell_size=cfg.cell_size, station_seed=cfg.station_seed
+        )
     if name in AVERAGE_CITIES:  # features averaged over cities: the twins' targets, else measured
-        targets = procedural.synthetic_average([
-            procedural.twin_targets(c) if c in procedural.PAPER_CITIES else _builtin(c, CityConfig(name=c)).features()
-            for c in AVERAGE_CITIES[name]])
-        return procedural.procedural_city(name, targets, seed=cfg.layout_seed, cell_size=cfg.cell_size,
-                                          station_seed=cfg.station_seed)
+        targets = procedural.synthetic_average(
+            [
+                procedural.twin_targets(c)
+                if c in procedural.PAPER_CITIES
+                else _builtin(c, CityConfig(name=c)).features()
+                for c in AVERAGE_CITIES[name]
+            ]
+        )
+        return procedural.procedural_city(
+            name, targets, seed=cfg.layout_seed, cell_size=cfg.cell_size, station_seed=cfg.station_seed
+        )
     if name in SIONNA_CITIES:
         path = shipped_city_path(name)
         if path.is_file():
@@ -121,8 +132,9 @@ def _builtin(name: str, cfg: CityConfig) -> City:
     if name in OSM_CITIES:
         from uav_tl.cities.osm import osm_city
 
-        return osm_city(data_path("osm", OSM_CITIES[name]), name=name, cell_size=cfg.cell_size,
-                        station_seed=cfg.station_seed)
+        return osm_city(
+            data_path("osm", OSM_CITIES[name]), name=name, cell_size=cfg.cell_size, station_seed=cfg.station_seed
+        )
     raise CityError(f"unknown city {name!r}; built-in cities: {', '.join(builtin_names())}")
 
 
@@ -137,50 +149,76 @@ def build_city(cfg: CityConfig) -> City:
         city = _builtin(cfg.name, cfg)
         seed = area_seed_of(cfg.name) if cfg.area_seed is None else int(cfg.area_seed)
         launch, target = seeded_areas(city.window, seed)
-        city = dataclasses.replace(city, launch_area=launch, target_area=target,
-                                   meta={**city.meta, "area_seed": seed})
+        city = dataclasses.replace(city, launch_area=launch, target_area=target, meta={**city.meta, "area_seed": seed})
     elif cfg.source == "procedural":
         from uav_tl.cities.procedural import procedural_city
 
         missing = [k for k in ("area_m2", "coverage", "mean_height", "max_height") if getattr(cfg, k) is None]
-        if missing or cfg.altitude is None or cfg.n_stations is None:
-            raise CityError(f"city {cfg.name!r}: a procedural city needs area_m2, coverage, mean_height, max_height, "
-                            f"altitude and n_stations (missing: {', '.join(missing + [k for k in ('altitude', 'n_stations') if getattr(cfg, k) is None])})")
-        targets = CityFeatures(area_m2=cfg.area_m2, coverage=cfg.coverage, mean_height=cfg.mean_height,
-                               max_height=cfg.max_height, n_stations=cfg.n_stations, uav_altitude=cfg.altitude)
-        return _with_areas(procedural_city(cfg.name, targets, seed=cfg.layout_seed, cell_size=cfg.cell_size,
-                                           station_seed=cfg.station_seed), cfg)
+        unset = [k for k in ("altitude", "n_stations") if getattr(cfg, k) is None]
+        if missing or unset:
+            raise CityError(
+                f"city {cfg.name!r}: a procedural city needs area_m2, coverage, mean_height, max_height, "
+                f"altitude and n_stations (missing: {', '.join(missing + unset)})"
+            )
+        targets = CityFeatures(
+            area_m2=cfg.area_m2,
+            coverage=cfg.coverage,
+            mean_height=cfg.mean_height,
+            max_height=cfg.max_height,
+            n_stations=cfg.n_stations,
+            uav_altitude=cfg.altitude,
+        )
+        return _with_areas(
+            procedural_city(
+                cfg.name, targets, seed=cfg.layout_seed, cell_size=cfg.cell_size, station_seed=cfg.station_seed
+            ),
+            cfg,
+        )
     elif cfg.source == "osm":
         from uav_tl.cities.osm import osm_city
 
         if not cfg.osm_file:
             raise CityError(f"city {cfg.name!r}: source 'osm' needs city.osm_file")
         kw = {k: v for k, v in (("altitude", cfg.altitude), ("n_stations", cfg.n_stations)) if v is not None}
-        return _with_areas(osm_city(cfg.osm_file, name=cfg.name, cell_size=cfg.cell_size,
-                                    station_seed=cfg.station_seed, **kw), cfg)
+        return _with_areas(
+            osm_city(cfg.osm_file, name=cfg.name, cell_size=cfg.cell_size, station_seed=cfg.station_seed, **kw), cfg
+        )
     elif cfg.source == "sionna":
         from uav_tl.cities.sionna_scenes import sionna_city
 
         kw = {k: v for k, v in (("altitude", cfg.altitude), ("n_stations", cfg.n_stations)) if v is not None}
         return _with_areas(sionna_city(cfg.name, cell_size=cfg.cell_size, station_seed=cfg.station_seed, **kw), cfg)
     else:
-        raise CityError(f"city {cfg.name!r}: source {cfg.source!r} has no geometry "
-                        f"(sources with geometry: builtin, procedural, osm, sionna)")
+        raise CityError(
+            f"city {cfg.name!r}: source {cfg.source!r} has no geometry "
+            f"(sources with geometry: builtin, procedural, osm, sionna)"
+        )
     # overrides for built-in cities that keep their geometry
     if cfg.altitude is not None and cfg.altitude != city.altitude:
         city = dataclasses.replace(city, altitude=float(cfg.altitude))
     if cfg.n_stations is not None and cfg.n_stations != len(city.stations):
-        city = dataclasses.replace(city, stations=place_stations(city.heights, city.window, cfg.n_stations,
-                                                                 seed=cfg.station_seed, antenna_height=city.antenna_height,
-                                                                 ground=city.ground))
+        city = dataclasses.replace(
+            city,
+            stations=place_stations(
+                city.heights,
+                city.window,
+                cfg.n_stations,
+                seed=cfg.station_seed,
+                antenna_height=city.antenna_height,
+                ground=city.ground,
+            ),
+        )
     return _with_areas(city, cfg)
 
 
 def _with_areas(city: City, cfg: CityConfig) -> City:
     if cfg.launch_area is None and cfg.target_area is None:
         return city
-    return dataclasses.replace(city, launch_area=_area(cfg.launch_area) or city.launch_area,
-                               target_area=_area(cfg.target_area) or city.target_area)
+    return dataclasses.replace(
+        city,
+        launch_area=_area(cfg.launch_area) or city.launch_area,
+        target_area=_area(cfg.target_area) or city.target_area,
+    )
 
 
 def _area(a) -> Optional[Area]:

@@ -16,13 +16,12 @@ from typing import Optional
 
 import numpy as np
 
-from uav_tl.npzfile import read_npz, write_npz
-
 from uav_tl.cities.features import CityFeatures, measure_features
 from uav_tl.cities.geometry import Area, Building, Window
+from uav_tl.npzfile import read_npz, write_npz
 
-ALTITUDE_RANGE = (40.0, 200.0)  # SPEC §1
-LAUNCH_SIZE, TARGET_SIZE = 200.0, 400.0  # SPEC §1
+ALTITUDE_RANGE = (40.0, 200.0)  # the paper's UAV altitudes, m (docs/method.md §1.2)
+LAUNCH_SIZE, TARGET_SIZE = 200.0, 400.0  # sides of the launch and target squares, m (docs/method.md §1.3)
 CITY_FORMAT_VERSION = 1
 
 
@@ -98,8 +97,17 @@ class City:
     def fingerprint(self) -> str:
         """Hash of everything about the city that a radio map depends on."""
         h = hashlib.sha256()
-        h.update(json.dumps({"window": asdict(self.window), "altitude": self.altitude, "scene": self.scene,
-                             "tx_power_dbm": self.tx_power_dbm}, sort_keys=True).encode())
+        h.update(
+            json.dumps(
+                {
+                    "window": asdict(self.window),
+                    "altitude": self.altitude,
+                    "scene": self.scene,
+                    "tx_power_dbm": self.tx_power_dbm,
+                },
+                sort_keys=True,
+            ).encode()
+        )
         for arr in (self.stations, self.heights, self.ground_or_zero):
             h.update(np.ascontiguousarray(arr, dtype=np.float64).tobytes())
         for b in self.buildings:
@@ -110,16 +118,24 @@ class City:
     # persistence (for cities measured from a mesh, e.g. Sionna's scenes) ------------------
     def save(self, path: str | os.PathLike) -> Path:
         meta = {
-            "name": self.name, "source": self.source,
-            "window": asdict(self.window), "altitude": self.altitude, "scene": self.scene,
-            "launch_area": asdict(self.launch_area), "target_area": asdict(self.target_area),
-            "tx_power_dbm": self.tx_power_dbm, "antenna_height": self.antenna_height, "meta": self.meta,
+            "name": self.name,
+            "source": self.source,
+            "window": asdict(self.window),
+            "altitude": self.altitude,
+            "scene": self.scene,
+            "launch_area": asdict(self.launch_area),
+            "target_area": asdict(self.target_area),
+            "tx_power_dbm": self.tx_power_dbm,
+            "antenna_height": self.antenna_height,
+            "meta": self.meta,
         }
         arrays = {"stations": self.stations, "heights": self.heights.astype(np.float32)}
         if self.ground is not None:
             arrays["ground"] = self.ground.astype(np.float32)
         if self.buildings:
-            arrays["footprints"] = np.array(json.dumps([[b.footprint.tolist(), b.height, b.base] for b in self.buildings]))
+            arrays["footprints"] = np.array(
+                json.dumps([[b.footprint.tolist(), b.height, b.base] for b in self.buildings])
+            )
         return write_npz(path, meta, CITY_FORMAT_VERSION, **arrays)
 
     @classmethod
@@ -129,11 +145,20 @@ class City:
         if "footprints" in arrays:
             buildings = [Building(np.array(fp), h, b) for fp, h, b in json.loads(str(arrays["footprints"]))]
         return cls(
-            name=meta["name"], source=meta["source"], window=Window(**meta["window"]), altitude=meta["altitude"],
-            stations=arrays["stations"], heights=arrays["heights"], ground=arrays.get("ground"),
-            buildings=buildings, scene=meta["scene"], launch_area=Area(**meta["launch_area"]),
-            target_area=Area(**meta["target_area"]), tx_power_dbm=meta["tx_power_dbm"],
-            antenna_height=meta["antenna_height"], meta=meta["meta"],
+            name=meta["name"],
+            source=meta["source"],
+            window=Window(**meta["window"]),
+            altitude=meta["altitude"],
+            stations=arrays["stations"],
+            heights=arrays["heights"],
+            ground=arrays.get("ground"),
+            buildings=buildings,
+            scene=meta["scene"],
+            launch_area=Area(**meta["launch_area"]),
+            target_area=Area(**meta["target_area"]),
+            tx_power_dbm=meta["tx_power_dbm"],
+            antenna_height=meta["antenna_height"],
+            meta=meta["meta"],
         )
 
 
@@ -155,8 +180,10 @@ def default_areas(window: Window) -> tuple[Area, Area]:
         m = 1.0
     launch = LAUNCH_SIZE * s
     target = TARGET_SIZE * s
-    return (Area(x0 + 50.0 * m + launch / 2, y0 + 50.0 * m + launch / 2, launch, launch),
-            Area(x0 + w - 60.0 * m - target / 2, y0 + h - 50.0 * m - target / 2, target, target))
+    return (
+        Area(x0 + 50.0 * m + launch / 2, y0 + 50.0 * m + launch / 2, launch, launch),
+        Area(x0 + w - 60.0 * m - target / 2, y0 + h - 50.0 * m - target / 2, target, target),
+    )
 
 
 def seeded_areas(window: Window, seed: int, margin_m: float = 20.0, min_reach: float = 0.7) -> tuple[Area, Area]:
@@ -170,7 +197,7 @@ def seeded_areas(window: Window, seed: int, margin_m: float = 20.0, min_reach: f
     detour to pay, so that no fixed heading ("fly north-east") is a policy that transfers.
     """
     launch0, target0 = default_areas(window)
-    l, t = launch0.width, target0.width
+    launch_w, target_w = launch0.width, target0.width
     rng = np.random.default_rng(seed)
     x0, x1, y0, y1 = window.extent
 
@@ -180,7 +207,7 @@ def seeded_areas(window: Window, seed: int, margin_m: float = 20.0, min_reach: f
         mid = (lo + hi) / 2.0
         return np.minimum(lo, mid), np.maximum(hi, mid)
 
-    (llo, lhi), (tlo, thi) = box(l), box(t)
+    (llo, lhi), (tlo, thi) = box(launch_w), box(target_w)
     lc = rng.uniform(llo, lhi)
     corners = np.array([[cx, cy] for cx in (tlo[0], thi[0]) for cy in (tlo[1], thi[1])])
     reach = np.hypot(*(corners - lc).T)
@@ -190,11 +217,18 @@ def seeded_areas(window: Window, seed: int, margin_m: float = 20.0, min_reach: f
         if np.hypot(*(cand - lc)) >= min_reach * far:
             tc = cand
             break
-    return Area(float(lc[0]), float(lc[1]), l, l), Area(float(tc[0]), float(tc[1]), t, t)
+    return (Area(float(lc[0]), float(lc[1]), launch_w, launch_w), Area(float(tc[0]), float(tc[1]), target_w, target_w))
 
 
-def place_stations(heights: np.ndarray, window: Window, n: int, seed: int = 0, antenna_height: float = 25.0,
-                   ground: Optional[np.ndarray] = None, margin_m: float = 50.0) -> np.ndarray:
+def place_stations(
+    heights: np.ndarray,
+    window: Window,
+    n: int,
+    seed: int = 0,
+    antenna_height: float = 25.0,
+    ground: Optional[np.ndarray] = None,
+    margin_m: float = 50.0,
+) -> np.ndarray:
     """Deterministic street-level station sites spread over the map.
 
     Candidates are street cells (no building) at least ``margin_m`` from the window's edge;
@@ -207,7 +241,9 @@ def place_stations(heights: np.ndarray, window: Window, n: int, seed: int = 0, a
     xs, ys = window.cell_centers()
     gx, gy = np.meshgrid(xs, ys)
     x0, x1, y0, y1 = window.extent
-    street = (heights <= 0.5) & (gx >= x0 + margin_m) & (gx <= x1 - margin_m) & (gy >= y0 + margin_m) & (gy <= y1 - margin_m)
+    street = (
+        (heights <= 0.5) & (gx >= x0 + margin_m) & (gx <= x1 - margin_m) & (gy >= y0 + margin_m) & (gy <= y1 - margin_m)
+    )
     idx = np.flatnonzero(street)
     if len(idx) < n:
         raise CityError(f"only {len(idx)} street cells away from the edge; cannot place {n} stations")

@@ -1,4 +1,4 @@
-"""City features (SPEC §4), measured from a height raster, never typed in for a city with geometry."""
+"""City features (docs/method.md §4.1), measured from a height raster, never typed in for a city with geometry."""
 
 from __future__ import annotations
 
@@ -29,8 +29,9 @@ class CityFeatures:
         return cls(**{k: (int(d[k]) if k == "n_stations" else float(d[k])) for k in FEATURE_NAMES})
 
 
-def measure_features(heights: np.ndarray, cell_size: float, n_stations: int, uav_altitude: float,
-                     min_height: float = 0.5) -> CityFeatures:
+def measure_features(
+    heights: np.ndarray, cell_size: float, n_stations: int, uav_altitude: float, min_height: float = 0.5
+) -> CityFeatures:
     """Features of a height raster (building height above ground per cell, 0 on streets).
 
     A cell counts as building when its height exceeds ``min_height`` (kerbs, noise of a mesh).

@@ -58,9 +58,14 @@ class OsmBuildings:
         return float(sum(b.area_m2 for b in self.buildings))
 
     def counts(self) -> dict:
-        return {"n_buildings": len(self.buildings), "n_from_height_tag": self.n_from_height_tag,
-                "n_from_levels": self.n_from_levels, "n_default_height": self.n_default_height,
-                "n_bad_height_tag": self.n_bad_height_tag, "skipped": dict(self.skipped)}
+        return {
+            "n_buildings": len(self.buildings),
+            "n_from_height_tag": self.n_from_height_tag,
+            "n_from_levels": self.n_from_levels,
+            "n_default_height": self.n_default_height,
+            "n_bad_height_tag": self.n_bad_height_tag,
+            "skipped": dict(self.skipped),
+        }
 
 
 def project(lat, lon, origin_latlon: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
@@ -155,14 +160,18 @@ def _join_rings(pieces: list[list[str]]) -> tuple[list[list[str]], int]:
 def _building_rings(root: ET.Element, skip) -> list[tuple[str, list[str], dict]]:
     """(osm id, node refs of one ring, tags) of every building way and multipolygon outer ring."""
     ways = {w.get("id"): [nd.get("ref") for nd in w.findall("nd")] for w in root.findall("way")}
-    rings = [(f"way/{w.get('id')}", ways[w.get("id")], tags)
-             for w in root.findall("way") if _is_building(tags := _tags(w))]
+    rings = [
+        (f"way/{w.get('id')}", ways[w.get("id")], tags) for w in root.findall("way") if _is_building(tags := _tags(w))
+    ]
     building_ways = {osm_id[4:] for osm_id, _, _ in rings}
     for rel in root.findall("relation"):
         if (tags := _tags(rel)).get("type") != "multipolygon" or not _is_building(tags):
             continue
-        outer = [m.get("ref") for m in rel.findall("member")
-                 if m.get("type") == "way" and (m.get("role") or "outer") == "outer"]
+        outer = [
+            m.get("ref")
+            for m in rel.findall("member")
+            if m.get("type") == "way" and (m.get("role") or "outer") == "outer"
+        ]
         if not outer or any(ref not in ways for ref in outer):
             skip("missing members")
         elif len(outer) == 1 and outer[0] in building_ways:
@@ -189,8 +198,9 @@ def _latlon_extent(root: ET.Element, nodes: dict, path: Path) -> tuple[float, fl
         raise OsmError(f"OSM file {path}: <bounds> lacks numeric minlat/maxlat/minlon/maxlon") from None
 
 
-def read_osm(path, level_height: float = 3.0, default_levels: float = 3, min_area_m2: float = 1.0,
-             strict: bool = False) -> OsmBuildings:
+def read_osm(
+    path, level_height: float = 3.0, default_levels: float = 3, min_area_m2: float = 1.0, strict: bool = False
+) -> OsmBuildings:
     """Buildings of an OSM file as prisms in local metres about the data's centre (see :func:`project`).
 
     Height: the ``height`` tag, else (``building:levels`` + ``roof:levels``) * ``level_height``,
@@ -217,9 +227,14 @@ def read_osm(path, level_height: float = 3.0, default_levels: float = 3, min_are
     lat_lo, lat_hi, lon_lo, lon_hi = _latlon_extent(root, nodes, path)
     origin = ((lat_lo + lat_hi) / 2, (lon_lo + lon_hi) / 2)
     (x_lo, x_hi), (y_lo, y_hi) = project([lat_lo, lat_hi], [lon_lo, lon_hi], origin)
-    result = OsmBuildings([], [], origin, (float(x_lo), float(x_hi), float(y_lo), float(y_hi)),
-                          bounds_from="<bounds>" if root.find("bounds") is not None else "nodes",
-                          skipped=skipped)
+    result = OsmBuildings(
+        [],
+        [],
+        origin,
+        (float(x_lo), float(x_hi), float(y_lo), float(y_hi)),
+        bounds_from="<bounds>" if root.find("bounds") is not None else "nodes",
+        skipped=skipped,
+    )
     for osm_id, refs, tags in rings:
         footprint = _footprint(refs, nodes, origin, min_area_m2)
         if isinstance(footprint, str):
@@ -269,13 +284,23 @@ def bounds_window(bounds: tuple[float, float, float, float], cell_size: float) -
 def _check_map_area(path: Path, area_m2: float, what: str) -> None:
     """Refuse a map larger than :data:`MAX_MAP_AREA_M2` (also NaN or inf) before its raster exists."""
     if not abs(area_m2) <= MAX_MAP_AREA_M2:
-        raise OsmError(f"OSM file {path}: {what} is {abs(area_m2) / 1e6:,.1f} km², more than the "
-                       f"{MAX_MAP_AREA_M2 / 1e6:g} km² a map may cover; use a smaller extract")
+        raise OsmError(
+            f"OSM file {path}: {what} is {abs(area_m2) / 1e6:,.1f} km², more than the "
+            f"{MAX_MAP_AREA_M2 / 1e6:g} km² a map may cover; use a smaller extract"
+        )
 
 
-def osm_city(path, name: str | None = None, window: Window | None = None, cell_size: float = 5.0,
-             altitude: float = 50.0, n_stations: int = 3, station_seed: int = 0, antenna_height: float = 25.0,
-             **read_kwargs) -> City:
+def osm_city(
+    path,
+    name: str | None = None,
+    window: Window | None = None,
+    cell_size: float = 5.0,
+    altitude: float = 50.0,
+    n_stations: int = 3,
+    station_seed: int = 0,
+    antenna_height: float = 25.0,
+    **read_kwargs,
+) -> City:
     """A :class:`City` from an OSM file: its buildings rasterised on ``window`` (default: the
     data's bounds on a ``cell_size`` grid; a given window keeps its own cell size) with
     street-level stations placed at least min(50 m, 10 % of the window's shorter side) from the edge.
@@ -291,9 +316,19 @@ def osm_city(path, name: str | None = None, window: Window | None = None, cell_s
         _check_map_area(path, window.width * window.height, "the given window's area")
     heights, _ = rasterise(osm.buildings, window)
     margin = min(50.0, 0.1 * min(window.width, window.height))
-    stations = place_stations(heights, window, n_stations, seed=station_seed, antenna_height=antenna_height,
-                              margin_m=margin)
+    stations = place_stations(
+        heights, window, n_stations, seed=station_seed, antenna_height=antenna_height, margin_m=margin
+    )
     name = name or re.sub(r"\.osm(\.bz2)?$", "", path.name)
     meta = {"file": path.name, "origin_latlon": list(osm.origin_latlon), **osm.counts()}
-    return City(name, "osm", window, altitude, stations, heights, buildings=osm.buildings,
-                antenna_height=antenna_height, meta=meta)
+    return City(
+        name,
+        "osm",
+        window,
+        altitude,
+        stations,
+        heights,
+        buildings=osm.buildings,
+        antenna_height=antenna_height,
+        meta=meta,
+    )

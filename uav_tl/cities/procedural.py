@@ -1,11 +1,11 @@
-"""Procedural cities generated to match target features (SPEC §4, §7).
+"""Procedural cities generated to match target features (docs/method.md §4.1, §7.1).
 
 A street grid splits the window into blocks, blocks into lots and lots hold one rectangular
 building each, all on the 5 m cell grid so that rasterisation is exact. Footprints are sized so
 the measured coverage hits its target; heights follow a seeded lognormal, one building is raised
 to the maximum height and the rest are scaled so the area-weighted mean height is met.
 
-The paper's cities (:data:`PAPER_CITIES`, from SPEC §7) are built as *statistical twins*: they
+The paper's cities (:data:`PAPER_CITIES`, docs/method.md §7.1) are built as *statistical twins*: they
 match the paper's table of features (area, coverage, mean and max height, stations, UAV altitude),
 not the real geometry of Birmingham, York, ... whose ray-traced maps are not public.
 """
@@ -31,7 +31,7 @@ def _features(area, coverage, mean_h, max_h, n, alt) -> CityFeatures:
     return CityFeatures(float(area), coverage / 100.0, float(mean_h), float(max_h), int(n), float(alt))
 
 
-PAPER_CITIES: dict[str, CityFeatures] = {  # SPEC §7
+PAPER_CITIES: dict[str, CityFeatures] = {  # the paper's feature table (docs/method.md §7.1)
     "birmingham": _features(769034.69, 59.25, 22.61, 91.17, 4, 100),
     "manchester": _features(1032888.38, 58.83, 15.81, 96.44, 5, 100),
     "york": _features(629907.38, 49.18, 9.82, 22.42, 8, 50),
@@ -59,7 +59,9 @@ def twin_targets(name: str) -> CityFeatures:
 
 def _check_targets(t: CityFeatures) -> None:
     if not 0 < t.coverage <= MAX_COVERAGE:
-        raise CityError(f"coverage {t.coverage:g} is unreachable: it must lie in (0, {MAX_COVERAGE:g}] (streets need room)")
+        raise CityError(
+            f"coverage {t.coverage:g} is unreachable: it must lie in (0, {MAX_COVERAGE:g}] (streets need room)"
+        )
     if t.mean_height < 2.0:
         raise CityError(f"mean height {t.mean_height:g} m is unreachable: it must be at least 2 m")
     if t.max_height < t.mean_height:
@@ -76,7 +78,9 @@ def _window(area_m2: float, aspect: float, cell: float) -> tuple[Window, float]:
     window = Window(0.0, 0.0, nx * cell, ny * cell, cell)
     err = window.area_m2 / area_m2 - 1.0
     if abs(err) > AREA_TOLERANCE:
-        raise CityError(f"area {area_m2:g} m^2 rounds to {window.area_m2:g} m^2 on {cell:g} m cells (off by {err:+.1%})")
+        raise CityError(
+            f"area {area_m2:g} m^2 rounds to {window.area_m2:g} m^2 on {cell:g} m cells (off by {err:+.1%})"
+        )
     return window, err
 
 
@@ -123,11 +127,15 @@ def _footprints(lots: np.ndarray, target_cells: int, rng: np.random.Generator) -
     gx, gy = rng.uniform(0.75, 1.0, len(lots)), rng.uniform(0.75, 1.0, len(lots))
 
     def sizes(r: float) -> tuple[np.ndarray, np.ndarray]:
-        return np.minimum(lw, np.round(lw * r * gx)).astype(np.int64), np.minimum(lh, np.round(lh * r * gy)).astype(np.int64)
+        return np.minimum(lw, np.round(lw * r * gx)).astype(np.int64), np.minimum(lh, np.round(lh * r * gy)).astype(
+            np.int64
+        )
 
     lo, hi = 0.0, 1.0 / 0.75
     if (lw * lh).sum() < target_cells:
-        raise CityError(f"the street grid leaves {(lw * lh).sum()} lot cells, fewer than the {target_cells} the coverage needs")
+        raise CityError(
+            f"the street grid leaves {(lw * lh).sum()} lot cells, fewer than the {target_cells} the coverage needs"
+        )
     for _ in range(50):  # bisection on the fill ratio; keep `lo` at or below the target
         mid = 0.5 * (lo + hi)
         w, h = sizes(mid)
@@ -140,9 +148,11 @@ def _footprints(lots: np.ndarray, target_cells: int, rng: np.random.Generator) -
         if max(add_w.max(), add_h.max()) == 0:
             break
         if add_w.max() >= add_h.max():
-            i = int(np.argmax(add_w)); w[i] += 1
+            i = int(np.argmax(add_w))
+            w[i] += 1
         else:
-            i = int(np.argmax(add_h)); h[i] += 1
+            i = int(np.argmax(add_h))
+            h[i] += 1
         deficit = target_cells - int((w * h).sum())
     return w, h
 
@@ -154,7 +164,9 @@ def _heights(cells: np.ndarray, mean_h: float, max_h: float, rng: np.random.Gene
     total = cells.sum()
     fits = np.flatnonzero(cells * (max_h - floor) <= 0.5 * total * (mean_h - floor))
     if len(fits) == 0:
-        raise CityError(f"max height {max_h:g} m with mean {mean_h:g} m cannot be met: even the smallest building is too big")
+        raise CityError(
+            f"max height {max_h:g} m with mean {mean_h:g} m cannot be met: even the smallest building is too big"
+        )
     big = fits[cells[fits] >= np.median(cells[fits])]
     tallest = int(rng.choice(big))
     raw = rng.lognormal(0.0, LOGNORMAL_SIGMA, len(cells))
@@ -173,8 +185,16 @@ def _heights(cells: np.ndarray, mean_h: float, max_h: float, rng: np.random.Gene
     return heights(0.5 * (lo + hi))
 
 
-def procedural_city(name: str, targets: CityFeatures, seed: int = 0, cell_size: float = 5.0, aspect: float = 960 / 630,
-                    street_width_m: float = 15.0, antenna_height: float = 25.0, station_seed: int | None = None) -> City:
+def procedural_city(
+    name: str,
+    targets: CityFeatures,
+    seed: int = 0,
+    cell_size: float = 5.0,
+    aspect: float = 960 / 630,
+    street_width_m: float = 15.0,
+    antenna_height: float = 25.0,
+    station_seed: int | None = None,
+) -> City:
     """A procedural city whose measured features (``City.features()``) match ``targets``."""
     _check_targets(targets)
     rng = np.random.default_rng(seed)
@@ -193,29 +213,49 @@ def procedural_city(name: str, targets: CityFeatures, seed: int = 0, cell_size: 
     iy = built[:, 1] + (rng.random(len(built)) * (built[:, 3] - h + 1)).astype(np.int64)
     tops = _heights(w * h, targets.mean_height, targets.max_height, rng)
     c = cell_size
-    buildings = [Building(np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=float) * c, float(t))
-                 for x0, y0, x1, y1, t in zip(ix, iy, ix + w, iy + h, tops)]
+    buildings = [
+        Building(np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=float) * c, float(t))
+        for x0, y0, x1, y1, t in zip(ix, iy, ix + w, iy + h, tops)
+    ]
     heights, _ = rasterise(buildings, window)
     in_lot = np.zeros(window.shape, dtype=bool)
     for x, y, lot_w, lot_h in lots:
-        in_lot[y:y + lot_h, x:x + lot_w] = True
+        in_lot[y : y + lot_h, x : x + lot_w] = True
     siting = np.where(in_lot, np.maximum(heights, 1.0), heights)  # stations go on streets, not in yards
-    stations = place_stations(siting, window, targets.n_stations, seed=seed if station_seed is None else station_seed,
-                              antenna_height=antenna_height)
-    layout = {"street_width_m": street * c, "block_m": block * c, "n_lots": len(lots),
-              "n_buildings": len(buildings), "area_error": float(area_error)}
-    return City(name=name, source="procedural", window=window, altitude=targets.uav_altitude, stations=stations,
-                heights=heights, buildings=buildings, antenna_height=antenna_height,
-                meta={"targets": targets.as_dict(), "seed": seed, "layout": layout})
+    stations = place_stations(
+        siting,
+        window,
+        targets.n_stations,
+        seed=seed if station_seed is None else station_seed,
+        antenna_height=antenna_height,
+    )
+    layout = {
+        "street_width_m": street * c,
+        "block_m": block * c,
+        "n_lots": len(lots),
+        "n_buildings": len(buildings),
+        "area_error": float(area_error),
+    }
+    return City(
+        name=name,
+        source="procedural",
+        window=window,
+        altitude=targets.uav_altitude,
+        stations=stations,
+        heights=heights,
+        buildings=buildings,
+        antenna_height=antenna_height,
+        meta={"targets": targets.as_dict(), "seed": seed, "layout": layout},
+    )
 
 
 def twin_city(name: str, seed: int = 0) -> City:
-    """The statistical twin of one of the paper's cities (SPEC §7), e.g. ``twin_city("york")``."""
+    """The statistical twin of one of the paper's cities (docs/method.md §7.1), e.g. ``twin_city("york")``."""
     return procedural_city(name.lower(), twin_targets(name), seed=seed)
 
 
 def synthetic_average(features: list[CityFeatures]) -> CityFeatures:
-    """The neutral city of SPEC §4 (for M_G): mean area, coverage, heights and altitude; stations
+    """The neutral city for M_G (docs/method.md §4.4): mean area, coverage, heights and altitude; stations
     from the cities' pooled station density (all their stations over all their area) times the
     mean area (rounded, at least one). Pooling keeps one tiny city (kirchberg_osm: 3 stations on
     0.05 km2) from doubling the density of the average."""
@@ -224,8 +264,14 @@ def synthetic_average(features: list[CityFeatures]) -> CityFeatures:
     mean = lambda key: float(np.mean([getattr(f, key) for f in features]))  # noqa: E731
     density = float(sum(f.n_stations for f in features) / sum(f.area_m2 for f in features))
     area = mean("area_m2")
-    return CityFeatures(area, mean("coverage"), mean("mean_height"), mean("max_height"),
-                        max(1, int(round(density * area))), mean("uav_altitude"))
+    return CityFeatures(
+        area,
+        mean("coverage"),
+        mean("mean_height"),
+        mean("max_height"),
+        max(1, int(round(density * area))),
+        mean("uav_altitude"),
+    )
 
 
 def average_city(name: str, cities_features: list[CityFeatures], seed: int = 0) -> City:

@@ -42,7 +42,7 @@ SCENE_BBOXES = {
     "san_francisco": (-508.155, 713.548, -468.032, 459.661, 0.0, 170.628),
 }
 
-PAPER_MAP_SIZE = (960.0, 630.0)  # SPEC §1: 192 x 126 cells of 5 m
+PAPER_MAP_SIZE = (960.0, 630.0)  # the paper's map: 192 x 126 cells of 5 m (docs/method.md §1.1)
 
 # Default windows (x0, y0, width, height): the paper's 960 m x 630 m map centred on the scene's
 # bounding-box centre (corner rounded to whole metres), shrunk to a multiple of 5 m where the
@@ -99,9 +99,11 @@ def scene_shapes(scene_name: str, ground_only: bool = False) -> list[tuple[str, 
 def _load(scene_name: str, ground_only: bool):
     """The scene's meshes as a plain Mitsuba scene (geometry only: heights need no radio materials)."""
     _, mi, _ = import_sionna()  # sets the Mitsuba variant
-    shapes = "".join(f'<shape type="ply" id="{sid}"><string name="filename" value="{fn}"/>'
-                     '<boolean name="face_normals" value="true"/></shape>'
-                     for sid, fn, _ in scene_shapes(scene_name, ground_only))
+    shapes = "".join(
+        f'<shape type="ply" id="{sid}"><string name="filename" value="{fn}"/>'
+        '<boolean name="face_normals" value="true"/></shape>'
+        for sid, fn, _ in scene_shapes(scene_name, ground_only)
+    )
     return mi.load_string(f'<scene version="2.1.0">{shapes}</scene>'), mi
 
 
@@ -119,8 +121,11 @@ def _first_hit_z(mi_scene, mi, window: Window) -> np.ndarray:
     gx, gy = np.meshgrid(xs, ys)
     top = float(mi_scene.bbox().max[2]) + 10.0
     n = gx.size
-    origin = mi.Point3f(mi.Float(gx.ravel().astype(np.float32)), mi.Float(gy.ravel().astype(np.float32)),
-                        mi.Float(np.full(n, top, dtype=np.float32)))
+    origin = mi.Point3f(
+        mi.Float(gx.ravel().astype(np.float32)),
+        mi.Float(gy.ravel().astype(np.float32)),
+        mi.Float(np.full(n, top, dtype=np.float32)),
+    )
     ray = mi.Ray3f(origin, mi.Vector3f(0.0, 0.0, -1.0))
     si = mi_scene.ray_intersect(ray)
     t = np.array(si.t, dtype=np.float64)
@@ -145,9 +150,15 @@ def measure_height_raster(scene_name: str, window: Window) -> tuple[np.ndarray, 
     return heights, ground, int(missing.sum())
 
 
-def sionna_city(scene_name: str, window: Optional[Window] = None, cell_size: float = 5.0,
-                altitude: float = DEFAULT_ALTITUDE, n_stations: int = 5, station_seed: int = 0,
-                antenna_height: float = 25.0) -> City:
+def sionna_city(
+    scene_name: str,
+    window: Optional[Window] = None,
+    cell_size: float = 5.0,
+    altitude: float = DEFAULT_ALTITUDE,
+    n_stations: int = 5,
+    station_seed: int = 0,
+    antenna_height: float = 25.0,
+) -> City:
     """A :class:`City` on one of Sionna's built-in scenes, its height raster measured by ray casting.
 
     ``window`` defaults to :data:`DEFAULT_WINDOWS` (the paper's 960 m x 630 m map). Stations
@@ -159,16 +170,29 @@ def sionna_city(scene_name: str, window: Optional[Window] = None, cell_size: flo
     heights, ground, missing = measure_height_raster(scene_name, window)
     flat = float(np.ptp(ground)) < 1e-3 and abs(float(ground.mean())) < 1e-3
     ground_raster = None if flat else ground
-    stations = place_stations(heights, window, n_stations, seed=station_seed, antenna_height=antenna_height,
-                              ground=ground_raster)
+    stations = place_stations(
+        heights, window, n_stations, seed=station_seed, antenna_height=antenna_height, ground=ground_raster
+    )
     from importlib.metadata import version
 
     meta = {
-        "scene": scene_name, "sionna_rt": version("sionna-rt"), "station_seed": station_seed,
+        "scene": scene_name,
+        "sionna_rt": version("sionna-rt"),
+        "station_seed": station_seed,
         "height_raster": "one vertical ray per cell centre; height = first hit - ground-only hit",
-        "ground_shapes": list(SCENE_GROUND_SHAPES[scene_name]), "cells_without_ground_hit": missing,
+        "ground_shapes": list(SCENE_GROUND_SHAPES[scene_name]),
+        "cells_without_ground_hit": missing,
         "default_window": window == default_window(scene_name, window.cell_size),
     }
-    return City(name=scene_name, source="sionna", window=window, altitude=float(altitude), stations=stations,
-                heights=heights, ground=ground_raster, scene=scene_name, antenna_height=float(antenna_height),
-                meta=meta)
+    return City(
+        name=scene_name,
+        source="sionna",
+        window=window,
+        altitude=float(altitude),
+        stations=stations,
+        heights=heights,
+        ground=ground_raster,
+        scene=scene_name,
+        antenna_height=float(antenna_height),
+        meta=meta,
+    )

@@ -24,10 +24,25 @@ from uav_tl.cities.catalog import SIONNA_CITIES, CityConfig, build_city, builtin
 from uav_tl.radio import RadioConfig, RadioMapError, city_radio_map, gain_map_for
 from uav_tl.radio.builder import RAYTRACE_MODEL, map_key
 
-COLUMNS = [("city", 18), ("source", 11), ("area_m2", 10), ("coverage", 10), ("mean_height", 13),
-           ("max_height", 12), ("n_stations", 12), ("uav_altitude", 14), ("shipped_map", 13)]
-TASK_COLUMNS = [("outage_share", 14), ("map_gap", 9), ("best_blind_policy", 18), ("best_blind_G", 14),
-                ("blind_passing", 15), ("optimum_passes", 16)]
+COLUMNS = [
+    ("city", 18),
+    ("source", 11),
+    ("area_m2", 10),
+    ("coverage", 10),
+    ("mean_height", 13),
+    ("max_height", 12),
+    ("n_stations", 12),
+    ("uav_altitude", 14),
+    ("shipped_map", 13),
+]
+TASK_COLUMNS = [
+    ("outage_share", 14),
+    ("map_gap", 9),
+    ("best_blind_policy", 18),
+    ("best_blind_G", 14),
+    ("blind_passing", 15),
+    ("optimum_passes", 16),
+]
 
 
 def _city(name: str) -> City:
@@ -52,9 +67,15 @@ def _task_columns(city: City, radio: RadioConfig, shipped) -> dict:
     rep = task_report(rm, WorldConfig(), city.launch_area, city.target_area, EvalConfig())
     blind = {k: v for k, v in rep["policies"].items() if k != "optimum"}
     best = max(blind, key=lambda k: blind[k]["gain_share"])
-    return {"outage_share": rep["outage_share"], "map_gap": rep["map_gap"], "best_blind_policy": best,
-            "best_blind_G": blind[best]["gain_share"], "blind_passing": rep["blind_policies_passing"],
-            "optimum_passes": rep["policies"]["optimum"]["passes"], "task": rep}
+    return {
+        "outage_share": rep["outage_share"],
+        "map_gap": rep["map_gap"],
+        "best_blind_policy": best,
+        "best_blind_G": blind[best]["gain_share"],
+        "blind_passing": rep["blind_policies_passing"],
+        "optimum_passes": rep["policies"]["optimum"]["passes"],
+        "task": rep,
+    }
 
 
 def cmd_list(args) -> None:
@@ -81,19 +102,32 @@ def cmd_list(args) -> None:
         cells = []
         for i, (c, w) in enumerate(cols):
             v = r.get(c, "-")
-            text = ("-" if isinstance(v, str) and c not in ("city", "source", "best_blind_policy") else
-                    f"{v:.0f}" if c == "area_m2" else f"{v:.3f}" if c in ("coverage", "map_gap") else
-                    f"{v:+.2f}" if c == "best_blind_G" else
-                    f"{v:.2f}" if isinstance(v, float) else ("yes" if v is True else "no" if v is False else str(v)))
+            text = (
+                "-"
+                if isinstance(v, str) and c not in ("city", "source", "best_blind_policy")
+                else f"{v:.0f}"
+                if c == "area_m2"
+                else f"{v:.3f}"
+                if c in ("coverage", "map_gap")
+                else f"{v:+.2f}"
+                if c == "best_blind_G"
+                else f"{v:.2f}"
+                if isinstance(v, float)
+                else ("yes" if v is True else "no" if v is False else str(v))
+            )
             cells.append(f"{text:>{w}}" if i else f"{text:<{w}}")
         print("".join(cells))
-    print("twins (birmingham ... ottawa, synthetic_average) are statistical twins of the paper's feature "
-          "table, not the real geometry")
+    print(
+        "twins (birmingham ... ottawa, synthetic_average) are statistical twins of the paper's feature "
+        "table, not the real geometry"
+    )
     if not args.features_only:
-        print("task: outage_share = cells with psi > 0.5; map_gap = mean map-blind / optimal cost over the 256 "
-              "evaluation pairs; best_blind_G = the best G of the four map-blind policies (axis-greedy, x-then-y, "
-              "y-then-x, random staircase); blind_passing = how many of them meet the convergence criterion "
-              "(must be 0); optimum_passes must be yes")
+        print(
+            "task: outage_share = cells with psi > 0.5; map_gap = mean map-blind / optimal cost over the 256 "
+            "evaluation pairs; best_blind_G = the best G of the four map-blind policies (axis-greedy, x-then-y, "
+            "y-then-x, random staircase); blind_passing = how many of them meet the convergence criterion "
+            "(must be 0); optimum_passes must be yes"
+        )
         for name, why in NOT_TASK_CITIES.items():
             print(f"{name} is not a task city: {why}")
 
@@ -112,24 +146,44 @@ def cmd_maps(args) -> None:
             continue
         rm = radio_map_from_gain(gm, city, radio)
         settings = gm.info.get("settings", {})
-        rows.append({"city": name, "shipped": True, "stations": len(city.stations),
-                     "rays_per_station": settings.get("samples_shot_per_tx", gm.samples_per_tx),
-                     "no_ray_fraction": round(gm.no_ray_fraction, 4), "trace_s": round(gm.info.get("seconds", 0.0), 1),
-                     "outage_cells": round(float(rm.outage().mean()), 3), "mean_psi": round(float(rm.psi.mean()), 3),
-                     "median_sinr_db": round(float(np.median(rm.sinr_db)), 1),
-                     "sionna_rt": gm.info.get("versions", {}).get("sionna-rt")})
+        rows.append(
+            {
+                "city": name,
+                "shipped": True,
+                "stations": len(city.stations),
+                "rays_per_station": settings.get("samples_shot_per_tx", gm.samples_per_tx),
+                "no_ray_fraction": round(gm.no_ray_fraction, 4),
+                "trace_s": round(gm.info.get("seconds", 0.0), 1),
+                "outage_cells": round(float(rm.outage().mean()), 3),
+                "mean_psi": round(float(rm.psi.mean()), 3),
+                "median_sinr_db": round(float(np.median(rm.sinr_db)), 1),
+                "sionna_rt": gm.info.get("versions", {}).get("sionna-rt"),
+            }
+        )
     if args.json:
         print(json.dumps(rows, indent=2))
         return
-    cols = ["city", "stations", "rays_per_station", "no_ray_fraction", "trace_s", "outage_cells", "mean_psi",
-            "median_sinr_db"]
+    cols = [
+        "city",
+        "stations",
+        "rays_per_station",
+        "no_ray_fraction",
+        "trace_s",
+        "outage_cells",
+        "mean_psi",
+        "median_sinr_db",
+    ]
     print("".join(f"{c:>17}" if i else f"{c:<18}" for i, c in enumerate(cols)))
     for r in rows:
         if not r["shipped"]:
             print(f"{r['city']:<18}{'(no shipped map at the default settings)':>40}")
             continue
-        print("".join(f"{r[c]:>17.2e}" if c == "rays_per_station" else f"{r[c]:>17}" if i else f"{r[c]:<18}"
-                      for i, c in enumerate(cols)))
+        print(
+            "".join(
+                f"{r[c]:>17.2e}" if c == "rays_per_station" else f"{r[c]:>17}" if i else f"{r[c]:<18}"
+                for i, c in enumerate(cols)
+            )
+        )
 
 
 def cmd_render(args) -> None:
@@ -158,8 +212,11 @@ def cmd_build(args) -> None:
             gm.info["spec_key"] = map_key(city, RAYTRACE_MODEL, radio, with_versions=False)
             gm.info["command"] = "python -m uav_tl.cities build --ship " + name
             gm.save(data / "gain_maps" / f"{name}.npz")
-        print(f"[{i}/{len(names)}] {name}: {len(city.stations)} stations, no-ray fraction "
-              f"{gm.no_ray_fraction:.4f}, {time.perf_counter() - start:.1f} s", flush=True)
+        print(
+            f"[{i}/{len(names)}] {name}: {len(city.stations)} stations, no-ray fraction "
+            f"{gm.no_ray_fraction:.4f}, {time.perf_counter() - start:.1f} s",
+            flush=True,
+        )
 
 
 def main(argv=None) -> None:

@@ -8,13 +8,11 @@ stops with ``uav-tl: <one line>`` instead. Runs with Hydra's own flags (``--help
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from hydra import compose, initialize_config_dir
 from hydra.errors import HydraException, MissingConfigException
 from omegaconf.errors import OmegaConfBaseException
 
-CONF_DIR = Path(__file__).resolve().parent.parent.parent / "conf"
+from uav_tl import CONF_DIR
 
 
 def config_error(config_name: str, argv: list[str]) -> str | None:

@@ -13,6 +13,7 @@ from hydra.core.config_store import ConfigStore
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import OmegaConf
 
+from uav_tl import CONF_DIR
 from uav_tl.cli.config_errors import config_error
 from uav_tl.continual.fedavg import CLConfig
 
@@ -26,7 +27,6 @@ class ContinualRunConfig:
 
 
 ConfigStore.instance().store(name="continual_schema", node=ContinualRunConfig)
-CONF_DIR = Path(__file__).resolve().parent.parent.parent / "conf"
 
 
 def main() -> None:
@@ -37,22 +37,26 @@ def main() -> None:
 
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="continual")
 def _run(cfg) -> None:
-    from uav_tl.library import LibraryError, open_library
     from uav_tl.continual.fedavg import AggregationError
     from uav_tl.continual.rapp import update_fallback
+    from uav_tl.library import LibraryError, open_library
     from uav_tl.transfer.strategies import LibraryMissing
 
     run = OmegaConf.to_object(cfg)
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     try:
-        entry = update_fallback(run.new_city, cl=run.cl, library=open_library(run.library_path), seed=run.seed,
-                                run_dir=run_dir)
+        entry = update_fallback(
+            run.new_city, cl=run.cl, library=open_library(run.library_path), seed=run.seed, run_dir=run_dir
+        )
     except (LibraryMissing, LibraryError, AggregationError, ValueError) as err:
         raise SystemExit(f"uav-tl: {err}") from None
-    (run_dir / "results.json").write_text(json.dumps({"entry": entry.id, "version": entry.version,
-                                                      "parent": entry.parent_id, **entry.extra}, indent=2))
-    print(f"[uav-tl] M_G v{entry.version} (+{run.new_city}, similarity {entry.extra['similarity']:.3f}, "
-          f"w0 {entry.extra['w0']:.3f}): results in {run_dir}")
+    (run_dir / "results.json").write_text(
+        json.dumps({"entry": entry.id, "version": entry.version, "parent": entry.parent_id, **entry.extra}, indent=2)
+    )
+    print(
+        f"[uav-tl] M_G v{entry.version} (+{run.new_city}, similarity {entry.extra['similarity']:.3f}, "
+        f"w0 {entry.extra['w0']:.3f}): results in {run_dir}"
+    )
 
 
 if __name__ == "__main__":

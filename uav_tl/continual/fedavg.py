@@ -1,4 +1,5 @@
-"""Similarity-weighted federated averaging of M_G with a new city's model (SPEC §5, Algorithm 1).
+"""Similarity-weighted federated averaging of M_G with a new city's model (the paper's Algorithm 1,
+docs/method.md §5).
 
 Two clients train locally, each in its own city with its own replay buffer: M_G in its
 synthetic city, M_new in the new city. Every ``aggregate_every`` rounds their Q-networks are
@@ -46,7 +47,9 @@ class CLConfig:
     local_episodes: int = bounded(10, ge=1)  # per client per round
     aggregate_every: int = bounded(1, ge=1)  # E
     eval_every: int = bounded(100, ge=1)  # K rounds
-    weighting: str = bounded("similarity", choices=WEIGHTINGS)  # similarity | equal (FedAvg) | none (no CL: clients never averaged)
+    weighting: str = bounded(
+        "similarity", choices=WEIGHTINGS
+    )  # similarity | equal (FedAvg) | none (no CL: clients never averaged)
     n_steps: int = bounded(10, ge=1)  # the paper's
     learning_starts: int = bounded(1000, ge=0)
     eps_init: float = bounded(0.5, ge=0, le=1)
@@ -70,7 +73,9 @@ def aggregation_weights(similarity: float, weighting: str = "similarity") -> tup
     return similarity / (similarity + 1.0), 1.0 / (similarity + 1.0)
 
 
-def aggregate(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor], w_a: float, w_b: float) -> dict[str, torch.Tensor]:
+def aggregate(
+    a: dict[str, torch.Tensor], b: dict[str, torch.Tensor], w_a: float, w_b: float
+) -> dict[str, torch.Tensor]:
     """w_a * a + w_b * b, tensor by tensor; the two state dicts must have the same keys and shapes."""
     if set(a) != set(b):
         raise AggregationError(f"models differ in their layers: {sorted(set(a) ^ set(b))[:4]}")
@@ -86,15 +91,28 @@ def aggregate(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor], w_a: float
 class Client:
     """One federated client: a batched world of its city, its own agent and replay buffer."""
 
-    def __init__(self, name: str, city_map: CityMap, env_cfg: WorldConfig, agent_cfg: AgentConfig, cl: CLConfig,
-                 eval_cfg: EvalConfig, seed: int):
+    def __init__(
+        self,
+        name: str,
+        city_map: CityMap,
+        env_cfg: WorldConfig,
+        agent_cfg: AgentConfig,
+        cl: CLConfig,
+        eval_cfg: EvalConfig,
+        seed: int,
+    ):
         self.name, self.cl = name, cl
         launch, target = city_map.launch_area, city_map.target_area
         self.env = UAVWorld(city_map.radio_map, env_cfg, launch, target, num_envs=cl.num_envs, seed=seed)
         self.agent = DDQNAgent(agent_cfg, obs_dim(env_cfg.obs_mode, env_cfg.patch_size), self.env.action_spec_unbatched)
         self.evaluator = Evaluator(city_map.radio_map, env_cfg, launch, target, eval_cfg)
-        self.collector = Collector(self.env, self.agent.policy, frames_per_batch=cl.num_envs * cl.frames_per_env,
-                                   total_frames=-1, auto_register_policy_transforms=False)
+        self.collector = Collector(
+            self.env,
+            self.agent.policy,
+            frames_per_batch=cl.num_envs * cl.frames_per_env,
+            total_frames=-1,
+            auto_register_policy_transforms=False,
+        )
         self._batches = iter(self.collector)
         self.episodes = 0
 
@@ -119,11 +137,22 @@ class ContinualLearner:
     TL rApp fine-tuned). ``extra_cities`` are evaluated too (forgetting of earlier cities).
     """
 
-    def __init__(self, cl: CLConfig, mg_city: CityMap, new_city: CityMap, similarity: float,
-                 mg_weights: dict, new_weights: Optional[dict] = None, env_cfg: Optional[WorldConfig] = None,
-                 agent_cfg: Optional[AgentConfig] = None, eval_cfg: Optional[EvalConfig] = None, seed: int = 0,
-                 run_dir: Optional[str | Path] = None, extra_cities: Optional[dict[str, CityMap]] = None,
-                 on_evaluation: Optional[Callable[[dict], None]] = None):
+    def __init__(
+        self,
+        cl: CLConfig,
+        mg_city: CityMap,
+        new_city: CityMap,
+        similarity: float,
+        mg_weights: dict,
+        new_weights: Optional[dict] = None,
+        env_cfg: Optional[WorldConfig] = None,
+        agent_cfg: Optional[AgentConfig] = None,
+        eval_cfg: Optional[EvalConfig] = None,
+        seed: int = 0,
+        run_dir: Optional[str | Path] = None,
+        extra_cities: Optional[dict[str, CityMap]] = None,
+        on_evaluation: Optional[Callable[[dict], None]] = None,
+    ):
         check_ranges(cl, "cl.")
         self.cl, self.seed = cl, seed
         self.on_evaluation = on_evaluation  # called with each evaluation point (progress, logs)
@@ -133,8 +162,9 @@ class ContinualLearner:
         agent_cfg = agent_cfg or AgentConfig()
         # the clients' models are the online networks: aggregation is the averaging here, and a
         # running average restarted at every aggregation would lag a round's few updates
-        agent_cfg = AgentConfig(**{**asdict(agent_cfg), "n_steps": cl.n_steps, "learning_starts": cl.learning_starts,
-                                   "policy_average": 0.0})
+        agent_cfg = AgentConfig(
+            **{**asdict(agent_cfg), "n_steps": cl.n_steps, "learning_starts": cl.learning_starts, "policy_average": 0.0}
+        )
         eval_cfg = eval_cfg or EvalConfig()
         torch.manual_seed(seed)
         random.seed(seed)
@@ -143,8 +173,10 @@ class ContinualLearner:
         self.new = Client("new", new_city, env_cfg, agent_cfg, cl, eval_cfg, seed + 1)
         self.mg.agent.load_network(mg_weights, source="M_G")
         self.new.agent.load_network(new_weights if new_weights is not None else mg_weights, source="M_new")
-        self.extra = {name: Evaluator(cm.radio_map, env_cfg, cm.launch_area, cm.target_area, eval_cfg)
-                      for name, cm in (extra_cities or {}).items()}
+        self.extra = {
+            name: Evaluator(cm.radio_map, env_cfg, cm.launch_area, cm.target_area, eval_cfg)
+            for name, cm in (extra_cities or {}).items()
+        }
         self.round = 0
         self.log: list[dict] = []
         self.checkpoint = Path(run_dir) / "cl_checkpoint.pt" if run_dir else None
@@ -154,8 +186,11 @@ class ContinualLearner:
     def evaluate(self) -> dict:
         """M_G (the mg client's model, which is M_G' right after an aggregation) on every city."""
         actor = self.mg.agent.greedy_actor
-        point = {"round": self.round, "mg_city": self.mg.evaluator.evaluate(actor),
-                 "new_city": self.new.evaluator.evaluate(actor)}
+        point = {
+            "round": self.round,
+            "mg_city": self.mg.evaluator.evaluate(actor),
+            "new_city": self.new.evaluator.evaluate(actor),
+        }
         point.update({name: ev.evaluate(actor) for name, ev in self.extra.items()})
         self.log.append(point)
         if self.on_evaluation is not None:
@@ -186,13 +221,28 @@ class ContinualLearner:
             self._save()
         for client in (self.mg, self.new):
             client.close()
-        return {"weights": self.mg.agent.network_weights(), "log": self.log, "w0": self.w0, "w_new": self.w_new,
-                "similarity": self.similarity, "rounds": self.round}
+        return {
+            "weights": self.mg.agent.network_weights(),
+            "log": self.log,
+            "w0": self.w0,
+            "w_new": self.w_new,
+            "similarity": self.similarity,
+            "rounds": self.round,
+        }
 
     def _save(self) -> None:
-        save_checkpoint({"round": self.round, "log": self.log, "mg": self.mg.agent.state_dict(),
-                         "new": self.new.agent.state_dict(), "episodes": [self.mg.episodes, self.new.episodes],
-                         "rng": torch.get_rng_state(), "cl": asdict(self.cl)}, self.checkpoint)
+        save_checkpoint(
+            {
+                "round": self.round,
+                "log": self.log,
+                "mg": self.mg.agent.state_dict(),
+                "new": self.new.agent.state_dict(),
+                "episodes": [self.mg.episodes, self.new.episodes],
+                "rng": torch.get_rng_state(),
+                "cl": asdict(self.cl),
+            },
+            self.checkpoint,
+        )
 
     def _load(self) -> None:
         state = load_checkpoint(self.checkpoint)

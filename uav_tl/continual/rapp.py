@@ -23,8 +23,9 @@ from uav_tl.transfer.similarity import Normalisers, SimilarityWeights, similarit
 from uav_tl.transfer.strategies import BUILD_HINT, LibraryMissing
 
 
-def similarity_to_mg(library: ModelStore, new: CityFeatures, mg: ModelEntry,
-                     weights: SimilarityWeights = SimilarityWeights()) -> float:
+def similarity_to_mg(
+    library: ModelStore, new: CityFeatures, mg: ModelEntry, weights: SimilarityWeights = SimilarityWeights()
+) -> float:
     """S_env: the new city against M_G's city, normalised over every library city and the new one."""
     cities = [CityFeatures.from_dict(e.features) for e in library.similarity_entries()]
     mg_features = CityFeatures.from_dict(mg.features)
@@ -32,9 +33,15 @@ def similarity_to_mg(library: ModelStore, new: CityFeatures, mg: ModelEntry,
     return float(similarity(new, [mg_features], weights, norms)[0])
 
 
-def update_fallback(new_city: str, cl: Optional[CLConfig] = None, library: Optional[ModelStore] = None,
-                    seed: int = 0, run_dir: Optional[str | Path] = None, radio: Optional[RadioConfig] = None,
-                    **learner_kwargs) -> ModelEntry:
+def update_fallback(
+    new_city: str,
+    cl: Optional[CLConfig] = None,
+    library: Optional[ModelStore] = None,
+    seed: int = 0,
+    run_dir: Optional[str | Path] = None,
+    radio: Optional[RadioConfig] = None,
+    **learner_kwargs,
+) -> ModelEntry:
     cl = cl or CLConfig()
     library = library or open_library()
     mg = library.fallback()
@@ -47,14 +54,40 @@ def update_fallback(new_city: str, cl: Optional[CLConfig] = None, library: Optio
     own = library.best_for_city(new_city)
     folded = list(mg.extra.get("folded", []))
     earlier = {c: city_map_for(CityConfig(name=c, source="builtin"), radio) for c in folded}
-    learner = ContinualLearner(cl, city_map_for(mg_cfg, radio), city_map_for(new_cfg, radio), s,
-                               library.load_weights(mg.id), library.load_weights(own.id) if own else None,
-                               seed=seed, run_dir=run_dir, extra_cities=earlier, **learner_kwargs)
+    learner = ContinualLearner(
+        cl,
+        city_map_for(mg_cfg, radio),
+        city_map_for(new_cfg, radio),
+        s,
+        library.load_weights(mg.id),
+        library.load_weights(own.id) if own else None,
+        seed=seed,
+        run_dir=run_dir,
+        extra_cities=earlier,
+        **learner_kwargs,
+    )
     result = learner.run()
-    return library.add(ModelEntry(
-        city=mg.city, kind="fallback", features=mg.features, config={"cl": asdict(cl)}, seed=seed,
-        strategy=f"cl-{cl.weighting}", parent_id=mg.id, network=mg.network,
-        final_success=result["log"][-1]["mg_city"]["success_rate"], final_regret=result["log"][-1]["mg_city"]["regret_ratio"],
-        extra={"folded": [*folded, new_city], "similarity": s, "w0": result["w0"], "w_new": result["w_new"],
-               "new_city_start": own.id if own else mg.id, "log": result["log"], "rounds": result["rounds"]},
-    ), result["weights"])
+    return library.add(
+        ModelEntry(
+            city=mg.city,
+            kind="fallback",
+            features=mg.features,
+            config={"cl": asdict(cl)},
+            seed=seed,
+            strategy=f"cl-{cl.weighting}",
+            parent_id=mg.id,
+            network=mg.network,
+            final_success=result["log"][-1]["mg_city"]["success_rate"],
+            final_regret=result["log"][-1]["mg_city"]["regret_ratio"],
+            extra={
+                "folded": [*folded, new_city],
+                "similarity": s,
+                "w0": result["w0"],
+                "w_new": result["w_new"],
+                "new_city_start": own.id if own else mg.id,
+                "log": result["log"],
+                "rounds": result["rounds"],
+            },
+        ),
+        result["weights"],
+    )

@@ -36,7 +36,9 @@ class RewardParams:
     # shaped: scale * (-(1 + w_r psi) + gamma Phi(s') - Phi(s) + bonus [reached] - penalty [left]),
     # Phi = -distance / step length, and Phi = 0 at the goal so the optimum is unchanged.
     goal_bonus: float = bounded(2.0, ge=0)
-    exit_penalty: float = bounded(100.0, ge=0)  # must beat the discounted cost of the longest route: 30 (1 + w_r) / 1.8 (README)
+    exit_penalty: float = bounded(
+        100.0, ge=0
+    )  # must beat the discounted cost of the longest route: 30 (1 + w_r) / 1.8 (README)
     # the map's edge: "fence" refuses the move (the UAV stays where it is and pays that cell's cost), a
     # geofence; "exit" ends the episode with the exit penalty (the paper's C_out), which a learner
     # can prefer to a long route through outage (docs/task.md, "The map's edge")

@@ -54,8 +54,11 @@ class RadioMapGymEnv(gym.Env):
 
     def _info(self) -> dict:
         return {
-            "step_count": self.steps, "outage_count": self.outages, "psi_sum": self.psi_sum,
-            "cost": self.cost, "success": self.success,
+            "step_count": self.steps,
+            "outage_count": self.outages,
+            "psi_sum": self.psi_sum,
+            "cost": self.cost,
+            "success": self.success,
         }
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):

@@ -13,9 +13,9 @@ from the launch to the target, by path counting (no sampling).
 from __future__ import annotations
 
 import numpy as np
-from scipy.special import gammaln
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
+from scipy.special import gammaln
 
 from uav_tl.env import dynamics as dyn
 from uav_tl.env.users import Area
@@ -71,8 +71,9 @@ class OptimalPlanner:
         return out
 
 
-def blind_costs(radio_map: RadioMap, step_length: float, w_r: float, launches: np.ndarray,
-                targets: np.ndarray) -> np.ndarray:
+def blind_costs(
+    radio_map: RadioMap, step_length: float, w_r: float, launches: np.ndarray, targets: np.ndarray
+) -> np.ndarray:
     """Exact expected cost, per launch/target pair, of a uniformly random fewest-steps path: [P].
 
     From the launch, moves of one step span the lattice launch + step * Z^2; the goal set is the

@@ -55,15 +55,21 @@ class WorldConfig:
 def paper_world() -> WorldConfig:
     """The paper's task as written (``env=paper``): absolute observations, its reward, w_r = 0.8,
     every episode launched in the launch area, and leaving the map ends the episode."""
-    return WorldConfig(obs_mode="paper", reward=dyn.RewardParams(kind="paper", w_r=0.8, edge="exit"),
-                       explore_starts=0.0)
+    return WorldConfig(
+        obs_mode="paper", reward=dyn.RewardParams(kind="paper", w_r=0.8, edge="exit"), explore_starts=0.0
+    )
 
 
 def geometry_of(radio_map: RadioMap, cfg: WorldConfig) -> dyn.Geometry:
     ny, nx = radio_map.shape
     geo = dyn.Geometry(
-        x0=radio_map.origin[0], y0=radio_map.origin[1], cell=radio_map.cell_size, nx=nx, ny=ny,
-        step=cfg.step_length, altitude=radio_map.altitude,
+        x0=radio_map.origin[0],
+        y0=radio_map.origin[1],
+        cell=radio_map.cell_size,
+        nx=nx,
+        ny=ny,
+        step=cfg.step_length,
+        altitude=radio_map.altitude,
     )
     dyn.check_step_fits_grid(geo)
     return geo
@@ -77,8 +83,9 @@ def validate_world(radio_map: RadioMap, cfg: WorldConfig, launch: Area, target: 
     return geometry_of(radio_map, cfg)
 
 
-def draw_launches(rng: np.random.Generator, n: int, launch_area: Area, geo: dyn.Geometry,
-                  explore_starts: float = 0.0) -> np.ndarray:
+def draw_launches(
+    rng: np.random.Generator, n: int, launch_area: Area, geo: dyn.Geometry, explore_starts: float = 0.0
+) -> np.ndarray:
     """``n`` launch positions (cell centres): in the launch area, or with probability
     ``explore_starts`` each, anywhere on the map."""
     origin = (geo.x0, geo.y0)
@@ -163,8 +170,11 @@ class UAVWorld(EnvBase):
     def world_state(self) -> dict:
         """Everything that decides the world's future: each UAV's state, the hotspots' centres and
         the random generator (tensors, numbers and strings only: it goes into checkpoints)."""
-        return {"tensors": {k.lstrip("_"): getattr(self, k).clone() for k in self._STATE},
-                "users": torch.from_numpy(self.users.centres.copy()), "rng": self.rng.bit_generator.state}
+        return {
+            "tensors": {k.lstrip("_"): getattr(self, k).clone() for k in self._STATE},
+            "users": torch.from_numpy(self.users.centres.copy()),
+            "rng": self.rng.bit_generator.state,
+        }
 
     def load_world_state(self, state: dict) -> None:
         for k in self._STATE:

@@ -1,8 +1,16 @@
-"""The model library (SPEC §4-6): trained Q-networks with their city features, M_G's versions and
+"""The model library (docs/method.md §4-6): trained Q-networks with their city features, M_G's versions and
 the transfer history, kept on disk for transfer runs, model selection, continual learning and O-RAN."""
 
 from uav_tl.library.sqlite import SQLiteLibrary, open_library
 from uav_tl.library.store import HistoryRecord, LibraryError, ModelEntry, ModelStore, check_weights, non_finite_tensors
 
-__all__ = ["HistoryRecord", "LibraryError", "ModelEntry", "ModelStore", "SQLiteLibrary", "check_weights",
-           "non_finite_tensors", "open_library"]
+__all__ = [
+    "HistoryRecord",
+    "LibraryError",
+    "ModelEntry",
+    "ModelStore",
+    "SQLiteLibrary",
+    "check_weights",
+    "non_finite_tensors",
+    "open_library",
+]

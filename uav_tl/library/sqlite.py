@@ -36,7 +36,14 @@ import torch
 
 from uav_tl.atomic import atomic_write
 from uav_tl.library.store import (
-    DamagedWeights, HistoryRecord, LibraryError, MissingWeights, ModelEntry, ModelStore, ReadOnlyLibrary, check_weights,
+    DamagedWeights,
+    HistoryRecord,
+    LibraryError,
+    MissingWeights,
+    ModelEntry,
+    ModelStore,
+    ReadOnlyLibrary,
+    check_weights,
     checked_entry,
 )
 
@@ -78,8 +85,9 @@ class SQLiteLibrary(ModelStore):
         self.index_path = self.root / "index.sqlite"
         self.weights_dir = self.root / "weights"
         if read_only is None:
-            read_only = self.index_path.is_file() and not (os.access(self.root, os.W_OK)
-                                                           and os.access(self.index_path, os.W_OK))
+            read_only = self.index_path.is_file() and not (
+                os.access(self.root, os.W_OK) and os.access(self.index_path, os.W_OK)
+            )
         self.read_only = bool(read_only)
         self._uri = self._read_only_uri() if self.read_only else None
         if not self.read_only:
@@ -108,11 +116,13 @@ class SQLiteLibrary(ModelStore):
             with self._transaction() as conn:
                 values["version"] = conn.execute(
                     "SELECT COALESCE(MAX(version), 0) + 1 FROM models WHERE city = ? AND kind = ?",
-                    (entry.city, entry.kind)).fetchone()[0]
+                    (entry.city, entry.kind),
+                ).fetchone()[0]
                 values["created_at"] = time.time()
-                conn.execute(f"INSERT INTO models ({', '.join(MODEL_COLUMNS)}) "
-                             f"VALUES ({', '.join('?' * len(MODEL_COLUMNS))})",
-                             [values[c] for c in MODEL_COLUMNS])
+                conn.execute(
+                    f"INSERT INTO models ({', '.join(MODEL_COLUMNS)}) VALUES ({', '.join('?' * len(MODEL_COLUMNS))})",
+                    [values[c] for c in MODEL_COLUMNS],
+                )
         except Exception:  # not committed; an interrupt (maybe after COMMIT) leaves the file to gc()
             path.unlink(missing_ok=True)
             raise
@@ -147,20 +157,22 @@ class SQLiteLibrary(ModelStore):
 
     def add_history(self, record: HistoryRecord) -> None:
         self._writable("add a history record")
-        values = {c: _dumps(c, getattr(record, c)) if c == "extra" else _scalar(getattr(record, c))
-                  for c in HISTORY_COLUMNS}
+        values = {
+            c: _dumps(c, getattr(record, c)) if c == "extra" else _scalar(getattr(record, c)) for c in HISTORY_COLUMNS
+        }
         with self._transaction() as conn:
             if values["created_at"] is None:
                 values["created_at"] = time.time()
-            conn.execute(f"INSERT INTO history ({', '.join(HISTORY_COLUMNS)}) "
-                         f"VALUES ({', '.join('?' * len(HISTORY_COLUMNS))})", [values[c] for c in HISTORY_COLUMNS])
+            conn.execute(
+                f"INSERT INTO history ({', '.join(HISTORY_COLUMNS)}) VALUES ({', '.join('?' * len(HISTORY_COLUMNS))})",
+                [values[c] for c in HISTORY_COLUMNS],
+            )
 
     def history(self, target_city: Optional[str] = None) -> list[HistoryRecord]:
         clause, args = ("WHERE target_city = ?", (target_city,)) if target_city is not None else ("", ())
         with self._connection() as conn:
             rows = conn.execute(f"SELECT * FROM history {clause} ORDER BY seq", args).fetchall()
-        return [HistoryRecord(**{c: json.loads(r[c]) if c == "extra" else r[c] for c in HISTORY_COLUMNS})
-                for r in rows]
+        return [HistoryRecord(**{c: json.loads(r[c]) if c == "extra" else r[c] for c in HISTORY_COLUMNS}) for r in rows]
 
     def gc(self, min_age_s: float = ORPHAN_MIN_AGE_S) -> list[Path]:
         """Remove weight files without an index row, and stale temporary files, older than ``min_age_s``."""
@@ -293,8 +305,9 @@ class SQLiteLibrary(ModelStore):
                     conn.execute("INSERT INTO schema_version (version) VALUES (?)", (SCHEMA_VERSION,))
             found = self._schema_version()
         if found != SCHEMA_VERSION:
-            raise LibraryError(f"model library {self.root} has schema version {found}, "
-                               f"this code reads version {SCHEMA_VERSION}")
+            raise LibraryError(
+                f"model library {self.root} has schema version {found}, this code reads version {SCHEMA_VERSION}"
+            )
 
     def _schema_version(self, conn: Optional[sqlite3.Connection] = None) -> Optional[int]:
         """The stored schema version; None for an empty file; LibraryError for another database."""
@@ -304,8 +317,10 @@ class SQLiteLibrary(ModelStore):
         tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
         if "schema_version" not in tables:
             if tables:
-                raise LibraryError(f"{self.index_path} is an SQLite database but not a model library "
-                                   f"(tables: {', '.join(sorted(tables))})")
+                raise LibraryError(
+                    f"{self.index_path} is an SQLite database but not a model library "
+                    f"(tables: {', '.join(sorted(tables))})"
+                )
             return None
         return conn.execute("SELECT MAX(version) FROM schema_version").fetchone()[0]
 
@@ -315,7 +330,8 @@ def open_library(path: str | os.PathLike | None = None, read_only: Optional[bool
     (``~/.local/share/uav-tl/library``); ``read_only`` as for :class:`SQLiteLibrary`."""
     if path is None:
         path = os.environ.get("UAV_TL_LIBRARY") or (
-            Path(os.environ.get("XDG_DATA_HOME") or Path.home() / ".local" / "share") / "uav-tl" / "library")
+            Path(os.environ.get("XDG_DATA_HOME") or Path.home() / ".local" / "share") / "uav-tl" / "library"
+        )
     return SQLiteLibrary(path, read_only=read_only)
 
 
@@ -324,8 +340,7 @@ def _what(entry: ModelEntry) -> str:
 
 
 def _model_values(entry: ModelEntry) -> dict:
-    return {c: _dumps(c, getattr(entry, c)) if c in JSON_FIELDS else _scalar(getattr(entry, c))
-            for c in MODEL_COLUMNS}
+    return {c: _dumps(c, getattr(entry, c)) if c in JSON_FIELDS else _scalar(getattr(entry, c)) for c in MODEL_COLUMNS}
 
 
 def _scalar(value):
@@ -344,6 +359,7 @@ def _dumps(name: str, value) -> str:
         if isinstance(obj, os.PathLike):
             return os.fspath(obj)
         raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
+
     try:
         return json.dumps(value, default=plain)
     except (TypeError, ValueError) as err:

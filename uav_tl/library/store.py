@@ -1,4 +1,4 @@
-"""The model library's records and the interface every store implements (SPEC §4-6).
+"""The model library's records and the interface every store implements (docs/method.md §4-6).
 
 A library holds one :class:`ModelEntry` per trained Q-network (its ``state_dict`` kept beside it)
 and a table of :class:`HistoryRecord` rows, one per transfer run.
@@ -95,15 +95,23 @@ def network_shapes(network: dict) -> dict[str, tuple[int, ...]]:
     """The state_dict layout (name -> shape) of the :class:`uav_tl.agent.network.DuelingQNetwork`
     that ``network`` (its ``signature()``) declares. LibraryError if ``network`` is not such a
     signature."""
+
     def positive(v) -> bool:
         return isinstance(v, numbers.Integral) and not isinstance(v, bool) and v >= 1
 
     if not isinstance(network, dict) or not network:
-        raise LibraryError("the model has no network signature: pass network={'obs_dim': ..., 'hidden': [...], "
-                           "'n_actions': ...} (the Q-network's signature())")
+        raise LibraryError(
+            "the model has no network signature: pass network={'obs_dim': ..., 'hidden': [...], "
+            "'n_actions': ...} (the Q-network's signature())"
+        )
     hidden = network.get("hidden")
-    if (set(network) != set(NETWORK_KEYS) or not positive(network["obs_dim"]) or not positive(network["n_actions"])
-            or not isinstance(hidden, (list, tuple)) or not all(map(positive, hidden))):
+    if (
+        set(network) != set(NETWORK_KEYS)
+        or not positive(network["obs_dim"])
+        or not positive(network["n_actions"])
+        or not isinstance(hidden, (list, tuple))
+        or not all(map(positive, hidden))
+    ):
         raise LibraryError(f"the network signature {network} is not obs_dim, hidden and n_actions as positive integers")
     from uav_tl.agent.network import DuelingQNetwork
 
@@ -122,12 +130,17 @@ def check_weights(network: dict, state_dict: dict[str, torch.Tensor]) -> None:
         raise LibraryError(f"state_dict must map names to tensors; bad items: {', '.join(map(repr, bad[:5]))}")
     nonfinite = non_finite_tensors(state_dict)
     if nonfinite:
-        raise LibraryError(f"the model's weights hold NaN or inf values ({', '.join(nonfinite[:3])}"
-                           f"{' ...' if len(nonfinite) > 3 else ''}); a diverged model is never stored")
+        raise LibraryError(
+            f"the model's weights hold NaN or inf values ({', '.join(nonfinite[:3])}"
+            f"{' ...' if len(nonfinite) > 3 else ''}); a diverged model is never stored"
+        )
     expected = network_shapes(network)
     got = {k: tuple(v.shape) for k, v in state_dict.items()}
-    problems = [f"{k} is missing (expected shape {shape})" if k not in got else
-                f"{k} has shape {got[k]}, expected {shape}" for k, shape in expected.items() if got.get(k) != shape]
+    problems = [
+        f"{k} is missing (expected shape {shape})" if k not in got else f"{k} has shape {got[k]}, expected {shape}"
+        for k, shape in expected.items()
+        if got.get(k) != shape
+    ]
     problems += [f"{k} (shape {shape}) is not in the network" for k, shape in got.items() if k not in expected]
     if problems:
         more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
@@ -179,8 +192,9 @@ def checked_entry(entry: ModelEntry) -> ModelEntry:
     features = entry.features.as_dict() if hasattr(entry.features, "as_dict") else entry.features
     missing = [k for k in FEATURE_NAMES if not isinstance(features, dict) or k not in features]
     if missing:
-        raise LibraryError(f"features of the {entry.city} model lack {', '.join(missing)} "
-                           "(pass CityFeatures.as_dict())")
+        raise LibraryError(
+            f"features of the {entry.city} model lack {', '.join(missing)} (pass CityFeatures.as_dict())"
+        )
     claimed = {k: _plain(getattr(entry, k)) for k in ("seed", "t_adapt_episodes", "final_success", "final_regret")}
     entry = replace(entry, features={k: _plain(v) for k, v in features.items()}, **claimed)
     problem = _metric_problem(entry)

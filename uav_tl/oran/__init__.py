@@ -1,4 +1,4 @@
-"""The paper's O-RAN placement (SPEC §6) as a small, real service.
+"""The paper's O-RAN placement (docs/method.md §6) as a small, real service.
 
 * Near-RT RIC (:mod:`~uav_tl.oran.near_rt`): the model library's read side, the city-similarity
   and model-selection xApps, dispatch of the chosen model; every decision timed against a budget.

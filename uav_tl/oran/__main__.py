@@ -36,8 +36,9 @@ def _is_loopback(host: str) -> bool:
 def _config(args, **kw):
     from uav_tl.oran.config import ORANConfig
 
-    return ORANConfig(library=args.library, state_dir=args.state_dir, token=args.token,
-                      decision_budget_ms=args.budget_ms, **kw)
+    return ORANConfig(
+        library=args.library, state_dir=args.state_dir, token=args.token, decision_budget_ms=args.budget_ms, **kw
+    )
 
 
 def _overrides(pairs: list[str]) -> dict:
@@ -60,24 +61,38 @@ def serve(args) -> None:
 
     if not _is_loopback(args.host):
         bar = "!" * 78
-        print(f"{bar}\nuav-tl: WARNING: listening on {args.host}:{args.port}, BEYOND LOOPBACK.\n"
-              "  Anyone who can reach this machine can read the library's models and ask for decisions;\n"
-              "  writes (A1 policies, jobs, uploads) still need the token. Traffic is plain HTTP (no TLS).\n"
-              f"  Leave out --host (or use --host {DEFAULT_HOST}) to stay local.\n{bar}", file=sys.stderr, flush=True)
+        print(
+            f"{bar}\nuav-tl: WARNING: listening on {args.host}:{args.port}, BEYOND LOOPBACK.\n"
+            "  Anyone who can reach this machine can read the library's models and ask for decisions;\n"
+            "  writes (A1 policies, jobs, uploads) still need the token. Traffic is plain HTTP (no TLS).\n"
+            f"  Leave out --host (or use --host {DEFAULT_HOST}) to stay local.\n{bar}",
+            file=sys.stderr,
+            flush=True,
+        )
     token = args.token or os.environ.get(TOKEN_ENV)
     if not token:
         token = secrets.token_urlsafe(24)
-        print(f"uav-tl: no --token or ${TOKEN_ENV} given; this service's write token is:\n  {token}\n"
-              f"  (clients: export {TOKEN_ENV}={token})", file=sys.stderr, flush=True)
+        print(
+            f"uav-tl: no --token or ${TOKEN_ENV} given; this service's write token is:\n  {token}\n"
+            f"  (clients: export {TOKEN_ENV}={token})",
+            file=sys.stderr,
+            flush=True,
+        )
     args.token = token
-    logging.basicConfig(level=getattr(logging, args.log_level.upper()), format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    logging.basicConfig(
+        level=getattr(logging, args.log_level.upper()), format="%(asctime)s %(name)s %(levelname)s %(message)s"
+    )
     try:
-        app = create_app(config=_config(args, run_jobs=not args.no_jobs,
-                                        max_upload_bytes=int(args.max_upload_mb * (1 << 20))))
+        app = create_app(
+            config=_config(args, run_jobs=not args.no_jobs, max_upload_bytes=int(args.max_upload_mb * (1 << 20)))
+        )
     except (ValueError, OSError) as err:
         raise SystemExit(f"uav-tl: {err}") from None
-    print(f"uav-tl: O-RAN RICs on http://{args.host}:{args.port} (OpenAPI: /openapi.json, docs: /docs)",
-          file=sys.stderr, flush=True)
+    print(
+        f"uav-tl: O-RAN RICs on http://{args.host}:{args.port} (OpenAPI: /openapi.json, docs: /docs)",
+        file=sys.stderr,
+        flush=True,
+    )
     uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level, access_log=args.access_log)
 
 
@@ -90,8 +105,11 @@ def deploy(args) -> None:
     for key, value in (("episodes", args.episodes), ("max_wall_s", args.max_wall_s)):
         if value is not None:
             tl[key] = value
-    for key, value in (("rounds", args.cl_rounds), ("local_episodes", args.cl_local_episodes),
-                       ("eval_every", args.cl_eval_every)):
+    for key, value in (
+        ("rounds", args.cl_rounds),
+        ("local_episodes", args.cl_local_episodes),
+        ("eval_every", args.cl_eval_every),
+    ):
         if value is not None:
             cl[key] = value
     tl.update(seed=args.seed, overrides=_overrides(args.set))
@@ -132,7 +150,9 @@ def main(argv=None) -> None:
     sub = ap.add_subparsers(dest="command", required=True, metavar="{serve,deploy}")
 
     def common(p):
-        p.add_argument("--library", help="model library folder (default: $UAV_TL_LIBRARY or ~/.local/share/uav-tl/library)")
+        p.add_argument(
+            "--library", help="model library folder (default: $UAV_TL_LIBRARY or ~/.local/share/uav-tl/library)"
+        )
         p.add_argument("--state-dir", help="jobs and A1 policies (default: <library>/oran)")
         p.add_argument("--token", help=f"write token (default: ${TOKEN_ENV})")
         p.add_argument("--budget-ms", type=float, default=10.0, help="decision budget of the Near-RT RIC (ms)")
@@ -151,9 +171,12 @@ def main(argv=None) -> None:
     common(d)
     d.add_argument("--city", required=True, help="a built-in city, e.g. ottawa")
     d.add_argument("--url", help="a running service (default: run the RICs in process)")
-    d.add_argument("--quick", action="store_true",
-                   help=f"bounded budgets: TL {QUICK_TL['episodes']} episodes / {QUICK_TL['max_wall_s']:g} s, "
-                        f"CL {QUICK_CL['rounds']} rounds (default: the paper's, TL up to 5000 episodes, CL 1000 rounds)")
+    d.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"bounded budgets: TL {QUICK_TL['episodes']} episodes / {QUICK_TL['max_wall_s']:g} s, "
+        f"CL {QUICK_CL['rounds']} rounds (default: the paper's, TL up to 5000 episodes, CL 1000 rounds)",
+    )
     d.add_argument("--episodes", type=int, help="TL budget in episodes")
     d.add_argument("--max-wall-s", type=float, help="TL budget in seconds")
     d.add_argument("--cl-rounds", type=int)
@@ -161,8 +184,13 @@ def main(argv=None) -> None:
     d.add_argument("--cl-eval-every", type=int)
     d.add_argument("--no-cl", action="store_true", help="skip step 5 (the CL update of M_G)")
     d.add_argument("--seed", type=int, default=0)
-    d.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="TL ExperimentConfig override, e.g. --set train.num_envs=32 (repeatable)")
+    d.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="TL ExperimentConfig override, e.g. --set train.num_envs=32 (repeatable)",
+    )
     d.add_argument("--cl-set", action="append", default=[], metavar="KEY=VALUE", help="CLConfig override")
     d.add_argument("--follow", action="store_true", help="print the jobs' logs as they run")
     d.add_argument("--json", help="also write the timeline to this file")

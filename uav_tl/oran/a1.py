@@ -11,7 +11,7 @@
 The model-selection type: tau, the similarity weights (hand-set or ``"learned"`` from the
 library's transfer history) and the fallback rule below tau. With several instances, the one
 created or replaced last that can be applied is in effect; the others are NOT_ENFORCED, saying
-why. Without instances the defaults apply (SPEC §4: tau 0.6, equal weights, fallback M_G).
+why. Without instances the defaults apply (tau 0.6, equal weights, fallback M_G; docs/method.md §4.3, §6).
 """
 
 from __future__ import annotations
@@ -52,15 +52,21 @@ class PolicyType:
         return parse(self.model, body).model_dump(mode="json")
 
     def describe(self) -> dict:
-        return {"policy_type_id": self.policy_type_id, "name": self.name, "description": self.description,
-                "create_schema": self.create_schema()}
+        return {
+            "policy_type_id": self.policy_type_id,
+            "name": self.name,
+            "description": self.description,
+            "create_schema": self.create_schema(),
+        }
 
 
 MODEL_SELECTION = PolicyType(
-    MODEL_SELECTION_TYPE_ID, "uav_tl_model_selection",
+    MODEL_SELECTION_TYPE_ID,
+    "uav_tl_model_selection",
     "How the Near-RT RIC's selection xApp picks the model a UAV starts from in a new city: tau, the "
     "similarity weights (hand-set or learned from transfer outcomes) and the fallback rule below tau.",
-    ModelSelectionPolicy)
+    ModelSelectionPolicy,
+)
 
 
 @dataclass
@@ -94,45 +100,60 @@ class PolicyHandler(Protocol):
 class PolicyStore(SQLiteStore):
     """Policy instances in SQLite (one connection per operation; safe across threads)."""
 
-    SCHEMA = ("""CREATE TABLE IF NOT EXISTS policies (
+    SCHEMA = (
+        """CREATE TABLE IF NOT EXISTS policies (
         policy_type_id INTEGER NOT NULL, policy_instance_id TEXT NOT NULL, body TEXT NOT NULL,
         created_at REAL NOT NULL, updated_at REAL NOT NULL, revision INTEGER NOT NULL,
-        PRIMARY KEY (policy_type_id, policy_instance_id))""",)
+        PRIMARY KEY (policy_type_id, policy_instance_id))""",
+    )
 
     def put(self, type_id: int, instance_id: str, body: dict) -> tuple[PolicyInstance, bool]:
         """Create or replace; returns the instance and whether it was new."""
         now = time.time()
         with self._transaction() as conn:
             rev = conn.execute("SELECT COALESCE(MAX(revision), 0) + 1 FROM policies").fetchone()[0]
-            old = conn.execute("SELECT created_at FROM policies WHERE policy_type_id = ? AND policy_instance_id = ?",
-                               (type_id, instance_id)).fetchone()
+            old = conn.execute(
+                "SELECT created_at FROM policies WHERE policy_type_id = ? AND policy_instance_id = ?",
+                (type_id, instance_id),
+            ).fetchone()
             created = old["created_at"] if old else now
-            conn.execute("INSERT OR REPLACE INTO policies VALUES (?, ?, ?, ?, ?, ?)",
-                         (type_id, instance_id, json.dumps(body), created, now, rev))
+            conn.execute(
+                "INSERT OR REPLACE INTO policies VALUES (?, ?, ?, ?, ?, ?)",
+                (type_id, instance_id, json.dumps(body), created, now, rev),
+            )
         return PolicyInstance(type_id, instance_id, body, created, now, rev), old is None
 
     def get(self, type_id: int, instance_id: str) -> Optional[PolicyInstance]:
         with self._connect() as conn:
-            row = conn.execute("SELECT * FROM policies WHERE policy_type_id = ? AND policy_instance_id = ?",
-                               (type_id, instance_id)).fetchone()
+            row = conn.execute(
+                "SELECT * FROM policies WHERE policy_type_id = ? AND policy_instance_id = ?", (type_id, instance_id)
+            ).fetchone()
         return _instance(row) if row else None
 
     def delete(self, type_id: int, instance_id: str) -> bool:
         with self._connect() as conn:
-            cur = conn.execute("DELETE FROM policies WHERE policy_type_id = ? AND policy_instance_id = ?",
-                               (type_id, instance_id))
+            cur = conn.execute(
+                "DELETE FROM policies WHERE policy_type_id = ? AND policy_instance_id = ?", (type_id, instance_id)
+            )
             return cur.rowcount > 0
 
     def list(self, type_id: int) -> list[PolicyInstance]:
         with self._connect() as conn:
-            rows = conn.execute("SELECT * FROM policies WHERE policy_type_id = ? ORDER BY revision",
-                                (type_id,)).fetchall()
+            rows = conn.execute(
+                "SELECT * FROM policies WHERE policy_type_id = ? ORDER BY revision", (type_id,)
+            ).fetchall()
         return [_instance(r) for r in rows]
 
 
 def _instance(row: sqlite3.Row) -> PolicyInstance:
-    return PolicyInstance(row["policy_type_id"], row["policy_instance_id"], json.loads(row["body"]),
-                          row["created_at"], row["updated_at"], row["revision"])
+    return PolicyInstance(
+        row["policy_type_id"],
+        row["policy_instance_id"],
+        json.loads(row["body"]),
+        row["created_at"],
+        row["updated_at"],
+        row["revision"],
+    )
 
 
 class A1Mediator:
@@ -155,7 +176,7 @@ class A1Mediator:
     def enforce(self, type_id: Optional[int] = None) -> None:
         """Hand the type's instances (or every type's) to its handler again, e.g. when the library changed."""
         with self._lock:
-            for tid in ([type_id] if type_id is not None else list(self._types)):
+            for tid in [type_id] if type_id is not None else list(self._types):
                 instances = self.store.list(tid)
                 statuses = self._handlers[tid].enforce(instances)
                 self._status = {k: v for k, v in self._status.items() if k[0] != tid}
@@ -197,8 +218,13 @@ class A1Mediator:
     def status(self, type_id: int, instance_id: str) -> dict:
         instance = self._instance(type_id, instance_id)
         s = self._status.get((type_id, instance_id), PolicyStatus(False, "OTHER_REASON", "not yet enforced"))
-        return {"enforceStatus": "ENFORCED" if s.enforced else "NOT_ENFORCED", "enforceReason": s.reason,
-                "detail": s.detail, "created_at": instance.created_at, "updated_at": instance.updated_at}
+        return {
+            "enforceStatus": "ENFORCED" if s.enforced else "NOT_ENFORCED",
+            "enforceReason": s.reason,
+            "detail": s.detail,
+            "created_at": instance.created_at,
+            "updated_at": instance.updated_at,
+        }
 
     def _instance(self, type_id: int, instance_id: str) -> PolicyInstance:
         self.policy_type(type_id)
@@ -216,5 +242,7 @@ def _check_instance_id(instance_id: str) -> None:
     try:
         _INSTANCE_ID.validate_python(instance_id)
     except ValidationError:
-        raise Invalid(f"policy instance id {instance_id!r} must be 1-128 letters, digits or ._~- "
-                      "(starting with a letter or digit)") from None
+        raise Invalid(
+            f"policy instance id {instance_id!r} must be 1-128 letters, digits or ._~- "
+            "(starting with a letter or digit)"
+        ) from None

@@ -36,8 +36,20 @@ from uav_tl.oran.a1 import POLICY_TYPE_ID_MAX
 from uav_tl.oran.config import ORANConfig
 from uav_tl.oran.errors import ORANError
 from uav_tl.oran.schemas import (
-    CLJobRequest, DecisionOut, DecisionRequest, HealthOut, JobOut, ModelOut, ModelSelectionPolicy, ModelUpload,
-    PolicyInEffect, PolicyStatusOut, PolicyTypeOut, StatsOut, TLJobRequest, describe_errors,
+    CLJobRequest,
+    DecisionOut,
+    DecisionRequest,
+    HealthOut,
+    JobOut,
+    ModelOut,
+    ModelSelectionPolicy,
+    ModelUpload,
+    PolicyInEffect,
+    PolicyStatusOut,
+    PolicyTypeOut,
+    StatsOut,
+    TLJobRequest,
+    describe_errors,
 )
 
 log = logging.getLogger("uav_tl.oran.app")
@@ -50,17 +62,25 @@ class ErrorOut(BaseModel):
     errors: Optional[list[dict[str, Any]]] = None
 
 
-_DESCRIPTIONS = {401: "the write token is missing", 403: "the write token is wrong, or writes are disabled",
-                 404: "not found", 409: "not possible in the current state", 413: "the request body is too large",
-                 422: "invalid input", 503: "the model library or a model's weight file cannot be read now"}
+_DESCRIPTIONS = {
+    401: "the write token is missing",
+    403: "the write token is wrong, or writes are disabled",
+    404: "not found",
+    409: "not possible in the current state",
+    413: "the request body is too large",
+    422: "invalid input",
+    503: "the model library or a model's weight file cannot be read now",
+}
 
 
 def _errors(*codes: int) -> dict:
     return {c: {"model": ErrorOut, "description": _DESCRIPTIONS[c]} for c in codes}
 
 
-BINARY = {"content": {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}},
-          "description": "the model's safetensors file; metadata in the X-Model-* headers"}
+BINARY = {
+    "content": {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}},
+    "description": "the model's safetensors file; metadata in the X-Model-* headers",
+}
 
 
 class BodyLimit:
@@ -101,8 +121,13 @@ class BodyLimit:
 
 async def _reject(send, status: int, detail: str) -> None:
     body = json.dumps({"detail": detail}).encode()
-    await send({"type": "http.response.start", "status": status,
-                "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
+    await send(
+        {
+            "type": "http.response.start",
+            "status": status,
+            "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())],
+        }
+    )
     await send({"type": "http.response.body", "body": body})
 
 
@@ -126,21 +151,32 @@ def create_app(oran=None, config: Optional[ORANConfig] = None) -> FastAPI:
             if owned:
                 oran.close()
 
-    app = FastAPI(title="uav-tl O-RAN RICs", version=uav_tl.__version__, lifespan=lifespan, description=(
-        "The paper's O-RAN placement (SPEC §6) as a service: a Near-RT RIC (city-similarity and model-selection "
-        "xApps, dispatch of models to UAVs), a Non-RT RIC (transfer learning and continual learning rApps run as "
-        "jobs) and an A1-style policy interface after the O-RAN SC A1 mediator."))
+    app = FastAPI(
+        title="uav-tl O-RAN RICs",
+        version=uav_tl.__version__,
+        lifespan=lifespan,
+        description=(
+            "The paper's O-RAN placement (docs/method.md §6) as a service: a Near-RT RIC (city-similarity and "
+            "model-selection xApps, dispatch of models to UAVs), a Non-RT RIC (transfer learning and continual "
+            "learning rApps run as jobs) and an A1-style policy interface after the O-RAN SC A1 mediator."
+        ),
+    )
     app.state.oran = oran
     app.add_middleware(BodyLimit, limit=oran.config.max_body_bytes, upload_limit=oran.config.max_upload_bytes)
     bearer = HTTPBearer(auto_error=False, description="the service's write token")
 
     def require_token(creds: Optional[HTTPAuthorizationCredentials] = Depends(bearer)) -> None:
         if token is None:
-            raise HTTPException(403, "write endpoints are disabled: the service was started without a token "
-                                     "(--token or $UAV_TL_ORAN_TOKEN)")
+            raise HTTPException(
+                403,
+                "write endpoints are disabled: the service was started without a token (--token or $UAV_TL_ORAN_TOKEN)",
+            )
         if creds is None:
-            raise HTTPException(401, "this endpoint needs the service's token: send 'Authorization: Bearer <token>'",
-                                headers={"WWW-Authenticate": "Bearer"})
+            raise HTTPException(
+                401,
+                "this endpoint needs the service's token: send 'Authorization: Bearer <token>'",
+                headers={"WWW-Authenticate": "Bearer"},
+            )
         if not secrets.compare_digest(creds.credentials.encode(), token.encode()):
             raise HTTPException(403, "the token is not valid")
 
@@ -162,10 +198,17 @@ def create_app(oran=None, config: Optional[ORANConfig] = None) -> FastAPI:
 
     @app.exception_handler(RequestValidationError)
     async def invalid(request: Request, err: RequestValidationError):
-        errors = [{"loc": [str(p) for p in e.get("loc", ())], "msg": str(e.get("msg", "")).removeprefix("Value error, "),
-                   "type": str(e.get("type", ""))}
-                  for e in err.errors()]
-        return JSONResponse({"detail": f"invalid request: {describe_errors(errors)}", "errors": errors}, status_code=422)
+        errors = [
+            {
+                "loc": [str(p) for p in e.get("loc", ())],
+                "msg": str(e.get("msg", "")).removeprefix("Value error, "),
+                "type": str(e.get("type", "")),
+            }
+            for e in err.errors()
+        ]
+        return JSONResponse(
+            {"detail": f"invalid request: {describe_errors(errors)}", "errors": errors}, status_code=422
+        )
 
     # a fresh Path() per parameter: FastAPI keeps the parameter's name in it
     def type_id():
@@ -186,118 +229,238 @@ def create_app(oran=None, config: Optional[ORANConfig] = None) -> FastAPI:
     def policy_types() -> list[int]:
         return oran.policy_types()
 
-    @app.get("/a1-p/policytypes/{policy_type_id}", tags=["A1"], response_model=PolicyTypeOut,
-             responses=_errors(404, 422), summary="A policy type: name, description, create_schema")
+    @app.get(
+        "/a1-p/policytypes/{policy_type_id}",
+        tags=["A1"],
+        response_model=PolicyTypeOut,
+        responses=_errors(404, 422),
+        summary="A policy type: name, description, create_schema",
+    )
     def policy_type(policy_type_id: int = type_id()):
         return oran.policy_type(policy_type_id)
 
-    @app.get("/a1-p/policytypes/{policy_type_id}/policies", tags=["A1"], responses=_errors(404, 422),
-             summary="Instance ids of a policy type")
+    @app.get(
+        "/a1-p/policytypes/{policy_type_id}/policies",
+        tags=["A1"],
+        responses=_errors(404, 422),
+        summary="Instance ids of a policy type",
+    )
     def policies(policy_type_id: int = type_id()) -> list[str]:
         return oran.policies(policy_type_id)
 
-    @app.get("/a1-p/policytypes/{policy_type_id}/policies/{policy_instance_id}", tags=["A1"],
-             response_model=ModelSelectionPolicy, responses=_errors(404, 422), summary="A policy instance")
+    @app.get(
+        "/a1-p/policytypes/{policy_type_id}/policies/{policy_instance_id}",
+        tags=["A1"],
+        response_model=ModelSelectionPolicy,
+        responses=_errors(404, 422),
+        summary="A policy instance",
+    )
     def get_policy(policy_type_id: int = type_id(), policy_instance_id: str = instance_id()):
         return oran.get_policy(policy_type_id, policy_instance_id)
 
-    @app.put("/a1-p/policytypes/{policy_type_id}/policies/{policy_instance_id}", tags=["A1"], status_code=202,
-             dependencies=write, response_model=PolicyStatusOut, responses=_errors(401, 403, 404, 413, 422),
-             summary="Create or replace a policy instance (the body follows the type's create_schema)")
-    def put_policy(body: ModelSelectionPolicy, policy_type_id: int = type_id(), policy_instance_id: str = instance_id()):
+    @app.put(
+        "/a1-p/policytypes/{policy_type_id}/policies/{policy_instance_id}",
+        tags=["A1"],
+        status_code=202,
+        dependencies=write,
+        response_model=PolicyStatusOut,
+        responses=_errors(401, 403, 404, 413, 422),
+        summary="Create or replace a policy instance (the body follows the type's create_schema)",
+    )
+    def put_policy(
+        body: ModelSelectionPolicy, policy_type_id: int = type_id(), policy_instance_id: str = instance_id()
+    ):
         return oran.put_policy(policy_type_id, policy_instance_id, body.model_dump(mode="json"))
 
-    @app.delete("/a1-p/policytypes/{policy_type_id}/policies/{policy_instance_id}", tags=["A1"], status_code=202,
-                dependencies=write, response_class=Response, responses={**_errors(401, 403, 404, 422),
-                                                                        202: {"description": "deleted"}},
-                summary="Delete a policy instance")
+    @app.delete(
+        "/a1-p/policytypes/{policy_type_id}/policies/{policy_instance_id}",
+        tags=["A1"],
+        status_code=202,
+        dependencies=write,
+        response_class=Response,
+        responses={**_errors(401, 403, 404, 422), 202: {"description": "deleted"}},
+        summary="Delete a policy instance",
+    )
     def delete_policy(policy_type_id: int = type_id(), policy_instance_id: str = instance_id()):
         oran.delete_policy(policy_type_id, policy_instance_id)
         return Response(status_code=202)
 
-    @app.get("/a1-p/policytypes/{policy_type_id}/policies/{policy_instance_id}/status", tags=["A1"],
-             response_model=PolicyStatusOut, responses=_errors(404, 422), summary="ENFORCED or NOT_ENFORCED")
+    @app.get(
+        "/a1-p/policytypes/{policy_type_id}/policies/{policy_instance_id}/status",
+        tags=["A1"],
+        response_model=PolicyStatusOut,
+        responses=_errors(404, 422),
+        summary="ENFORCED or NOT_ENFORCED",
+    )
     def policy_status(policy_type_id: int = type_id(), policy_instance_id: str = instance_id()):
         return oran.policy_status(policy_type_id, policy_instance_id)
 
     # Near-RT RIC ---------------------------------------------------------------------------------
-    @app.post("/near-rt/decisions", tags=["Near-RT RIC"], response_model=DecisionOut, responses=_errors(409, 413, 422),
-              summary="A UAV reports its new city's features; the selection xApp decides its model")
+    @app.post(
+        "/near-rt/decisions",
+        tags=["Near-RT RIC"],
+        response_model=DecisionOut,
+        responses=_errors(409, 413, 422),
+        summary="A UAV reports its new city's features; the selection xApp decides its model",
+    )
     async def decide(request: DecisionRequest):
         return oran.decide(request=request)
 
-    @app.get("/near-rt/decisions/{decision_id}", tags=["Near-RT RIC"], response_model=DecisionOut,
-             responses=_errors(404, 422), summary="A recent decision")
+    @app.get(
+        "/near-rt/decisions/{decision_id}",
+        tags=["Near-RT RIC"],
+        response_model=DecisionOut,
+        responses=_errors(404, 422),
+        summary="A recent decision",
+    )
     def decision(decision_id: str = some_id()):
         return oran.decision(decision_id)
 
     def _binary(d) -> Response:
         m = d.model
-        return Response(d.data, media_type="application/octet-stream", headers={
-            "X-Model-Id": m["id"], "X-Model-City": m["city"], "X-Model-Kind": m["kind"],
-            "X-Model-Version": str(m["version"]), "X-Model-Sha256": d.sha256,
-            "X-Model-Network": json.dumps(m.get("network") or {}), "X-Dispatch-Latency-Ms": f"{d.latency_ms:.3f}"})
+        return Response(
+            d.data,
+            media_type="application/octet-stream",
+            headers={
+                "X-Model-Id": m["id"],
+                "X-Model-City": m["city"],
+                "X-Model-Kind": m["kind"],
+                "X-Model-Version": str(m["version"]),
+                "X-Model-Sha256": d.sha256,
+                "X-Model-Network": json.dumps(m.get("network") or {}),
+                "X-Dispatch-Latency-Ms": f"{d.latency_ms:.3f}",
+            },
+        )
 
-    @app.get("/near-rt/decisions/{decision_id}/model", tags=["Near-RT RIC"], response_class=Response,
-             responses={200: BINARY, **_errors(404, 409, 422, 503)}, summary="Dispatch: the decided model's weights")
+    @app.get(
+        "/near-rt/decisions/{decision_id}/model",
+        tags=["Near-RT RIC"],
+        response_class=Response,
+        responses={200: BINARY, **_errors(404, 409, 422, 503)},
+        summary="Dispatch: the decided model's weights",
+    )
     def dispatch(decision_id: str = some_id()):
         return _binary(oran.dispatch(decision_id))
 
-    @app.get("/near-rt/models", tags=["Near-RT RIC"], response_model=list[ModelOut], responses=_errors(422),
-             summary="Library entries, oldest first")
-    def models(kind: Optional[str] = Query(None, pattern="^(city|fallback)$"),
-               city: Optional[str] = Query(None, max_length=64)):
+    @app.get(
+        "/near-rt/models",
+        tags=["Near-RT RIC"],
+        response_model=list[ModelOut],
+        responses=_errors(422),
+        summary="Library entries, oldest first",
+    )
+    def models(
+        kind: Optional[str] = Query(None, pattern="^(city|fallback)$"), city: Optional[str] = Query(None, max_length=64)
+    ):
         return oran.models(kind=kind, city=city)
 
-    @app.get("/near-rt/models/{model_id}", tags=["Near-RT RIC"], response_model=ModelOut, responses=_errors(404, 422),
-             summary="A library entry's metadata")
+    @app.get(
+        "/near-rt/models/{model_id}",
+        tags=["Near-RT RIC"],
+        response_model=ModelOut,
+        responses=_errors(404, 422),
+        summary="A library entry's metadata",
+    )
     def model(model_id: str = some_id()):
         return oran.model(model_id)
 
-    @app.get("/near-rt/models/{model_id}/weights", tags=["Near-RT RIC"], response_class=Response,
-             responses={200: BINARY, **_errors(404, 409, 422, 503)}, summary="Dispatch: a model's weights")
+    @app.get(
+        "/near-rt/models/{model_id}/weights",
+        tags=["Near-RT RIC"],
+        response_class=Response,
+        responses={200: BINARY, **_errors(404, 409, 422, 503)},
+        summary="Dispatch: a model's weights",
+    )
     def model_weights(model_id: str = some_id()):
         return _binary(oran.model_weights(model_id))
 
-    @app.get("/near-rt/stats", tags=["Near-RT RIC"], response_model=StatsOut,
-             summary="Decision latencies against the budget, breaches")
+    @app.get(
+        "/near-rt/stats",
+        tags=["Near-RT RIC"],
+        response_model=StatsOut,
+        summary="Decision latencies against the budget, breaches",
+    )
     async def stats():
         return oran.stats()
 
-    @app.get("/near-rt/policy", tags=["Near-RT RIC"], response_model=PolicyInEffect,
-             summary="The model-selection policy in effect")
+    @app.get(
+        "/near-rt/policy",
+        tags=["Near-RT RIC"],
+        response_model=PolicyInEffect,
+        summary="The model-selection policy in effect",
+    )
     async def policy():
         return oran.policy()
 
     # Non-RT RIC ----------------------------------------------------------------------------------
-    @app.post("/non-rt/jobs/tl", tags=["Non-RT RIC"], status_code=202, dependencies=write, response_model=JobOut,
-              responses=_errors(401, 403, 404, 409, 413, 422), summary="TL rApp: fine-tune a model for a city")
+    @app.post(
+        "/non-rt/jobs/tl",
+        tags=["Non-RT RIC"],
+        status_code=202,
+        dependencies=write,
+        response_model=JobOut,
+        responses=_errors(401, 403, 404, 409, 413, 422),
+        summary="TL rApp: fine-tune a model for a city",
+    )
     def submit_tl(request: TLJobRequest):
         return oran.submit_tl(request)
 
-    @app.post("/non-rt/jobs/cl", tags=["Non-RT RIC"], status_code=202, dependencies=write, response_model=JobOut,
-              responses=_errors(401, 403, 409, 413, 422), summary="CL rApp: fold a city's model into M_G")
+    @app.post(
+        "/non-rt/jobs/cl",
+        tags=["Non-RT RIC"],
+        status_code=202,
+        dependencies=write,
+        response_model=JobOut,
+        responses=_errors(401, 403, 409, 413, 422),
+        summary="CL rApp: fold a city's model into M_G",
+    )
     def submit_cl(request: CLJobRequest):
         return oran.submit_cl(request)
 
-    @app.get("/non-rt/jobs", tags=["Non-RT RIC"], response_model=list[JobOut], responses=_errors(422),
-             summary="Jobs, newest first (without logs)")
-    def jobs(state: Optional[str] = Query(None, pattern="^(queued|running|done|failed)$"),
-             kind: Optional[str] = Query(None, pattern="^(tl|cl)$"), limit: int = Query(100, ge=1, le=1000)):
+    @app.get(
+        "/non-rt/jobs",
+        tags=["Non-RT RIC"],
+        response_model=list[JobOut],
+        responses=_errors(422),
+        summary="Jobs, newest first (without logs)",
+    )
+    def jobs(
+        state: Optional[str] = Query(None, pattern="^(queued|running|done|failed)$"),
+        kind: Optional[str] = Query(None, pattern="^(tl|cl)$"),
+        limit: int = Query(100, ge=1, le=1000),
+    ):
         return oran.jobs(state=state, kind=kind, limit=limit)
 
-    @app.get("/non-rt/jobs/{job_id}", tags=["Non-RT RIC"], response_model=JobOut, responses=_errors(404, 422),
-             summary="A job, with its log")
+    @app.get(
+        "/non-rt/jobs/{job_id}",
+        tags=["Non-RT RIC"],
+        response_model=JobOut,
+        responses=_errors(404, 422),
+        summary="A job, with its log",
+    )
     def job(job_id: str = some_id()):
         return oran.job(job_id)
 
-    @app.delete("/non-rt/jobs/{job_id}", tags=["Non-RT RIC"], dependencies=write, response_model=JobOut,
-                responses=_errors(401, 403, 404, 409, 422), summary="Cancel a queued or running job")
+    @app.delete(
+        "/non-rt/jobs/{job_id}",
+        tags=["Non-RT RIC"],
+        dependencies=write,
+        response_model=JobOut,
+        responses=_errors(401, 403, 404, 409, 422),
+        summary="Cancel a queued or running job",
+    )
     def cancel_job(job_id: str = some_id()):
         return oran.cancel_job(job_id)
 
-    @app.post(UPLOAD_PATH, tags=["Non-RT RIC"], status_code=201, dependencies=write, response_model=ModelOut,
-              responses=_errors(401, 403, 404, 409, 413, 422), summary="Add a model trained elsewhere to the library")
+    @app.post(
+        UPLOAD_PATH,
+        tags=["Non-RT RIC"],
+        status_code=201,
+        dependencies=write,
+        response_model=ModelOut,
+        responses=_errors(401, 403, 404, 409, 413, 422),
+        summary="Add a model trained elsewhere to the library",
+    )
     def upload(request: ModelUpload = Body(...)):
         return oran.add_model(request)
 
@@ -327,8 +490,9 @@ class BackgroundServer:
         port = self.sock.getsockname()[1]
         self.url = f"http://{host}:{port}"
         self.server = uvicorn.Server(uvicorn.Config(app, log_level=log_level, access_log=False, lifespan="on"))
-        self.thread = threading.Thread(target=self.server.run, kwargs={"sockets": [self.sock]}, daemon=True,
-                                       name="oran-uvicorn")
+        self.thread = threading.Thread(
+            target=self.server.run, kwargs={"sockets": [self.sock]}, daemon=True, name="oran-uvicorn"
+        )
 
     def __enter__(self) -> str:
         import time

@@ -64,9 +64,14 @@ class RICClient:
         h = r.headers
         import json
 
-        model = {"id": h["x-model-id"], "city": h["x-model-city"], "kind": h["x-model-kind"],
-                 "version": int(h["x-model-version"]), "weights_sha256": h["x-model-sha256"],
-                 "network": json.loads(h.get("x-model-network") or "{}")}
+        model = {
+            "id": h["x-model-id"],
+            "city": h["x-model-city"],
+            "kind": h["x-model-kind"],
+            "version": int(h["x-model-version"]),
+            "weights_sha256": h["x-model-sha256"],
+            "network": json.loads(h.get("x-model-network") or "{}"),
+        }
         return DispatchedModel(model, r.content, h["x-model-sha256"], (time.perf_counter() - t0) * 1e3)
 
     def dispatch(self, decision_id: str) -> DispatchedModel:

@@ -1,4 +1,4 @@
-"""The deployment scenario of SPEC §6: a UAV enters a new city.
+"""The deployment scenario of the paper (docs/method.md §6): a UAV enters a new city.
 
     (1) the UAV reports the city's features -> (2) the Near-RT RIC decides its starting model
     -> (3) the TL rApp fine-tunes it in a job -> (4) the fine-tuned model is dispatched to the UAV
@@ -28,8 +28,10 @@ def _num(x) -> str:
 
 
 def _features_line(f: dict) -> str:
-    return (f"area {f['area_m2']:,.0f} m2, coverage {f['coverage']:.3f}, mean height {f['mean_height']:.1f} m, "
-            f"max {f['max_height']:.1f} m, {int(f['n_stations'])} stations, UAV at {f['uav_altitude']:.0f} m")
+    return (
+        f"area {f['area_m2']:,.0f} m2, coverage {f['coverage']:.3f}, mean height {f['mean_height']:.1f} m, "
+        f"max {f['max_height']:.1f} m, {int(f['n_stations'])} stations, UAV at {f['uav_altitude']:.0f} m"
+    )
 
 
 def _model(m: Optional[dict]) -> str:
@@ -69,18 +71,31 @@ def verify_weights(data: bytes, sha256: str, network: dict) -> str:
     return f"verified; {len(tensors)} tensors"
 
 
-def deploy(ric, city: str, tl: dict, cl: Optional[dict], follow: bool = False, top_k: int = 10,
-           out: Callable[[str], None] = print, where: str = "") -> dict:
+def deploy(
+    ric,
+    city: str,
+    tl: dict,
+    cl: Optional[dict],
+    follow: bool = False,
+    top_k: int = 10,
+    out: Callable[[str], None] = print,
+    where: str = "",
+) -> dict:
     """Play the scenario; returns the timeline as a dict. Raises ORANError when a step fails."""
     from uav_tl.cities.catalog import CityConfig, build_city
 
     health = ric.health()
     if health["models"] == 0:
-        raise ORANError(f"the model library at {health['library']} is empty; build it with "
-                        "`python -m uav_tl.build_library` (or pass --library DIR)")
+        raise ORANError(
+            f"the model library at {health['library']} is empty; build it with "
+            "`python -m uav_tl.build_library` (or pass --library DIR)"
+        )
     timeline: dict = {"city": city, "steps": []}
     t_start = time.perf_counter()
-    out(f"uav-tl deploy: a UAV enters {city} ({where or 'RICs'}; library {health['library']}, {health['models']} models)")
+    out(
+        f"uav-tl deploy: a UAV enters {city} ({where or 'RICs'}; library {health['library']}, "
+        f"{health['models']} models)"
+    )
     out(f"{'step':<26}{'latency':>11}  detail")
 
     def step(name: str, seconds: float, detail: str, **data) -> None:
@@ -103,12 +118,18 @@ def deploy(ric, city: str, tl: dict, cl: Optional[dict], follow: bool = False, t
     else:
         why = f"{d['outcome']}: best score {d['best_score']:.3f} < tau {d['tau']:g}"
     budget = "within" if d["within_budget"] else "OVER"
-    step("2 selection decision", rtt, f"{_model(d['model'])} ({why}); xApps {d['latency_ms']:.3f} ms, "
-         f"{budget} the {d['budget_ms']:g} ms budget", decision=d)
+    step(
+        "2 selection decision",
+        rtt,
+        f"{_model(d['model'])} ({why}); xApps {d['latency_ms']:.3f} ms, {budget} the {d['budget_ms']:g} ms budget",
+        decision=d,
+    )
     w = " ".join(f"{k} {v:.2f}" for k, v in d["weights"].items())
     policy = f"A1 instance {d['policy_instance_id']!r}" if d["policy_instance_id"] else "default policy"
-    out(f"      policy: {policy}: tau {d['tau']:g}, {d['weights_mode']} weights ({w}), fallback {d['fallback_rule']}, "
-        f"{d['selectable']} models; {d['n_candidates']} candidate(s)")
+    out(
+        f"      policy: {policy}: tau {d['tau']:g}, {d['weights_mode']} weights ({w}), fallback {d['fallback_rule']}, "
+        f"{d['selectable']} models; {d['n_candidates']} candidate(s)"
+    )
     short = {"uav_altitude": "uav_alt", "map_size": "map_size"}
     out("      " + f"{'candidate':<20}{'score':>7}" + "".join(f"{short.get(k, k):>10}" for k in FACTORS))
     for s in d["scores"]:
@@ -122,21 +143,39 @@ def deploy(ric, city: str, tl: dict, cl: Optional[dict], follow: bool = False, t
         step(f"3 TL job {job['id'][:8]}", time.perf_counter() - t0, f"failed: {job['error']}", job=job["id"])
         raise ORANError(f"TL job {job['id']} failed: {job['error']}")
     r = job["result"]
-    conv = (f"T_adapt {r['t_adapt_episodes']} episodes (converged)" if r["converged"]
-            else f"did not converge (T_adapt > {r['episodes']} episodes)")
-    succ = "" if r["final_success"] is None else f", final success {_num(r['final_success'])}, regret {_num(r['final_regret'])}"
+    conv = (
+        f"T_adapt {r['t_adapt_episodes']} episodes (converged)"
+        if r["converged"]
+        else f"did not converge (T_adapt > {r['episodes']} episodes)"
+    )
+    succ = (
+        ""
+        if r["final_success"] is None
+        else f", final success {_num(r['final_success'])}, regret {_num(r['final_regret'])}"
+    )
     made = r["model"]
-    step(f"3 TL job {job['id'][:8]}", time.perf_counter() - t0,
-         f"done (attempt {job['attempts']}): from {_model(d['model'])}, {conv}, {r['episodes']} episodes run{succ} "
-         f"-> stored as {_model(made) if made else 'nothing'}", job=job["id"], result=r)
+    step(
+        f"3 TL job {job['id'][:8]}",
+        time.perf_counter() - t0,
+        f"done (attempt {job['attempts']}): from {_model(d['model'])}, {conv}, {r['episodes']} episodes run{succ} "
+        f"-> stored as {_model(made) if made else 'nothing'}",
+        job=job["id"],
+        result=r,
+    )
 
     # 4. the fine-tuned model is dispatched to the UAV
     t0 = time.perf_counter()
     sent = ric.model_weights(made["id"])
     latency = time.perf_counter() - t0
     check = verify_weights(sent.data, sent.sha256, sent.model.get("network") or {})
-    step("4 model dispatched", latency, f"{_model(sent.model)}: {len(sent.data):,} bytes, sha256 {sent.sha256[:12]}... "
-         f"{check}", model=sent.model, bytes=len(sent.data), sha256=sent.sha256)
+    step(
+        "4 model dispatched",
+        latency,
+        f"{_model(sent.model)}: {len(sent.data):,} bytes, sha256 {sent.sha256[:12]}... {check}",
+        model=sent.model,
+        bytes=len(sent.data),
+        sha256=sent.sha256,
+    )
 
     # 5. the CL rApp folds the new model into M_G
     if cl is not None:
@@ -148,10 +187,15 @@ def deploy(ric, city: str, tl: dict, cl: Optional[dict], follow: bool = False, t
             raise ORANError(f"CL job {job['id']} failed: {job['error']}")
         r = job["result"]
         before = f"v{r['previous']['version']}" if r["previous"] else "?"
-        step(f"5 CL job {job['id'][:8]}", time.perf_counter() - t0,
-             f"done: M_G {before} -> v{r['model']['version']} (+{city}; similarity {r['similarity']:.3f}, "
-             f"w0 {r['w0']:.3f}), {r['rounds']} rounds; M_G success {_num(r['mg_city_success'])} in its city, "
-             f"{_num(r['new_city_success'])} in {city}", job=job["id"], result=r)
+        step(
+            f"5 CL job {job['id'][:8]}",
+            time.perf_counter() - t0,
+            f"done: M_G {before} -> v{r['model']['version']} (+{city}; similarity {r['similarity']:.3f}, "
+            f"w0 {r['w0']:.3f}), {r['rounds']} rounds; M_G success {_num(r['mg_city_success'])} in its city, "
+            f"{_num(r['new_city_success'])} in {city}",
+            job=job["id"],
+            result=r,
+        )
     total = time.perf_counter() - t_start
     out(f"{'total':<26}{_ms(total)}")
     timeline["total_s"] = total

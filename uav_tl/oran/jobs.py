@@ -54,12 +54,14 @@ class Job:
 class JobStore(SQLiteStore):
     """Jobs in ``path`` (SQLite, WAL); one connection per operation, so threads may share it."""
 
-    SCHEMA = ("""CREATE TABLE IF NOT EXISTS jobs (
+    SCHEMA = (
+        """CREATE TABLE IF NOT EXISTS jobs (
         seq INTEGER PRIMARY KEY AUTOINCREMENT, id TEXT NOT NULL UNIQUE, kind TEXT NOT NULL,
         state TEXT NOT NULL, params TEXT NOT NULL, attempts INTEGER NOT NULL DEFAULT 0,
         max_attempts INTEGER NOT NULL, error TEXT, result TEXT, log TEXT NOT NULL DEFAULT '',
         created_at REAL NOT NULL, started_at REAL, finished_at REAL, updated_at REAL NOT NULL)""",
-              "CREATE INDEX IF NOT EXISTS jobs_state ON jobs (state, seq)")
+        "CREATE INDEX IF NOT EXISTS jobs_state ON jobs (state, seq)",
+    )
 
     # writes ---------------------------------------------------------------------------------
     def submit(self, kind: str, params: dict, max_attempts: int = 2) -> Job:
@@ -67,9 +69,11 @@ class JobStore(SQLiteStore):
             raise ValueError(f"job kind must be one of {KINDS}, got {kind!r}")
         now, job_id = time.time(), uuid.uuid4().hex
         with self._connect() as conn:
-            conn.execute("INSERT INTO jobs (id, kind, state, params, max_attempts, log, created_at, updated_at) "
-                         "VALUES (?, ?, 'queued', ?, ?, ?, ?, ?)",
-                         (job_id, kind, json.dumps(params), max_attempts, _line(now, "queued"), now, now))
+            conn.execute(
+                "INSERT INTO jobs (id, kind, state, params, max_attempts, log, created_at, updated_at) "
+                "VALUES (?, ?, 'queued', ?, ?, ?, ?, ?)",
+                (job_id, kind, json.dumps(params), max_attempts, _line(now, "queued"), now, now),
+            )
         return self.get(job_id)
 
     def claim(self) -> Optional[Job]:
@@ -79,16 +83,20 @@ class JobStore(SQLiteStore):
             if row is None:
                 return None
             now = time.time()
-            conn.execute("UPDATE jobs SET state = 'running', attempts = attempts + 1, started_at = ?, "
-                         "updated_at = ?, log = substr(log || ?, ?) WHERE id = ?",
-                         (now, now, _line(now, f"running (attempt {row['attempts'] + 1})"), -LOG_LIMIT, row["id"]))
+            conn.execute(
+                "UPDATE jobs SET state = 'running', attempts = attempts + 1, started_at = ?, "
+                "updated_at = ?, log = substr(log || ?, ?) WHERE id = ?",
+                (now, now, _line(now, f"running (attempt {row['attempts'] + 1})"), -LOG_LIMIT, row["id"]),
+            )
         return self.get(row["id"])
 
     def append_log(self, job_id: str, text: str) -> None:
         if text:
             with self._connect() as conn:
-                conn.execute("UPDATE jobs SET log = substr(log || ?, ?), updated_at = ? WHERE id = ?",
-                             (text, -LOG_LIMIT, time.time(), job_id))
+                conn.execute(
+                    "UPDATE jobs SET log = substr(log || ?, ?), updated_at = ? WHERE id = ?",
+                    (text, -LOG_LIMIT, time.time(), job_id),
+                )
 
     def finish(self, job_id: str, attempt: int, result: dict) -> bool:
         return self._end(job_id, attempt, "done", None, result)
@@ -97,16 +105,29 @@ class JobStore(SQLiteStore):
         """Fail the job's ``attempt`` (None: whatever its state, unless finished, e.g. a cancel)."""
         return self._end(job_id, attempt, "failed", error, None)
 
-    def _end(self, job_id: str, attempt: Optional[int], state: str, error: Optional[str], result: Optional[dict]) -> bool:
+    def _end(
+        self, job_id: str, attempt: Optional[int], state: str, error: Optional[str], result: Optional[dict]
+    ) -> bool:
         now = time.time()
         note = f"{state}" + (f": {error}" if error else "")
         where = "state = 'running' AND attempts = ?" if attempt is not None else "state IN ('queued', 'running')"
         args = (attempt,) if attempt is not None else ()
         with self._connect() as conn:
-            cur = conn.execute(f"UPDATE jobs SET state = ?, error = ?, result = ?, finished_at = ?, updated_at = ?, "
-                               f"log = substr(log || ?, ?) WHERE id = ? AND {where}",
-                               (state, error, json.dumps(result) if result is not None else None, now, now,
-                                _line(now, note), -LOG_LIMIT, job_id, *args))
+            cur = conn.execute(
+                f"UPDATE jobs SET state = ?, error = ?, result = ?, finished_at = ?, updated_at = ?, "
+                f"log = substr(log || ?, ?) WHERE id = ? AND {where}",
+                (
+                    state,
+                    error,
+                    json.dumps(result) if result is not None else None,
+                    now,
+                    now,
+                    _line(now, note),
+                    -LOG_LIMIT,
+                    job_id,
+                    *args,
+                ),
+            )
             return cur.rowcount > 0
 
     def recover(self) -> list[Job]:
@@ -117,14 +138,21 @@ class JobStore(SQLiteStore):
             now = time.time()
             for r in rows:
                 if r["attempts"] < r["max_attempts"]:
-                    note = f"{INTERRUPTED} during attempt {r['attempts']}; queued again ({r['max_attempts']} attempts allowed)"
-                    conn.execute("UPDATE jobs SET state = 'queued', updated_at = ?, log = substr(log || ?, ?) "
-                                 "WHERE id = ?", (now, _line(now, note), -LOG_LIMIT, r["id"]))
+                    note = (
+                        f"{INTERRUPTED} during attempt {r['attempts']}; queued again "
+                        f"({r['max_attempts']} attempts allowed)"
+                    )
+                    conn.execute(
+                        "UPDATE jobs SET state = 'queued', updated_at = ?, log = substr(log || ?, ?) WHERE id = ?",
+                        (now, _line(now, note), -LOG_LIMIT, r["id"]),
+                    )
                 else:
                     error = f"{INTERRUPTED} during attempt {r['attempts']} of {r['max_attempts']}"
-                    conn.execute("UPDATE jobs SET state = 'failed', error = ?, finished_at = ?, updated_at = ?, "
-                                 "log = substr(log || ?, ?) WHERE id = ?",
-                                 (error, now, now, _line(now, f"failed: {error}"), -LOG_LIMIT, r["id"]))
+                    conn.execute(
+                        "UPDATE jobs SET state = 'failed', error = ?, finished_at = ?, updated_at = ?, "
+                        "log = substr(log || ?, ?) WHERE id = ?",
+                        (error, now, now, _line(now, f"failed: {error}"), -LOG_LIMIT, r["id"]),
+                    )
                 changed.append(r["id"])
         return [self.get(i) for i in changed]
 
@@ -138,8 +166,9 @@ class JobStore(SQLiteStore):
         where = [(c, v) for c, v in (("state", state), ("kind", kind)) if v is not None]
         clause = ("WHERE " + " AND ".join(f"{c} = ?" for c, _ in where)) if where else ""
         with self._connect() as conn:
-            rows = conn.execute(f"SELECT * FROM jobs {clause} ORDER BY seq DESC LIMIT ?",
-                                (*[v for _, v in where], limit)).fetchall()
+            rows = conn.execute(
+                f"SELECT * FROM jobs {clause} ORDER BY seq DESC LIMIT ?", (*[v for _, v in where], limit)
+            ).fetchall()
         return [_job(r) for r in rows]
 
     def counts(self) -> dict[str, int]:
@@ -153,8 +182,18 @@ def _line(t: float, text: str) -> str:
 
 
 def _job(row: sqlite3.Row) -> Job:
-    return Job(id=row["id"], kind=row["kind"], state=row["state"], params=json.loads(row["params"]),
-               attempts=row["attempts"], max_attempts=row["max_attempts"], error=row["error"],
-               result=json.loads(row["result"]) if row["result"] else None, log=row["log"],
-               created_at=row["created_at"], started_at=row["started_at"], finished_at=row["finished_at"],
-               updated_at=row["updated_at"])
+    return Job(
+        id=row["id"],
+        kind=row["kind"],
+        state=row["state"],
+        params=json.loads(row["params"]),
+        attempts=row["attempts"],
+        max_attempts=row["max_attempts"],
+        error=row["error"],
+        result=json.loads(row["result"]) if row["result"] else None,
+        log=row["log"],
+        created_at=row["created_at"],
+        started_at=row["started_at"],
+        finished_at=row["finished_at"],
+        updated_at=row["updated_at"],
+    )

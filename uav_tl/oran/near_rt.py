@@ -1,4 +1,4 @@
-"""The Near-RT RIC (SPEC §6): the library's read side, the similarity and selection xApps, dispatch.
+"""The Near-RT RIC (docs/method.md §6): the library's read side, the similarity and selection xApps, dispatch.
 
 * :class:`LibraryCandidates` keeps what selection needs in memory: one model per library city
   (the library's best, :meth:`ModelStore.similarity_entries`) as an [n, 6] feature matrix, plus
@@ -38,17 +38,29 @@ from uav_tl.transfer.similarity import FACTORS, Normalisers, SimilarityWeights, 
 
 log = logging.getLogger("uav_tl.oran.near_rt")
 BUILD_HINT = "python -m uav_tl.build_library"  # the same hint as uav_tl.transfer.strategies.BUILD_HINT
-_AREA, _HEIGHT, _STATIONS, _ALTITUDE = (FEATURE_NAMES.index(k) for k in ("area_m2", "mean_height", "n_stations",
-                                                                        "uav_altitude"))
+_AREA, _HEIGHT, _STATIONS, _ALTITUDE = (
+    FEATURE_NAMES.index(k) for k in ("area_m2", "mean_height", "n_stations", "uav_altitude")
+)
 
 
 def model_summary(entry) -> dict:
     """A :class:`~uav_tl.library.ModelEntry`'s metadata as the API shows it (no curve, config or extra)."""
-    return {"id": entry.id, "city": entry.city, "kind": entry.kind, "version": entry.version,
-            "strategy": entry.strategy, "parent_id": entry.parent_id, "seed": entry.seed,
-            "t_adapt_episodes": entry.t_adapt_episodes, "final_success": entry.final_success,
-            "final_regret": entry.final_regret, "features": {k: float(v) for k, v in entry.features.items()},
-            "network": entry.network, "created_at": entry.created_at, "weights_sha256": entry.weights_sha256}
+    return {
+        "id": entry.id,
+        "city": entry.city,
+        "kind": entry.kind,
+        "version": entry.version,
+        "strategy": entry.strategy,
+        "parent_id": entry.parent_id,
+        "seed": entry.seed,
+        "t_adapt_episodes": entry.t_adapt_episodes,
+        "final_success": entry.final_success,
+        "final_regret": entry.final_regret,
+        "features": {k: float(v) for k, v in entry.features.items()},
+        "network": entry.network,
+        "created_at": entry.created_at,
+        "weights_sha256": entry.weights_sha256,
+    }
 
 
 # the library's read side ------------------------------------------------------------------
@@ -158,9 +170,13 @@ class LibraryCandidates:
             entries = self.library.similarity_entries()
             fallback = self.library.fallback()
             matrix = np.array([[e.features[k] for k in FEATURE_NAMES] for e in entries], dtype=np.float64)
-            self._snap = Candidates([model_summary(e) for e in entries], matrix.reshape(-1, len(FEATURE_NAMES)),
-                                    np.array([e.converged for e in entries], dtype=bool),
-                                    model_summary(fallback) if fallback else None, size=len(self.library))
+            self._snap = Candidates(
+                [model_summary(e) for e in entries],
+                matrix.reshape(-1, len(FEATURE_NAMES)),
+                np.array([e.converged for e in entries], dtype=bool),
+                model_summary(fallback) if fallback else None,
+                size=len(self.library),
+            )
             self._sig = sig  # taken before reading: a write meanwhile triggers one more rebuild
             self.refreshes += 1
             return self._snap, True
@@ -172,13 +188,24 @@ class LibraryCandidates:
 class StaticCandidates:
     """Candidates from a given feature matrix (synthetic libraries for benchmarks and tests)."""
 
-    def __init__(self, matrix: np.ndarray, cities: Optional[list[str]] = None, converged=None,
-                 fallback: Optional[dict] = None):
+    def __init__(
+        self, matrix: np.ndarray, cities: Optional[list[str]] = None, converged=None, fallback: Optional[dict] = None
+    ):
         matrix = np.asarray(matrix, dtype=np.float64).reshape(-1, len(FEATURE_NAMES))
         cities = cities or [f"city{i}" for i in range(len(matrix))]
-        models = [{"id": f"synthetic-{i}", "city": c, "kind": "city", "version": 1, "strategy": "synthetic",
-                   "features": dict(zip(FEATURE_NAMES, map(float, row))), "created_at": 0.0, "weights_sha256": ""}
-                  for i, (c, row) in enumerate(zip(cities, matrix))]
+        models = [
+            {
+                "id": f"synthetic-{i}",
+                "city": c,
+                "kind": "city",
+                "version": 1,
+                "strategy": "synthetic",
+                "features": dict(zip(FEATURE_NAMES, map(float, row))),
+                "created_at": 0.0,
+                "weights_sha256": "",
+            }
+            for i, (c, row) in enumerate(zip(cities, matrix))
+        ]
         conv = np.ones(len(matrix), bool) if converged is None else converged
         self._snap = Candidates(models, matrix, conv, fallback, size=len(models) + (fallback is not None))
         self.refreshes = 1
@@ -199,12 +226,19 @@ class SelectionPolicy:
     fallback: str = "mg"  # mg | best_match | scratch
     selectable: str = "converged"  # converged | all
     instance_id: Optional[str] = None  # the A1 instance; None: the defaults
-    detail: str = "no policy instance: the defaults (SPEC §4)"
+    detail: str = "no policy instance: the defaults (tau 0.6, equal weights, fallback M_G)"
 
     def describe(self) -> dict:
-        return {"policy_type_id": MODEL_SELECTION_TYPE_ID, "policy_instance_id": self.instance_id, "tau": self.tau,
-                "weights": dict(zip(FACTORS, map(float, self.weights.as_array()))), "weights_mode": self.weights_mode,
-                "fallback": self.fallback, "selectable": self.selectable, "detail": self.detail}
+        return {
+            "policy_type_id": MODEL_SELECTION_TYPE_ID,
+            "policy_instance_id": self.instance_id,
+            "tau": self.tau,
+            "weights": dict(zip(FACTORS, map(float, self.weights.as_array()))),
+            "weights_mode": self.weights_mode,
+            "fallback": self.fallback,
+            "selectable": self.selectable,
+            "detail": self.detail,
+        }
 
 
 # xApps ---------------------------------------------------------------------------------------
@@ -215,8 +249,12 @@ class SimilarityXApp:
     def normalisers(self, x: np.ndarray, cands: Candidates, target_row: Optional[int]) -> Normalisers:
         rng = cands.feature_range(without=target_row)
         lo, hi = (x, x) if rng is None else (np.minimum(rng[0], x), np.maximum(rng[1], x))
-        return Normalisers(h_max=float(hi[_HEIGHT] - lo[_HEIGHT]), a_max=float(hi[_AREA] - lo[_AREA]),
-                           alt_max=float(hi[_ALTITUDE] - lo[_ALTITUDE]), n_max=float(hi[_STATIONS]))
+        return Normalisers(
+            h_max=float(hi[_HEIGHT] - lo[_HEIGHT]),
+            a_max=float(hi[_AREA] - lo[_AREA]),
+            alt_max=float(hi[_ALTITUDE] - lo[_ALTITUDE]),
+            n_max=float(hi[_STATIONS]),
+        )
 
 
 class SelectionXApp:
@@ -236,9 +274,15 @@ class SelectionXApp:
             weights, mode = self.learned(), "learned"
         else:
             weights, mode = SimilarityWeights(**body["weights"]), "hand"
-        return SelectionPolicy(tau=float(body["tau"]), weights=weights, weights_mode=mode, fallback=body["fallback"],
-                               selectable=body["selectable"], instance_id=instance.policy_instance_id,
-                               detail=f"A1 policy instance {instance.policy_instance_id!r}")
+        return SelectionPolicy(
+            tau=float(body["tau"]),
+            weights=weights,
+            weights_mode=mode,
+            fallback=body["fallback"],
+            selectable=body["selectable"],
+            instance_id=instance.policy_instance_id,
+            detail=f"A1 policy instance {instance.policy_instance_id!r}",
+        )
 
     def enforce(self, instances: list[PolicyInstance]) -> dict[str, PolicyStatus]:
         statuses: dict[str, PolicyStatus] = {}
@@ -246,7 +290,8 @@ class SelectionXApp:
         for inst in sorted(instances, key=lambda i: -i.revision):  # newest first
             if chosen is not None:
                 statuses[inst.policy_instance_id] = PolicyStatus(
-                    False, "OTHER_REASON", f"superseded by the newer instance {chosen.instance_id!r}")
+                    False, "OTHER_REASON", f"superseded by the newer instance {chosen.instance_id!r}"
+                )
                 continue
             try:
                 chosen = self.resolve(inst)
@@ -254,7 +299,9 @@ class SelectionXApp:
             except ValueError as err:
                 statuses[inst.policy_instance_id] = PolicyStatus(False, "STATEMENT_NOT_APPLICABLE", str(err))
         if chosen is None and instances:
-            chosen = SelectionPolicy(detail="no applicable policy instance: the defaults (SPEC §4)")
+            chosen = SelectionPolicy(
+                detail="no applicable policy instance: the defaults (tau 0.6, equal weights, fallback M_G)"
+            )
         self.policy = chosen or SelectionPolicy()
         return statuses
 
@@ -282,8 +329,13 @@ class DecisionClock:
             if not within:
                 self.breaches += 1
         if not within:
-            log.warning("decision budget breached: %s took %.3f ms (budget %g ms; %d breach(es) so far)",
-                        what, latency_ms, self.budget_ms, self.breaches)
+            log.warning(
+                "decision budget breached: %s took %.3f ms (budget %g ms; %d breach(es) so far)",
+                what,
+                latency_ms,
+                self.budget_ms,
+                self.breaches,
+            )
         return within
 
     def stats(self) -> dict:
@@ -291,8 +343,15 @@ class DecisionClock:
             recent = np.array(self._recent, dtype=np.float64)
             decisions, breaches = self.decisions, self.breaches
         pct = (lambda q: float(np.percentile(recent, q))) if len(recent) else (lambda q: None)
-        return {"decisions": decisions, "breaches": breaches, "budget_ms": self.budget_ms, "p50_ms": pct(50),
-                "p99_ms": pct(99), "max_ms": float(recent.max()) if len(recent) else None, "window": len(recent)}
+        return {
+            "decisions": decisions,
+            "breaches": breaches,
+            "budget_ms": self.budget_ms,
+            "p50_ms": pct(50),
+            "p99_ms": pct(99),
+            "max_ms": float(recent.max()) if len(recent) else None,
+            "window": len(recent),
+        }
 
 
 # dispatch ------------------------------------------------------------------------------------
@@ -361,16 +420,19 @@ class Dispatch:
 class NearRTRIC:
     """The similarity and selection xApps over a candidate source, with decision timing and dispatch."""
 
-    def __init__(self, candidates: CandidateSource, library=None, budget_ms: float = 10.0,
-                 decision_log_size: int = 10_000):
+    def __init__(
+        self, candidates: CandidateSource, library=None, budget_ms: float = 10.0, decision_log_size: int = 10_000
+    ):
         self.candidates = candidates
         self.library = library
         learned = None
         if library is not None:
+
             def learned():
                 from uav_tl.transfer.learned import learned_weights
 
                 return learned_weights(library)
+
         self.similarity = SimilarityXApp()
         self.selection = SelectionXApp(learned)
         self.dispatch = Dispatch(library)
@@ -419,16 +481,28 @@ class NearRTRIC:
                 raise Conflict(self._no_model_message(cands, d, policy))
         top = _top_k(d.scores, req.top_k)
         top_rows = (rows[top] if rows is not None else top).tolist()
-        scores = [{"id": cands.models[r]["id"], "city": cands.models[r]["city"], "score": s,
-                   "factors": dict(zip(FACTORS, f))}
-                  for r, s, f in zip(top_rows, d.scores[top].tolist(), d.factors[top].tolist())]
+        scores = [
+            {"id": cands.models[r]["id"], "city": cands.models[r]["city"], "score": s, "factors": dict(zip(FACTORS, f))}
+            for r, s, f in zip(top_rows, d.scores[top].tolist(), d.factors[top].tolist())
+        ]
         decision = {
-            "decision_id": uuid.uuid4().hex, "city": req.city, "created_at": time.time(), "model": model,
-            "outcome": outcome, "fallback": bool(d.fallback), "best_score": None if n == 0 else float(d.score),
-            "tau": float(d.tau), "weights": dict(zip(FACTORS, map(float, policy.weights.as_array()))),
-            "weights_mode": policy.weights_mode, "fallback_rule": policy.fallback, "selectable": policy.selectable,
-            "policy_type_id": MODEL_SELECTION_TYPE_ID, "policy_instance_id": policy.instance_id, "n_candidates": n,
-            "scores": scores, "budget_ms": self.clock.budget_ms,
+            "decision_id": uuid.uuid4().hex,
+            "city": req.city,
+            "created_at": time.time(),
+            "model": model,
+            "outcome": outcome,
+            "fallback": bool(d.fallback),
+            "best_score": None if n == 0 else float(d.score),
+            "tau": float(d.tau),
+            "weights": dict(zip(FACTORS, map(float, policy.weights.as_array()))),
+            "weights_mode": policy.weights_mode,
+            "fallback_rule": policy.fallback,
+            "selectable": policy.selectable,
+            "policy_type_id": MODEL_SELECTION_TYPE_ID,
+            "policy_instance_id": policy.instance_id,
+            "n_candidates": n,
+            "scores": scores,
+            "budget_ms": self.clock.budget_ms,
         }
         latency = (time.perf_counter() - t0) * 1e3
         decision["latency_ms"] = latency
@@ -464,8 +538,12 @@ class NearRTRIC:
 
     def stats(self) -> dict:
         cands, _ = self.candidates.snapshot()
-        return {**self.clock.stats(), "candidates": len(cands),
-                "library_refreshes": getattr(self.candidates, "refreshes", 0), "dispatches": self.dispatch.count}
+        return {
+            **self.clock.stats(),
+            "candidates": len(cands),
+            "library_refreshes": getattr(self.candidates, "refreshes", 0),
+            "dispatches": self.dispatch.count,
+        }
 
 
 def _top_k(scores: np.ndarray, k: int) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""The Non-RT RIC (SPEC §6): the TL and CL rApps as jobs, each run in a worker process.
+"""The Non-RT RIC (docs/method.md §6): the TL and CL rApps as jobs, each run in a worker process.
 
 Jobs live in SQLite (:class:`~uav_tl.oran.jobs.JobStore`). Worker threads claim queued jobs one at
 a time and run each in ``python -m uav_tl.oran worker JOB_ID`` (a child process, so a crash or a
@@ -42,18 +42,32 @@ def decision_summary(decision: dict) -> dict:
     chosen = next((s["score"] for s in decision["scores"] if model and s["id"] == model["id"]), None)
     if chosen is None and decision["outcome"] == "selected":
         chosen = decision["best_score"]
-    return {"decision_id": decision["decision_id"], "outcome": decision["outcome"],
-            "similarity": chosen if decision["outcome"] in ("selected", "best_match") else None,
-            "best_score": decision["best_score"], "tau": decision["tau"], "fallback": decision["fallback"],
-            "weights": decision["weights"], "weights_mode": decision["weights_mode"],
-            "selectable": decision["selectable"],
-            "policy_instance_id": decision["policy_instance_id"],
-            "scores": {s["city"]: s["score"] for s in decision["scores"]}}
+    return {
+        "decision_id": decision["decision_id"],
+        "outcome": decision["outcome"],
+        "similarity": chosen if decision["outcome"] in ("selected", "best_match") else None,
+        "best_score": decision["best_score"],
+        "tau": decision["tau"],
+        "fallback": decision["fallback"],
+        "weights": decision["weights"],
+        "weights_mode": decision["weights_mode"],
+        "selectable": decision["selectable"],
+        "policy_instance_id": decision["policy_instance_id"],
+        "scores": {s["city"]: s["score"] for s in decision["scores"]},
+    }
 
 
 class NonRTRIC:
-    def __init__(self, store: JobStore, library, state_dir: Path, near_rt, max_attempts: int = 2, workers: int = 1,
-                 run_jobs: bool = True):
+    def __init__(
+        self,
+        store: JobStore,
+        library,
+        state_dir: Path,
+        near_rt,
+        max_attempts: int = 2,
+        workers: int = 1,
+        run_jobs: bool = True,
+    ):
         self.store, self.library, self.near_rt = store, library, near_rt
         self.runs_dir = Path(state_dir) / "runs"
         self.state_dir = Path(state_dir)
@@ -72,8 +86,13 @@ class NonRTRIC:
         self._salvage()
         recovered = self.store.recover()
         for job in recovered:
-            log.warning("job %s (%s) was %s: %s", job.id, job.kind,
-                        "queued again" if job.state == "queued" else "failed", job.error or "interrupted by a restart")
+            log.warning(
+                "job %s (%s) was %s: %s",
+                job.id,
+                job.kind,
+                "queued again" if job.state == "queued" else "failed",
+                job.error or "interrupted by a restart",
+            )
         if self.run_jobs:
             for i in range(self.workers):
                 t = threading.Thread(target=self._loop, name=f"oran-job-worker-{i}", daemon=True)
@@ -130,9 +149,16 @@ class NonRTRIC:
             decision = decision_summary(d)
             source_id = d["model"]["id"] if d["model"] else None
             strategy = "selection" if source_id else "scratch"
-        params = {"city": req.city, "source_id": source_id, "strategy": strategy, "decision": decision,
-                  "episodes": req.episodes, "max_wall_s": req.max_wall_s, "seed": req.seed,
-                  "overrides": dict(req.overrides)}
+        params = {
+            "city": req.city,
+            "source_id": source_id,
+            "strategy": strategy,
+            "decision": decision,
+            "episodes": req.episodes,
+            "max_wall_s": req.max_wall_s,
+            "seed": req.seed,
+            "overrides": dict(req.overrides),
+        }
         tl_config(params)  # a bad override is refused now
         return self._submit("tl", params)
 
@@ -143,8 +169,10 @@ class NonRTRIC:
         params = req.model_dump(mode="json")
         cl_config(params)
         if self.library is not None and self.library.fallback() is None:
-            raise Conflict("continual learning needs the fallback model M_G, and the library has none; "
-                           "train it with `python -m uav_tl.build_library`")
+            raise Conflict(
+                "continual learning needs the fallback model M_G, and the library has none; "
+                "train it with `python -m uav_tl.build_library`"
+            )
         return self._submit("cl", params)
 
     def _submit(self, kind: str, params: dict) -> Job:
@@ -209,11 +237,30 @@ class NonRTRIC:
 
     def _run(self, job: Job) -> None:
         root = str(self.library.root) if self.library is not None else ""
-        cmd = [sys.executable, "-m", "uav_tl.oran", "worker", job.id, "--attempt", str(job.attempts),
-               "--state-dir", str(self.state_dir), "--library", root]
+        cmd = [
+            sys.executable,
+            "-m",
+            "uav_tl.oran",
+            "worker",
+            job.id,
+            "--attempt",
+            str(job.attempts),
+            "--state-dir",
+            str(self.state_dir),
+            "--library",
+            root,
+        ]
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                text=True, bufsize=1, errors="replace", env=env)
+        proc = subprocess.Popen(
+            cmd,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            text=True,
+            bufsize=1,
+            errors="replace",
+            env=env,
+        )
         with self._lock:
             self._procs[job.id] = proc
         log.info("job %s (%s, attempt %d) running in process %d", job.id, job.kind, job.attempts, proc.pid)
@@ -249,8 +296,11 @@ class NonRTRIC:
             for hook in self.on_job_done:
                 hook(done)
         else:
-            reason = last.removeprefix("uav-tl: ") if last.startswith("uav-tl:") else (
-                f"worker exited with status {rc}" + (f": {last}" if last else ""))
+            reason = (
+                last.removeprefix("uav-tl: ")
+                if last.startswith("uav-tl:")
+                else (f"worker exited with status {rc}" + (f": {last}" if last else ""))
+            )
             if rc == 0:
                 reason = "worker exited without a result"
             self.store.fail(job.id, job.attempts, reason)
@@ -265,8 +315,11 @@ def worker_main(job_id: str, attempt: int, state_dir: str, library_root: str) ->
     store = JobStore(Path(state_dir) / "jobs.sqlite")
     job = store.get(job_id)
     if job is None or job.state != "running" or job.attempts != attempt:
-        print(f"uav-tl: job {job_id} is not running attempt {attempt} "
-              f"({'unknown job' if job is None else f'{job.state}, attempt {job.attempts}'})", flush=True)
+        print(
+            f"uav-tl: job {job_id} is not running attempt {attempt} "
+            f"({'unknown job' if job is None else f'{job.state}, attempt {job.attempts}'})",
+            flush=True,
+        )
         return 3
     run_dir = Path(state_dir) / "runs" / job_id
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -286,8 +339,12 @@ def worker_main(job_id: str, attempt: int, state_dir: str, library_root: str) ->
         if not isinstance(err, expected):
             traceback.print_exc(file=sys.stdout)
         msg = str(err).strip().splitlines()[0] if str(err).strip() else ""
-        print(f"uav-tl: {msg or type(err).__name__}" if isinstance(err, expected)
-              else f"uav-tl: {type(err).__name__}: {msg}", flush=True)
+        print(
+            f"uav-tl: {msg or type(err).__name__}"
+            if isinstance(err, expected)
+            else f"uav-tl: {type(err).__name__}: {msg}",
+            flush=True,
+        )
         return 1
     with atomic_write(run_dir / RESULT_FILE) as fh:
         fh.write(json.dumps({"attempt": attempt, "result": result}, default=str).encode())

@@ -1,4 +1,4 @@
-"""The Non-RT RIC's rApps (SPEC §6): what a job runs, inside its worker process.
+"""The Non-RT RIC's rApps (docs/method.md §6): what a job runs, inside its worker process.
 
 * TL rApp (:func:`run_tl`): fine-tune the chosen source model in the new city
   (:class:`~uav_tl.training.Experiment`, the transfer recipe of ``uav_tl.transfer``), register
@@ -73,8 +73,9 @@ def tl_config(params: dict, library_root: Optional[str] = None):
     overrides = dict(params.get("overrides") or {})
     reserved = sorted(k for k in overrides if k.split(".")[0] in TL_RESERVED)
     if reserved:
-        raise Invalid(f"TL job overrides may not set {', '.join(reserved)}: the TL rApp sets "
-                      f"{', '.join(TL_RESERVED)} itself")
+        raise Invalid(
+            f"TL job overrides may not set {', '.join(reserved)}: the TL rApp sets {', '.join(TL_RESERVED)} itself"
+        )
     cfg = _merged(ExperimentConfig, overrides, "TL job", "tl")
     cfg.city = CityConfig(name=params["city"], source="builtin")
     cfg.seed = int(params.get("seed", 0))
@@ -126,13 +127,18 @@ def _progress_callback(emit: Callable[[str], None]):
 
         def on_setup(self, exp):
             src = (exp.source or {}).get("label", "random weights (scratch)")
-            emit(f"TL rApp: {exp.cfg.city.name}, starting from {src}, budget {exp.cfg.train.max_episodes} episodes"
-                 + (f" / {exp.cfg.train.max_wall_s:g} s" if exp.cfg.train.max_wall_s else ""))
+            emit(
+                f"TL rApp: {exp.cfg.city.name}, starting from {src}, budget {exp.cfg.train.max_episodes} episodes"
+                + (f" / {exp.cfg.train.max_wall_s:g} s" if exp.cfg.train.max_wall_s else "")
+            )
 
         def on_evaluation(self, exp, metrics):
             p = exp.curve[-1]
-            emit(f"episode {p['episodes']}: success {_num(metrics.get('success_rate'))}, "
-                 f"G {_num(metrics.get('gain_share'))}, regret {_num(metrics.get('regret_ratio'))}" + (" (meets the criterion)" if p["passed"] else ""))
+            emit(
+                f"episode {p['episodes']}: success {_num(metrics.get('success_rate'))}, "
+                f"G {_num(metrics.get('gain_share'))}, regret {_num(metrics.get('regret_ratio'))}"
+                + (" (meets the criterion)" if p["passed"] else "")
+            )
 
     return JobProgress()
 
@@ -155,23 +161,37 @@ def run_tl(params: dict, library_root: str, run_dir: str | Path, emit: Callable[
     final = r.get("final") or {}
     dip = r.get("finetune_dip") or {}
     made = r.get("library_entry")
-    emit(f"TL rApp: done; T_adapt {r['t_adapt_episodes']} episodes"
-         + (f"; stored as {made['city']} v{made['version']} ({made['id'][:8]})" if made else ""))
-    return {"t_adapt_episodes": r["t_adapt_episodes"], "converged": r["converged"],
-            "episodes": r["counters"]["episodes"], "frames": r["counters"]["frames"],
-            "train_wall_s": r["counters"]["wall_s"], "wall_s": time.perf_counter() - t0,
-            "final_success": final.get("success_rate"), "final_regret": final.get("regret_ratio"),
-            "zero_shot_success": dip.get("zero_shot_success"), "model": made, "strategy": cfg.strategy.name,
-            "source": None if entry is None else {"id": entry.id, "city": entry.city, "kind": entry.kind,
-                                                  "version": entry.version},
-            "run_dir": str(run_dir)}
+    emit(
+        f"TL rApp: done; T_adapt {r['t_adapt_episodes']} episodes"
+        + (f"; stored as {made['city']} v{made['version']} ({made['id'][:8]})" if made else "")
+    )
+    return {
+        "t_adapt_episodes": r["t_adapt_episodes"],
+        "converged": r["converged"],
+        "episodes": r["counters"]["episodes"],
+        "frames": r["counters"]["frames"],
+        "train_wall_s": r["counters"]["wall_s"],
+        "wall_s": time.perf_counter() - t0,
+        "final_success": final.get("success_rate"),
+        "final_regret": final.get("regret_ratio"),
+        "zero_shot_success": dip.get("zero_shot_success"),
+        "model": made,
+        "strategy": cfg.strategy.name,
+        "source": None
+        if entry is None
+        else {"id": entry.id, "city": entry.city, "kind": entry.kind, "version": entry.version},
+        "run_dir": str(run_dir),
+    }
 
 
 def _cl_progress(emit: Callable[[str], None], rounds: int) -> Callable[[dict], None]:
     """One job-log line per CL evaluation."""
+
     def on_evaluation(point: dict) -> None:
-        emit(f"round {point['round']}/{rounds}: M_G success {_num(point['mg_city'].get('success_rate'))} "
-             f"in its city, {_num(point['new_city'].get('success_rate'))} in the new city")
+        emit(
+            f"round {point['round']}/{rounds}: M_G success {_num(point['mg_city'].get('success_rate'))} "
+            f"in its city, {_num(point['new_city'].get('success_rate'))} in the new city"
+        )
 
     return on_evaluation
 
@@ -185,15 +205,33 @@ def run_cl(params: dict, library_root: str, run_dir: str | Path, emit: Callable[
     cl = cl_config(params)
     library = open_library(library_root)
     before = library.fallback()
-    emit(f"CL rApp: folding {params['city']} into M_G "
-         f"(v{before.version if before else '?'}), {cl.rounds} rounds of {cl.local_episodes} local episodes")
-    entry = update_fallback(params["city"], cl=cl, library=library, seed=int(params.get("seed", 0)),
-                            run_dir=run_dir, on_evaluation=_cl_progress(emit, cl.rounds))
+    emit(
+        f"CL rApp: folding {params['city']} into M_G "
+        f"(v{before.version if before else '?'}), {cl.rounds} rounds of {cl.local_episodes} local episodes"
+    )
+    entry = update_fallback(
+        params["city"],
+        cl=cl,
+        library=library,
+        seed=int(params.get("seed", 0)),
+        run_dir=run_dir,
+        on_evaluation=_cl_progress(emit, cl.rounds),
+    )
     last = entry.extra["log"][-1]
-    emit(f"CL rApp: done; M_G v{entry.version} (similarity {entry.extra['similarity']:.3f}, w0 {entry.extra['w0']:.3f})")
-    return {"model": {"id": entry.id, "city": entry.city, "kind": entry.kind, "version": entry.version},
-            "previous": None if before is None else {"id": before.id, "version": before.version},
-            "similarity": entry.extra["similarity"], "w0": entry.extra["w0"], "w_new": entry.extra["w_new"],
-            "rounds": entry.extra["rounds"], "folded": entry.extra["folded"],
-            "mg_city_success": last["mg_city"]["success_rate"], "new_city_success": last["new_city"]["success_rate"],
-            "cl": asdict(cl), "wall_s": time.perf_counter() - t0, "run_dir": str(run_dir)}
+    emit(
+        f"CL rApp: done; M_G v{entry.version} (similarity {entry.extra['similarity']:.3f}, w0 {entry.extra['w0']:.3f})"
+    )
+    return {
+        "model": {"id": entry.id, "city": entry.city, "kind": entry.kind, "version": entry.version},
+        "previous": None if before is None else {"id": before.id, "version": before.version},
+        "similarity": entry.extra["similarity"],
+        "w0": entry.extra["w0"],
+        "w_new": entry.extra["w_new"],
+        "rounds": entry.extra["rounds"],
+        "folded": entry.extra["folded"],
+        "mg_city_success": last["mg_city"]["success_rate"],
+        "new_city_success": last["new_city"]["success_rate"],
+        "cl": asdict(cl),
+        "wall_s": time.perf_counter() - t0,
+        "run_dir": str(run_dir),
+    }

@@ -17,8 +17,10 @@ CityName = Annotated[str, StringConstraints(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]
 EntityId = Annotated[str, StringConstraints(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.~-]{0,127}$")]
 ConfigKey = Annotated[str, StringConstraints(pattern=r"^[a-z_][a-z0-9_]*(\.[a-z_][a-z0-9_]*){0,4}$", max_length=100)]
 Scalar = Union[bool, int, float, Annotated[str, StringConstraints(max_length=200)], None]
-Override = Union[Scalar, Annotated[list[Union[bool, int, float, Annotated[str, StringConstraints(max_length=64)]]],
-                                   Field(max_length=16)]]
+Override = Union[
+    Scalar,
+    Annotated[list[Union[bool, int, float, Annotated[str, StringConstraints(max_length=64)]]], Field(max_length=16)],
+]
 
 
 def _json_int(v):
@@ -57,7 +59,7 @@ class Strict(BaseModel):
 
 # cities and decisions -------------------------------------------------------------------
 class CityFeaturesIn(Strict):
-    """The features a UAV reports for the city it enters (SPEC §4)."""
+    """The features a UAV reports for the city it enters (docs/method.md §4.1)."""
 
     area_m2: Number(gt=0, le=1e10) = Field(description="map (window) area, m^2")
     coverage: Unit = Field(description="share of 5 m grid cells on a building, in [0, 1]")
@@ -67,8 +69,9 @@ class CityFeaturesIn(Strict):
     uav_altitude: Number(ge=0, le=1e5) = Field(description="flight altitude, m")
 
     def to_features(self) -> CityFeatures:
-        return CityFeatures(self.area_m2, self.coverage, self.mean_height, self.max_height, self.n_stations,
-                            self.uav_altitude)
+        return CityFeatures(
+            self.area_m2, self.coverage, self.mean_height, self.max_height, self.n_stations, self.uav_altitude
+        )
 
     @classmethod
     def of(cls, features: CityFeatures | dict | "CityFeaturesIn") -> "CityFeaturesIn":
@@ -136,8 +139,11 @@ class DecisionOut(BaseModel):
 # A1 ------------------------------------------------------------------------------------
 def _not_all_zero(schema: dict) -> None:
     """JSON schema of "not every weight is 0" (an absent weight is 0.2): some weight absent or > 0."""
-    schema["anyOf"] = [alt for k in WEIGHT_NAMES for alt in
-                       ({"not": {"required": [k]}}, {"properties": {k: {"exclusiveMinimum": 0}}, "required": [k]})]
+    schema["anyOf"] = [
+        alt
+        for k in WEIGHT_NAMES
+        for alt in ({"not": {"required": [k]}}, {"properties": {k: {"exclusiveMinimum": 0}}, "required": [k]})
+    ]
 
 
 WEIGHT_NAMES = ("height", "coverage", "uav_altitude", "map_size", "stations")  # = transfer.similarity.FACTORS
@@ -164,15 +170,19 @@ class HandWeights(Strict):
 class ModelSelectionPolicy(Strict):
     """An instance of the model-selection policy type: how the Near-RT RIC picks a source model."""
 
-    tau: Unit = Field(0.6, description="transfer only if the best similarity reaches tau (SPEC §4: 0.6)")
+    tau: Unit = Field(0.6, description="transfer only if the best similarity reaches tau (the paper: 0.6)")
     weights: Union[HandWeights, Literal["learned"]] = Field(
         default_factory=HandWeights,
-        description='hand-set weights, or "learned": fitted on the library\'s transfer history')
+        description='hand-set weights, or "learned": fitted on the library\'s transfer history',
+    )
     fallback: Literal["mg", "best_match", "scratch"] = Field(
-        "mg", description="below tau: mg = the fallback model M_G (the paper), best_match = the most similar "
-                          "model anyway, scratch = no model (train from scratch)")
+        "mg",
+        description="below tau: mg = the fallback model M_G (the paper), best_match = the most similar "
+        "model anyway, scratch = no model (train from scratch)",
+    )
     selectable: Literal["converged", "all"] = Field(
-        "converged", description="which library models may be chosen: converged ones, or all")
+        "converged", description="which library models may be chosen: converged ones, or all"
+    )
 
 
 class PolicyTypeOut(BaseModel):
@@ -226,8 +236,11 @@ def _leaf_schema(tp, rng) -> Optional[dict]:
         return None if sub is None else {"anyOf": [sub, {"type": "null"}]}
     if origin in (list, typing.List):
         item = _leaf_schema(args[0], rng) if args else None
-        return None if item is None or "type" not in item or item["type"] == "array" else \
-            {"type": "array", "items": item, "maxItems": 16}
+        return (
+            None
+            if item is None or "type" not in item or item["type"] == "array"
+            else {"type": "array", "items": item, "maxItems": 16}
+        )
     limits = rng.json_schema() if rng is not None else {}
     if tp is bool:
         return {"type": "boolean"}
@@ -293,8 +306,12 @@ def value_error(schema: dict, value) -> Optional[str]:
             return "should be an integer"
         if not math.isfinite(value):
             return "should be a finite number"
-        for key, ok, word in (("minimum", operator.ge, ">="), ("exclusiveMinimum", operator.gt, ">"),
-                              ("maximum", operator.le, "<="), ("exclusiveMaximum", operator.lt, "<")):
+        for key, ok, word in (
+            ("minimum", operator.ge, ">="),
+            ("exclusiveMinimum", operator.gt, ">"),
+            ("maximum", operator.le, "<="),
+            ("exclusiveMaximum", operator.lt, "<"),
+        ):
             if key in schema and not ok(value, schema[key]):
                 return f"should be {word} {schema[key]}"
         return None
@@ -303,7 +320,11 @@ def value_error(schema: dict, value) -> Optional[str]:
             return "should be a string"
         if "enum" in schema and value not in schema["enum"]:
             return f"should be one of {', '.join(schema['enum'])}"
-        return None if len(value) <= schema.get("maxLength", 10**9) else f"should be at most {schema['maxLength']} characters"
+        return (
+            None
+            if len(value) <= schema.get("maxLength", 10**9)
+            else f"should be at most {schema['maxLength']} characters"
+        )
     if t == "array":
         if not isinstance(value, list):
             return "should be a list"
@@ -316,6 +337,7 @@ def _overrides_schema(which: str):
         keys = override_keys(which)
         schema.clear()
         schema.update({"type": "object", "properties": keys, "additionalProperties": False, "maxProperties": 50})
+
     return extra
 
 
@@ -330,11 +352,15 @@ class TLJobRequest(Strict):
     source_id: Optional[EntityId] = None
     episodes: Optional[Int(ge=1, le=1_000_000)] = Field(None, description="training budget (default: 5000)")
     max_wall_s: Optional[Number(ge=0, le=30 * 86400)] = Field(
-        None, description="wall-clock budget in s (0 or None: none)")
+        None, description="wall-clock budget in s (0 or None: none)"
+    )
     seed: Int(ge=0, le=2**31 - 1) = Field(0)
     overrides: dict[ConfigKey, Override] = Field(
-        default_factory=dict, max_length=50, json_schema_extra=_overrides_schema("tl"),
-        description='ExperimentConfig settings by dotted key, e.g. {"train.num_envs": 16}')
+        default_factory=dict,
+        max_length=50,
+        json_schema_extra=_overrides_schema("tl"),
+        description='ExperimentConfig settings by dotted key, e.g. {"train.num_envs": 16}',
+    )
 
     model_config = ConfigDict(extra="forbid", json_schema_extra={"not": {"required": ["decision_id", "source_id"]}})
 
@@ -347,7 +373,7 @@ class TLJobRequest(Strict):
 
 
 class CLJobRequest(Strict):
-    """Fold ``city``'s newest model into M_G (similarity-weighted federated averaging, SPEC §5)."""
+    """Fold ``city``'s newest model into M_G (similarity-weighted federated averaging, docs/method.md §5)."""
 
     city: JobCity
     rounds: Int(ge=1, le=1_000_000) = Field(1000, description="federated rounds (the paper: 1000)")
@@ -355,8 +381,11 @@ class CLJobRequest(Strict):
     eval_every: Int(ge=1, le=1_000_000) = Field(100)
     seed: Int(ge=0, le=2**31 - 1) = Field(0)
     overrides: dict[ConfigKey, Override] = Field(
-        default_factory=dict, max_length=50, json_schema_extra=_overrides_schema("cl"),
-        description='other CLConfig settings, e.g. {"num_envs": 8}')
+        default_factory=dict,
+        max_length=50,
+        json_schema_extra=_overrides_schema("cl"),
+        description='other CLConfig settings, e.g. {"num_envs": 8}',
+    )
 
 
 class JobOut(BaseModel):
@@ -426,8 +455,8 @@ def describe_errors(errors: list[dict], drop_prefix: tuple = ()) -> str:
     parts = []
     for e in errors[:5]:
         loc = [str(p) for p in e.get("loc", ())]
-        if drop_prefix and tuple(loc[:len(drop_prefix)]) == drop_prefix:
-            loc = loc[len(drop_prefix):]
+        if drop_prefix and tuple(loc[: len(drop_prefix)]) == drop_prefix:
+            loc = loc[len(drop_prefix) :]
         msg = str(e.get("msg", "invalid")).replace("\n", " ").removeprefix("Value error, ")
         parts.append(f"{'.'.join(loc)}: {msg}" if loc else msg)
     more = f" (and {len(errors) - 5} more)" if len(errors) > 5 else ""

@@ -12,8 +12,8 @@ same pydantic models either way, and errors are :class:`~uav_tl.oran.errors.ORAN
 from __future__ import annotations
 
 import base64
-import gc
 import binascii
+import gc
 import logging
 from typing import Optional
 
@@ -41,13 +41,24 @@ class ORAN:
         self.library.check()  # like the job and policy stores below: a damaged index stops the start
         self.state_dir = config.resolved_state_dir(self.library.root)
         self.state_dir.mkdir(parents=True, exist_ok=True)
-        self.near_rt = NearRTRIC(candidates or LibraryCandidates(self.library), self.library,
-                                 budget_ms=config.decision_budget_ms, decision_log_size=config.decision_log_size)
+        self.near_rt = NearRTRIC(
+            candidates or LibraryCandidates(self.library),
+            self.library,
+            budget_ms=config.decision_budget_ms,
+            decision_log_size=config.decision_log_size,
+        )
         self.a1 = A1Mediator(PolicyStore(self.state_dir / "a1.sqlite"))
         self.a1.register(MODEL_SELECTION, self.near_rt.selection)
         self.near_rt.on_refresh.append(self._library_changed)
-        self.non_rt = NonRTRIC(JobStore(self.state_dir / "jobs.sqlite"), self.library, self.state_dir, self.near_rt,
-                               max_attempts=config.max_attempts, workers=config.job_workers, run_jobs=config.run_jobs)
+        self.non_rt = NonRTRIC(
+            JobStore(self.state_dir / "jobs.sqlite"),
+            self.library,
+            self.state_dir,
+            self.near_rt,
+            max_attempts=config.max_attempts,
+            workers=config.job_workers,
+            run_jobs=config.run_jobs,
+        )
         self.non_rt.on_job_done.append(lambda job: self.refresh())
         self._started = False
 
@@ -87,9 +98,15 @@ class ORAN:
 
     def health(self) -> dict:
         stats = self.near_rt.clock.stats()
-        return {"status": "ok", "library": str(self.library.root), "models": len(self.library),
-                "jobs": self.non_rt.store.counts(), "policy": self.policy(), "decisions": stats["decisions"],
-                "breaches": stats["breaches"]}
+        return {
+            "status": "ok",
+            "library": str(self.library.root),
+            "models": len(self.library),
+            "jobs": self.non_rt.store.counts(),
+            "policy": self.policy(),
+            "decisions": stats["decisions"],
+            "breaches": stats["breaches"],
+        }
 
     # Near-RT RIC ---------------------------------------------------------------------------------
     def decide(self, city=None, features=None, top_k: int = 10, *, request: Optional[DecisionRequest] = None) -> dict:
@@ -179,12 +196,22 @@ class ORAN:
             except LibraryError as err:
                 raise NotFound(f"parent_id: {err}") from None
         try:  # the library checks the weights against the network, and the claimed metrics
-            entry = self.library.add(ModelEntry(
-                city=upload.city, kind=upload.kind, features=upload.features.to_features().as_dict(),
-                network=upload.network.model_dump(), seed=upload.seed, strategy=upload.strategy,
-                parent_id=upload.parent_id, t_adapt_episodes=upload.t_adapt_episodes,
-                final_success=upload.final_success, final_regret=upload.final_regret, extra={"uploaded": True},
-            ), tensors)
+            entry = self.library.add(
+                ModelEntry(
+                    city=upload.city,
+                    kind=upload.kind,
+                    features=upload.features.to_features().as_dict(),
+                    network=upload.network.model_dump(),
+                    seed=upload.seed,
+                    strategy=upload.strategy,
+                    parent_id=upload.parent_id,
+                    t_adapt_episodes=upload.t_adapt_episodes,
+                    final_success=upload.final_success,
+                    final_regret=upload.final_regret,
+                    extra={"uploaded": True},
+                ),
+                tensors,
+            )
         except ReadOnlyLibrary as err:
             raise Conflict(str(err)) from None
         except LibraryError as err:

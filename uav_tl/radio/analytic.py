@@ -1,6 +1,7 @@
 """Analytic ground-to-air channel: building-map line of sight plus 3GPP TR 36.777 aerial-UE path loss.
 
-The synthetic training cities use this model (SPEC §1) instead of ray tracing: each station's
+The paper's synthetic training cities use this kind of model instead of ray tracing (docs/method.md §1.4;
+here it is ``radio=analytic`` and the fallback of ``radio=auto``): each station's
 link to the UAV at every grid cell is LoS when the straight segment clears every building of
 the city's height raster, and NLoS otherwise; the path loss then follows TR 36.777 Annex B.
 """
@@ -74,7 +75,7 @@ def a2g_path_loss_db(d3d, h_uav, los, frequency_hz: float, environment: str = "u
       LoS   max(23.9 - 1.8 log10(h_UT), 20) log10(d3D) + 20 log10(40 pi fc / 3)
       NLoS  max(LoS, -12 + (35 - 5.3 log10(h_UT)) log10(d3D) + 20 log10(40 pi fc / 3))
     with fc in GHz and d3D in metres (clamped to >= 1 m). TR 36.777 is specified for 0.7-4 GHz;
-    at SPEC's 450 MHz carrier it is extrapolated through its frequency terms. ``los`` is given by
+    at the paper's 450 MHz carrier it is extrapolated through its frequency terms. ``los`` is given by
     the caller (here: the building map), not drawn from the 3GPP LoS probability; no shadow fading.
     """
     if environment not in CHANNEL_MODELS:
@@ -94,8 +95,13 @@ def a2g_path_loss_db(d3d, h_uav, los, frequency_hz: float, environment: str = "u
     return np.where(los, pl_los, np.maximum(pl_los, pl_nlos))
 
 
-def analytic_path_gain(city: City, frequency_hz: float, environment: str = "urban",
-                       samples_per_100m: float | None = None, antenna: AntennaConfig | None = None) -> np.ndarray:
+def analytic_path_gain(
+    city: City,
+    frequency_hz: float,
+    environment: str = "urban",
+    samples_per_100m: float | None = None,
+    antenna: AntennaConfig | None = None,
+) -> np.ndarray:
     """Linear path gain [T, ny, nx] from each transmitter to the UAV above each cell.
 
     10^((G_tx - PL) / 10): the TR 36.777 path loss times the transmitter's antenna gain towards

@@ -54,9 +54,11 @@ class AntennaConfig:
     def describe(self) -> str:
         if self.omni:
             return "omnidirectional vertical half-wave dipole per site"
-        return (f"{self.sectors} sectors per site ({self.pattern} element, {self.rows}-element column at "
-                f"{self.spacing_wavelengths:g} wavelengths, tilt {self.electrical_tilt_deg:g} deg electrical + "
-                f"{self.mechanical_tilt_deg:g} deg mechanical, first boresight {self.azimuth_offset_deg:g} deg)")
+        return (
+            f"{self.sectors} sectors per site ({self.pattern} element, {self.rows}-element column at "
+            f"{self.spacing_wavelengths:g} wavelengths, tilt {self.electrical_tilt_deg:g} deg electrical + "
+            f"{self.mechanical_tilt_deg:g} deg mechanical, first boresight {self.azimuth_offset_deg:g} deg)"
+        )
 
 
 @dataclass(frozen=True)
@@ -79,8 +81,9 @@ class AntennaPlan:
         n_sec = max(cfg.sectors, 1)
         yaw = [np.deg2rad(cfg.azimuth_offset_deg + 360.0 * s / n_sec) if not cfg.omni else 0.0 for s in range(n_sec)]
         pitch = 0.0 if cfg.omni else np.deg2rad(cfg.mechanical_tilt_deg)
-        self.transmitters = [Transmitter(k, tuple(map(float, p)), float(y), float(pitch))
-                             for k, p in enumerate(self.sites) for y in yaw]
+        self.transmitters = [
+            Transmitter(k, tuple(map(float, p)), float(y), float(pitch)) for k, p in enumerate(self.sites) for y in yaw
+        ]
 
     def __len__(self) -> int:
         return len(self.transmitters)

@@ -66,12 +66,20 @@ class RadioConfig:
 
 # keys and storage ------------------------------------------------------------------------
 def _model_settings(model: str, radio: RadioConfig) -> dict:
-    s = {"model": model, "frequency_hz": float(radio.frequency_hz), "algorithm": ALGORITHM_VERSION,
-         "antenna": asdict(radio.antenna)}
+    s = {
+        "model": model,
+        "frequency_hz": float(radio.frequency_hz),
+        "algorithm": ALGORITHM_VERSION,
+        "antenna": asdict(radio.antenna),
+    }
     if model == RAYTRACE_MODEL:
-        s.update(samples_per_tx=int(radio.samples_per_tx), max_depth=int(radio.max_depth),
-                 diffraction=bool(radio.diffraction), max_no_ray_fraction=float(radio.max_no_ray_fraction),
-                 max_samples_per_tx=int(radio.max_samples_per_tx))
+        s.update(
+            samples_per_tx=int(radio.samples_per_tx),
+            max_depth=int(radio.max_depth),
+            diffraction=bool(radio.diffraction),
+            max_no_ray_fraction=float(radio.max_no_ray_fraction),
+            max_samples_per_tx=int(radio.max_samples_per_tx),
+        )
     return s
 
 
@@ -138,9 +146,12 @@ class GainMapCache:
         except OSError as err:
             if self.root not in _UNWRITABLE:
                 _UNWRITABLE.add(self.root)
-                warnings.warn(f"radio-map cache {self.root} cannot be written ({path.name}: "
-                              f"{err.strerror or err}); making radio maps without caching them", CacheWarning,
-                              stacklevel=2)
+                warnings.warn(
+                    f"radio-map cache {self.root} cannot be written ({path.name}: "
+                    f"{err.strerror or err}); making radio maps without caching them",
+                    CacheWarning,
+                    stacklevel=2,
+                )
             return None
 
 
@@ -171,17 +182,34 @@ def _to_db(path_gain: np.ndarray) -> np.ndarray:
 def trace_gain_map(city: City, radio: RadioConfig) -> GainMap:
     from uav_tl.radio.raytrace import trace_path_gain
 
-    res = trace_path_gain(city, frequency_hz=radio.frequency_hz, samples_per_tx=radio.samples_per_tx,
-                          max_depth=radio.max_depth, diffraction=radio.diffraction, seed=radio.trace_seed,
-                          max_no_ray_fraction=radio.max_no_ray_fraction, max_samples_per_tx=radio.max_samples_per_tx,
-                          antenna=radio.antenna)
-    info = {"seconds": res.seconds, "no_ray_fraction": res.no_ray_fraction, "versions": res.versions,
-            "settings": res.settings}
-    return GainMap(gain_db=_to_db(res.path_gain), origin=(city.window.x0, city.window.y0),
-                   cell_size=city.window.cell_size, altitude=city.altitude,
-                   stations=AntennaPlan(radio.antenna, city.stations).positions,
-                   channel_model=RAYTRACE_MODEL, frequency_hz=radio.frequency_hz,
-                   samples_per_tx=radio.samples_per_tx, info=info)
+    res = trace_path_gain(
+        city,
+        frequency_hz=radio.frequency_hz,
+        samples_per_tx=radio.samples_per_tx,
+        max_depth=radio.max_depth,
+        diffraction=radio.diffraction,
+        seed=radio.trace_seed,
+        max_no_ray_fraction=radio.max_no_ray_fraction,
+        max_samples_per_tx=radio.max_samples_per_tx,
+        antenna=radio.antenna,
+    )
+    info = {
+        "seconds": res.seconds,
+        "no_ray_fraction": res.no_ray_fraction,
+        "versions": res.versions,
+        "settings": res.settings,
+    }
+    return GainMap(
+        gain_db=_to_db(res.path_gain),
+        origin=(city.window.x0, city.window.y0),
+        cell_size=city.window.cell_size,
+        altitude=city.altitude,
+        stations=AntennaPlan(radio.antenna, city.stations).positions,
+        channel_model=RAYTRACE_MODEL,
+        frequency_hz=radio.frequency_hz,
+        samples_per_tx=radio.samples_per_tx,
+        info=info,
+    )
 
 
 def analytic_gain_map(city: City, radio: RadioConfig, note: str = "") -> GainMap:
@@ -189,10 +217,16 @@ def analytic_gain_map(city: City, radio: RadioConfig, note: str = "") -> GainMap
 
     plan = AntennaPlan(radio.antenna, city.stations)
     info = {"antenna": plan.as_dict(), **({"note": note} if note else {})}
-    return GainMap(gain_db=_to_db(analytic_path_gain(city, radio.frequency_hz, antenna=radio.antenna)),
-                   origin=(city.window.x0, city.window.y0), cell_size=city.window.cell_size, altitude=city.altitude,
-                   stations=plan.positions,
-                   channel_model=CHANNEL_MODEL, frequency_hz=radio.frequency_hz, info=info)
+    return GainMap(
+        gain_db=_to_db(analytic_path_gain(city, radio.frequency_hz, antenna=radio.antenna)),
+        origin=(city.window.x0, city.window.y0),
+        cell_size=city.window.cell_size,
+        altitude=city.altitude,
+        stations=plan.positions,
+        channel_model=CHANNEL_MODEL,
+        frequency_hz=radio.frequency_hz,
+        info=info,
+    )
 
 
 def gain_map_for(city: City, radio: RadioConfig) -> GainMap:
@@ -209,8 +243,13 @@ def gain_map_for(city: City, radio: RadioConfig) -> GainMap:
 
         ok, reason = raytracer_available()
         if ok:
-            log.info("ray tracing %s (%d sites, %s, %.0e samples per transmitter)", city.name, len(city.stations),
-                     radio.antenna.describe(), radio.samples_per_tx)
+            log.info(
+                "ray tracing %s (%d sites, %s, %.0e samples per transmitter)",
+                city.name,
+                len(city.stations),
+                radio.antenna.describe(),
+                radio.samples_per_tx,
+            )
             gm = trace_gain_map(city, radio)
             gm.info["spec_key"] = spec_key
             cache.put(city, key, gm)
@@ -220,8 +259,11 @@ def gain_map_for(city: City, radio: RadioConfig) -> GainMap:
 
             raise RayTracerUnavailable(reason)
         note = f"fallback: ray tracer unavailable ({reason})"
-        warnings.warn(f"city {city.name!r}: {note}; using the analytic 3GPP air-to-ground channel instead",
-                      FallbackWarning, stacklevel=2)
+        warnings.warn(
+            f"city {city.name!r}: {note}; using the analytic 3GPP air-to-ground channel instead",
+            FallbackWarning,
+            stacklevel=2,
+        )
         return _cached_analytic(city, radio, cache, note)
     return _cached_analytic(city, radio, cache)
 
@@ -247,20 +289,34 @@ def radio_map_from_gain(gm: GainMap, city: City, radio: RadioConfig) -> RadioMap
     psi = outage_probability(sinr, radio.outage_threshold_db, radio.k_factor)
     notes = gm.info.get("note", "")
     return RadioMap(
-        sinr_db=sinr, psi=psi, origin=gm.origin, cell_size=gm.cell_size, altitude=gm.altitude, stations=city.stations,
-        provenance=Provenance(channel_model=gm.channel_model, frequency_hz=gm.frequency_hz,
-                              samples_per_tx=gm.samples_per_tx, fading=fading_name(radio.k_factor), notes=notes),
+        sinr_db=sinr,
+        psi=psi,
+        origin=gm.origin,
+        cell_size=gm.cell_size,
+        altitude=gm.altitude,
+        stations=city.stations,
+        provenance=Provenance(
+            channel_model=gm.channel_model,
+            frequency_hz=gm.frequency_hz,
+            samples_per_tx=gm.samples_per_tx,
+            fading=fading_name(radio.k_factor),
+            notes=notes,
+        ),
         outage_threshold_db=radio.outage_threshold_db,
-        extra={"city": city.name, "city_source": city.source, "no_ray_fraction": gm.no_ray_fraction,
-               "features": city.features().as_dict(), "gain_map": {k: v for k, v in gm.info.items() if k != "note"},
-               "radio": asdict(radio)},
+        extra={
+            "city": city.name,
+            "city_source": city.source,
+            "no_ray_fraction": gm.no_ray_fraction,
+            "features": city.features().as_dict(),
+            "gain_map": {k: v for k, v in gm.info.items() if k != "note"},
+            "radio": asdict(radio),
+        },
     )
 
 
 def city_radio_map(city: City, radio: Optional[RadioConfig] = None) -> RadioMap:
     radio = radio or RadioConfig()
     return radio_map_from_gain(gain_map_for(city, radio), city, radio)
-
 
 
 @dataclass
@@ -284,10 +340,14 @@ def city_map_for(city_cfg, radio: Optional[RadioConfig] = None) -> CityMap:
     if city_cfg.source in ("shadowing", "file"):
         if city_cfg.source == "shadowing":
             rm = procedural_radio_map(
-                width_m=city_cfg.width_m, height_m=city_cfg.height_m, cell_size=city_cfg.cell_size,
+                width_m=city_cfg.width_m,
+                height_m=city_cfg.height_m,
+                cell_size=city_cfg.cell_size,
                 altitude=city_cfg.altitude if city_cfg.altitude is not None else 100.0,
-                n_stations=city_cfg.n_stations if city_cfg.n_stations is not None else 4, seed=city_cfg.map_seed,
-                frequency_hz=radio.frequency_hz, k_factor=radio.k_factor,
+                n_stations=city_cfg.n_stations if city_cfg.n_stations is not None else 4,
+                seed=city_cfg.map_seed,
+                frequency_hz=radio.frequency_hz,
+                k_factor=radio.k_factor,
             )
         elif not city_cfg.radio_map_file:
             raise ValueError(f"city {city_cfg.name!r}: source 'file' needs city.radio_map_file")

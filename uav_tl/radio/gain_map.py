@@ -14,7 +14,6 @@ from pathlib import Path
 import numpy as np
 
 from uav_tl.npzfile import read_npz, write_npz
-
 from uav_tl.radio.radio_map import RadioMapError
 
 GAIN_FORMAT_VERSION = 1

@@ -29,7 +29,7 @@ def rx_power_dbm(path_gain: np.ndarray, tx_power_dbm: float | np.ndarray) -> tup
 
 
 def fill_missing(values: np.ndarray, missing: np.ndarray, max_iter: int | None = None) -> np.ndarray:
-    """Fill the cells flagged in ``missing`` with the median of their valid 8-neighbours (SPEC §1).
+    """Fill the cells flagged in ``missing`` with the median of their valid 8-neighbours (docs/method.md §1.4).
 
     Arrays are ``[..., ny, nx]``; each leading index (e.g. a station) is an independent map. Holes
     wider than one cell fill ring by ring from their edge, each pass using only values known before
@@ -37,8 +37,9 @@ def fill_missing(values: np.ndarray, missing: np.ndarray, max_iter: int | None =
     """
     out = np.array(values, dtype=np.float64)
     if out.ndim < 2 or np.shape(missing) != out.shape:
-        raise ValueError(f"fill_missing expects values and mask of one shape [..., ny, nx], "
-                         f"got {out.shape} and {np.shape(missing)}")
+        raise ValueError(
+            f"fill_missing expects values and mask of one shape [..., ny, nx], got {out.shape} and {np.shape(missing)}"
+        )
     missing = np.array(missing, dtype=bool)
     all_missing = missing.all(axis=(-2, -1))
     if all_missing.any():

@@ -1,4 +1,4 @@
-"""Ray-traced path gain at the UAV altitude with Sionna RT 2.2 (SPEC §1: SBR, 3 reflections, diffraction).
+"""Ray-traced path gain at the UAV altitude with Sionna RT 2.2 (SBR, 3 reflections, diffraction; docs/method.md §1.4).
 
 :func:`trace_path_gain` shoots rays from every station of a :class:`~uav_tl.cities.City` and
 returns the path gain on the city's window grid, ``[K, ny, nx]`` indexed ``[iy, ix]`` (+x east,
@@ -39,9 +39,19 @@ from uav_tl.radio.antenna import AntennaConfig, AntennaPlan
 from uav_tl.sionna_runtime import RayTracerUnavailable, import_sionna, raytracer_available
 
 __all__ = [
-    "CONCRETE", "MEDIUM_DRY_GROUND", "MaterialModel", "RayTracerUnavailable", "TraceResult", "builtin_scene_xml",
-    "extrude_buildings", "extruded_scene_xml", "load_radio_scene", "raytracer_available", "sionna",
-    "terrain_surface", "trace_path_gain",
+    "CONCRETE",
+    "MEDIUM_DRY_GROUND",
+    "MaterialModel",
+    "RayTracerUnavailable",
+    "TraceResult",
+    "builtin_scene_xml",
+    "extrude_buildings",
+    "extruded_scene_xml",
+    "load_radio_scene",
+    "raytracer_available",
+    "sionna",
+    "terrain_surface",
+    "trace_path_gain",
 ]
 
 BUILDING_MATERIAL_ID = "uav-building"  # must not be an ITU name: Sionna rejects those for plain radio materials
@@ -68,9 +78,11 @@ CONCRETE = MaterialModel("concrete", 5.24, 0.0, 0.0462, 0.7822)
 MEDIUM_DRY_GROUND = MaterialModel("medium_dry_ground", 15.0, -0.1, 0.035, 1.63)
 DEFAULT_MATERIALS = {"building": CONCRETE, "ground": MEDIUM_DRY_GROUND}
 MATERIAL_THICKNESS_M = 0.2  # only matters with refraction on
-MESH_DIFFRACTION_NOTE = ("sionna-rt 2.2.0 records (almost) no diffracted paths on a mesh measurement surface "
-                         "(checked: a flat mesh gets the no-diffraction map, except from wedges above the "
-                         "surface), so a terrain-following map has practically no diffraction")
+MESH_DIFFRACTION_NOTE = (
+    "sionna-rt 2.2.0 records (almost) no diffracted paths on a mesh measurement surface "
+    "(checked: a flat mesh gets the no-diffraction map, except from wedges above the "
+    "surface), so a terrain-following map has practically no diffraction"
+)
 
 Material = Union[MaterialModel, tuple[float, float]]
 
@@ -144,9 +156,11 @@ def _write_ply(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:
     vertices = np.ascontiguousarray(vertices, dtype="<f4")
     tri = np.zeros(len(faces), dtype=[("n", "u1"), ("idx", "<i4", (3,))])
     tri["n"], tri["idx"] = 3, faces
-    header = (f"ply\nformat binary_little_endian 1.0\nelement vertex {len(vertices)}\n"
-              "property float x\nproperty float y\nproperty float z\n"
-              f"element face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n")
+    header = (
+        f"ply\nformat binary_little_endian 1.0\nelement vertex {len(vertices)}\n"
+        "property float x\nproperty float y\nproperty float z\n"
+        f"element face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n"
+    )
     with open(path, "wb") as fh:
         fh.write(header.encode("ascii"))
         fh.write(vertices.tobytes())
@@ -200,8 +214,9 @@ def extrude_buildings(buildings) -> tuple[np.ndarray, np.ndarray]:
     return np.vstack(verts), np.vstack(faces)
 
 
-def extruded_scene_xml(city, directory: str | os.PathLike, materials: dict[str, tuple[float, float]],
-                       ground_margin_m: float = 200.0) -> Path:
+def extruded_scene_xml(
+    city, directory: str | os.PathLike, materials: dict[str, tuple[float, float]], ground_margin_m: float = 200.0
+) -> Path:
     """Write buildings.ply, ground.ply and scene.xml for a city with footprints; return the XML path.
 
     The ground is one rectangle at z = mean ground, the window plus ``ground_margin_m`` each side.
@@ -234,8 +249,9 @@ def builtin_scene_xml(scene_name: str, materials: dict[str, tuple[float, float]]
     return ET.tostring(root, encoding="unicode")
 
 
-def load_radio_scene(city, frequency_hz: float, materials: Optional[dict[str, Material]] = None,
-                     workdir: Optional[str] = None):
+def load_radio_scene(
+    city, frequency_hz: float, materials: Optional[dict[str, Material]] = None, workdir: Optional[str] = None
+):
     """The Sionna scene of a city (built-in mesh or extruded footprints), frequency set, no devices."""
     rt, mi, dr = sionna()
     mats = _resolve_materials(materials, frequency_hz)
@@ -260,10 +276,15 @@ def _check_grid(radio_map, window, terrain: bool = False) -> None:
     else:
         centers = np.array(radio_map.cell_centers, dtype=np.float64)
     tol = 1e-3 * max(abs(window.x0) + window.width, abs(window.y0) + window.height, 1.0)
-    if (centers.shape[:2] != (ny, nx) or np.abs(centers[0, :, 0] - xs).max() > tol
-            or np.abs(centers[:, 0, 1] - ys).max() > tol):
-        raise RuntimeError(f"Sionna's radio map grid {centers.shape[:2]} does not line up with the window's "
-                           f"{(ny, nx)} (expected cell [iy, ix] at (x0 + (ix + 0.5) c, y0 + (iy + 0.5) c))")
+    if (
+        centers.shape[:2] != (ny, nx)
+        or np.abs(centers[0, :, 0] - xs).max() > tol
+        or np.abs(centers[:, 0, 1] - ys).max() > tol
+    ):
+        raise RuntimeError(
+            f"Sionna's radio map grid {centers.shape[:2]} does not line up with the window's "
+            f"{(ny, nx)} (expected cell [iy, ix] at (x0 + (ix + 0.5) c, y0 + (iy + 0.5) c))"
+        )
 
 
 def terrain_surface(window, ground: np.ndarray, altitude: float) -> tuple[np.ndarray, np.ndarray]:
@@ -300,12 +321,21 @@ def _use_terrain(city, surface: str, diffraction: bool) -> bool:
     return surface == "terrain"
 
 
-def trace_path_gain(city, frequency_hz: float = 450e6, samples_per_tx: int = 10_000_000, max_depth: int = 3,
-                    diffraction: bool = True, seed: int = 0, materials: Optional[dict[str, Material]] = None,
-                    refraction: bool = False, chunk_samples: int = 10_000_000,
-                    antenna: Optional[AntennaConfig] = None, surface: str = "auto",
-                    max_no_ray_fraction: Optional[float] = None,
-                    max_samples_per_tx: Optional[int] = None) -> TraceResult:
+def trace_path_gain(
+    city,
+    frequency_hz: float = 450e6,
+    samples_per_tx: int = 10_000_000,
+    max_depth: int = 3,
+    diffraction: bool = True,
+    seed: int = 0,
+    materials: Optional[dict[str, Material]] = None,
+    refraction: bool = False,
+    chunk_samples: int = 10_000_000,
+    antenna: Optional[AntennaConfig] = None,
+    surface: str = "auto",
+    max_no_ray_fraction: Optional[float] = None,
+    max_samples_per_tx: Optional[int] = None,
+) -> TraceResult:
     """Path gain [T, ny, nx] (linear) of every transmitter of ``city`` on its window grid at the UAV altitude.
 
     SBR with up to ``max_depth`` specular reflections, LoS, and wedge diffraction when
@@ -342,16 +372,25 @@ def trace_path_gain(city, frequency_hz: float = 450e6, samples_per_tx: int = 10_
     with tempfile.TemporaryDirectory(prefix="uav_tl_scene_") as workdir:
         scene = load_radio_scene(city, frequency_hz, materials, workdir)
         plan = AntennaPlan(antenna or AntennaConfig(), city.stations)
-        scene.tx_array = rt.PlanarArray(num_rows=plan.rows, num_cols=1, vertical_spacing=plan.cfg.spacing_wavelengths,
-                                        pattern=plan.pattern, polarization="V")
+        scene.tx_array = panel_array(rt, plan)
         scene.rx_array = rt.PlanarArray(num_rows=1, num_cols=1, pattern="iso", polarization="V")
         for i, t in enumerate(plan.transmitters):
-            scene.add(rt.Transmitter(name=f"tx-{i}-site-{t.site}", position=mi.Point3f(*t.position),
-                                     orientation=mi.Point3f(t.yaw, t.pitch, 0.0), power_dbm=float(city.tx_power_dbm)))
+            scene.add(
+                rt.Transmitter(
+                    name=f"tx-{i}-site-{t.site}",
+                    position=mi.Point3f(*t.position),
+                    orientation=mi.Point3f(t.yaw, t.pitch, 0.0),
+                    power_dbm=float(city.tx_power_dbm),
+                )
+            )
         w_pre = plan.precoding()
         precoding = (mi.Float(w_pre.real.astype(np.float32)), mi.Float(w_pre.imag.astype(np.float32)))
-        where = dict(center=mi.Point3f(*center), orientation=mi.Point3f(0, 0, 0), size=mi.Point2f(nx * c, ny * c),
-                     cell_size=mi.Point2f(c, c))
+        where = dict(
+            center=mi.Point3f(*center),
+            orientation=mi.Point3f(0, 0, 0),
+            size=mi.Point2f(nx * c, ny * c),
+            cell_size=mi.Point2f(c, c),
+        )
         if terrain:
             vertices, faces = terrain_surface(w, city.ground_or_zero, city.altitude)
             _write_ply(Path(workdir) / "surface.ply", vertices, faces)
@@ -364,9 +403,20 @@ def trace_path_gain(city, frequency_hz: float = 450e6, samples_per_tx: int = 10_
         budget = max(int(max_samples_per_tx or samples_per_tx), int(samples_per_tx))
         while left > 0:
             n = min(left, int(chunk_samples))
-            rm = solver(scene, **where, precoding_vec=precoding, samples_per_tx=n, max_depth=int(max_depth), los=True,
-                        specular_reflection=True, diffuse_reflection=False, refraction=bool(refraction),
-                        diffraction=bool(diffraction), edge_diffraction=False, seed=int(seed) + chunk)
+            rm = solver(
+                scene,
+                **where,
+                precoding_vec=precoding,
+                samples_per_tx=n,
+                max_depth=int(max_depth),
+                los=True,
+                specular_reflection=True,
+                diffuse_reflection=False,
+                refraction=bool(refraction),
+                diffraction=bool(diffraction),
+                edge_diffraction=False,
+                seed=int(seed) + chunk,
+            )
             pg = np.array(rm.path_gain, dtype=np.float64)
             if terrain:
                 pg = (pg.reshape(-1, ny, nx, 2) * areas).sum(-1) / areas.sum(-1)
@@ -377,23 +427,56 @@ def trace_path_gain(city, frequency_hz: float = 450e6, samples_per_tx: int = 10_
             shot += n
             left -= n
             chunk += 1
-            if (left == 0 and max_no_ray_fraction is not None and float(np.mean(gain <= 0.0)) > max_no_ray_fraction
-                    and shot < budget):
+            if (
+                left == 0
+                and max_no_ray_fraction is not None
+                and float(np.mean(gain <= 0.0)) > max_no_ray_fraction
+                and shot < budget
+            ):
                 left = min(int(samples_per_tx), budget - shot)
     mats = _resolve_materials(materials, frequency_hz)
     settings = {
-        "frequency_hz": float(frequency_hz), "samples_per_tx": int(samples_per_tx), "chunks": chunk,
-        "samples_shot_per_tx": int(shot), "max_no_ray_fraction": max_no_ray_fraction,
-        "max_depth": int(max_depth), "diffraction": bool(diffraction), "refraction": bool(refraction),
-        "seed": int(seed), "scene": city.scene or "extruded footprints",
-        "surface": (("terrain-following mesh at ground + altitude"
-                     + ("; practically no diffraction (sionna-rt 2.2.0)" if diffraction else ""))
-                    if terrain else "plane at mean ground + altitude"),
-        "plane_z_m": None if terrain else plane_z, "altitude_m": float(city.altitude),
-        "antenna": plan.as_dict(), "receiver": "isotropic (Sionna radio map)",
+        "frequency_hz": float(frequency_hz),
+        "samples_per_tx": int(samples_per_tx),
+        "chunks": chunk,
+        "samples_shot_per_tx": int(shot),
+        "max_no_ray_fraction": max_no_ray_fraction,
+        "max_depth": int(max_depth),
+        "diffraction": bool(diffraction),
+        "refraction": bool(refraction),
+        "seed": int(seed),
+        "scene": city.scene or "extruded footprints",
+        "surface": (
+            (
+                "terrain-following mesh at ground + altitude"
+                + ("; practically no diffraction (sionna-rt 2.2.0)" if diffraction else "")
+            )
+            if terrain
+            else "plane at mean ground + altitude"
+        ),
+        "plane_z_m": None if terrain else plane_z,
+        "altitude_m": float(city.altitude),
+        "antenna": plan.as_dict(),
+        "receiver": "isotropic (Sionna radio map)",
         "tx_power_dbm": float(city.tx_power_dbm),
         "materials": {role: {"relative_permittivity": e, "conductivity_s_per_m": s} for role, (e, s) in mats.items()},
         "materials_note": "ITU-R P.2040 concrete / medium-dry ground formulas, extrapolated below 1 GHz",
     }
-    return TraceResult(path_gain=gain, no_ray_fraction=float(np.mean(gain <= 0.0)),
-                       seconds=time.perf_counter() - t0, versions=versions(), settings=settings)
+    return TraceResult(
+        path_gain=gain,
+        no_ray_fraction=float(np.mean(gain <= 0.0)),
+        seconds=time.perf_counter() - t0,
+        versions=versions(),
+        settings=settings,
+    )
+
+
+def panel_array(rt, plan: AntennaPlan):
+    """Sionna's transmit array for ``plan``: one vertical column of the plan's elements."""
+    return rt.PlanarArray(
+        num_rows=plan.rows,
+        num_cols=1,
+        vertical_spacing=plan.cfg.spacing_wavelengths,
+        pattern=plan.pattern,
+        polarization="V",
+    )

@@ -9,15 +9,14 @@ from __future__ import annotations
 
 import signal
 import sys
-from pathlib import Path
 
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
+from uav_tl import CONF_DIR
 from uav_tl.cli.config_errors import config_error
 from uav_tl.reproduce.config import ReproduceConfig, register
 
-CONF_DIR = Path(__file__).resolve().parent.parent.parent / "conf"
 register()
 
 
@@ -39,7 +38,9 @@ def _run(cfg: DictConfig) -> None:
         if not rc.report_only:
             protocol.run()
         elif not (protocol.out / "manifest.json").exists():
-            raise ProtocolError(f"report_only=true: {protocol.out} holds no protocol run; run without report_only first")
+            raise ProtocolError(
+                f"report_only=true: {protocol.out} holds no protocol run; run without report_only first"
+            )
         else:
             protocol.check_manifest()
         path = write_report(protocol)

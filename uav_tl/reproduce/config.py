@@ -27,7 +27,9 @@ class ProtocolExperiment:
 class PresetConfig:
     name: str = "quick"
     library_seeds: List[int] = bounded(factory=lambda: [0], ge=0)  # library models and M_G
-    scratch_episodes: int = bounded(5000, ge=1)  # the paper's budgets; the shipped presets set the new task's (docs/task.md, 7)
+    scratch_episodes: int = bounded(
+        5000, ge=1
+    )  # the paper's budgets; the shipped presets set the new task's (docs/task.md, 7)
     transfer_episodes: int = bounded(2000, ge=1)
     run_overrides: List[str] = field(default_factory=list)  # Hydra overrides of every training run
     # which library models each new city is fine-tuned from: "all" (every one, so the report can
@@ -43,7 +45,9 @@ class ReproduceConfig:
     preset: PresetConfig = field(default_factory=PresetConfig)
     out: str = "outputs/reproduce/quick"
     jobs: int = bounded(2, ge=1)  # training runs at a time (Hydra's joblib launcher)
-    tracker: str = bounded("wandb", choices=("csv", "tensorboard", "wandb"))  # the runs' logger: csv | tensorboard | wandb (offline unless logged in; one group per protocol)
+    tracker: str = bounded(
+        "wandb", choices=("csv", "tensorboard", "wandb")
+    )  # the runs' logger: csv | tensorboard | wandb (offline unless logged in; one group per protocol)
     only: Optional[List[str]] = None  # run only these experiments (names of preset.experiments)
     report_only: bool = False  # write the report from the runs there are, train nothing
 

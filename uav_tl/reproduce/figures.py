@@ -63,11 +63,29 @@ STYLE = {
     "axes.spines.right": False,
     "savefig.dpi": DPI,
 }
-_FIXED_COLOURS = {"scratch": "#4d4d4d", "M_G": "#7b3294", "selection": "#d7191c", "naive": "#8c510a",
-                  "M_G^1": "#1b9e77", "M_G^2": "#e66101"}
+_FIXED_COLOURS = {
+    "scratch": "#4d4d4d",
+    "M_G": "#7b3294",
+    "selection": "#d7191c",
+    "naive": "#8c510a",
+    "M_G^1": "#1b9e77",
+    "M_G^2": "#e66101",
+}
 # no greys, purples, reds or browns: those are the fixed strategies' colours
-_PALETTE = ["#1f78b4", "#33a02c", "#ff7f00", "#17becf", "#e7298a", "#bcbd22", "#a6cee3", "#b2df8a", "#fdbf6f",
-            "#66c2a5", "#f781bf", "#999933"]
+_PALETTE = [
+    "#1f78b4",
+    "#33a02c",
+    "#ff7f00",
+    "#17becf",
+    "#e7298a",
+    "#bcbd22",
+    "#a6cee3",
+    "#b2df8a",
+    "#fdbf6f",
+    "#66c2a5",
+    "#f781bf",
+    "#999933",
+]
 BANDS = {"std": "mean +/- 1 std over seeds", "minmax": "min-max over seeds"}
 
 
@@ -156,8 +174,12 @@ def _run_series(run: dict, metric: str) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(xs)[order], np.asarray(ys)[order]
 
 
-def _band(runs: list[dict], metric: str, grid: np.ndarray, band: str = "std",
-          ) -> Optional[tuple[np.ndarray, np.ndarray, np.ndarray, int]]:
+def _band(
+    runs: list[dict],
+    metric: str,
+    grid: np.ndarray,
+    band: str = "std",
+) -> Optional[tuple[np.ndarray, np.ndarray, np.ndarray, int]]:
     """Mean and band (``std``: +/- 1 std; ``minmax``) over runs of ``metric`` interpolated onto
     ``grid``. A run is NaN before its first evaluation and holds its last value after its last
     (runs stopped early at convergence); the group ends where its longest run ends."""
@@ -189,9 +211,15 @@ def _has_metric(runs: Iterable[dict], metric: str) -> bool:
     return any(_num(p.get(metric)) is not None for r in runs for p in (r.get("curve") or []) if isinstance(p, dict))
 
 
-def _plot_curve_panels(axes, groups: dict[str, list[dict]], metrics: list[tuple[str, str]], colours: dict[str, str],
-                       stage: Optional[dict] = None, emphasis: Iterable[str] = ("selection",),
-                       band: str = "std") -> None:
+def _plot_curve_panels(
+    axes,
+    groups: dict[str, list[dict]],
+    metrics: list[tuple[str, str]],
+    colours: dict[str, str],
+    stage: Optional[dict] = None,
+    emphasis: Iterable[str] = ("selection",),
+    band: str = "std",
+) -> None:
     ends = [x[-1] for rs in groups.values() for r in rs for x in [_run_series(r, "success_rate")[0]] if len(x)]
     starts = [x[0] for rs in groups.values() for r in rs for x in [_run_series(r, "success_rate")[0]] if len(x)]
     if not ends:
@@ -218,13 +246,25 @@ def _plot_curve_panels(axes, groups: dict[str, list[dict]], metrics: list[tuple[
         ax.set_xlim(grid[0], grid[-1])
         if metric == "success_rate":
             ax.axhline(SUCCESS_THRESHOLD, color="black", ls=":", lw=1.2, zorder=2)
-            ax.text(grid[0], SUCCESS_THRESHOLD + 0.01, f" convergence threshold (success {SUCCESS_THRESHOLD:g})",
-                    fontsize=8, va="bottom", ha="left")
+            ax.text(
+                grid[0],
+                SUCCESS_THRESHOLD + 0.01,
+                f" convergence threshold (success {SUCCESS_THRESHOLD:g})",
+                fontsize=8,
+                va="bottom",
+                ha="left",
+            )
             ax.set_ylim(-0.02, 1.05)
         elif metric == "gain_share":
             ax.axhline(GAIN_THRESHOLD, color="black", ls=":", lw=1.2, zorder=2)
-            ax.text(grid[0], GAIN_THRESHOLD, f" convergence threshold (G {GAIN_THRESHOLD:g})", fontsize=8, va="bottom",
-                    ha="left")
+            ax.text(
+                grid[0],
+                GAIN_THRESHOLD,
+                f" convergence threshold (G {GAIN_THRESHOLD:g})",
+                fontsize=8,
+                va="bottom",
+                ha="left",
+            )
 
 
 def _second_metric(runs: Iterable[dict]) -> tuple[str, str]:
@@ -236,8 +276,15 @@ def _second_metric(runs: Iterable[dict]) -> tuple[str, str]:
     return "regret_ratio", "regret ratio (cost / optimal cost, reached pairs)"
 
 
-def _curve_figure(groups: dict[str, list[dict]], title: str, path: Path, stage: Optional[dict] = None,
-                  colours: Optional[dict[str, str]] = None, pdf: bool = False, band: str = "std") -> list[Path]:
+def _curve_figure(
+    groups: dict[str, list[dict]],
+    title: str,
+    path: Path,
+    stage: Optional[dict] = None,
+    colours: Optional[dict[str, str]] = None,
+    pdf: bool = False,
+    band: str = "std",
+) -> list[Path]:
     groups = {k: v for k, v in groups.items() if any(len(_run_series(r, "success_rate")[0]) for r in v)}
     if not groups:
         return []
@@ -251,8 +298,11 @@ def _curve_figure(groups: dict[str, list[dict]], title: str, path: Path, stage: 
         handles.append(Patch(color="grey", alpha=0.25))
         labels.append(f"band: {BANDS.get(band, band)}")
         fig.legend(handles, labels, loc="outside right center", frameon=False, title="strategy (mean over seeds)")
-        fig.suptitle(f"{title}\ncurves interpolated onto a common episode grid; runs that stopped at convergence "
-                     "are held at their last value", fontsize=10.5)
+        fig.suptitle(
+            f"{title}\ncurves interpolated onto a common episode grid; runs that stopped at convergence "
+            "are held at their last value",
+            fontsize=10.5,
+        )
         return [_save(fig, path, pdf)]
 
 
@@ -262,8 +312,14 @@ def curves(exp: dict, out_dir: Path, name: str = "exp", pdf: bool = False, band:
     paths = []
     for city, stage in _stages(exp):
         groups = strategy_runs(stage)
-        paths += _curve_figure(groups, f"{name}: learning curves in {city}", Path(out_dir) / f"{name}_curves_{_safe_name(city)}.png",
-                               stage, pdf=pdf, band=band)
+        paths += _curve_figure(
+            groups,
+            f"{name}: learning curves in {city}",
+            Path(out_dir) / f"{name}_curves_{_safe_name(city)}.png",
+            stage,
+            pdf=pdf,
+            band=band,
+        )
     return paths
 
 
@@ -317,11 +373,21 @@ def convergence_bars(exp: dict, out_dir: Path, name: str = "exp", pdf: bool = Fa
                 failed = int((~conv).sum())
                 edge = "black"
                 lw = 2.5 if label == "selection" else 0.8
-                ax.bar(i, mean, 0.7, color=colours[label], alpha=0.85 if label == "selection" else 0.6,
-                       edgecolor=edge, linewidth=lw, hatch="//" if failed else None, zorder=2)
+                ax.bar(
+                    i,
+                    mean,
+                    0.7,
+                    color=colours[label],
+                    alpha=0.85 if label == "selection" else 0.6,
+                    edgecolor=edge,
+                    linewidth=lw,
+                    hatch="//" if failed else None,
+                    zorder=2,
+                )
                 if ci > 0:
-                    ax.errorbar(i, mean, yerr=[[min(ci, mean)], [ci]], color="black", capsize=5, lw=1.3,
-                                zorder=4)  # T_adapt >= 0: the interval is cut at 0
+                    ax.errorbar(
+                        i, mean, yerr=[[min(ci, mean)], [ci]], color="black", capsize=5, lw=1.3, zorder=4
+                    )  # T_adapt >= 0: the interval is cut at 0
                 jitter = rng.uniform(-0.18, 0.18, len(vals))
                 ax.scatter(i + jitter[conv], vals[conv], s=22, color="black", zorder=5)
                 ax.scatter(i + jitter[~conv], vals[~conv], s=40, marker="x", color="black", zorder=5)
@@ -331,28 +397,48 @@ def convergence_bars(exp: dict, out_dir: Path, name: str = "exp", pdf: bool = Fa
                 tick += f"\n{failed}/{len(vals)} not conv." if failed else f"\nn={len(vals)}"
                 ticks.append(tick)
             if "scratch" in groups:
-                ax.axhline(float(_t_values(groups["scratch"])[0].mean()), color=_FIXED_COLOURS["scratch"], ls="--",
-                           lw=1, zorder=1)
+                ax.axhline(
+                    float(_t_values(groups["scratch"])[0].mean()),
+                    color=_FIXED_COLOURS["scratch"],
+                    ls="--",
+                    lw=1,
+                    zorder=1,
+                )
             ax.set_xticks(range(len(groups)), ticks, rotation=0, fontsize=8)
             ax.set_ylabel("T_adapt (training episodes to converge)")
             picks = {str(k): v for k, v in (stage.get("naive") or {}).items() if v is not None}
             if "naive" in groups and picks:
-                ax.set_xlabel("naive transfer's pick per seed: " + ", ".join(
-                    f"{k}: {v}" for k, v in sorted(picks.items(), key=lambda kv: kv[0])), fontsize=8)
+                ax.set_xlabel(
+                    "naive transfer's pick per seed: "
+                    + ", ".join(f"{k}: {v}" for k, v in sorted(picks.items(), key=lambda kv: kv[0])),
+                    fontsize=8,
+                )
             ax.set_ylim(0, top * 1.12 if top > 0 else 1)
             ax.grid(axis="x", visible=False)
-            legend = [Patch(facecolor="white", edgecolor="black", label="mean over seeds"),
-                      Line2D([], [], color="black", marker="|", ls="none", markersize=10, label="95 % CI (t)"),
-                      Line2D([], [], color="black", marker="o", ls="none", markersize=4, label="seed (converged)"),
-                      Line2D([], [], color="black", marker="x", ls="none", markersize=6,
-                             label="seed not converged (at its budget)"),
-                      Patch(facecolor="white", edgecolor="black", hatch="//", label="bar includes non-converged runs")]
+            legend = [
+                Patch(facecolor="white", edgecolor="black", label="mean over seeds"),
+                Line2D([], [], color="black", marker="|", ls="none", markersize=10, label="95 % CI (t)"),
+                Line2D([], [], color="black", marker="o", ls="none", markersize=4, label="seed (converged)"),
+                Line2D(
+                    [],
+                    [],
+                    color="black",
+                    marker="x",
+                    ls="none",
+                    markersize=6,
+                    label="seed not converged (at its budget)",
+                ),
+                Patch(facecolor="white", edgecolor="black", hatch="//", label="bar includes non-converged runs"),
+            ]
             if "scratch" in groups:
                 legend.append(Line2D([], [], color=_FIXED_COLOURS["scratch"], ls="--", label="scratch mean"))
             ax.legend(handles=legend, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
-            ax.set_title(f"{name}: episodes to converge in {city}"
-                         + (f" (selected source: {sel})" if sel else "")
-                         + "\nnon-converged runs counted at their episode budget (a lower bound)", fontsize=10.5)
+            ax.set_title(
+                f"{name}: episodes to converge in {city}"
+                + (f" (selected source: {sel})" if sel else "")
+                + "\nnon-converged runs counted at their episode budget (a lower bound)",
+                fontsize=10.5,
+            )
             paths.append(_save(fig, Path(out_dir) / f"{name}_convergence_{_safe_name(city)}.png", pdf))
     return paths
 
@@ -445,10 +531,20 @@ def _map_panel(ax, fig, cm, title: str) -> None:
 
 
 def _overlay_handles() -> list:
-    return [Line2D([], [], marker="^", ls="none", markerfacecolor="white", markeredgecolor="black", markersize=8,
-                   label="base station (O-DU)"),
-            Patch(fill=False, edgecolor="tab:green", ls="--", lw=2, label="launch area"),
-            Patch(fill=False, edgecolor="tab:red", ls="--", lw=2, label="target area")]
+    return [
+        Line2D(
+            [],
+            [],
+            marker="^",
+            ls="none",
+            markerfacecolor="white",
+            markeredgecolor="black",
+            markersize=8,
+            label="base station (O-DU)",
+        ),
+        Patch(fill=False, edgecolor="tab:green", ls="--", lw=2, label="launch area"),
+        Patch(fill=False, edgecolor="tab:red", ls="--", lw=2, label="target area"),
+    ]
 
 
 def radio_maps(exp: dict, out_dir: Path, name: str = "exp", pdf: bool = False) -> list[Path]:
@@ -478,13 +574,17 @@ def radio_maps(exp: dict, out_dir: Path, name: str = "exp", pdf: bool = False) -
             rm = cm.radio_map
             f = feats.get(city) or {}
             alt = _num(f.get("uav_altitude")) or _num(rm.altitude)
-            sub = f"UAV at {alt:g} m, {len(rm.stations)} stations" if alt is not None else f"{len(rm.stations)} stations"
+            sub = (
+                f"UAV at {alt:g} m, {len(rm.stations)} stations" if alt is not None else f"{len(rm.stations)} stations"
+            )
             _map_panel(ax, fig, cm, f"{city} ({role})\n{sub}, {rm.provenance.channel_model}")
-        for ax in list(axes.flat)[len(maps):]:
+        for ax in list(axes.flat)[len(maps) :]:
             ax.set_visible(False)
         fig.legend(handles=_overlay_handles(), loc="outside lower center", ncol=3, frameon=False)
-        fig.suptitle(f"{exp.get('title') or name}: outage probability at the UAV altitude "
-                     f"({maps[0][2].radio_map.provenance.frequency_hz / 1e6:g} MHz, 5 m grid)")
+        fig.suptitle(
+            f"{exp.get('title') or name}: outage probability at the UAV altitude "
+            f"({maps[0][2].radio_map.provenance.frequency_hz / 1e6:g} MHz, 5 m grid)"
+        )
         return [_save(fig, Path(out_dir) / f"{name}_radio_maps.png", pdf)]
 
 
@@ -561,8 +661,13 @@ def greedy_paths(actor, city_map, world_cfg, launches: np.ndarray, targets: np.n
 
     n = len(launches)
     env = UAVWorld(city_map.radio_map, world_cfg, city_map.launch_area, city_map.target_area, num_envs=n, seed=0)
-    td = env.reset(TensorDict(init_position=torch.as_tensor(launches, dtype=torch.float32),
-                              init_target=torch.as_tensor(targets, dtype=torch.float32), batch_size=[n]))
+    td = env.reset(
+        TensorDict(
+            init_position=torch.as_tensor(launches, dtype=torch.float32),
+            init_target=torch.as_tensor(targets, dtype=torch.float32),
+            batch_size=[n],
+        )
+    )
     paths = [[np.asarray(launches[i], dtype=float)] for i in range(n)]
     out = [{"success": False, "steps": 0, "cost": 0.0, "left": False} for _ in range(n)]
     finished = np.zeros(n, dtype=bool)
@@ -574,11 +679,13 @@ def greedy_paths(actor, city_map, world_cfg, launches: np.ndarray, targets: np.n
             for i in np.flatnonzero(~finished):
                 paths[i].append(pos[i].astype(float))
                 if done[i]:
-                    out[i].update(success=bool(td["next", "success"].reshape(n)[i]),
-                                  steps=int(td["next", "step_count"].reshape(n)[i]),
-                                  cost=float(td["next", "cost"].reshape(n)[i]),
-                                  left=bool(td["next", "terminated"].reshape(n)[i]) and not bool(
-                                      td["next", "success"].reshape(n)[i]))
+                    out[i].update(
+                        success=bool(td["next", "success"].reshape(n)[i]),
+                        steps=int(td["next", "step_count"].reshape(n)[i]),
+                        cost=float(td["next", "cost"].reshape(n)[i]),
+                        left=bool(td["next", "terminated"].reshape(n)[i])
+                        and not bool(td["next", "success"].reshape(n)[i]),
+                    )
             finished |= done
             if finished.all():
                 break
@@ -622,8 +729,15 @@ def trajectories(exp: dict, out_dir: Path, name: str = "exp", n_pairs: int = 2, 
             warnings.warn(f"trajectories in {city!r}: cannot build the map ({err})", stacklevel=2)
             continue
         rm, world = cm.radio_map, cfg0.env
-        launches, targets = evaluation_pairs(cm.launch_area, cm.target_area, max(cfg0.eval.n_pairs, n_pairs),
-                                             cfg0.eval.seed, rm.origin, rm.cell_size, world.step_length)
+        launches, targets = evaluation_pairs(
+            cm.launch_area,
+            cm.target_area,
+            max(cfg0.eval.n_pairs, n_pairs),
+            cfg0.eval.seed,
+            rm.origin,
+            rm.cell_size,
+            world.step_length,
+        )
         launches, targets = launches[:n_pairs], targets[:n_pairs]
         planner = OptimalPlanner(rm, world.step_length, world.reward.w_r)
         opt_cost = planner.optimal_costs(launches, targets)
@@ -633,16 +747,22 @@ def trajectories(exp: dict, out_dir: Path, name: str = "exp", n_pairs: int = 2, 
             try:
                 _, actor = load_policy(run["run_dir"])
                 flown[lab] = greedy_paths(actor, cm, world, launches, targets)
-                names[lab] = (f"scratch (seed {run.get('seed')})" if lab == "scratch" else
-                              f"selected: {_selected_label(stage) or run.get('label')} (seed {run.get('seed')})")
+                names[lab] = (
+                    f"scratch (seed {run.get('seed')})"
+                    if lab == "scratch"
+                    else f"selected: {_selected_label(stage) or run.get('label')} (seed {run.get('seed')})"
+                )
             except Exception as err:  # noqa: BLE001 - draw what can be drawn
-                warnings.warn(f"trajectories in {city!r}: cannot fly the {lab} model of {run.get('run_dir')}: {err}",
-                              stacklevel=2)
+                warnings.warn(
+                    f"trajectories in {city!r}: cannot fly the {lab} model of {run.get('run_dir')}: {err}", stacklevel=2
+                )
         # bright colours with a black outline read on every part of the magma map; the model
         # paths are shifted by +/- OFFSET_M so that shared segments stay visible side by side
-        style = {"optimal": dict(color="white", ls="-", lw=3.0, shift=0.0),
-                 "scratch": dict(color="#4dff4d", ls=(0, (4, 2)), lw=2.0, shift=OFFSET_M),
-                 "selection": dict(color="#00e5ff", ls=(0, (6, 2, 1.5, 2)), lw=2.0, shift=-OFFSET_M)}
+        style = {
+            "optimal": dict(color="white", ls="-", lw=3.0, shift=0.0),
+            "scratch": dict(color="#4dff4d", ls=(0, (4, 2)), lw=2.0, shift=OFFSET_M),
+            "selection": dict(color="#00e5ff", ls=(0, (6, 2, 1.5, 2)), lw=2.0, shift=-OFFSET_M),
+        }
         with plt.rc_context({**STYLE, "axes.grid": False}):
             fig, axes = plt.subplots(1, n_pairs, figsize=(6.6 * n_pairs, 5.2), layout="constrained", squeeze=False)
             for k, ax in enumerate(axes.flat):
@@ -652,44 +772,106 @@ def trajectories(exp: dict, out_dir: Path, name: str = "exp", n_pairs: int = 2, 
                 handles = []
                 if opt is not None:
                     st = style["optimal"]
-                    h, = ax.plot(opt[:, 0], opt[:, 1], color=st["color"], ls=st["ls"], lw=st["lw"],
-                                 path_effects=stroke, zorder=6,
-                                 label=f"optimal (planner): {len(opt) - 1} steps, cost {opt_cost[k]:.1f}")
+                    (h,) = ax.plot(
+                        opt[:, 0],
+                        opt[:, 1],
+                        color=st["color"],
+                        ls=st["ls"],
+                        lw=st["lw"],
+                        path_effects=stroke,
+                        zorder=6,
+                        label=f"optimal (planner): {len(opt) - 1} steps, cost {opt_cost[k]:.1f}",
+                    )
                     handles.append(h)
                 for lab, res in flown.items():
                     r = res[k]
                     p = r["path"]
-                    outcome = (f"reached in {r['steps']} steps, cost {r['cost']:.1f} "
-                               f"(regret {r['cost'] / opt_cost[k]:.2f})" if r["success"] else
-                               ("left the map" if r["left"] else f"not reached in {r['steps']} steps"))
+                    outcome = (
+                        f"reached in {r['steps']} steps, cost {r['cost']:.1f} (regret {r['cost'] / opt_cost[k]:.2f})"
+                        if r["success"]
+                        else ("left the map" if r["left"] else f"not reached in {r['steps']} steps")
+                    )
                     st = style[lab]
-                    h, = ax.plot(p[:, 0] + st["shift"], p[:, 1] + st["shift"], color=st["color"], ls=st["ls"],
-                                 lw=st["lw"], path_effects=stroke, zorder=7, label=f"{names[lab]}: {outcome}")
+                    (h,) = ax.plot(
+                        p[:, 0] + st["shift"],
+                        p[:, 1] + st["shift"],
+                        color=st["color"],
+                        ls=st["ls"],
+                        lw=st["lw"],
+                        path_effects=stroke,
+                        zorder=7,
+                        label=f"{names[lab]}: {outcome}",
+                    )
                     handles.append(h)
                     if not r["success"]:  # where the flight ended
                         e = rm.extent
                         ex = float(np.clip(p[-1, 0] + st["shift"], e[0], e[1]))
                         ey = float(np.clip(p[-1, 1] + st["shift"], e[2], e[3]))
-                        ax.scatter(ex, ey, marker="X", s=90, c=st["color"], edgecolors="black", linewidths=1.0,
-                                   zorder=8, clip_on=False)
+                        ax.scatter(
+                            ex,
+                            ey,
+                            marker="X",
+                            s=90,
+                            c=st["color"],
+                            edgecolors="black",
+                            linewidths=1.0,
+                            zorder=8,
+                            clip_on=False,
+                        )
                 ax.scatter(*launches[k], marker="o", s=110, c="white", edgecolors="black", linewidths=1.5, zorder=9)
                 ax.scatter(*targets[k], marker="*", s=260, c="gold", edgecolors="black", linewidths=1.2, zorder=9)
                 x0, x1, y0, y1 = rm.extent
                 ax.set_xlim(x0, x1)
                 ax.set_ylim(y0, y1)
                 if any(not res[k]["success"] for res in flown.values()):
-                    handles.append(Line2D([], [], marker="X", ls="none", markerfacecolor="lightgrey",
-                                          markeredgecolor="black", markersize=8,
-                                          label="end of a failed flight (off the map: at the edge)"))
-                handles += [Line2D([], [], marker="o", ls="none", markerfacecolor="white", markeredgecolor="black",
-                                   markersize=8, label="launch"),
-                            Line2D([], [], marker="*", ls="none", markerfacecolor="gold", markeredgecolor="black",
-                                   markersize=12, label="target")]
-                ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.13), fontsize=7.5, ncol=1,
-                          frameon=False)
-            fig.suptitle(f"{name}: trajectories in {city} over the outage map\n(greedy policies; the first "
-                         f"{n_pairs} pairs of the fixed evaluation set, seed {cfg0.eval.seed}; model paths drawn "
-                         f"shifted by +/-{OFFSET_M:g} m so that overlaps stay visible)", fontsize=11)
+                    handles.append(
+                        Line2D(
+                            [],
+                            [],
+                            marker="X",
+                            ls="none",
+                            markerfacecolor="lightgrey",
+                            markeredgecolor="black",
+                            markersize=8,
+                            label="end of a failed flight (off the map: at the edge)",
+                        )
+                    )
+                handles += [
+                    Line2D(
+                        [],
+                        [],
+                        marker="o",
+                        ls="none",
+                        markerfacecolor="white",
+                        markeredgecolor="black",
+                        markersize=8,
+                        label="launch",
+                    ),
+                    Line2D(
+                        [],
+                        [],
+                        marker="*",
+                        ls="none",
+                        markerfacecolor="gold",
+                        markeredgecolor="black",
+                        markersize=12,
+                        label="target",
+                    ),
+                ]
+                ax.legend(
+                    handles=handles,
+                    loc="upper center",
+                    bbox_to_anchor=(0.5, -0.13),
+                    fontsize=7.5,
+                    ncol=1,
+                    frameon=False,
+                )
+            fig.suptitle(
+                f"{name}: trajectories in {city} over the outage map\n(greedy policies; the first "
+                f"{n_pairs} pairs of the fixed evaluation set, seed {cfg0.eval.seed}; model paths drawn "
+                f"shifted by +/-{OFFSET_M:g} m so that overlaps stay visible)",
+                fontsize=11,
+            )
             paths.append(_save(fig, Path(out_dir) / f"{name}_trajectories_{_safe_name(city)}.png", pdf))
     return paths
 
@@ -703,8 +885,8 @@ def similarity_heatmap(exp: dict, out_dir: Path, name: str = "exp", pdf: bool = 
     if not rows or not cols or not matrix:
         return []
     m = np.full((len(rows), len(cols)), np.nan)
-    for i, row in enumerate(matrix[:len(rows)]):
-        for j, v in enumerate((row or [])[:len(cols)]):
+    for i, row in enumerate(matrix[: len(rows)]):
+        for j, v in enumerate((row or [])[: len(cols)]):
             x = _num(v)
             if x is not None:
                 m[i, j] = x
@@ -727,21 +909,34 @@ def similarity_heatmap(exp: dict, out_dir: Path, name: str = "exp", pdf: bool = 
                     ax.text(j, i, "n/a", ha="center", va="center", fontsize=8, color="#777777")
                 else:
                     bold = tau is not None and v >= tau
-                    ax.text(j, i, f"{v:.2f}", ha="center", va="center", fontsize=9.5,
-                            fontweight="bold" if bold else "normal", color="black" if v > 0.55 else "white")
+                    ax.text(
+                        j,
+                        i,
+                        f"{v:.2f}",
+                        ha="center",
+                        va="center",
+                        fontsize=9.5,
+                        fontweight="bold" if bold else "normal",
+                        color="black" if v > 0.55 else "white",
+                    )
             sel = selected.get(rows[i])
             if sel in cols:
                 j = cols.index(sel)
                 ax.add_patch(Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, ec="#d7191c", lw=3, zorder=5))
-        ylabels = [f"{r}\n-> {selected[r]}" + (" (fallback)" if selected.get(r) == "M_G" else "") if r in selected
-                   else r for r in rows]
+        ylabels = [
+            f"{r}\n-> {selected[r]}" + (" (fallback)" if selected.get(r) == "M_G" else "") if r in selected else r
+            for r in rows
+        ]
         ax.set_xticks(range(len(cols)), cols, rotation=30, ha="right")
         ax.set_yticks(range(len(rows)), ylabels)
         ax.set_xlabel("library city (source model)")
         ax.set_ylabel("new city -> selected model")
         t = f"tau = {tau:g}" if tau is not None else "tau not given"
-        ax.set_title(f"{name}: city similarity ({t}; bold: >= tau; red frame: selected source;\n"
-                     "n/a: city not in the library when the new city arrived)", fontsize=10)
+        ax.set_title(
+            f"{name}: city similarity ({t}; bold: >= tau; red frame: selected source;\n"
+            "n/a: city not in the library when the new city arrived)",
+            fontsize=10,
+        )
         return [_save(fig, Path(out_dir) / f"{name}_similarity.png", pdf)]
 
 
@@ -779,8 +974,9 @@ def mg_curves(exp: dict, out_dir: Path, name: str = "exp", pdf: bool = False, ba
             cities += [c for c, _ in _log_cities(v, exp.get("mg_city")).values() if c not in cities]
         colours = _colours(cities)
         with plt.rc_context(STYLE):
-            fig, axes = plt.subplots(1, len(versions), figsize=(5.2 * len(versions), 4.2), layout="constrained",
-                                     squeeze=False, sharey=True)
+            fig, axes = plt.subplots(
+                1, len(versions), figsize=(5.2 * len(versions), 4.2), layout="constrained", squeeze=False, sharey=True
+            )
             for ax, v in zip(axes.flat, versions):
                 keys = _log_cities(v, exp.get("mg_city"))
                 for k, (city, disp) in keys.items():
@@ -794,8 +990,9 @@ def mg_curves(exp: dict, out_dir: Path, name: str = "exp", pdf: bool = False, ba
                         ax.plot(xs, ys, marker="o", ms=4, color=colours[city], label=disp)
                 ax.axhline(SUCCESS_THRESHOLD, color="black", ls=":", lw=1, label=f"success {SUCCESS_THRESHOLD:g}")
                 folded = ", ".join(v.get("folded") or []) or "none"
-                ax.set_title(f"{v.get('label', '?')} (version {v.get('version', '?')}; folded in: {folded})",
-                             fontsize=10)
+                ax.set_title(
+                    f"{v.get('label', '?')} (version {v.get('version', '?')}; folded in: {folded})", fontsize=10
+                )
                 ax.set_xlabel("continual-learning round")
                 ax.set_ylim(-0.02, 1.05)
                 ax.legend(loc="lower right", frameon=False)
@@ -811,9 +1008,14 @@ def mg_curves(exp: dict, out_dir: Path, name: str = "exp", pdf: bool = False, ba
         groups = {k: groups[k] for k in [*[o for o in order if o in groups], *sorted(set(groups) - set(order))]}
         target = cl.get("target") or runs[0].get("city") or "target"
         colours = _colours(groups)
-        paths += _curve_figure(groups, f"{name}: fine-tuning in {target} (held out) from each version of M_G",
-                               Path(out_dir) / f"{name}_mg_curves_{_safe_name(target)}.png", colours=colours, pdf=pdf,
-                               band=band)
+        paths += _curve_figure(
+            groups,
+            f"{name}: fine-tuning in {target} (held out) from each version of M_G",
+            Path(out_dir) / f"{name}_mg_curves_{_safe_name(target)}.png",
+            colours=colours,
+            pdf=pdf,
+            band=band,
+        )
     return paths
 
 
@@ -852,13 +1054,25 @@ def cost(summary: dict, out_dir: Path, pdf: bool = False) -> list[Path]:
         fig, ax = plt.subplots(figsize=(max(7.0, 0.95 * len(x) + 3), 4.8), layout="constrained")
         w = 0.38
         b1 = ax.bar(x - w / 2, ours_all, w, color="#1f78b4", label="this run: CPU-hours (measured)")
-        b2 = ax.bar(x + w / 2, paper_all, w, color="#ff7f00",
-                    label=f"paper's estimate: episodes x {spe:g} s (laptop GPU), hours")
+        b2 = ax.bar(
+            x + w / 2,
+            paper_all,
+            w,
+            color="#ff7f00",
+            label=f"paper's estimate: episodes x {spe:g} s (laptop GPU), hours",
+        )
         for bars, vals in ((b1, ours_all), (b2, paper_all)):
             for bar, v in zip(bars, vals):
                 if v > 0:
-                    ax.annotate(_fmt_hours(v), (bar.get_x() + bar.get_width() / 2, v), ha="center", va="bottom",
-                                fontsize=7.5, xytext=(0, 2), textcoords="offset points")
+                    ax.annotate(
+                        _fmt_hours(v),
+                        (bar.get_x() + bar.get_width() / 2, v),
+                        ha="center",
+                        va="bottom",
+                        fontsize=7.5,
+                        xytext=(0, 2),
+                        textcoords="offset points",
+                    )
         for bars in (b1, b2):
             bars[-1].set_edgecolor("black")
             bars[-1].set_linewidth(1.5)
@@ -869,15 +1083,19 @@ def cost(summary: dict, out_dir: Path, pdf: bool = False) -> list[Path]:
         ax.set_ylabel("hours")
         ax.grid(axis="x", visible=False)
         ax.legend(loc="upper left", frameon=False)
-        ratio = (f"; {total_paper / total_ours:,.0f} x our CPU-hours" if total_paper > 0 and total_ours > 0 else "")
-        ax.set_title(f"Wall-clock cost of the protocol: {total_ours:.3g} CPU-hours for {total_eps:,.0f} episodes\n"
-                     f"(paper's estimate for the same episodes: {total_paper:.3g} h{ratio})", fontsize=10.5)
+        ratio = f"; {total_paper / total_ours:,.0f} x our CPU-hours" if total_paper > 0 and total_ours > 0 else ""
+        ax.set_title(
+            f"Wall-clock cost of the protocol: {total_ours:.3g} CPU-hours for {total_eps:,.0f} episodes\n"
+            f"(paper's estimate for the same episodes: {total_paper:.3g} h{ratio})",
+            fontsize=10.5,
+        )
         return [_save(fig, Path(out_dir) / "cost.png", pdf)]
 
 
 # everything ----------------------------------------------------------------------------------
-def make_figures(summary: dict, out_dir: Path, strict: bool = False, pdf: bool = False,
-                 band: str = "std") -> dict[str, list[Path]]:
+def make_figures(
+    summary: dict, out_dir: Path, strict: bool = False, pdf: bool = False, band: str = "std"
+) -> dict[str, list[Path]]:
     """Every figure of every experiment of ``summary`` into ``out_dir``; returns section name ->
     PNG paths written (a section with nothing to draw maps to ``[]``). A figure that fails is
     reported by a warning and left out, unless ``strict``, which raises. ``pdf``: also write a
@@ -885,9 +1103,14 @@ def make_figures(summary: dict, out_dir: Path, strict: bool = False, pdf: bool =
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     out: dict[str, list[Path]] = {s: [] for s in SECTIONS}
-    per_exp: dict[str, Callable] = {"radio_maps": radio_maps, "curves": curves, "convergence_bars": convergence_bars,
-                                    "trajectories": trajectories, "similarity_heatmap": similarity_heatmap,
-                                    "mg_curves": mg_curves}
+    per_exp: dict[str, Callable] = {
+        "radio_maps": radio_maps,
+        "curves": curves,
+        "convergence_bars": convergence_bars,
+        "trajectories": trajectories,
+        "similarity_heatmap": similarity_heatmap,
+        "mg_curves": mg_curves,
+    }
 
     def attempt(section: str, fn: Callable, *args, **kw) -> None:
         try:
@@ -896,8 +1119,9 @@ def make_figures(summary: dict, out_dir: Path, strict: bool = False, pdf: bool =
             plt.close("all")
             if strict:
                 raise
-            warnings.warn(f"figure {section} ({kw.get('name', 'all')}) failed: {type(err).__name__}: {err}",
-                          stacklevel=2)
+            warnings.warn(
+                f"figure {section} ({kw.get('name', 'all')}) failed: {type(err).__name__}: {err}", stacklevel=2
+            )
 
     for exp_name, exp in _experiments(summary).items():
         for section, fn in per_exp.items():

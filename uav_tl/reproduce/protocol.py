@@ -1,4 +1,4 @@
-"""The paper's protocol (SPEC §7) as a resumable sequence of stages of training runs.
+"""The paper's protocol (docs/method.md §7.2) as a resumable sequence of stages of training runs.
 
 For each experiment of the preset:
 
@@ -34,12 +34,12 @@ from typing import Callable, Optional
 
 from omegaconf import OmegaConf
 
+from uav_tl import CONF_DIR
 from uav_tl.atomic import write_text
 from uav_tl.ranges import range_errors
 from uav_tl.reproduce.config import ProtocolExperiment, ReproduceConfig
 
 PACKAGE_DIR = Path(__file__).resolve().parent.parent
-CONF_DIR = PACKAGE_DIR.parent / "conf"
 # code that does not change what a training run computes (a change here does not void runs)
 _NOT_TRAINING = ("reproduce", "oran", "cli", "figures.py")
 
@@ -52,23 +52,38 @@ def code_version() -> str:
     """A hash of everything a training run's numbers depend on: the package's training code, its
     shipped data and the training configs (not the reproduction's own code or the presets)."""
     h = hashlib.sha256()
-    files = [p for p in sorted(PACKAGE_DIR.rglob("*")) if p.is_file() and "__pycache__" not in p.parts
-             and (p.suffix == ".py" or "data" in p.relative_to(PACKAGE_DIR).parts[:1])
-             and p.relative_to(PACKAGE_DIR).parts[0] not in _NOT_TRAINING]
-    files += [p for p in sorted(CONF_DIR.rglob("*.yaml")) if p.relative_to(CONF_DIR).parts[0] != "preset"
-              and not p.name.startswith("reproduce")]
-    for p in files:
-        h.update(str(p.relative_to(PACKAGE_DIR.parent)).encode())
+    files = [
+        p
+        for p in sorted(PACKAGE_DIR.rglob("*"))
+        if p.is_file()
+        and "__pycache__" not in p.parts
+        and (p.suffix == ".py" or "data" in p.relative_to(PACKAGE_DIR).parts[:1])
+        and p.relative_to(PACKAGE_DIR).parts[0] not in _NOT_TRAINING
+    ]
+    files += [
+        p
+        for p in sorted(CONF_DIR.rglob("*.yaml"))
+        if p.relative_to(CONF_DIR).parts[0] != "preset" and not p.name.startswith("reproduce")
+    ]
+    for p in files:  # named as in a source checkout, so a wheel install hashes the same
+        name = f"conf/{p.relative_to(CONF_DIR)}" if p.is_relative_to(CONF_DIR) else p.relative_to(PACKAGE_DIR.parent)
+        h.update(str(name).encode())
         h.update(p.read_bytes())
     return h.hexdigest()[:16]
 
 
 def git_commit() -> Optional[str]:
     try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=PACKAGE_DIR, capture_output=True, text=True,
-                                timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=PACKAGE_DIR,
-                               capture_output=True, text=True, timeout=10).stdout.strip()
+        commit = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=PACKAGE_DIR, capture_output=True, text=True, timeout=10
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=PACKAGE_DIR,
+            capture_output=True,
+            text=True,
+            timeout=10,
+        ).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return None
     return (commit + ("+dirty" if dirty else "")) if commit else None
@@ -116,9 +131,18 @@ class RunSpec:
     config: dict = field(default_factory=dict)
 
     def overrides(self, library: Path, logger: list[str], extra: list[str]) -> list[str]:
-        o = [f"+strategy={self.strategy}", f"city={self.city}", f"seed={self.seed}",
-             f"train.max_episodes={self.budget}", f"library.path={library}", f"library.register={self.register}",
-             "library.history=true", "train.progress=false", *logger, *extra]
+        o = [
+            f"+strategy={self.strategy}",
+            f"city={self.city}",
+            f"seed={self.seed}",
+            f"train.max_episodes={self.budget}",
+            f"library.path={library}",
+            f"library.register={self.register}",
+            "library.history=true",
+            "train.progress=false",
+            *logger,
+            *extra,
+        ]
         return o + ([f"source_id={self.source_id}"] if self.source_id else [])
 
     def resolve(self, library: Path, logger: list[str], extra: list[str], code: str) -> RunSpec:
@@ -150,8 +174,14 @@ class Progress:
         from tqdm import tqdm
 
         self.path, self.t0, self.new_done = path, time.time(), 0
-        self.bar = tqdm(total=total, unit="run", desc="protocol", dynamic_ncols=True, file=sys.stderr,
-                        mininterval=1.0 if sys.stderr.isatty() else 30.0)
+        self.bar = tqdm(
+            total=total,
+            unit="run",
+            desc="protocol",
+            dynamic_ncols=True,
+            file=sys.stderr,
+            mininterval=1.0 if sys.stderr.isatty() else 30.0,
+        )
         self.stage = ""
 
     def set_stage(self, stage: str) -> None:
@@ -173,9 +203,20 @@ class Progress:
 
     def write(self) -> None:
         eta = self.eta_s()
-        write_text(self.path, json.dumps({"stage": self.stage, "done": self.bar.n, "total": self.bar.total,
-                                            "left": self.bar.total - self.bar.n, "elapsed_s": time.time() - self.t0,
-                                            "eta_s": eta}, indent=1))
+        write_text(
+            self.path,
+            json.dumps(
+                {
+                    "stage": self.stage,
+                    "done": self.bar.n,
+                    "total": self.bar.total,
+                    "left": self.bar.total - self.bar.n,
+                    "elapsed_s": time.time() - self.t0,
+                    "eta_s": eta,
+                },
+                indent=1,
+            ),
+        )
 
     def close(self) -> None:
         self.write()
@@ -222,8 +263,10 @@ class Protocol:
             for what in ("library", "new_cities"):
                 bad = [c for c in getattr(exp, what) if c not in known]
                 if bad:
-                    raise ProtocolError(f"unknown city {bad[0]!r} in preset.experiments.{name}.{what}; "
-                                        f"built-in cities: {', '.join(sorted(known))}")
+                    raise ProtocolError(
+                        f"unknown city {bad[0]!r} in preset.experiments.{name}.{what}; "
+                        f"built-in cities: {', '.join(sorted(known))}"
+                    )
             if exp.mg_city not in known:
                 raise ProtocolError(f"unknown city {exp.mg_city!r} in preset.experiments.{name}.mg_city")
             if not exp.library or not exp.new_cities or not exp.seeds:
@@ -234,15 +277,20 @@ class Protocol:
     def check_manifest(self) -> dict:
         """One folder, one code version: results of different training code are never mixed."""
         path = self.out / "manifest.json"
-        mine = {"code_version": self.code, "commit": git_commit(), "preset": self.preset.name,
-                "wandb_group": self.group}
+        mine = {
+            "code_version": self.code,
+            "commit": git_commit(),
+            "preset": self.preset.name,
+            "wandb_group": self.group,
+        }
         if path.exists():
             old = json.loads(path.read_text())
             if old.get("code_version") != self.code:
                 raise ProtocolError(
                     f"{self.out} holds runs of another version of the training code ({old.get('code_version')}, "
                     f"commit {old.get('commit')}; this is {self.code}); results are never mixed: pass "
-                    f"out=<a new folder>, or remove that one")
+                    f"out=<a new folder>, or remove that one"
+                )
             return old
         self.out.mkdir(parents=True, exist_ok=True)
         write_text(path, json.dumps({**mine, "created": time.time()}, indent=1))
@@ -271,8 +319,10 @@ class Protocol:
     def run(self) -> None:
         self.check_manifest()
         self.progress = Progress(self.planned_total(), self.out / "progress.json")
-        log(f"{self.preset.name} preset -> {self.out} ({self.progress.bar.total} runs; code {self.code}; "
-            f"wandb group {self.group if self.cfg.tracker == 'wandb' else '(off)'})")
+        log(
+            f"{self.preset.name} preset -> {self.out} ({self.progress.bar.total} runs; code {self.code}; "
+            f"wandb group {self.group if self.cfg.tracker == 'wandb' else '(off)'})"
+        )
         try:
             for name, exp in self.experiments().items():
                 ExperimentRun(self, name, exp).run()
@@ -293,8 +343,17 @@ class Protocol:
             d = runs_dir / s.run_id
             d.mkdir(exist_ok=True)
             if not (d / "run.json").exists():
-                write_text(d / "run.json", json.dumps({"spec": {k: v for k, v in asdict(s).items() if k != "config"},
-                                                         "config": s.config, "code_version": self.code}, indent=1))
+                write_text(
+                    d / "run.json",
+                    json.dumps(
+                        {
+                            "spec": {k: v for k, v in asdict(s).items() if k != "config"},
+                            "config": s.config,
+                            "code_version": self.code,
+                        },
+                        indent=1,
+                    ),
+                )
         done = lambda s: (runs_dir / s.run_id / "results.json").exists()  # noqa: E731
         pending = [s for s in specs if not done(s)]
         self.progress.add_done(len(specs) - len(pending), fresh=False)
@@ -303,9 +362,16 @@ class Protocol:
         t0 = time.time()
         logs = self.out / "logs"
         logs.mkdir(exist_ok=True)
-        cmd = [sys.executable, "-m", "uav_tl.reproduce.worker", "-m", f"runs_dir={runs_dir}",
-               "run=" + ",".join(s.run_id for s in pending), "hydra/launcher=joblib",
-               f"hydra.launcher.n_jobs={max(1, min(self.cfg.jobs, len(pending)))}"]
+        cmd = [
+            sys.executable,
+            "-m",
+            "uav_tl.reproduce.worker",
+            "-m",
+            f"runs_dir={runs_dir}",
+            "run=" + ",".join(s.run_id for s in pending),
+            "hydra/launcher=joblib",
+            f"hydra.launcher.n_jobs={max(1, min(self.cfg.jobs, len(pending)))}",
+        ]
         env = {**os.environ, "WANDB_SILENT": "true", "HYDRA_FULL_ERROR": "1"}
         with open(logs / f"{experiment}-{stage}.log", "a") as fh:
             proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env)
@@ -327,13 +393,17 @@ class Protocol:
         wall = time.time() - t0
         self.stage_times.append({"experiment": experiment, "stage": stage, "wall_s": wall, "runs": len(pending)})
         eta = self.progress.eta_s()
-        log(f"{experiment}/{stage}: {len(pending) - len(failed)} run(s) in {wall:.0f} s"
+        log(
+            f"{experiment}/{stage}: {len(pending) - len(failed)} run(s) in {wall:.0f} s"
             + (f", {len(failed)} FAILED (see {runs_dir}/<run>/error.json and {logs})" if failed else "")
             + f"; {self.progress.bar.n}/{self.progress.bar.total} done"
-            + (f", about {eta / 60:.0f} min left" if eta is not None else ""))
+            + (f", about {eta / 60:.0f} min left" if eta is not None else "")
+        )
         if proc.returncode != 0 and not failed:
-            raise ProtocolError(f"the launcher of {experiment}/{stage} exited with {proc.returncode}; see "
-                                f"{logs / f'{experiment}-{stage}.log'}")
+            raise ProtocolError(
+                f"the launcher of {experiment}/{stage} exited with {proc.returncode}; see "
+                f"{logs / f'{experiment}-{stage}.log'}"
+            )
 
 
 class ExperimentRun:
@@ -349,16 +419,39 @@ class ExperimentRun:
 
     def spec(self, **kw) -> RunSpec:
         return RunSpec(experiment=self.name, **kw).resolve(
-            getattr(self, "library_path", Path("unset")), self.p.logger_overrides(), list(self.p.preset.run_overrides),
-            self.p.code)
+            getattr(self, "library_path", Path("unset")),
+            self.p.logger_overrides(),
+            list(self.p.preset.run_overrides),
+            self.p.code,
+        )
 
     def library_specs(self) -> list[RunSpec]:
         pre = self.p.preset
-        specs = [self.spec(stage="library", city=c, label=c, strategy="scratch", seed=s, budget=pre.scratch_episodes,
-                           register="city") for c in self.exp.library for s in pre.library_seeds]
+        specs = [
+            self.spec(
+                stage="library",
+                city=c,
+                label=c,
+                strategy="scratch",
+                seed=s,
+                budget=pre.scratch_episodes,
+                register="city",
+            )
+            for c in self.exp.library
+            for s in pre.library_seeds
+        ]
         # M_G once (each registration is a new version of the fallback)
-        specs.append(self.spec(stage="library", city=self.exp.mg_city, label="M_G", strategy="scratch",
-                               seed=pre.library_seeds[0], budget=pre.scratch_episodes, register="fallback"))
+        specs.append(
+            self.spec(
+                stage="library",
+                city=self.exp.mg_city,
+                label="M_G",
+                strategy="scratch",
+                seed=pre.library_seeds[0],
+                budget=pre.scratch_episodes,
+                register="fallback",
+            )
+        )
         return specs
 
     def library(self):
@@ -385,8 +478,10 @@ class ExperimentRun:
     def stop_if_failed(self, stage: str) -> None:
         if not self.p.failed:
             return
-        raise ProtocolError(f"{self.name}/{stage}: {len(self.p.failed)} run(s) failed ({', '.join(self.p.failed[:3])}"
-                            f"{' ...' if len(self.p.failed) > 3 else ''}); fix the cause and run the same command again")
+        raise ProtocolError(
+            f"{self.name}/{stage}: {len(self.p.failed)} run(s) failed ({', '.join(self.p.failed[:3])}"
+            f"{' ...' if len(self.p.failed) > 3 else ''}); fix the cause and run the same command again"
+        )
 
     # ---------------------------------------------------------------- new-city stages
     def stage_file(self, city: str) -> Path:
@@ -411,15 +506,26 @@ class ExperimentRun:
             return resolve_start(cfg, features, lib)
 
         sel = decide("selection", [])
-        naive = {str(s): decide("naive", ["strategy.naive_pick=random", "strategy.selectable=all", f"seed={s}"]).entry.city
-                 for s in self.exp.seeds}
+        naive = {
+            str(s): decide("naive", ["strategy.naive_pick=random", "strategy.selectable=all", f"seed={s}"]).entry.city
+            for s in self.exp.seeds
+        }
         mg = lib.fallback()
         order = [*self.exp.library, *self.exp.new_cities]
-        sources = sorted(({"city": e.city, "id": e.id, "converged": e.converged} for e in lib.similarity_entries()
-                          if e.city != city), key=lambda s: order.index(s["city"]) if s["city"] in order else len(order))
-        decision = {**{k: (None if isinstance(v, float) and v != v else v) for k, v in sel.decision.items()},
-                    "chosen": sel.entry.city if not sel.decision.get("fallback") else "M_G",
-                    "chosen_id": sel.entry.id, "pool": "converged library models (strategy.selectable=converged)"}
+        sources = sorted(
+            (
+                {"city": e.city, "id": e.id, "converged": e.converged}
+                for e in lib.similarity_entries()
+                if e.city != city
+            ),
+            key=lambda s: order.index(s["city"]) if s["city"] in order else len(order),
+        )
+        decision = {
+            **{k: (None if isinstance(v, float) and v != v else v) for k, v in sel.decision.items()},
+            "chosen": sel.entry.city if not sel.decision.get("fallback") else "M_G",
+            "chosen_id": sel.entry.id,
+            "pool": "converged library models (strategy.selectable=converged)",
+        }
         plan = StagePlan(city=city, sources=sources, mg_id=mg.id, decision=decision, naive=naive)
         path.parent.mkdir(parents=True, exist_ok=True)
         write_text(path, json.dumps(asdict(plan), indent=1))
@@ -429,17 +535,45 @@ class ExperimentRun:
         pre, chosen = self.p.preset, plan.decision["chosen_id"]
         specs = []
         for seed in self.exp.seeds:
-            specs.append(self.spec(stage=plan.city, city=plan.city, label="scratch", strategy="scratch", seed=seed,
-                                   budget=pre.scratch_episodes))
+            specs.append(
+                self.spec(
+                    stage=plan.city,
+                    city=plan.city,
+                    label="scratch",
+                    strategy="scratch",
+                    seed=seed,
+                    budget=pre.scratch_episodes,
+                )
+            )
             for src in plan.sources:
                 if pre.sources == "decided" and src["id"] != chosen and src["city"] != plan.naive.get(str(seed)):
                     continue  # neither selection nor this seed's naive draw picked it
-                specs.append(self.spec(stage=plan.city, city=plan.city, label=src["city"], strategy="transfer",
-                                       seed=seed, budget=pre.transfer_episodes, source=src["city"],
-                                       source_id=src["id"], register="city" if src["id"] == chosen else "none"))
-            specs.append(self.spec(stage=plan.city, city=plan.city, label="M_G", strategy="mg", seed=seed,
-                                   budget=pre.transfer_episodes, source=self.exp.mg_city, source_id=plan.mg_id,
-                                   register="city" if plan.mg_id == chosen else "none"))
+                specs.append(
+                    self.spec(
+                        stage=plan.city,
+                        city=plan.city,
+                        label=src["city"],
+                        strategy="transfer",
+                        seed=seed,
+                        budget=pre.transfer_episodes,
+                        source=src["city"],
+                        source_id=src["id"],
+                        register="city" if src["id"] == chosen else "none",
+                    )
+                )
+            specs.append(
+                self.spec(
+                    stage=plan.city,
+                    city=plan.city,
+                    label="M_G",
+                    strategy="mg",
+                    seed=seed,
+                    budget=pre.transfer_episodes,
+                    source=self.exp.mg_city,
+                    source_id=plan.mg_id,
+                    register="city" if plan.mg_id == chosen else "none",
+                )
+            )
         return specs
 
     def planned(self) -> dict[str, list[RunSpec]]:
@@ -465,14 +599,26 @@ class ExperimentRun:
 
     def continual_specs(self) -> list[RunSpec]:
         *_, target = self.exp.new_cities
-        return [self.spec(stage="continual", city=target, label=f"M_G^{k}", strategy="mg", seed=seed,
-                          budget=self.p.preset.transfer_episodes, source=self.exp.mg_city, source_id=v.id)
-                for k, v in enumerate(self.cl_versions()[1:], start=1) for seed in self.exp.seeds]
+        return [
+            self.spec(
+                stage="continual",
+                city=target,
+                label=f"M_G^{k}",
+                strategy="mg",
+                seed=seed,
+                budget=self.p.preset.transfer_episodes,
+                source=self.exp.mg_city,
+                source_id=v.id,
+            )
+            for k, v in enumerate(self.cl_versions()[1:], start=1)
+            for seed in self.exp.seeds
+        ]
 
     def run_continual(self) -> None:
         *fold, target = self.exp.new_cities
-        cl_hash = hashlib.sha256(json.dumps([self.p.code, asdict(self.p.preset.cl), self.p.preset.cl_seed,
-                                             str(self.library_path)]).encode()).hexdigest()[:10]
+        cl_hash = hashlib.sha256(
+            json.dumps([self.p.code, asdict(self.p.preset.cl), self.p.preset.cl_seed, str(self.library_path)]).encode()
+        ).hexdigest()[:10]
         self.p.progress.set_stage(f"{self.name}/continual")
         for k, city in enumerate(fold, start=1):
             run_dir = self.root / "continual" / f"{k}-{city}-{cl_hash}"
@@ -481,19 +627,32 @@ class ExperimentRun:
                 continue
             lib = self.library()
             folded = lib.fallback().extra.get("folded", [])
-            if folded != fold[:k - 1]:
-                raise ProtocolError(f"{self.name}/continual: M_G in {self.library_path} has folded {folded}, "
-                                    f"expected {fold[:k - 1]}; the library was changed outside the protocol")
+            if folded != fold[: k - 1]:
+                raise ProtocolError(
+                    f"{self.name}/continual: M_G in {self.library_path} has folded {folded}, "
+                    f"expected {fold[: k - 1]}; the library was changed outside the protocol"
+                )
             t0 = time.time()
-            cmd = [sys.executable, "-m", "uav_tl.continual", f"new_city={city}", f"library_path={self.library_path}",
-                   f"seed={self.p.preset.cl_seed}", *self.cl_overrides(), f"hydra.run.dir={run_dir}"]
+            cmd = [
+                sys.executable,
+                "-m",
+                "uav_tl.continual",
+                f"new_city={city}",
+                f"library_path={self.library_path}",
+                f"seed={self.p.preset.cl_seed}",
+                *self.cl_overrides(),
+                f"hydra.run.dir={run_dir}",
+            ]
             with open(self.p.out / "logs" / f"{self.name}-continual.log", "a") as fh:
                 code = subprocess.call(cmd, stdout=fh, stderr=subprocess.STDOUT)
             if code != 0 or not (run_dir / "results.json").exists():
-                raise ProtocolError(f"{self.name}/continual: folding {city} into M_G failed (exit {code}); see "
-                                    f"{self.p.out / 'logs' / f'{self.name}-continual.log'}")
-            self.p.stage_times.append({"experiment": self.name, "stage": f"continual-{city}",
-                                       "wall_s": time.time() - t0, "runs": 1})
+                raise ProtocolError(
+                    f"{self.name}/continual: folding {city} into M_G failed (exit {code}); see "
+                    f"{self.p.out / 'logs' / f'{self.name}-continual.log'}"
+                )
+            self.p.stage_times.append(
+                {"experiment": self.name, "stage": f"continual-{city}", "wall_s": time.time() - t0, "runs": 1}
+            )
             self.p.progress.add_done(1, fresh=True)
             log(f"{self.name}/continual: M_G^{k} = M_G + {', '.join(fold[:k])} in {time.time() - t0:.0f} s")
         specs = self.continual_specs()

@@ -51,69 +51,148 @@ def render(summary: dict, figures: dict[str, list[Path]], out: Path) -> str:
     pre, code, cost = summary["preset"], summary["code"], summary["cost"]
     seeds = {name: e["seeds"] for name, e in summary["experiments"].items()}
     v = code["versions"]
-    md = [f"# uav-tl: the paper's protocol, `{pre['name']}` preset", "",
-          f"Written {time.strftime('%Y-%m-%d %H:%M:%S %Z')} from the runs in `{summary['out']}`.", "",
-          "## Setup", "",
-          *(f"- **{k}**: {val}" for k, val in [
-              ("command", f"`{summary['command']}`"),
-              ("preset", f"{pre['name']} (budgets: scratch {pre['scratch_episodes']}, transfer {pre['transfer_episodes']} "
-                         f"episodes; CL {pre['cl']['rounds']} rounds; sources: {pre.get('sources', 'all')})"),
-              ("seeds", "; ".join(f"{k}: {', '.join(map(str, s))}" for k, s in seeds.items())
-               + f"; library models: {', '.join(map(str, pre['library_seeds']))}"),
-              ("git commit", f"{code['commit']} (when the protocol started); {git_commit()} (this report)"), ("training-code version (hash)", code["code_version"]),
-              ("versions", ", ".join(f"{k} {val}" for k, val in v.items() if k not in ("platform",))),
-              ("platform", v.get("platform", "")),
-              ("logger of the runs launched by this invocation", f"{code['logger']}" + (f" (wandb group `{code['wandb_group']}`)" if code.get("wandb_group") else "")),
-              ("failed runs", f"{len(summary['failed_runs'])} " + ", ".join(summary["failed_runs"][:5])),
-          ]),
-          "", "### Method", "",
-          METHOD_NOTES.format(scratch=pre["scratch_episodes"], transfer=pre["transfer_episodes"]), ""]
+    md = [
+        f"# uav-tl: the paper's protocol, `{pre['name']}` preset",
+        "",
+        f"Written {time.strftime('%Y-%m-%d %H:%M:%S %Z')} from the runs in `{summary['out']}`.",
+        "",
+        "## Setup",
+        "",
+        *(
+            f"- **{k}**: {val}"
+            for k, val in [
+                ("command", f"`{summary['command']}`"),
+                (
+                    "preset",
+                    f"{pre['name']} (budgets: scratch {pre['scratch_episodes']}, transfer {pre['transfer_episodes']} "
+                    f"episodes; CL {pre['cl']['rounds']} rounds; sources: {pre.get('sources', 'all')})",
+                ),
+                (
+                    "seeds",
+                    "; ".join(f"{k}: {', '.join(map(str, s))}" for k, s in seeds.items())
+                    + f"; library models: {', '.join(map(str, pre['library_seeds']))}",
+                ),
+                ("git commit", f"{code['commit']} (when the protocol started); {git_commit()} (this report)"),
+                ("training-code version (hash)", code["code_version"]),
+                ("versions", ", ".join(f"{k} {val}" for k, val in v.items() if k not in ("platform",))),
+                ("platform", v.get("platform", "")),
+                (
+                    "logger of the runs launched by this invocation",
+                    f"{code['logger']}"
+                    + (f" (wandb group `{code['wandb_group']}`)" if code.get("wandb_group") else ""),
+                ),
+                ("failed runs", f"{len(summary['failed_runs'])} " + ", ".join(summary["failed_runs"][:5])),
+            ]
+        ),
+        "",
+        "### Method",
+        "",
+        METHOD_NOTES.format(scratch=pre["scratch_episodes"], transfer=pre["transfer_episodes"]),
+        "",
+    ]
     for name, e in summary["experiments"].items():
-        md += [f"## Experiment `{name}`: {e['title']}", "",
-               f"Library {', '.join(e['library_cities'])}; M_G trained in `{e['mg_city']}`; new cities in order "
-               f"{', '.join(e['new_cities'])}; seeds {', '.join(map(str, e['seeds']))}.", "",
-               "### City features", "", T.features_table(e), "",
-               "### Radio maps", "", _embed(figures.get("radio_maps", []), out, f"{name}_"), "",
-               "### Similarity matrix", "",
-               f"S(new city, city) with weights {e['similarity']['weights']}, normalised over "
-               f"{e['similarity']['normalised_over']} (the selection itself normalises over the library it saw).", "",
-               T.similarity_table(e), "", _embed(figures.get("similarity_heatmap", []), out, f"{name}_"), "",
-               "### Selection decisions", "", T.decisions_table(e), ""]
+        md += [
+            f"## Experiment `{name}`: {e['title']}",
+            "",
+            f"Library {', '.join(e['library_cities'])}; M_G trained in `{e['mg_city']}`; new cities in order "
+            f"{', '.join(e['new_cities'])}; seeds {', '.join(map(str, e['seeds']))}.",
+            "",
+            "### City features",
+            "",
+            T.features_table(e),
+            "",
+            "### Radio maps",
+            "",
+            _embed(figures.get("radio_maps", []), out, f"{name}_"),
+            "",
+            "### Similarity matrix",
+            "",
+            f"S(new city, city) with weights {e['similarity']['weights']}, normalised over "
+            f"{e['similarity']['normalised_over']} (the selection itself normalises over the library it saw).",
+            "",
+            T.similarity_table(e),
+            "",
+            _embed(figures.get("similarity_heatmap", []), out, f"{name}_"),
+            "",
+            "### Selection decisions",
+            "",
+            T.decisions_table(e),
+            "",
+        ]
         if e["stages"]:
             md += ["### Convergence per strategy", ""]
             for city, st in e["stages"].items():
                 md += [f"**{city}** ({len(st['runs'])} of {st['planned_runs']} runs)", "", T.convergence_table(st), ""]
-            md += [_embed(figures.get("convergence_bars", []), out, f"{name}_"), "",
-                   "#### Learning curves", "", _embed(figures.get("curves", []), out, f"{name}_"), "",
-                   "### Improvement against scratch and naive transfer", "", T.improvement_table(e), "",
-                   "### Outage and regret of the final models", "", T.quality_table(e), "",
-                   "### Selection regret", "",
-                   "T_adapt of the selected model minus that of the best source in hindsight (the source with "
-                   "the lowest mean T_adapt, M_G included), seed by seed"
-                   + (" (among the sources this preset ran: selection's and naive transfer's picks and M_G, "
-                      "preset.sources=decided)" if pre.get("sources") == "decided" else "") + ".", "",
-                   T.selection_regret_table(e), "",
-                   "### Trajectories", "", _embed(figures.get("trajectories", []), out, f"{name}_"), ""]
+            md += [
+                _embed(figures.get("convergence_bars", []), out, f"{name}_"),
+                "",
+                "#### Learning curves",
+                "",
+                _embed(figures.get("curves", []), out, f"{name}_"),
+                "",
+                "### Improvement against scratch and naive transfer",
+                "",
+                T.improvement_table(e),
+                "",
+                "### Outage and regret of the final models",
+                "",
+                T.quality_table(e),
+                "",
+                "### Selection regret",
+                "",
+                "T_adapt of the selected model minus that of the best source in hindsight (the source with "
+                "the lowest mean T_adapt, M_G included), seed by seed"
+                + (
+                    " (among the sources this preset ran: selection's and naive transfer's picks and M_G, "
+                    "preset.sources=decided)"
+                    if pre.get("sources") == "decided"
+                    else ""
+                )
+                + ".",
+                "",
+                T.selection_regret_table(e),
+                "",
+                "### Trajectories",
+                "",
+                _embed(figures.get("trajectories", []), out, f"{name}_"),
+                "",
+            ]
         if e.get("cl"):
             cl = e["cl"]
-            md += ["### Continual learning of M_G", "",
-                   f"M_G folded with {', '.join(e['new_cities'][:-1])} in turn ({cl['rounds']} rounds, "
-                   f"{cl['weighting']} weighting), each version fine-tuned on {cl['target']} over the seeds "
-                   f"(M_G's row reuses the {cl['target']} stage's M_G runs).", "", T.continual_table(cl), "",
-                   _embed(figures.get("mg_curves", []), out, f"{name}_"), ""]
-    md += ["## Against the paper", "",
-           "The paper's qualitative claims (SPEC §7), checked on the `paper` experiment.", "",
-           T.paper_claims_table(summary), "",
-           "## Cost", "",
-           f"Total {cost['total_cpu_hours']:.3f} CPU-hours for {cost['total_episodes']:,} training episodes "
-           f"({cost['protocol_wall_s'] / 60:.1f} min of wall time over all invocations, "
-           f"{summary['preset'].get('jobs', 'several')} runs at a time). At the paper's estimate of "
-           f"{cost['paper_s_per_episode']:g} s per episode on a laptop GPU the same episodes would take "
-           f"{cost['paper_estimate_hours']:.1f} hours; ours cost "
-           f"{3600 * cost['total_cpu_hours'] / max(cost['total_episodes'], 1):.4f} CPU-seconds per episode "
-           f"(batched environment, {summary['preset'].get('jobs', 1)} runs side by side, 1 thread each).", "",
-           T.cost_table(cost), "",
-           _embed(figures.get("cost", []), out), ""]
+            md += [
+                "### Continual learning of M_G",
+                "",
+                f"M_G folded with {', '.join(e['new_cities'][:-1])} in turn ({cl['rounds']} rounds, "
+                f"{cl['weighting']} weighting), each version fine-tuned on {cl['target']} over the seeds "
+                f"(M_G's row reuses the {cl['target']} stage's M_G runs).",
+                "",
+                T.continual_table(cl),
+                "",
+                _embed(figures.get("mg_curves", []), out, f"{name}_"),
+                "",
+            ]
+    md += [
+        "## Against the paper",
+        "",
+        "The paper's qualitative claims (docs/method.md §7.3), checked on the `paper` experiment.",
+        "",
+        T.paper_claims_table(summary),
+        "",
+        "## Cost",
+        "",
+        f"Total {cost['total_cpu_hours']:.3f} CPU-hours for {cost['total_episodes']:,} training episodes "
+        f"({cost['protocol_wall_s'] / 60:.1f} min of wall time over all invocations, "
+        f"{summary['preset'].get('jobs', 'several')} runs at a time). At the paper's estimate of "
+        f"{cost['paper_s_per_episode']:g} s per episode on a laptop GPU the same episodes would take "
+        f"{cost['paper_estimate_hours']:.1f} hours; ours cost "
+        f"{3600 * cost['total_cpu_hours'] / max(cost['total_episodes'], 1):.4f} CPU-seconds per episode "
+        f"(batched environment, {summary['preset'].get('jobs', 1)} runs side by side, 1 thread each).",
+        "",
+        T.cost_table(cost),
+        "",
+        _embed(figures.get("cost", []), out),
+        "",
+    ]
     return "\n".join(md)
 
 
@@ -129,9 +208,12 @@ def write_report(protocol: Protocol) -> Path:
         import markdown
 
         body = markdown.markdown(text, extensions=["tables"])
-        write_text(out / "report.html", "<!doctype html><meta charset='utf-8'><title>uav-tl report</title>"
-                   "<style>body{font-family:sans-serif;max-width:70em;margin:auto}table{border-collapse:collapse}"
-                   "td,th{border:1px solid #bbb;padding:2px 6px}img{max-width:100%}</style>\n" + body)
+        write_text(
+            out / "report.html",
+            "<!doctype html><meta charset='utf-8'><title>uav-tl report</title>"
+            "<style>body{font-family:sans-serif;max-width:70em;margin:auto}table{border-collapse:collapse}"
+            "td,th{border:1px solid #bbb;padding:2px 6px}img{max-width:100%}</style>\n" + body,
+        )
     except ImportError:
         pass
     return out / "report.md"

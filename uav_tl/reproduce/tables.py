@@ -13,7 +13,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-# SPEC §7: published mean episodes to converge (from scratch, with the best transfer)
+# the paper's published mean episodes to converge, from scratch and with the best transfer (docs/method.md §7.3)
 PAPER_SCRATCH = {"york": 1380, "ottawa": 1340, "beijing": 1090}
 PAPER_BEST_TRANSFER = {"york": 880, "ottawa": 750, "beijing": 590}
 PAPER_REDUCTION = "44-56 %"
@@ -47,8 +47,13 @@ def paired_reduction(ours: list[dict], base: list[dict], n_boot: int = 2000) -> 
     x, y = np.array([a[s] for s in seeds]), np.array([b[s] for s in seeds])
     if not seeds or y.mean() == 0:
         zero = bool(seeds) and x.mean() == 0
-        return {"n": len(seeds), "reduction": 0.0 if zero else math.nan, "lo": 0.0 if zero else math.nan,
-                "hi": 0.0 if zero else math.nan, "both_zero": zero}
+        return {
+            "n": len(seeds),
+            "reduction": 0.0 if zero else math.nan,
+            "lo": 0.0 if zero else math.nan,
+            "hi": 0.0 if zero else math.nan,
+            "both_zero": zero,
+        }
     rng = np.random.default_rng(0)
     idx = rng.integers(0, len(seeds), size=(n_boot, len(seeds)))
     ym = y[idx].mean(axis=1)
@@ -127,17 +132,38 @@ def not_converged(runs: list[dict]) -> int:
 def features_table(exp: dict) -> str:
     rows = []
     for city, f in exp["features"].items():
-        role = ("library" if city in exp["library_cities"] else "M_G's city" if city == exp["mg_city"] else "new")
-        rows.append([f"{city} ({role})", fmt(f["area_m2"] / 1e6, 3), fmt(100 * f["coverage"], 1),
-                     fmt(f["mean_height"], 1), fmt(f["max_height"], 1), fmt(f["n_stations"]), fmt(f["uav_altitude"])])
-    return markdown_table(["city", "area (km²)", "building coverage (%)", "mean height (m)", "max height (m)",
-                           "stations", "UAV altitude (m)"], rows)
+        role = "library" if city in exp["library_cities"] else "M_G's city" if city == exp["mg_city"] else "new"
+        rows.append(
+            [
+                f"{city} ({role})",
+                fmt(f["area_m2"] / 1e6, 3),
+                fmt(100 * f["coverage"], 1),
+                fmt(f["mean_height"], 1),
+                fmt(f["max_height"], 1),
+                fmt(f["n_stations"]),
+                fmt(f["uav_altitude"]),
+            ]
+        )
+    return markdown_table(
+        [
+            "city",
+            "area (km²)",
+            "building coverage (%)",
+            "mean height (m)",
+            "max height (m)",
+            "stations",
+            "UAV altitude (m)",
+        ],
+        rows,
+    )
 
 
 def similarity_table(exp: dict) -> str:
     s = exp["similarity"]
-    rows = [[f"{r} (selected: {s['selected'].get(r, 'not yet')})",
-             *(fmt(v, 3) for v in vals)] for r, vals in zip(s["rows"], s["matrix"])]
+    rows = [
+        [f"{r} (selected: {s['selected'].get(r, 'not yet')})", *(fmt(v, 3) for v in vals)]
+        for r, vals in zip(s["rows"], s["matrix"])
+    ]
     return markdown_table(["new city \\ city", *s["cols"]], rows)
 
 
@@ -148,11 +174,18 @@ def decisions_table(exp: dict) -> str:
         selectable = sum(1 for src in st["sources"] if src["converged"])
         fallback = " (fallback: best score below tau)" if d.get("fallback") else ""
         best = max(d["scores"].values()) if d.get("scores") else None
-        rows.append([f"{city} → {d['chosen']}{fallback}", fmt(best, 3) if best is not None else "no candidate (0)",
-                     fmt(d["tau"], 2), f"{selectable} of {len(st['sources'])}",
-                     ", ".join(f"{k} {v:.3f}" for k, v in d["scores"].items()) or "none of 0 converged"])
-    return markdown_table(["decision", "best similarity", "tau", "selectable models (converged)",
-                           "scores of the selectable models"], rows)
+        rows.append(
+            [
+                f"{city} → {d['chosen']}{fallback}",
+                fmt(best, 3) if best is not None else "no candidate (0)",
+                fmt(d["tau"], 2),
+                f"{selectable} of {len(st['sources'])}",
+                ", ".join(f"{k} {v:.3f}" for k, v in d["scores"].items()) or "none of 0 converged",
+            ]
+        )
+    return markdown_table(
+        ["decision", "best similarity", "tau", "selectable models (converged)", "scores of the selectable models"], rows
+    )
 
 
 def convergence_table(stage: dict) -> str:
@@ -166,11 +199,20 @@ def convergence_table(stage: dict) -> str:
         if label not in ("scratch", "selection", "naive", "M_G"):
             name = f"transfer from {label}"
         final = [r["final"].get("success_rate") for r in runs if r["final"].get("success_rate") is not None]
-        rows.append([name, f"{len(runs) - not_converged(runs)}/{len(runs)}", fmt(d["mean"]), fmt(d["std"]),
-                     f"[{fmt(d['lo'])}, {fmt(d['hi'])}]", fmt(float(np.mean([r['episodes'] for r in runs]))),
-                     fmt(float(np.mean(final)), 3) if final else "nan"])
-    return markdown_table(["strategy", "converged", "T_adapt mean (episodes)", "std", "95 % CI",
-                           "episodes flown", "final success"], rows)
+        rows.append(
+            [
+                name,
+                f"{len(runs) - not_converged(runs)}/{len(runs)}",
+                fmt(d["mean"]),
+                fmt(d["std"]),
+                f"[{fmt(d['lo'])}, {fmt(d['hi'])}]",
+                fmt(float(np.mean([r["episodes"] for r in runs]))),
+                fmt(float(np.mean(final)), 3) if final else "nan",
+            ]
+        )
+    return markdown_table(
+        ["strategy", "converged", "T_adapt mean (episodes)", "std", "95 % CI", "episodes flown", "final success"], rows
+    )
 
 
 def improvement_table(exp: dict) -> str:
@@ -178,14 +220,31 @@ def improvement_table(exp: dict) -> str:
     for city, st in exp["stages"].items():
         g = {"selection": [], "naive": [], "scratch": [], **strategy_runs(st)}
         sc, sel, nv = (describe([t_adapt(r) for r in g[k]])["mean"] for k in ("scratch", "selection", "naive"))
-        vs_scratch, vs_naive = paired_reduction(g["selection"], g["scratch"]), paired_reduction(g["selection"], g["naive"])
-        paper = (f"{100 * (1 - PAPER_BEST_TRANSFER[city] / PAPER_SCRATCH[city]):.0f} % "
-                 f"({PAPER_SCRATCH[city]} → {PAPER_BEST_TRANSFER[city]})") if city in PAPER_SCRATCH else "not in the paper (0)"
-        rows.append([city, fmt(sc), fmt(sel), fmt(nv),
-                     reduction(vs_scratch), reduction(vs_naive), paper])
-    return markdown_table(["new city", "scratch T_adapt", "selection T_adapt", "naive T_adapt",
-                           "selection vs scratch: reduction [95 % CI]", "selection vs naive: reduction [95 % CI]",
-                           "paper: best transfer vs scratch"], rows)
+        vs_scratch, vs_naive = (
+            paired_reduction(g["selection"], g["scratch"]),
+            paired_reduction(g["selection"], g["naive"]),
+        )
+        paper = (
+            (
+                f"{100 * (1 - PAPER_BEST_TRANSFER[city] / PAPER_SCRATCH[city]):.0f} % "
+                f"({PAPER_SCRATCH[city]} → {PAPER_BEST_TRANSFER[city]})"
+            )
+            if city in PAPER_SCRATCH
+            else "not in the paper (0)"
+        )
+        rows.append([city, fmt(sc), fmt(sel), fmt(nv), reduction(vs_scratch), reduction(vs_naive), paper])
+    return markdown_table(
+        [
+            "new city",
+            "scratch T_adapt",
+            "selection T_adapt",
+            "naive T_adapt",
+            "selection vs scratch: reduction [95 % CI]",
+            "selection vs naive: reduction [95 % CI]",
+            "paper: best transfer vs scratch",
+        ],
+        rows,
+    )
 
 
 def quality_table(exp: dict) -> str:
@@ -200,15 +259,32 @@ def quality_table(exp: dict) -> str:
             gain = [f["gain_share"] for f in fin if f.get("gain_share") is not None]
             regret = [f["regret_ratio"] for f in fin if f.get("regret_ratio") is not None]
             outage = [o for f in fin if (o := outage_rate(f)) is not None]
-            rows.append([f"{city}: {label}", f"{len(runs)}", fmt(float(np.mean(succ)), 3),
-                         fmt(float(np.mean(gain)), 3) if gain else "nan",
-                         fmt(float(np.mean(regret)), 3) + (f" ({len(regret)} of {len(fin)} seeds)" if len(regret) < len(fin) else "")
-                         if regret else f"no target reached in {len(fin)} seeds",
-                         fmt(100 * float(np.mean(outage)), 1) if outage else "nan",
-                         fmt(float(np.mean([f["psi_sum"] for f in fin])), 2)])
-    return markdown_table(["new city: strategy", "seeds", "success rate", "G (share of the map's gain)",
-                           "regret ratio (cost / optimum)",
-                           "steps in outage (%)", "sum of psi per flight"], rows)
+            rows.append(
+                [
+                    f"{city}: {label}",
+                    f"{len(runs)}",
+                    fmt(float(np.mean(succ)), 3),
+                    fmt(float(np.mean(gain)), 3) if gain else "nan",
+                    fmt(float(np.mean(regret)), 3)
+                    + (f" ({len(regret)} of {len(fin)} seeds)" if len(regret) < len(fin) else "")
+                    if regret
+                    else f"no target reached in {len(fin)} seeds",
+                    fmt(100 * float(np.mean(outage)), 1) if outage else "nan",
+                    fmt(float(np.mean([f["psi_sum"] for f in fin])), 2),
+                ]
+            )
+    return markdown_table(
+        [
+            "new city: strategy",
+            "seeds",
+            "success rate",
+            "G (share of the map's gain)",
+            "regret ratio (cost / optimum)",
+            "steps in outage (%)",
+            "sum of psi per flight",
+        ],
+        rows,
+    )
 
 
 def selection_regret_table(exp: dict) -> str:
@@ -222,10 +298,25 @@ def selection_regret_table(exp: dict) -> str:
         a, b = by_seed(g["selection"]), by_seed(sources[best])
         diff = describe([a[s] - b[s] for s in sorted(set(a) & set(b))])
         rank = sorted(means.values()).index(means.get(chosen, math.inf)) + 1 if chosen in means else len(means)
-        rows.append([f"{city} → {chosen}", fmt(means.get(chosen)), f"{best} ({fmt(means[best])})",
-                     f"{fmt(diff['mean'])} ± {fmt(diff['ci95'])}", f"{rank} of {len(means)}"])
-    return markdown_table(["new city → selected", "T_adapt of the selected model", "best source in hindsight (T_adapt)",
-                           "selection regret (episodes, mean ± 95 % CI)", "rank of the selected model"], rows)
+        rows.append(
+            [
+                f"{city} → {chosen}",
+                fmt(means.get(chosen)),
+                f"{best} ({fmt(means[best])})",
+                f"{fmt(diff['mean'])} ± {fmt(diff['ci95'])}",
+                f"{rank} of {len(means)}",
+            ]
+        )
+    return markdown_table(
+        [
+            "new city → selected",
+            "T_adapt of the selected model",
+            "best source in hindsight (T_adapt)",
+            "selection regret (episodes, mean ± 95 % CI)",
+            "rank of the selected model",
+        ],
+        rows,
+    )
 
 
 def continual_table(cl: dict) -> str:
@@ -236,32 +327,57 @@ def continual_table(cl: dict) -> str:
     for v in cl["versions"]:
         runs = by_label.get(v["label"], [])
         last = v["log"][-1] if v["log"] else {}
-        own_success = (", ".join(f"{k} {last[k]['success_rate']:.2f}" for k in last if k != "round")
-                       or "trained from scratch (0 CL rounds)")
+        own_success = (
+            ", ".join(f"{k} {last[k]['success_rate']:.2f}" for k in last if k != "round")
+            or "trained from scratch (0 CL rounds)"
+        )
         d = describe([t_adapt(r) for r in runs]) if runs else None
         zs = [r["zero_shot_success"] for r in runs if r["zero_shot_success"] is not None]
-        rows.append([f"{v['label']} (v{v['version']}{', +' + ', +'.join(v['folded']) if v['folded'] else ''})",
-                     fmt(v["similarity"], 3) if v["similarity"] is not None else "1.000 (its own city)",
-                     fmt(v["w0"], 3) if v["w0"] is not None else "1.000", own_success,
-                     fmt(float(np.mean(zs)), 3) if zs else "nan",
-                     f"{fmt(d['mean'])} ± {fmt(d['ci95'])} ({len(runs) - not_converged(runs)}/{len(runs)} converged)"
-                     if d else "nan"])
-    return markdown_table(["version", "S_env of the city folded in", "w0", "success after the update (per city)",
-                           f"zero-shot success on {cl['target']}", f"T_adapt on {cl['target']} (mean ± 95 % CI)"], rows)
+        rows.append(
+            [
+                f"{v['label']} (v{v['version']}{', +' + ', +'.join(v['folded']) if v['folded'] else ''})",
+                fmt(v["similarity"], 3) if v["similarity"] is not None else "1.000 (its own city)",
+                fmt(v["w0"], 3) if v["w0"] is not None else "1.000",
+                own_success,
+                fmt(float(np.mean(zs)), 3) if zs else "nan",
+                f"{fmt(d['mean'])} ± {fmt(d['ci95'])} ({len(runs) - not_converged(runs)}/{len(runs)} converged)"
+                if d
+                else "nan",
+            ]
+        )
+    return markdown_table(
+        [
+            "version",
+            "S_env of the city folded in",
+            "w0",
+            "success after the update (per city)",
+            f"zero-shot success on {cl['target']}",
+            f"T_adapt on {cl['target']} (mean ± 95 % CI)",
+        ],
+        rows,
+    )
 
 
 def censored_note(runs: list[dict]) -> str:
     """How many of these runs stopped at their budget unconverged (counted there: a lower bound
     of their T_adapt, so a reduction computed from them is an upper bound)."""
     n = not_converged(runs)
-    return (f" ({n} of {len(runs)} selection runs did not converge and count at their budget: the reduction is "
-            f"an upper bound)") if n else ""
+    return (
+        (
+            f" ({n} of {len(runs)} selection runs did not converge and count at their budget: the reduction is "
+            f"an upper bound)"
+        )
+        if n
+        else ""
+    )
 
 
 def paper_claims_table(summary: dict, experiment: str = "paper") -> str:
     exp = summary["experiments"].get(experiment)
     if not exp or not exp["stages"]:
-        return markdown_table(["claim", "paper", "ours", "verdict"], [["(the paper experiment did not run)", "0", "0", "0"]])
+        return markdown_table(
+            ["claim", "paper", "ours", "verdict"], [["(the paper experiment did not run)", "0", "0", "0"]]
+        )
     stages = exp["stages"]
     g = {c: {"selection": [], "naive": [], **strategy_runs(st)} for c, st in stages.items()}
     mean = {c: {k: describe([t_adapt(r) for r in v])["mean"] for k, v in gc.items() if v} for c, gc in g.items()}
@@ -271,33 +387,57 @@ def paper_claims_table(summary: dict, experiment: str = "paper") -> str:
     sources = {c: {k: v for k, v in g[c].items() if k not in ("scratch", *DERIVED) and v} for c in stages}
     worse = [(c, k) for c in stages for k in sources[c] if mean[c][k] > mean[c]["scratch"]]
     # a source that never converged within a budget below scratch's T_adapt: its T_adapt is unknown
-    undecided = [(c, k) for c in stages for k, v in sources[c].items()
-                 if (c, k) not in worse and not_converged(v) == len(v) and mean[c][k] <= mean[c]["scratch"]]
+    undecided = [
+        (c, k)
+        for c in stages
+        for k, v in sources[c].items()
+        if (c, k) not in worse and not_converged(v) == len(v) and mean[c][k] <= mean[c]["scratch"]
+    ]
     all_sources = (summary.get("preset") or {}).get("sources", "all") == "all"  # else claim 4 is not measured
     censored = censored_note([r for c in stages for r in g[c]["selection"]])
     claim4 = ["4. a dissimilar source can be worse than scratch", "1 case named (Rosslyn)"]
     rows = [
-        ["1. selection needs fewer episodes than scratch in every new city", f"{len(PAPER_SCRATCH)}/{len(PAPER_SCRATCH)} cities",
-         "; ".join(f"{c} {fmt(mean[c]['selection'])} vs {fmt(mean[c]['scratch'])}" for c in stages),
-         f"{'holds' if len(fewer) == len(stages) else 'differs'}: {len(fewer)}/{len(stages)} cities" + censored],
-        ["2. reduction of T_adapt against scratch", PAPER_REDUCTION,
-         "; ".join(f"{c} {reduction(red[c])}" for c in stages),
-         f"{sum(0.44 <= red[c]['reduction'] <= 0.56 for c in stages)}/{len(stages)} cities inside 44-56 %, "
-         f"{sum(red[c]['reduction'] > 0.56 for c in stages)} above, {sum(red[c]['reduction'] < 0.44 for c in stages)} below"
-         + censored],
-        ["3. selection against naive transfer", "up to 40 % fewer episodes",
-         "; ".join(f"{c} {reduction(red_n[c])}" for c in stages),
-         f"selection better in {sum(red_n[c]['reduction'] > 0 for c in stages)}/{len(stages)} cities, equal in "
-         f"{sum(red_n[c]['reduction'] == 0 for c in stages)}, worse in {sum(red_n[c]['reduction'] < 0 for c in stages)}"],
-        [*claim4, "only the sources selection and naive transfer picked were run (preset.sources=decided); "
-         "`python benchmarks/transfer.py --matrix` runs every source on every city",
-         "not measured by this preset"] if not all_sources else
-        [*claim4,
-         "; ".join(f"{k} in {c} ({fmt(mean[c][k])} vs {fmt(mean[c]['scratch'])})" for c, k in worse)
-         or f"no source slower than scratch (0 of {sum(len(v) - 3 for v in mean.values())} source-city pairs)",
-         f"{'holds' if worse else 'not seen'}: {len(worse)} source-city pair(s)"
-         + (f"; {len(undecided)} undecided ({', '.join(f'{k} in {c}' for c, k in undecided)}: no convergence within "
-            f"the transfer budget, below scratch's T_adapt)" if undecided else "")],
+        [
+            "1. selection needs fewer episodes than scratch in every new city",
+            f"{len(PAPER_SCRATCH)}/{len(PAPER_SCRATCH)} cities",
+            "; ".join(f"{c} {fmt(mean[c]['selection'])} vs {fmt(mean[c]['scratch'])}" for c in stages),
+            f"{'holds' if len(fewer) == len(stages) else 'differs'}: {len(fewer)}/{len(stages)} cities" + censored,
+        ],
+        [
+            "2. reduction of T_adapt against scratch",
+            PAPER_REDUCTION,
+            "; ".join(f"{c} {reduction(red[c])}" for c in stages),
+            f"{sum(0.44 <= red[c]['reduction'] <= 0.56 for c in stages)}/{len(stages)} cities inside 44-56 %, "
+            f"{sum(red[c]['reduction'] > 0.56 for c in stages)} above, "
+            f"{sum(red[c]['reduction'] < 0.44 for c in stages)} below" + censored,
+        ],
+        [
+            "3. selection against naive transfer",
+            "up to 40 % fewer episodes",
+            "; ".join(f"{c} {reduction(red_n[c])}" for c in stages),
+            f"selection better in {sum(red_n[c]['reduction'] > 0 for c in stages)}/{len(stages)} cities, equal in "
+            f"{sum(red_n[c]['reduction'] == 0 for c in stages)}, "
+            f"worse in {sum(red_n[c]['reduction'] < 0 for c in stages)}",
+        ],
+        [
+            *claim4,
+            "only the sources selection and naive transfer picked were run (preset.sources=decided); "
+            "`python benchmarks/transfer.py --matrix` runs every source on every city",
+            "not measured by this preset",
+        ]
+        if not all_sources
+        else [
+            *claim4,
+            "; ".join(f"{k} in {c} ({fmt(mean[c][k])} vs {fmt(mean[c]['scratch'])})" for c, k in worse)
+            or f"no source slower than scratch (0 of {sum(len(v) - 3 for v in mean.values())} source-city pairs)",
+            f"{'holds' if worse else 'not seen'}: {len(worse)} source-city pair(s)"
+            + (
+                f"; {len(undecided)} undecided ({', '.join(f'{k} in {c}' for c, k in undecided)}: "
+                f"no convergence within the transfer budget, below scratch's T_adapt)"
+                if undecided
+                else ""
+            ),
+        ],
     ]
     cl = exp.get("cl")
     if cl and cl["runs"]:
@@ -306,33 +446,85 @@ def paper_claims_table(summary: dict, experiment: str = "paper") -> str:
             by.setdefault(r["label"], []).append(r)
         last = cl["versions"][-1]["label"]
         m0, m1 = (describe([t_adapt(r) for r in by.get(k, [])])["mean"] for k in ("M_G", last))
-        z0, z1 = (float(np.mean([r["zero_shot_success"] for r in by.get(k, []) if r["zero_shot_success"] is not None]
-                                or [math.nan])) for k in ("M_G", last))
+        z0, z1 = (
+            float(
+                np.mean(
+                    [r["zero_shot_success"] for r in by.get(k, []) if r["zero_shot_success"] is not None] or [math.nan]
+                )
+            )
+            for k in ("M_G", last)
+        )
         red5 = paired_reduction(by.get(last, []), by.get("M_G", []))
         ci5 = f"seed-paired 95 % CI [{pct(red5['lo'])}, {pct(red5['hi'])}]"
-        verdict = ((f"holds: {100 * (1 - m1 / m0):.0f} % fewer episodes, {ci5}" if red5["lo"] > 0 else
-                    f"not shown at these seeds: {100 * (1 - m1 / m0):.0f} % fewer episodes on average, but the {ci5} "
-                    f"includes 0")
-                   if m1 < m0 else
-                   f"holds on zero-shot success only (+{z1 - z0:.3f}; T_adapt {fmt(m1)} both)" if m1 == m0 and z1 > z0
-                   else f"not seen: T_adapt {fmt(m0)} → {fmt(m1)}")
-        rows.append([f"5. CL-updated M_G improves over the original M_G (on {cl['target']})",
-                     "M_G^2 better than M_G (no number published)",
-                     f"T_adapt {fmt(m0)} → {fmt(m1)}; zero-shot success {fmt(z0, 3)} → {fmt(z1, 3)} ({last})",
-                     verdict])
+        verdict = (
+            (
+                f"holds: {100 * (1 - m1 / m0):.0f} % fewer episodes, {ci5}"
+                if red5["lo"] > 0
+                else f"not shown at these seeds: {100 * (1 - m1 / m0):.0f} % fewer episodes on average, but the {ci5} "
+                f"includes 0"
+            )
+            if m1 < m0
+            else f"holds on zero-shot success only (+{z1 - z0:.3f}; T_adapt {fmt(m1)} both)"
+            if m1 == m0 and z1 > z0
+            else f"not seen: T_adapt {fmt(m0)} → {fmt(m1)}"
+        )
+        rows.append(
+            [
+                f"5. CL-updated M_G improves over the original M_G (on {cl['target']})",
+                "M_G^2 better than M_G (no number published)",
+                f"T_adapt {fmt(m0)} → {fmt(m1)}; zero-shot success {fmt(z0, 3)} → {fmt(z1, 3)} ({last})",
+                verdict,
+            ]
+        )
     else:
-        rows.append(["5. CL-updated M_G improves over the original M_G", "M_G^2 better than M_G", "CL did not run (0)",
-                     "not measured (0)"])
+        rows.append(
+            [
+                "5. CL-updated M_G improves over the original M_G",
+                "M_G^2 better than M_G",
+                "CL did not run (0)",
+                "not measured (0)",
+            ]
+        )
     return markdown_table(["claim", "paper", "ours", "verdict"], rows)
 
 
 def cost_table(cost: dict) -> str:
-    rows = [[f"{s['experiment']}/{s['stage']}", str(s["runs"]), fmt(s["episodes"]), fmt(s["cpu_hours"], 3),
-             fmt(s["episodes"] * cost["paper_s_per_episode"] / 3600, 2)] for s in cost["stages"]]
+    rows = [
+        [
+            f"{s['experiment']}/{s['stage']}",
+            str(s["runs"]),
+            fmt(s["episodes"]),
+            fmt(s["cpu_hours"], 3),
+            fmt(s["episodes"] * cost["paper_s_per_episode"] / 3600, 2),
+        ]
+        for s in cost["stages"]
+    ]
     if cost["cl_updates"]:
-        rows.append(["CL updates of M_G", str(cost["cl_updates"]), f"{fmt(cost['cl_episodes'])} (both clients)",
-                     fmt(cost["cl_update_wall_s"] / 3600, 3), fmt(cost["cl_episodes"] * cost["paper_s_per_episode"] / 3600, 2)])
-    rows.append(["total", str(sum(s["runs"] for s in cost["stages"])), fmt(cost["total_episodes"]),
-                 fmt(cost["total_cpu_hours"], 3), fmt(cost["paper_estimate_hours"], 2)])
-    return markdown_table(["stage", "runs", "episodes", "CPU-hours (ours, 1 core per run)",
-                           f"hours at the paper's {cost['paper_s_per_episode']:g} s/episode"], rows)
+        rows.append(
+            [
+                "CL updates of M_G",
+                str(cost["cl_updates"]),
+                f"{fmt(cost['cl_episodes'])} (both clients)",
+                fmt(cost["cl_update_wall_s"] / 3600, 3),
+                fmt(cost["cl_episodes"] * cost["paper_s_per_episode"] / 3600, 2),
+            ]
+        )
+    rows.append(
+        [
+            "total",
+            str(sum(s["runs"] for s in cost["stages"])),
+            fmt(cost["total_episodes"]),
+            fmt(cost["total_cpu_hours"], 3),
+            fmt(cost["paper_estimate_hours"], 2),
+        ]
+    )
+    return markdown_table(
+        [
+            "stage",
+            "runs",
+            "episodes",
+            "CPU-hours (ours, 1 core per run)",
+            f"hours at the paper's {cost['paper_s_per_episode']:g} s/episode",
+        ],
+        rows,
+    )

@@ -14,9 +14,8 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
+from uav_tl import CONF_DIR
 from uav_tl.atomic import write_text
-
-CONF_DIR = Path(__file__).resolve().parent.parent.parent / "conf"
 
 
 def run_one(run_dir: Path) -> None:
@@ -33,12 +32,16 @@ def run_one(run_dir: Path) -> None:
     try:
         run_experiment(cfg, run_dir)
     except Exception as err:  # noqa: BLE001 - recorded, and the protocol reports it; other runs go on
-        write_text(run_dir / "error.json", json.dumps({"error": f"{type(err).__name__}: {err}",
-                                                         "traceback": traceback.format_exc()}, indent=1))
+        write_text(
+            run_dir / "error.json",
+            json.dumps({"error": f"{type(err).__name__}: {err}", "traceback": traceback.format_exc()}, indent=1),
+        )
         print(f"[uav-tl reproduce] {run_dir.name} failed: {type(err).__name__}: {err}", flush=True)
         return
-    write_text(run_dir / "timing.json", json.dumps({"wall_s": time.perf_counter() - wall,
-                                                      "cpu_s": time.process_time() - cpu, "pid": os.getpid()}))
+    write_text(
+        run_dir / "timing.json",
+        json.dumps({"wall_s": time.perf_counter() - wall, "cpu_s": time.process_time() - cpu, "pid": os.getpid()}),
+    )
 
 
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="reproduce_worker")

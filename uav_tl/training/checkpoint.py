@@ -42,12 +42,16 @@ def load_checkpoint(path: str | os.PathLike, expect_network: dict | None = None)
         if not found:  # not a refused object but bytes that are no pickle at all
             raise CheckpointError(f"checkpoint {path} is corrupt or unreadable (not a checkpoint's data)") from None
         # weights_only refused a global: it is named, never run
-        raise CheckpointError(f"checkpoint {path} holds the Python object {found.group(1)}, which a checkpoint may "
-                              f"not (only tensors, numbers and strings are read; an older uav-tl checkpoint or a "
-                              f"crafted file)") from None
+        raise CheckpointError(
+            f"checkpoint {path} holds the Python object {found.group(1)}, which a checkpoint may "
+            f"not (only tensors, numbers and strings are read; an older uav-tl checkpoint or a "
+            f"crafted file)"
+        ) from None
     except Exception as err:
-        raise CheckpointError(f"checkpoint {path} is corrupt or unreadable ({type(err).__name__}: "
-                              f"{str(err).splitlines()[0][:200] if str(err) else ''})") from None
+        raise CheckpointError(
+            f"checkpoint {path} is corrupt or unreadable ({type(err).__name__}: "
+            f"{str(err).splitlines()[0][:200] if str(err) else ''})"
+        ) from None
     if not isinstance(state, dict) or state.get("checkpoint_version") != CHECKPOINT_VERSION:
         version = state.get("checkpoint_version") if isinstance(state, dict) else None
         raise CheckpointError(f"checkpoint {path} has version {version}, this library reads {CHECKPOINT_VERSION}")

@@ -51,8 +51,15 @@ class EvalConfig:
 
 
 class Evaluator:
-    def __init__(self, radio_map: RadioMap, world: WorldConfig, launch: Area, target: Area, cfg: EvalConfig,
-                 keep_costs_to_go: bool = False):
+    def __init__(
+        self,
+        radio_map: RadioMap,
+        world: WorldConfig,
+        launch: Area,
+        target: Area,
+        cfg: EvalConfig,
+        keep_costs_to_go: bool = False,
+    ):
         """``keep_costs_to_go``: keep every pair's whole cost-to-go map (``costs_to_go [P, cells]``,
         for :class:`~uav_tl.env.baselines.OptimalPolicy`) instead of only the launch cell's cost."""
         check_ranges(cfg, "eval.")
@@ -128,12 +135,17 @@ class Evaluator:
 
     def meets_criterion(self, metrics: dict) -> bool:
         g = metrics.get("gain_share")
-        return (metrics["success_rate"] >= self.cfg.success_threshold and g is not None and np.isfinite(g)
-                and g >= self.cfg.gain_threshold)
+        return (
+            metrics["success_rate"] >= self.cfg.success_threshold
+            and g is not None
+            and np.isfinite(g)
+            and g >= self.cfg.gain_threshold
+        )
 
 
-def task_report(radio_map: RadioMap, world: WorldConfig, launch: Area, target: Area, cfg: EvalConfig,
-                staircase_seeds: int = 3) -> dict:
+def task_report(
+    radio_map: RadioMap, world: WorldConfig, launch: Area, target: Area, cfg: EvalConfig, staircase_seeds: int = 3
+) -> dict:
     """How much the map matters on this task, and whether the criterion rejects flying blind.
 
     ``outage_share`` (cells with psi > 0.5), ``map_gap`` (mean map-blind reference / optimum),
@@ -144,13 +156,19 @@ def task_report(radio_map: RadioMap, world: WorldConfig, launch: Area, target: A
     from uav_tl.env.baselines import BLIND_POLICIES, BlindPolicy, OptimalPolicy
 
     ev = Evaluator(radio_map, world, launch, target, cfg, keep_costs_to_go=True)
-    out = {"outage_share": float((radio_map.psi > 0.5).mean()), "map_gap": ev.map_gap,
-           "pairs_scored": int(ev.scored.sum()), "policies": {}}
+    out = {
+        "outage_share": float((radio_map.psi > 0.5).mean()),
+        "map_gap": ev.map_gap,
+        "pairs_scored": int(ev.scored.sum()),
+        "policies": {},
+    }
     for kind in BLIND_POLICIES:
         seeds = range(staircase_seeds) if kind == "random_staircase" else (0,)
         runs = [ev.evaluate(BlindPolicy(kind, world.step_length, seed=s)) for s in seeds]
-        m = {k: float(np.mean([r[k] for r in runs if r[k] is not None])) for k in ("success_rate", "gain_share",
-                                                                                   "regret_ratio")}
+        m = {
+            k: float(np.mean([r[k] for r in runs if r[k] is not None]))
+            for k in ("success_rate", "gain_share", "regret_ratio")
+        }
         out["policies"][kind] = {**m, "passes": ev.meets_criterion(m)}
     m = ev.evaluate(OptimalPolicy(ev.planner, ev.costs_to_go))
     out["policies"]["optimum"] = {k: m[k] for k in ("success_rate", "gain_share", "regret_ratio")}

@@ -43,8 +43,12 @@ STRATEGIES = ("scratch", "naive", "selection", "mg", "transfer")  # resolved by 
 class StrategyConfig:
     """Where a run starts from; resolved by :mod:`uav_tl.transfer.strategies` (scratch needs nothing)."""
 
-    name: str = bounded("scratch", choices=STRATEGIES)  # scratch | naive | selection | mg | transfer (from source= or source_id=)
-    selectable: str = bounded("converged", choices=("converged", "all"))  # library models naive/selection may pick: "converged" (met the
+    name: str = bounded(
+        "scratch", choices=STRATEGIES
+    )  # scratch | naive | selection | mg | transfer (from source= or source_id=)
+    selectable: str = bounded(
+        "converged", choices=("converged", "all")
+    )  # library models naive/selection may pick: "converged" (met the
     # criterion in their own city) or "all" (the paper's protocol does not say)
     naive_pick: str = bounded("latest", choices=("latest", "random"))  # naive: "latest" or "random" library model
     naive_seed: int = 0
@@ -60,7 +64,9 @@ class StrategyConfig:
 @dataclass
 class LibraryConfig:
     path: Optional[str] = None  # None: $UAV_TL_LIBRARY or ~/.local/share/uav-tl/library
-    register: str = bounded("city", choices=("city", "fallback", "none"))  # what the trained model becomes: "city", "fallback" (M_G) or "none"
+    register: str = bounded(
+        "city", choices=("city", "fallback", "none")
+    )  # what the trained model becomes: "city", "fallback" (M_G) or "none"
     history: bool = True  # append every run (scratch baselines too) to the transfer history
 
 
@@ -123,9 +129,11 @@ class ExperimentConfig:
         available = available_memory_bytes()
         if available is None or need <= MEMORY_SHARE * available:
             return []
-        return [f"train.num_envs={self.train.num_envs} x train.frames_per_env={self.train.frames_per_env} frames per "
-                f"collection and agent.buffer_size={self.agent.buffer_size} need about {gib(need)}, more than half of "
-                f"the {gib(available)} this machine has available"]
+        return [
+            f"train.num_envs={self.train.num_envs} x train.frames_per_env={self.train.frames_per_env} frames per "
+            f"collection and agent.buffer_size={self.agent.buffer_size} need about {gib(need)}, more than half of "
+            f"the {gib(available)} this machine has available"
+        ]
 
 
 MEMORY_SHARE = 0.5  # of the available memory one run may plan to use
@@ -140,9 +148,15 @@ def memory_estimate_bytes(cfg: ExperimentConfig) -> int:
 
 
 class Experiment:
-    def __init__(self, cfg: ExperimentConfig, run_dir: str | Path, callbacks: Iterable[Callback] = (),
-                 init_weights: Optional[dict] = None, source: Optional[dict] = None,
-                 city_map: Optional[CityMap] = None):
+    def __init__(
+        self,
+        cfg: ExperimentConfig,
+        run_dir: str | Path,
+        callbacks: Iterable[Callback] = (),
+        init_weights: Optional[dict] = None,
+        source: Optional[dict] = None,
+        city_map: Optional[CityMap] = None,
+    ):
         """``init_weights``: a Q-network state dict to start from (transfer); ``source``: what it
         is (library entry, similarity decision), recorded in the results; ``city_map``: the
         city's map if the caller has built it already (else built from ``cfg.city``)."""
@@ -154,8 +168,14 @@ class Experiment:
         self.lock = FolderLock(self.run_dir, hint="choose another hydra.run.dir")
         self.counters = {"frames": 0, "episodes": 0, "updates": 0, "evaluations": 0, "wall_s": 0.0}
         self.curve: list[dict] = []
-        self.convergence = {"streak": 0, "streak_start": None, "t_adapt_episodes": None, "t_adapt_frames": None,
-                            "t_adapt_wall_s": None, "confirmed_at_episodes": None}
+        self.convergence = {
+            "streak": 0,
+            "streak_start": None,
+            "t_adapt_episodes": None,
+            "t_adapt_frames": None,
+            "t_adapt_wall_s": None,
+            "confirmed_at_episodes": None,
+        }
         self._stop = False
         self._saved_at_episodes: Optional[int] = None  # of the last checkpoint written or resumed from
         self.setup()
@@ -183,27 +203,35 @@ class Experiment:
         self.city_map = self._given_city_map or city_map_for(cfg.city, cfg.radio)
         self.radio_map = self.city_map.radio_map
         if self.radio_map.provenance.channel_model != "sionna-rt":
-            print(f"[uav-tl] city {cfg.city.name!r}: radio map from {self.radio_map.provenance.channel_model!r}, "
-                  f"not ray-traced {self.radio_map.provenance.notes}".rstrip())
+            print(
+                f"[uav-tl] city {cfg.city.name!r}: radio map from {self.radio_map.provenance.channel_model!r}, "
+                f"not ray-traced {self.radio_map.provenance.notes}".rstrip()
+            )
         launch, target = self.city_map.launch_area, self.city_map.target_area
-        self.env = UAVWorld(self.radio_map, cfg.env, launch, target, num_envs=cfg.train.num_envs, seed=cfg.seed,
-                            device=cfg.device)
+        self.env = UAVWorld(
+            self.radio_map, cfg.env, launch, target, num_envs=cfg.train.num_envs, seed=cfg.seed, device=cfg.device
+        )
         self.evaluator = Evaluator(self.radio_map, cfg.env, launch, target, cfg.eval)
-        self.agent = DDQNAgent(cfg.agent, obs_dim(cfg.env.obs_mode, cfg.env.patch_size),
-                               self.env.action_spec_unbatched, device=cfg.device)
+        self.agent = DDQNAgent(
+            cfg.agent, obs_dim(cfg.env.obs_mode, cfg.env.patch_size), self.env.action_spec_unbatched, device=cfg.device
+        )
         if self.init_weights is not None:
             label = (self.source or {}).get("label", "the source model")
             self.agent.load_network(self.init_weights, source=label)
         config = asdict(cfg)
         write_text(self.run_dir / CONFIG_FILE, json.dumps(config, indent=2))
         self.collector = Collector(
-            self.env, self.agent.policy, frames_per_batch=cfg.train.num_envs * cfg.train.frames_per_env,
-            total_frames=-1, auto_register_policy_transforms=False,
+            self.env,
+            self.agent.policy,
+            frames_per_batch=cfg.train.num_envs * cfg.train.frames_per_env,
+            total_frames=-1,
+            auto_register_policy_transforms=False,
         )
         if saved is not None:  # after the collector, whose first reset would move the world on
             self._restore(saved)
-        self.logger = MultiLogger(cfg.logger, self.run_dir, exp_name=f"{cfg.city.name}-{cfg.strategy.name}-s{cfg.seed}",
-                                  config=config)
+        self.logger = MultiLogger(
+            cfg.logger, self.run_dir, exp_name=f"{cfg.city.name}-{cfg.strategy.name}-s{cfg.seed}", config=config
+        )
         for cb in self.callbacks:
             cb.on_setup(self)
 
@@ -224,15 +252,21 @@ class Experiment:
         except OSError as err:  # e.g. a log file on a full disk: one line, and what survives
             if err.errno not in STORAGE_ERRNOS:
                 raise
-            raise StorageError(f"cannot write {err.filename or 'a run file'} ({err.strerror}). "
-                               f"{self._resume_hint()}") from None
+            raise StorageError(
+                f"cannot write {err.filename or 'a run file'} ({err.strerror}). {self._resume_hint()}"
+            ) from None
         finally:
             self.close()
 
     def _run(self) -> dict:
         cfg, c = self.cfg, self.counters
-        bar = tqdm(total=cfg.train.max_episodes, initial=min(c["episodes"], cfg.train.max_episodes), unit="ep",
-                   disable=not cfg.train.progress, dynamic_ncols=True)
+        bar = tqdm(
+            total=cfg.train.max_episodes,
+            initial=min(c["episodes"], cfg.train.max_episodes),
+            unit="ep",
+            disable=not cfg.train.progress,
+            dynamic_ncols=True,
+        )
         ft, transferred = cfg.finetune, self.init_weights is not None
         eps0 = ft.eps_init if transferred else None
         if c["frames"] == 0:  # a resumed run keeps the epsilon it was checkpointed with
@@ -243,7 +277,7 @@ class Experiment:
         next_eval = (c["episodes"] // cfg.eval.every_episodes + 1) * cfg.eval.every_episodes
         last_success = float("nan")
         try:
-            for batch in ([] if self._finished() else self.collector):  # a finished run resumed: results only
+            for batch in [] if self._finished() else self.collector:  # a finished run resumed: results only
                 c["frames"] += batch.numel()
                 done = batch["next", "done"].squeeze(-1)
                 n_done = int(done.sum())
@@ -251,8 +285,10 @@ class Experiment:
                 if n_done:
                     c["episodes"] += n_done
                     nxt = batch["next"]
-                    episode_stats = {f"train/{k}": float(nxt[k][done].float().mean())
-                                     for k in ("success", "step_count", "outage_count", "cost")}
+                    episode_stats = {
+                        f"train/{k}": float(nxt[k][done].float().mean())
+                        for k in ("success", "step_count", "outage_count", "cost")
+                    }
                     last_success = episode_stats["train/success"]
                 eps = self.agent.set_epsilon_for(c["episodes"], eps0)
                 prefilling = transferred and c["frames"] <= ft.prefill_frames
@@ -292,8 +328,9 @@ class Experiment:
         try:
             write_text(self.run_dir / RESULTS_FILE, json.dumps(results, indent=2))
         except StorageError as err:
-            raise StorageError(f"{err}; T_adapt = {results['t_adapt_episodes']} episodes. "
-                               f"{self._resume_hint()}") from None
+            raise StorageError(
+                f"{err}; T_adapt = {results['t_adapt_episodes']} episodes. {self._resume_hint()}"
+            ) from None
         self._save_or_stop()
         if results["t_adapt_episodes"] is not None:
             self.logger.log({"t_adapt_episodes": results["t_adapt_episodes"]}, step=c["episodes"])
@@ -310,8 +347,10 @@ class Experiment:
         saved = self._saved_at_episodes
         if saved is None:
             return "No checkpoint was written: free space and start again"
-        return (f"The last good checkpoint {self.checkpoint_path} (episode {saved}) is intact: free space and rerun "
-                "with resume=true")
+        return (
+            f"The last good checkpoint {self.checkpoint_path} (episode {saved}) is intact: free space and rerun "
+            "with resume=true"
+        )
 
     def _finished(self) -> bool:
         t, c = self.cfg.train, self.counters
@@ -328,8 +367,14 @@ class Experiment:
         metrics = self.evaluator.evaluate(self.agent.greedy_actor)
         c["evaluations"] += 1
         passed = self.evaluator.meets_criterion(metrics)
-        point = {"episodes": c["episodes"], "frames": c["frames"], "wall_s": round(c["wall_s"], 3),
-                 "updates": c["updates"], "passed": passed, **metrics}
+        point = {
+            "episodes": c["episodes"],
+            "frames": c["frames"],
+            "wall_s": round(c["wall_s"], 3),
+            "updates": c["updates"],
+            "passed": passed,
+            **metrics,
+        }
         self.curve.append(point)
         if passed:
             if conv["streak"] == 0:
@@ -338,8 +383,12 @@ class Experiment:
             span = c["episodes"] - conv["streak_start"]["episodes"]
             if conv["t_adapt_episodes"] is None and span >= self.cfg.eval.window_episodes:
                 s = conv["streak_start"]
-                conv.update(t_adapt_episodes=s["episodes"], t_adapt_frames=s["frames"], t_adapt_wall_s=s["wall_s"],
-                            confirmed_at_episodes=c["episodes"])
+                conv.update(
+                    t_adapt_episodes=s["episodes"],
+                    t_adapt_frames=s["frames"],
+                    t_adapt_wall_s=s["wall_s"],
+                    confirmed_at_episodes=c["episodes"],
+                )
         else:
             conv["streak"], conv["streak_start"] = 0, None
         self.logger.log({f"eval/{k}": v for k, v in metrics.items()}, step=c["episodes"])
@@ -358,9 +407,13 @@ class Experiment:
             "t_adapt_frames": self.convergence["t_adapt_frames"],
             "t_adapt_wall_s": self.convergence["t_adapt_wall_s"],
             "t_adapt_confirmed_episodes": self.convergence["confirmed_at_episodes"],  # the window's last evaluation
-            "criterion": {"success_rate": cfg.eval.success_threshold, "gain_share": cfg.eval.gain_threshold,
-                          "window_episodes": cfg.eval.window_episodes, "every_episodes": cfg.eval.every_episodes,
-                          "eval_pairs": cfg.eval.n_pairs},
+            "criterion": {
+                "success_rate": cfg.eval.success_threshold,
+                "gain_share": cfg.eval.gain_threshold,
+                "window_episodes": cfg.eval.window_episodes,
+                "every_episodes": cfg.eval.every_episodes,
+                "eval_pairs": cfg.eval.n_pairs,
+            },
             "counters": dict(self.counters),
             "final": self.curve[-1] if self.curve else None,
             "curve": self.curve,
@@ -380,13 +433,21 @@ class Experiment:
             return None
         zero, later = self.curve[0], self.curve[1:]
         if not later:
-            return {"zero_shot_success": zero["success_rate"], "zero_shot_gain_share": zero.get("gain_share"),
-                    "min_success": None, "dip": None}
+            return {
+                "zero_shot_success": zero["success_rate"],
+                "zero_shot_gain_share": zero.get("gain_share"),
+                "min_success": None,
+                "dip": None,
+            }
         low = min(later, key=lambda p: p["success_rate"])
-        return {"zero_shot_success": zero["success_rate"], "zero_shot_gain_share": zero.get("gain_share"),
-                "zero_shot_regret": zero["regret_ratio"],
-                "min_success": low["success_rate"], "min_success_at_episodes": low["episodes"],
-                "dip": zero["success_rate"] - low["success_rate"]}
+        return {
+            "zero_shot_success": zero["success_rate"],
+            "zero_shot_gain_share": zero.get("gain_share"),
+            "zero_shot_regret": zero["regret_ratio"],
+            "min_success": low["success_rate"],
+            "min_success_at_episodes": low["episodes"],
+            "dip": zero["success_rate"] - low["success_rate"],
+        }
 
     # checkpoints ------------------------------------------------------------------------
     def save(self) -> Path:
@@ -401,8 +462,11 @@ class Experiment:
             "curve": self.curve,
             "convergence": self.convergence,
             # plain tensors, numbers and strings only: the checkpoint loads without unpickling code
-            "rng": {"torch": torch.get_rng_state(), "numpy": _numpy_state_out(np.random.get_state()),
-                    "python": random.getstate()},
+            "rng": {
+                "torch": torch.get_rng_state(),
+                "numpy": _numpy_state_out(np.random.get_state()),
+                "python": random.getstate(),
+            },
             "world": self.env.world_state(),
             # the collector's next input (the observation after the last step, resets applied);
             # torchrl keeps it in a private attribute and rebuilds it with a reset on construction
@@ -418,13 +482,18 @@ class Experiment:
     def _read_checkpoint(self) -> dict:
         """The checkpoint to resume from, checked before anything is built."""
         cfg = self.cfg
-        network = {"obs_dim": obs_dim(cfg.env.obs_mode, cfg.env.patch_size), "hidden": list(cfg.agent.hidden),
-                   "n_actions": len(MOVES)}  # what DDQNAgent will build (DuelingQNetwork.signature)
+        network = {
+            "obs_dim": obs_dim(cfg.env.obs_mode, cfg.env.patch_size),
+            "hidden": list(cfg.agent.hidden),
+            "n_actions": len(MOVES),
+        }  # what DDQNAgent will build (DuelingQNetwork.signature)
         state = load_checkpoint(self.checkpoint_path, expect_network=network)
         changed = _config_changes(state["config"], asdict(self.cfg))
         if changed:
-            raise CheckpointError(f"checkpoint {self.checkpoint_path} was made with another config "
-                                  f"({'; '.join(changed)}); resume with the same settings or start a new run folder")
+            raise CheckpointError(
+                f"checkpoint {self.checkpoint_path} was made with another config "
+                f"({'; '.join(changed)}); resume with the same settings or start a new run folder"
+            )
         return state
 
     def _restore(self, state: dict) -> None:
@@ -440,8 +509,9 @@ class Experiment:
         self.env.load_world_state(state["world"])
         carrier = state["carrier"]
         if carrier is not None:
-            self.collector._carrier = TensorDict(carrier["data"], batch_size=carrier["batch_size"],
-                                                 device=self.cfg.device)
+            self.collector._carrier = TensorDict(
+                carrier["data"], batch_size=carrier["batch_size"], device=self.cfg.device
+            )
 
     def close(self) -> None:
         """Stop the collector and free the run folder for another run."""
@@ -468,8 +538,15 @@ def _numpy_state_in(state: list) -> tuple:
 
 
 # settings a resumed run may change: budgets and bookkeeping, not the experiment itself
-RESUMABLE_CHANGES = {"resume", "train.max_episodes", "train.max_wall_s", "train.stop_on_convergence",
-                     "train.checkpoint_every_s", "train.progress", "logger"}
+RESUMABLE_CHANGES = {
+    "resume",
+    "train.max_episodes",
+    "train.max_wall_s",
+    "train.stop_on_convergence",
+    "train.checkpoint_every_s",
+    "train.progress",
+    "logger",
+}
 
 
 def _config_changes(old: dict, new: dict, prefix: str = "") -> list[str]:

@@ -20,7 +20,9 @@ class LoggerConfig:
     project: str = "uav-tl"
     group: Optional[str] = None
     tags: List[str] = field(default_factory=list)
-    wandb_mode: str = bounded("auto", choices=("auto", "offline", "online"))  # auto: online when logged in to wandb, else offline | offline | online
+    wandb_mode: str = bounded(
+        "auto", choices=("auto", "offline", "online")
+    )  # auto: online when logged in to wandb, else offline | offline | online
 
 
 def wandb_logged_in() -> bool:
@@ -53,8 +55,13 @@ class MultiLogger:
                     mode = "online" if wandb_logged_in() else "offline"
                 previous = os.environ.get("WANDB_MODE")
                 logger = WandbLogger(
-                    exp_name, offline=(mode == "offline"), save_dir=str(run_dir), project=cfg.project,
-                    group=cfg.group, tags=list(cfg.tags), config=config,
+                    exp_name,
+                    offline=(mode == "offline"),
+                    save_dir=str(run_dir),
+                    project=cfg.project,
+                    group=cfg.group,
+                    tags=list(cfg.tags),
+                    config=config,
                 )
                 # TorchRL's WandbLogger sets WANDB_MODE for the whole process and never restores it
                 if previous is None:

@@ -1,4 +1,4 @@
-"""Transfer learning between cities: similarity of cities and selection of a source model (SPEC §4)."""
+"""Transfer learning between cities: similarity of cities and selection of a source model (docs/method.md §4)."""
 
 from uav_tl.transfer.similarity import (
     FACTORS,
@@ -14,6 +14,14 @@ from uav_tl.transfer.similarity import (
 )
 
 __all__ = [
-    "FACTORS", "Decision", "Normalisers", "SimilarityWeights", "composite", "factor_scores", "feature_matrix",
-    "fit_weights", "select", "similarity",
+    "FACTORS",
+    "Decision",
+    "Normalisers",
+    "SimilarityWeights",
+    "composite",
+    "factor_scores",
+    "feature_matrix",
+    "fit_weights",
+    "select",
+    "similarity",
 ]

@@ -24,12 +24,19 @@ def transfer_samples(library: ModelStore) -> list[tuple[np.ndarray, float]]:
     for h in history:
         if h.strategy == "scratch" and h.source_id is None:
             scratch.setdefault(h.target_city, []).append(_episodes(h))
-    pairs = [h for h in history if h.source_id and h.extra.get("source_features") and h.extra.get("target_features")
-             and h.target_city in scratch]
+    pairs = [
+        h
+        for h in history
+        if h.source_id
+        and h.extra.get("source_features")
+        and h.extra.get("target_features")
+        and h.target_city in scratch
+    ]
     if not pairs:
         return []
-    feats = {CityFeatures.from_dict(h.extra["source_features"]) for h in pairs} | \
-            {CityFeatures.from_dict(h.extra["target_features"]) for h in pairs}
+    feats = {CityFeatures.from_dict(h.extra["source_features"]) for h in pairs} | {
+        CityFeatures.from_dict(h.extra["target_features"]) for h in pairs
+    }
     norms = Normalisers.from_features(sorted(feats, key=lambda f: f.as_vector().tolist()))
     samples = []
     for h in pairs:
@@ -49,7 +56,9 @@ def _episodes(h) -> float:
 def learned_weights(library: ModelStore, seed: int = 0) -> SimilarityWeights:
     samples = transfer_samples(library)
     if len(samples) < 3:
-        raise ValueError(f"strategy.learned_weights needs >= 3 transfer runs with a scratch baseline in the "
-                         f"library's history, found {len(samples)}; run transfers first or use hand-set weights")
+        raise ValueError(
+            f"strategy.learned_weights needs >= 3 transfer runs with a scratch baseline in the "
+            f"library's history, found {len(samples)}; run transfers first or use hand-set weights"
+        )
     weights, _ = fit_weights(samples, seed=seed)
     return weights

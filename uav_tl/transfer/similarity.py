@@ -1,14 +1,14 @@
-"""City similarity and model selection (SPEC §4), plus weights learned from transfer outcomes.
+"""City similarity and model selection (docs/method.md §4.2-4.3), plus weights learned from transfer outcomes.
 
 Factors in [0, 1] (FACTORS order): height 1 - |dH| / H_max (H = mean building height), coverage
 1 - |dC| (C a fraction), uav_altitude 1 - |dh| / h_max, map_size 1 - |dA| / A_max, stations
 1 - |dN| / N_max. H_max, h_max and A_max are the largest observed differences, N_max the most
 stations in any city. By default they are measured over the library *plus the new city*, so each
 factor lies in [0, 1] (clipped anyway, e.g. for precomputed normalisers); scores of old pairs thus
-move when a new city widens a range. Max building height is not a factor (SPEC §4 omits it).
+move when a new city widens a range. Max building height is not a factor (the paper omits it).
 
 The composite is S = sum_k w_k S_k / sum_k w_k, in [0, 1] for any weights; with weights summing
-to 1 it is SPEC's S = sum_k w_k S_k.
+to 1 it is the paper's S = sum_k w_k S_k.
 """
 
 from __future__ import annotations
@@ -76,8 +76,8 @@ def _vector(city: CityFeatures | np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Normalisers:
-    """Denominators of the factors: h_max = largest mean-height difference (SPEC's H_max),
-    a_max = largest map-area difference, alt_max = largest UAV-altitude difference (SPEC's h_max),
+    """Denominators of the factors: h_max = largest mean-height difference (the paper's H_max),
+    a_max = largest map-area difference, alt_max = largest UAV-altitude difference (the paper's h_max),
     n_max = most stations in any city. Coverage needs none (it is a fraction)."""
 
     h_max: float
@@ -103,12 +103,11 @@ class Normalisers:
         return np.maximum([self.h_max, 1.0, self.alt_max, self.a_max, self.n_max], _EPS)
 
 
-def factor_scores(new: CityFeatures | np.ndarray, library: Library,
-                  norms: Normalisers | None = None) -> np.ndarray:
+def factor_scores(new: CityFeatures | np.ndarray, library: Library, norms: Normalisers | None = None) -> np.ndarray:
     """[n, 5] factor scores (FACTORS order) of ``new`` against each library entry, in [0, 1].
 
     ``norms`` defaults to the normalisers of the library plus ``new``. Scoring against one model
-    (e.g. S_env of M_G, SPEC §5) should pass the full library's normalisers: over two cities every
+    (e.g. S_env of M_G, docs/method.md §5) should pass the full library's normalisers: over two cities every
     differing factor scores 0.
     """
     lib, x = feature_matrix(library), _vector(new)
@@ -130,8 +129,12 @@ def composite(factors: np.ndarray, weights: SimilarityWeights = SimilarityWeight
     return np.asarray(factors, dtype=np.float64) @ (w / w.sum())
 
 
-def similarity(new: CityFeatures | np.ndarray, library: Library,
-               weights: SimilarityWeights = SimilarityWeights(), norms: Normalisers | None = None) -> np.ndarray:
+def similarity(
+    new: CityFeatures | np.ndarray,
+    library: Library,
+    weights: SimilarityWeights = SimilarityWeights(),
+    norms: Normalisers | None = None,
+) -> np.ndarray:
     """[n] composite similarity of ``new`` to each library entry, in [0, 1]."""
     return composite(factor_scores(new, library, norms), weights)
 
@@ -150,8 +153,13 @@ class Decision:
     tau: float
 
 
-def select(new: CityFeatures | np.ndarray, library_features: Library, tau: float = 0.6,
-           weights: SimilarityWeights = SimilarityWeights(), norms: Normalisers | None = None) -> Decision:
+def select(
+    new: CityFeatures | np.ndarray,
+    library_features: Library,
+    tau: float = 0.6,
+    weights: SimilarityWeights = SimilarityWeights(),
+    norms: Normalisers | None = None,
+) -> Decision:
     """M* = argmax_i S if max_i S >= tau, else the fallback. Ties go to the lowest index."""
     if not 0.0 <= tau <= 1.0:
         raise ValueError(f"tau must lie in [0, 1], got {tau}")
@@ -188,8 +196,13 @@ def _spearman(scores: np.ndarray, target: np.ndarray) -> np.ndarray:
     return np.divide(rs.T @ rt, denom, out=np.zeros(scores.shape[1]), where=denom > 0)
 
 
-def fit_weights(samples: Sequence[tuple[np.ndarray, float]], n_candidates: int = 4000, refine_rounds: int = 4,
-                seed: int = 0, drop_nan: bool = False) -> tuple[SimilarityWeights, float]:
+def fit_weights(
+    samples: Sequence[tuple[np.ndarray, float]],
+    n_candidates: int = 4000,
+    refine_rounds: int = 4,
+    seed: int = 0,
+    drop_nan: bool = False,
+) -> tuple[SimilarityWeights, float]:
     """Weights (>= 0, sum 1) whose composite best rank-predicts transfer speed-ups; returns them
     and the Spearman correlation reached between the composite and -ratio.
 
