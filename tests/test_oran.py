@@ -711,3 +711,19 @@ def test_job_params_are_stored_resolved(ric):
         "all",
     )
     assert cfg.train.max_episodes == 10 and cfg.city.name == "ottawa" and cfg.resume
+
+
+@pytest.mark.parametrize("strategy", ["selection", "scratch"])
+def test_a_tl_job_trains_what_the_command_line_trains(strategy):
+    """A TL job's config is the command line's (the same YAML groups), apart from what the rApp sets."""
+    from dataclasses import asdict
+
+    from uav_tl.config import compose_experiment
+    from uav_tl.oran.rapps import tl_config
+
+    job = asdict(tl_config({"city": "ottawa", "strategy": strategy}))
+    cli = asdict(compose_experiment([f"+strategy={strategy}", "city=ottawa"]))
+    for group in ("city", "radio", "env", "agent", "finetune", "eval", "strategy"):
+        assert job[group] == cli[group], group
+    assert job["train"] == {**cli["train"], "progress": False}  # the job logs its own progress
+    assert job["train"]["max_episodes"] == {"selection": 6000, "scratch": 20000}[strategy]

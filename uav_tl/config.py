@@ -3,12 +3,22 @@
 The schema is stored as ``uav_tl_schema`` (outside every option group, so it cannot be
 selected as an option by mistake); ``conf/config.yaml`` names it first in its defaults.
 Typos and wrong types then fail with Hydra's own errors, e.g. ``Key 'lrr' not in 'AgentConfig'``.
+
+:func:`compose_experiment` gives the config a command line runs, as the dataclass, to callers
+that are not Hydra apps (the O-RAN TL rApp): the YAML groups stay the one source of what a
+strategy or a city sets.
 """
 
 from __future__ import annotations
 
-from hydra.core.config_store import ConfigStore
+from typing import Sequence
 
+from hydra import compose, initialize_config_dir
+from hydra.core.config_store import ConfigStore
+from hydra.core.global_hydra import GlobalHydra
+from omegaconf import OmegaConf
+
+from uav_tl import CONF_DIR
 from uav_tl.training.experiment import ExperimentConfig
 
 SCHEMA_NAME = "uav_tl_schema"
@@ -16,3 +26,13 @@ SCHEMA_NAME = "uav_tl_schema"
 
 def register_configs() -> None:
     ConfigStore.instance().store(name=SCHEMA_NAME, node=ExperimentConfig)
+
+
+def compose_experiment(overrides: Sequence[str] = ()) -> ExperimentConfig:
+    """The :class:`ExperimentConfig` that ``python -m uav_tl.train <overrides>`` runs, e.g.
+    ``compose_experiment(["+strategy=selection", "city=ottawa"])`` (Hydra composes ``conf/``)."""
+    register_configs()
+    if GlobalHydra.instance().is_initialized():  # inside a Hydra app: its search path is CONF_DIR too
+        return OmegaConf.to_object(compose("config", overrides=list(overrides)))
+    with initialize_config_dir(version_base="1.3", config_dir=str(CONF_DIR)):
+        return OmegaConf.to_object(compose("config", overrides=list(overrides)))

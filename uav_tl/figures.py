@@ -17,7 +17,7 @@ from uav_tl.cities import Area, City  # noqa: E402
 from uav_tl.radio import RadioMap  # noqa: E402
 
 
-def _overlay(ax, stations: np.ndarray, launch: Area, target: Area) -> None:
+def draw_overlay(ax, stations: np.ndarray, launch: Area, target: Area) -> None:
     ax.scatter(
         stations[:, 0],
         stations[:, 1],
@@ -35,7 +35,7 @@ def _overlay(ax, stations: np.ndarray, launch: Area, target: Area) -> None:
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=3, fontsize=8, frameon=False)
 
 
-def _panel(ax, fig, data: np.ndarray, extent, title: str, cmap: str, label: str, vmin=None, vmax=None) -> None:
+def draw_panel(ax, fig, data: np.ndarray, extent, title: str, cmap: str, label: str, vmin=None, vmax=None) -> None:
     im = ax.imshow(data, origin="lower", extent=extent, cmap=cmap, vmin=vmin, vmax=vmax, interpolation="nearest")
     ax.set_title(title, fontsize=10)
     ax.set_xlabel("x (m, east)")
@@ -101,16 +101,16 @@ def render_city(
     paths = []
     for key, data, extent, title, cmap, label, vmin, vmax in panels:
         fig, ax = plt.subplots(figsize=(7, 5))
-        _panel(ax, fig, data, extent, title, cmap, label, vmin, vmax)
-        _overlay(ax, radio_map.stations, launch, target)
+        draw_panel(ax, fig, data, extent, title, cmap, label, vmin, vmax)
+        draw_overlay(ax, radio_map.stations, launch, target)
         fig.tight_layout()
         paths.append(out_dir / f"{name}_{key}.png")
         fig.savefig(paths[-1], dpi=dpi)
         plt.close(fig)
     fig, axes = plt.subplots(1, len(panels), figsize=(6.5 * len(panels), 5))
     for ax, (_key, data, extent, title, cmap, label, vmin, vmax) in zip(np.atleast_1d(axes), panels):
-        _panel(ax, fig, data, extent, title, cmap, label, vmin, vmax)
-        _overlay(ax, radio_map.stations, launch, target)
+        draw_panel(ax, fig, data, extent, title, cmap, label, vmin, vmax)
+        draw_overlay(ax, radio_map.stations, launch, target)
     fig.tight_layout()
     paths.append(out_dir / f"{name}_maps.png")
     fig.savefig(paths[-1], dpi=dpi)

@@ -216,12 +216,13 @@ def _with_areas(city: City, cfg: CityConfig) -> City:
         return city
     return dataclasses.replace(
         city,
-        launch_area=_area(cfg.launch_area) or city.launch_area,
-        target_area=_area(cfg.target_area) or city.target_area,
+        launch_area=as_area(cfg.launch_area) or city.launch_area,
+        target_area=as_area(cfg.target_area) or city.target_area,
     )
 
 
-def _area(a) -> Optional[Area]:
+def as_area(a) -> Optional[Area]:
+    """An :class:`Area` from a config's area (a dataclass, a dict from YAML, or None)."""
     if a is None or isinstance(a, Area):
         return a
     return Area(**dict(a))

@@ -21,9 +21,9 @@ from uav_tl.oran.errors import Invalid
 from uav_tl.oran.schemas import CL_FIELDS, TL_RESERVED
 
 
-def _merged(schema_cls, overrides: dict, what: str, which: str):
-    """``schema_cls()`` with ``overrides`` (dotted keys) applied; each is checked against the
-    documented schema of its setting first, then by OmegaConf."""
+def _merged(base, overrides: dict, what: str, which: str):
+    """``base`` (a config dataclass) with ``overrides`` (dotted keys) applied; each is checked
+    against the documented schema of its setting first, then by OmegaConf."""
     from omegaconf import OmegaConf
     from omegaconf.errors import OmegaConfBaseException
 
@@ -36,7 +36,7 @@ def _merged(schema_cls, overrides: dict, what: str, which: str):
         why = value_error(keys[key], value)
         if why is not None:
             raise Invalid(f"{what} override {key}={value!r}: {why}")
-    cfg = OmegaConf.structured(schema_cls)
+    cfg = OmegaConf.structured(base)
     for key, value in overrides.items():
         try:
             try:
@@ -65,10 +65,10 @@ def _in_range(cfg, what: str) -> None:
 
 
 def tl_config(params: dict, library_root: Optional[str] = None):
-    """The :class:`~uav_tl.training.ExperimentConfig` of a TL job (the paper's recipe, then the
-    job's budget and overrides)."""
-    from uav_tl.cities.catalog import CityConfig
-    from uav_tl.training import ExperimentConfig
+    """The :class:`~uav_tl.training.ExperimentConfig` of a TL job: what
+    ``python -m uav_tl.train +strategy=<strategy> city=<city>`` runs (the same YAML groups, so the
+    same budget and recipe), then the job's budget and overrides."""
+    from uav_tl.config import compose_experiment
 
     overrides = dict(params.get("overrides") or {})
     reserved = sorted(k for k in overrides if k.split(".")[0] in TL_RESERVED)
@@ -76,12 +76,11 @@ def tl_config(params: dict, library_root: Optional[str] = None):
         raise Invalid(
             f"TL job overrides may not set {', '.join(reserved)}: the TL rApp sets {', '.join(TL_RESERVED)} itself"
         )
-    cfg = _merged(ExperimentConfig, overrides, "TL job", "tl")
-    cfg.city = CityConfig(name=params["city"], source="builtin")
+    strategy = params.get("strategy", "selection")
+    cfg = _merged(compose_experiment([f"+strategy={strategy}", f"city={params['city']}"]), overrides, "TL job", "tl")
     cfg.seed = int(params.get("seed", 0))
     cfg.resume = True  # a retried job continues from its checkpoint
     cfg.source = None
-    cfg.strategy.name = params.get("strategy", "selection")
     decision = params.get("decision") or {}
     if "tau" in decision:  # record the policy the Near-RT RIC decided under, not the defaults
         cfg.strategy.tau = float(decision["tau"])
@@ -109,7 +108,7 @@ def cl_config(params: dict):
     for key in CL_FIELDS:
         if key in overrides:
             raise Invalid(f"CL job: give {key} as its own field, not as an override")
-    cl = _merged(CLConfig, overrides, "CL job", "cl")
+    cl = _merged(CLConfig(), overrides, "CL job", "cl")
     cl.rounds, cl.local_episodes, cl.eval_every = (int(params[k]) for k in ("rounds", "local_episodes", "eval_every"))
     _in_range(cl, "CL job")
     return cl

@@ -350,7 +350,9 @@ class TLJobRequest(Strict):
     city: JobCity
     decision_id: Optional[EntityId] = None
     source_id: Optional[EntityId] = None
-    episodes: Optional[Int(ge=1, le=1_000_000)] = Field(None, description="training budget (default: 5000)")
+    episodes: Optional[Int(ge=1, le=1_000_000)] = Field(
+        None, description="training budget (default: the strategy's, as on the command line)"
+    )
     max_wall_s: Optional[Number(ge=0, le=30 * 86400)] = Field(
         None, description="wall-clock budget in s (0 or None: none)"
     )

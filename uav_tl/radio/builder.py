@@ -332,7 +332,7 @@ class CityMap:
 def city_map_for(city_cfg, radio: Optional[RadioConfig] = None) -> CityMap:
     """The radio map and areas a :class:`~uav_tl.cities.catalog.CityConfig` stands for."""
     from uav_tl.cities import Window, default_areas
-    from uav_tl.cities.catalog import _area, build_city
+    from uav_tl.cities.catalog import as_area, build_city
     from uav_tl.radio.procedural import procedural_radio_map
 
     radio = radio or RadioConfig()
@@ -355,6 +355,6 @@ def city_map_for(city_cfg, radio: Optional[RadioConfig] = None) -> CityMap:
             rm = RadioMap.load(city_cfg.radio_map_file)
         x0, x1, y0, y1 = rm.extent
         launch, target = default_areas(Window(x0, y0, x1 - x0, y1 - y0, rm.cell_size))
-        return CityMap(rm, _area(city_cfg.launch_area) or launch, _area(city_cfg.target_area) or target)
+        return CityMap(rm, as_area(city_cfg.launch_area) or launch, as_area(city_cfg.target_area) or target)
     city = build_city(city_cfg)
     return CityMap(city_radio_map(city, radio), city.launch_area, city.target_area, city)

@@ -521,11 +521,11 @@ def city_map_of(name: str, exp: Optional[dict] = None):
 
 
 def _map_panel(ax, fig, cm, title: str) -> None:
-    from uav_tl.figures import _overlay, _panel
+    from uav_tl.figures import draw_overlay, draw_panel
 
     rm = cm.radio_map
-    _panel(ax, fig, rm.psi, rm.extent, title, "magma_r", "psi = Pr(SINR <= 0 dB)", 0, 1)
-    _overlay(ax, np.asarray(rm.stations), cm.launch_area, cm.target_area)
+    draw_panel(ax, fig, rm.psi, rm.extent, title, "magma_r", "psi = Pr(SINR <= 0 dB)", 0, 1)
+    draw_overlay(ax, np.asarray(rm.stations), cm.launch_area, cm.target_area)
     if ax.get_legend() is not None:
         ax.get_legend().remove()
 

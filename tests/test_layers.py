@@ -1,0 +1,144 @@
+"""The package's imports point one way along the pipeline, and nothing imports in a circle.
+
+Every ``import uav_tl...`` in the source, inside functions too, is an edge from one module to
+another. A module may import its own package, a lower layer or the shared utilities; command-line
+entry points (``__main__`` modules, ``train``, ``build_library``, ``cli``) may import anything and
+are imported by entry points only.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import uav_tl
+
+PACKAGE = Path(uav_tl.__file__).resolve().parent
+
+# the pipeline, bottom to top; a package may import the ones before it
+LAYERS = [
+    {"uav_tl", "ranges", "atomic", "lock", "npzfile", "sionna_runtime"},  # shared utilities
+    {"cities"},
+    {"radio"},
+    {"figures"},  # city and radio-map figures
+    {"env"},
+    {"agent"},
+    {"training", "config"},
+    {"library"},
+    {"transfer"},
+    {"continual"},
+    {"reproduce", "oran"},
+]
+ENTRY_POINTS = {"train", "build_library", "cli"}
+
+
+def module_name(path: Path) -> str:
+    parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def imports() -> dict[str, set[str]]:
+    """Each module of the package and the package modules it imports (anywhere in its source,
+    functions included)."""
+    out = {}
+    for path in sorted(PACKAGE.rglob("*.py")):
+        targets, tree = set(), ast.parse(path.read_text(), str(path))
+        for node in ast.walk(tree):  # imports for type checkers only are not imports
+            if isinstance(node, ast.If) and ast.unparse(node.test) in ("TYPE_CHECKING", "typing.TYPE_CHECKING"):
+                node.body = []
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names = [node.module]
+            elif isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            else:
+                continue
+            targets |= {n for n in names if n == "uav_tl" or n.startswith("uav_tl.")}
+        out[module_name(path)] = targets
+    return out
+
+
+def part(module: str) -> str:
+    """The top-level part of the package a module belongs to (``uav_tl.env.world`` -> ``env``)."""
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else "uav_tl"
+
+
+def is_entry(module: str) -> bool:
+    return module.endswith(".__main__") or part(module) in ENTRY_POINTS
+
+
+def layer(module: str) -> int:
+    for i, names in enumerate(LAYERS):
+        if part(module) in names:
+            return i
+    raise AssertionError(f"{module} is in no layer: add its package to LAYERS or ENTRY_POINTS")
+
+
+def test_every_module_is_placed():
+    for module in imports():
+        if not is_entry(module):
+            layer(module)
+
+
+def test_imports_point_down_the_pipeline():
+    upward = []
+    for source, targets in imports().items():
+        for target in targets:
+            if is_entry(target) and not is_entry(source):
+                upward.append(f"{source} imports the entry point {target}")
+            elif not is_entry(source) and part(source) != part(target) and layer(target) > layer(source):
+                upward.append(f"{source} ({part(source)}) imports {target} ({part(target)}), a higher layer")
+    assert not upward, "\n".join(sorted(upward))
+
+
+def test_no_import_cycle_between_modules():
+    graph = imports()
+    state: dict[str, int] = {}  # 1 on the current path, 2 done
+    cycles = []
+
+    def visit(node: str, path: list[str]) -> None:
+        state[node] = 1
+        for nxt in sorted(graph.get(node, ())):
+            if nxt not in graph or nxt == node or node.startswith(nxt + "."):
+                continue  # a package's __init__ re-exporting its modules is not a cycle
+            if state.get(nxt) == 1:
+                cycles.append(" -> ".join(path[path.index(nxt) :] + [nxt]) if nxt in path else f"{node} -> {nxt}")
+            elif nxt not in state:
+                visit(nxt, path + [nxt])
+        state[node] = 2
+
+    for module in sorted(graph):
+        if module not in state:
+            visit(module, [module])
+    assert not cycles, "\n".join(cycles)
+
+
+def test_no_private_name_crosses_a_package():
+    crossing = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        source = module_name(path)
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.ImportFrom) and node.level == 0 and (node.module or "").startswith("uav_tl"):
+                private = [a.name for a in node.names if a.name.startswith("_") and not a.name.startswith("__")]
+                if private and part(node.module) != part(source):
+                    crossing.append(f"{source} imports {', '.join(private)} from {node.module}")
+    assert not crossing, "\n".join(crossing)
+
+
+def test_the_checker_sees_an_upward_import(tmp_path, monkeypatch):
+    """The walk is not vacuous: an env module importing training would be reported."""
+    fake = tmp_path / "uav_tl"
+    (fake / "env").mkdir(parents=True)
+    (fake / "training").mkdir()
+    (fake / "__init__.py").write_text("")
+    (fake / "env" / "__init__.py").write_text("")
+    (fake / "training" / "__init__.py").write_text("")
+    (fake / "env" / "world.py").write_text("def f():\n    from uav_tl.training import Experiment\n")
+    monkeypatch.setattr(__import__(__name__), "PACKAGE", fake)
+    try:
+        test_imports_point_down_the_pipeline()
+    except AssertionError as err:
+        assert "uav_tl.env.world (env) imports uav_tl.training (training), a higher layer" in str(err)
+    else:
+        raise AssertionError("an upward import went unnoticed")
