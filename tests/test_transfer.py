@@ -13,9 +13,9 @@ from uav_tl.agent import AgentConfig, DDQNAgent, NetworkMismatch
 from uav_tl.cities import PAPER_CITIES
 from uav_tl.env import WorldConfig
 from uav_tl.env.dynamics import obs_dim
-from uav_tl.library import ModelEntry, SQLiteLibrary
+from uav_tl.library import LibraryMissing, ModelEntry, SQLiteLibrary
 from uav_tl.training import Experiment, ExperimentConfig
-from uav_tl.transfer.strategies import LibraryMissing, resolve_start
+from uav_tl.transfer.strategies import resolve_start
 
 OBS = obs_dim(WorldConfig().obs_mode, WorldConfig().patch_size)  # the default observation
 

@@ -71,12 +71,12 @@ def check_config(cfg: DictConfig) -> None:
 def run(cfg: DictConfig) -> dict:
     # heavy imports after Hydra has parsed the command line
     from uav_tl.atomic import StorageError, write_text
-    from uav_tl.library import LibraryError
+    from uav_tl.library import LibraryError, LibraryMissing
     from uav_tl.lock import FolderLocked
     from uav_tl.radio import RadioMapError
     from uav_tl.sionna_runtime import RayTracerUnavailable
     from uav_tl.training import CheckpointError
-    from uav_tl.transfer.strategies import LibraryMissing, run_experiment
+    from uav_tl.transfer.strategies import run_experiment
 
     check_config(cfg)
     run_dir = Path(HydraConfig.get().runtime.output_dir)

@@ -39,8 +39,7 @@ def main() -> None:
 def _run(cfg) -> None:
     from uav_tl.continual.fedavg import AggregationError
     from uav_tl.continual.rapp import update_fallback
-    from uav_tl.library import LibraryError, open_library
-    from uav_tl.transfer.strategies import LibraryMissing
+    from uav_tl.library import LibraryError, LibraryMissing, open_library
 
     run = OmegaConf.to_object(cfg)
     run_dir = Path(HydraConfig.get().runtime.output_dir)

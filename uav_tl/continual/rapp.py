@@ -17,10 +17,9 @@ from typing import Optional
 from uav_tl.cities import CityFeatures
 from uav_tl.cities.catalog import CityConfig, build_city
 from uav_tl.continual.fedavg import CLConfig, ContinualLearner
-from uav_tl.library import ModelEntry, ModelStore, open_library
+from uav_tl.library import BUILD_HINT, LibraryMissing, ModelEntry, ModelStore, open_library
 from uav_tl.radio import RadioConfig, city_map_for
 from uav_tl.transfer.similarity import Normalisers, SimilarityWeights, similarity
-from uav_tl.transfer.strategies import BUILD_HINT, LibraryMissing
 
 
 def similarity_to_mg(

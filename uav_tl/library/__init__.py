@@ -2,11 +2,22 @@
 the transfer history, kept on disk for transfer runs, model selection, continual learning and O-RAN."""
 
 from uav_tl.library.sqlite import SQLiteLibrary, open_library
-from uav_tl.library.store import HistoryRecord, LibraryError, ModelEntry, ModelStore, check_weights, non_finite_tensors
+from uav_tl.library.store import (
+    BUILD_HINT,
+    HistoryRecord,
+    LibraryError,
+    LibraryMissing,
+    ModelEntry,
+    ModelStore,
+    check_weights,
+    non_finite_tensors,
+)
 
 __all__ = [
+    "BUILD_HINT",
     "HistoryRecord",
     "LibraryError",
+    "LibraryMissing",
     "ModelEntry",
     "ModelStore",
     "SQLiteLibrary",

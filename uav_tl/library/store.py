@@ -19,6 +19,13 @@ from uav_tl.cities.features import FEATURE_NAMES
 KINDS = ("city", "fallback")  # "fallback" is M_G, trained in the synthetic average city
 
 
+BUILD_HINT = "python -m uav_tl.build_library"  # how a user fills a library (named in LibraryMissing's messages)
+
+
+class LibraryMissing(RuntimeError):
+    """The library lacks the models (or M_G) a strategy or a decision needs."""
+
+
 class LibraryError(ValueError):
     """The library cannot do what was asked: unknown entry, damaged file, foreign or corrupt index."""
 

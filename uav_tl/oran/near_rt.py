@@ -31,13 +31,13 @@ from typing import Callable, Optional, Protocol
 import numpy as np
 
 from uav_tl.cities.features import FEATURE_NAMES
+from uav_tl.library import BUILD_HINT
 from uav_tl.oran.a1 import MODEL_SELECTION_TYPE_ID, PolicyInstance, PolicyStatus
 from uav_tl.oran.errors import Conflict, NotFound, Unavailable
 from uav_tl.oran.schemas import DecisionRequest
 from uav_tl.transfer.similarity import FACTORS, Normalisers, SimilarityWeights, select
 
 log = logging.getLogger("uav_tl.oran.near_rt")
-BUILD_HINT = "python -m uav_tl.build_library"  # the same hint as uav_tl.transfer.strategies.BUILD_HINT
 _AREA, _HEIGHT, _STATIONS, _ALTITUDE = (
     FEATURE_NAMES.index(k) for k in ("area_m2", "mean_height", "n_stations", "uav_altitude")
 )

@@ -355,10 +355,9 @@ def _expected_errors() -> tuple:
     from uav_tl.agent import NetworkMismatch
     from uav_tl.cities import CityError
     from uav_tl.continual.fedavg import AggregationError
-    from uav_tl.library import LibraryError
+    from uav_tl.library import LibraryError, LibraryMissing
     from uav_tl.oran.errors import ORANError
     from uav_tl.training import CheckpointError
-    from uav_tl.transfer.strategies import LibraryMissing
 
     return (ORANError, LibraryError, LibraryMissing, AggregationError, CheckpointError, NetworkMismatch, CityError)
 

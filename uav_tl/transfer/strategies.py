@@ -16,17 +16,20 @@ from typing import Optional
 import numpy as np
 
 from uav_tl.cities import CityFeatures
-from uav_tl.library import HistoryRecord, LibraryError, ModelEntry, ModelStore, check_weights, open_library
+from uav_tl.library import (
+    BUILD_HINT,
+    HistoryRecord,
+    LibraryError,
+    LibraryMissing,
+    ModelEntry,
+    ModelStore,
+    check_weights,
+    open_library,
+)
 from uav_tl.radio import city_map_for
 from uav_tl.training import Callback, Experiment, ExperimentConfig
 from uav_tl.training.experiment import STRATEGIES
 from uav_tl.transfer.similarity import Normalisers, SimilarityWeights, select
-
-BUILD_HINT = "python -m uav_tl.build_library"
-
-
-class LibraryMissing(RuntimeError):
-    """The strategy needs library models (or M_G) that are not there yet."""
 
 
 @dataclass
