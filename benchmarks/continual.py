@@ -63,7 +63,8 @@ def fold(lib_path: str, weighting: str, rounds: int, seed: int, out: str) -> lis
 def transfer(job: dict) -> dict:
     from uav_tl.cities.catalog import CityConfig
     from uav_tl.library import SQLiteLibrary
-    from uav_tl.training import Experiment, ExperimentConfig
+    from uav_tl.training import Experiment
+    from uav_tl.transfer import ExperimentConfig
 
     cfg = ExperimentConfig(seed=job["seed"])
     cfg.city = CityConfig(name=job["target"], source="builtin")

@@ -88,7 +88,7 @@ PROTOCOL_EXTRA_SEEDS = ("york", "ottawa", "beijing")
 def configure(city: str, variant: str, seed: int):
     from uav_tl.cities.catalog import CityConfig
     from uav_tl.env.world import paper_world
-    from uav_tl.training import ExperimentConfig
+    from uav_tl.transfer import ExperimentConfig
 
     cfg = ExperimentConfig(seed=seed)
     cfg.city = CityConfig(name=city, source="builtin")

@@ -68,7 +68,7 @@ RECIPES = {  # fine-tuning recipes (FineTuneConfig fields); "guarded" is conf/fi
 
 def run_one(job: dict) -> dict:
     from uav_tl.cities.catalog import CityConfig
-    from uav_tl.training import ExperimentConfig
+    from uav_tl.transfer import ExperimentConfig
     from uav_tl.transfer.strategies import run_experiment
 
     cfg = ExperimentConfig(seed=job["seed"])

@@ -44,7 +44,7 @@ def small_config(**train):
     """An ExperimentConfig for a quick run on a 480 m x 320 m procedural map."""
     from uav_tl.cities import Area
     from uav_tl.cities.catalog import CityConfig
-    from uav_tl.training import ExperimentConfig
+    from uav_tl.transfer import ExperimentConfig
 
     cfg = ExperimentConfig()
     cfg.city = CityConfig(
@@ -67,3 +67,27 @@ def small_config(**train):
     for key, value in train.items():
         setattr(cfg.train, key, value)
     return cfg
+
+
+def library_entry(city: str, network: dict, converged: bool = True):
+    """A library entry for a paper city's twin, declaring ``network`` (its weights are added with it)."""
+    from uav_tl.cities import PAPER_CITIES
+    from uav_tl.library import ModelEntry
+
+    return ModelEntry(
+        id="",
+        city=city,
+        kind="city",
+        version=0,
+        features=PAPER_CITIES[city].as_dict(),
+        config={},
+        seed=0,
+        strategy="scratch",
+        t_adapt_episodes=100 if converged else None,
+        final_success=1.0,
+        final_regret=1.0,
+        curve=[],
+        network=network,
+        created_at=0.0,
+        weights_sha256="",
+    )

@@ -28,7 +28,8 @@ from uav_tl import atomic
 from uav_tl.atomic import StorageError
 from uav_tl.lock import FolderLock, FolderLocked
 from uav_tl.ranges import ConfigRangeError, range_errors
-from uav_tl.training import CheckpointError, Experiment, ExperimentConfig
+from uav_tl.training import CheckpointError, Experiment
+from uav_tl.transfer import ExperimentConfig
 
 
 def snapshot(folder: Path) -> dict:

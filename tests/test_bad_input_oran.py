@@ -106,8 +106,8 @@ BAD_WEIGHTS = [
 ]
 BAD_ENTRIES = [
     ({"network": {}}, "has no network signature"),
-    ({"network": {"obs_dim": 0, "hidden": [8], "n_actions": 4}}, "not obs_dim, hidden and n_actions"),
-    ({"network": {**NET, "hidden": [8.5]}}, "not obs_dim, hidden and n_actions"),
+    ({"network": {"obs_dim": 0, "hidden": [8], "n_actions": 4}}, "must be positive integers"),
+    ({"network": {**NET, "hidden": [8.5]}}, "must be positive integers"),
     ({"t_adapt_episodes": -1}, "t_adapt_episodes must be None or an integer >= 0"),
     ({"t_adapt_episodes": 2.5}, "t_adapt_episodes must be None or an integer >= 0"),
     ({"final_success": 1.5}, r"final_success must be None or a number in \[0, 1\]"),
@@ -150,7 +150,7 @@ def test_the_library_refuses_models_that_do_not_fit_or_claim_the_impossible(libr
 
 
 def test_a_training_run_whose_model_does_not_fit_is_recorded_as_refused(library, capsys):
-    from uav_tl.training import ExperimentConfig
+    from uav_tl.transfer import ExperimentConfig
     from uav_tl.transfer.strategies import LibraryRecorder, StartingPoint
 
     before = stored(library)[0]
@@ -160,7 +160,7 @@ def test_a_training_run_whose_model_does_not_fit_is_recorded_as_refused(library,
     ):
         cfg = ExperimentConfig()
         cfg.city.name = "york"
-        agent = SimpleNamespace(network_weights=weights, net=SimpleNamespace(signature=lambda s=signature: s))
+        agent = SimpleNamespace(network_weights=weights, network_signature=lambda s=signature: s)
         exp = SimpleNamespace(cfg=cfg, agent=agent, run_dir=Path("runs/x"))
         results = {"final": final, "t_adapt_episodes": 300, "curve": [], "finetune_dip": None}
         LibraryRecorder(library, StartingPoint("scratch"), PAPER_CITIES["york"]).on_end(exp, results)

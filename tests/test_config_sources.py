@@ -18,7 +18,7 @@ import uav_tl.continual.__main__  # noqa: F401  (registers the continual schema)
 from uav_tl import CONF_DIR
 from uav_tl.config import compose_experiment
 from uav_tl.continual.fedavg import CLConfig
-from uav_tl.training import ExperimentConfig
+from uav_tl.transfer import ExperimentConfig
 
 # each group's default option in conf/config.yaml, and the field of ExperimentConfig it fills
 DEFAULT_OPTIONS = {"agent": "ddqn", "env": "task", "radio": "auto", "logger": "csv", "finetune": "guarded"}

@@ -17,15 +17,25 @@ PACKAGE = Path(uav_tl.__file__).resolve().parent
 
 # the pipeline, bottom to top; a package may import the ones before it
 LAYERS = [
-    {"uav_tl", "ranges", "atomic", "lock", "npzfile", "sionna_runtime"},  # shared utilities
+    {
+        "uav_tl",
+        "registry",
+        "ranges",
+        "dataclass_dict",
+        "atomic",
+        "lock",
+        "npzfile",
+        "sionna_runtime",
+    },  # shared utilities
     {"cities"},
     {"radio"},
     {"figures"},  # city and radio-map figures
     {"env"},
     {"agent"},
-    {"training", "config"},
+    {"training"},
     {"library"},
     {"transfer"},
+    {"config"},  # the Hydra schema of the command line (uav_tl.transfer.ExperimentConfig)
     {"continual"},
     {"reproduce", "oran"},
 ]

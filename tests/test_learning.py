@@ -3,7 +3,8 @@ criterion (success >= 95 % and G >= 0.5 over a 150-episode window), which no map
 
 import pytest
 
-from uav_tl.training import Experiment, ExperimentConfig
+from uav_tl.training import Experiment
+from uav_tl.transfer import ExperimentConfig
 
 
 @pytest.mark.slow

@@ -30,7 +30,7 @@ from uav_tl.oran.app import BackgroundServer
 from uav_tl.oran.client import RICClient
 from uav_tl.oran.errors import Conflict, Invalid
 from uav_tl.oran.jobs import JobStore
-from uav_tl.training import ExperimentConfig
+from uav_tl.transfer import ExperimentConfig
 from uav_tl.transfer.learned import learned_weights
 from uav_tl.transfer.similarity import SimilarityWeights, similarity
 from uav_tl.transfer.strategies import resolve_start

@@ -67,7 +67,7 @@ def test_checksum_catches_a_silently_altered_file(tmp_path, radio):
 
 
 def test_fallback_is_loud_and_recorded(monkeypatch, tmp_path):
-    monkeypatch.setattr("uav_tl.sionna_runtime.raytracer_available", lambda: (False, "no libLLVM >= 17 (test)"))
+    monkeypatch.setattr("uav_tl.radio.builder.raytracer_available", lambda: (False, "no libLLVM >= 17 (test)"))
     radio = RadioConfig(channel="auto", cache_dir=str(tmp_path))
     with pytest.warns(FallbackWarning, match="ray tracer unavailable"):
         rm = city_radio_map(small_city(), radio)

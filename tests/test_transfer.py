@@ -14,7 +14,8 @@ from uav_tl.cities import PAPER_CITIES
 from uav_tl.env import WorldConfig
 from uav_tl.env.dynamics import obs_dim
 from uav_tl.library import LibraryMissing, ModelEntry, SQLiteLibrary
-from uav_tl.training import Experiment, ExperimentConfig
+from uav_tl.training import Callback, Experiment
+from uav_tl.transfer import ExperimentConfig, FineTune
 from uav_tl.transfer.strategies import resolve_start
 
 OBS = obs_dim(WorldConfig().obs_mode, WorldConfig().patch_size)  # the default observation
@@ -103,7 +104,7 @@ def test_shape_mismatch_is_one_line(tmp_path):
             cfg,
             tmp_path / "run",
             init_weights=weights(dim=obs_dim("relative", 5)),
-            source={"label": "library model x v1"},
+            init_label="library model x v1",
         )
     msg = str(err.value)
     assert "library model x v1 does not fit" in msg and "observation mode" in msg and "\n" not in msg
@@ -115,7 +116,7 @@ def test_transfer_run_starts_from_the_source_and_measures_the_dip(tmp_path):
     src = weights(3)
     seen = {}
 
-    class Watch:
+    class Watch(Callback):
         def on_setup(self, exp):
             seen["online"] = {k: v.clone() for k, v in exp.agent.net.state_dict().items()}
 
@@ -125,16 +126,10 @@ def test_transfer_run_starts_from_the_source_and_measures_the_dip(tmp_path):
                 seen["updates_in_prefill"] += exp.counters["updates"]
                 seen["eps_in_prefill"] = exp.agent.epsilon
 
-        def on_evaluation(self, exp, metrics):
-            pass
-
-        def on_checkpoint(self, exp, path):
-            pass
-
-        def on_end(self, exp, results):
-            pass
-
-    r = Experiment(cfg, tmp_path / "run", callbacks=[Watch()], init_weights=src, source={"label": "src"}).run()
+    # the Python API's transfer run: the weights, and the fine-tuning callback that run_experiment adds
+    r = Experiment(
+        cfg, tmp_path / "run", callbacks=[FineTune(cfg.finetune), Watch()], init_weights=src, init_label="src"
+    ).run()
     assert all(torch.equal(seen["online"][k], src[k]) for k in src)
     assert seen["updates_in_prefill"] == 0 and seen["eps_in_prefill"] == pytest.approx(0.05)
     assert r["curve"][0]["episodes"] == 0  # zero-shot evaluation before fine-tuning
@@ -208,7 +203,6 @@ def test_build_library_trains_once_and_skips_what_is_done(tmp_path):
 
 def test_a_diverged_run_is_not_registered(tmp_path):
     """A run whose final weights hold NaN finishes and says so, but never enters the library."""
-    from uav_tl.training import Callback
     from uav_tl.transfer.strategies import run_experiment
 
     class Diverge(Callback):

@@ -19,7 +19,7 @@ from hydra.core.global_hydra import GlobalHydra
 from omegaconf import OmegaConf
 
 from uav_tl import CONF_DIR
-from uav_tl.training.experiment import ExperimentConfig
+from uav_tl.transfer.config import ExperimentConfig
 
 SCHEMA_NAME = "uav_tl_schema"
 

@@ -22,6 +22,8 @@ import os
 from dataclasses import dataclass
 from typing import Any, Optional, Sequence
 
+from uav_tl.registry import Registry, choice_names
+
 RANGE = "uav_tl.range"  # the field-metadata key
 
 
@@ -37,9 +39,14 @@ class Range:
     lt: Optional[float] = None
     choices: Optional[tuple] = None
 
+    @property
+    def allowed(self) -> Optional[tuple]:
+        """The allowed values now (a registry among the choices contributes what is registered)."""
+        return None if self.choices is None else choice_names(self.choices)
+
     def describe(self) -> str:
         if self.choices is not None:
-            return f"one of {', '.join(map(str, self.choices))}"
+            return f"one of {', '.join(map(str, self.allowed))}"
         low = (
             None
             if self.ge is None and self.gt is None
@@ -61,7 +68,7 @@ class Range:
     def error(self, value: Any) -> Optional[str]:
         """Why ``value`` is outside this range, or None."""
         if self.choices is not None:
-            return None if value in self.choices else f"is not {self.describe()}"
+            return None if value in self.allowed else f"is not {self.describe()}"
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             return None  # the type is the schema's business (OmegaConf checks it)
         if (
@@ -76,7 +83,7 @@ class Range:
     def json_schema(self) -> dict:
         out: dict = {}
         if self.choices is not None:
-            out["enum"] = list(self.choices)
+            out["enum"] = list(self.allowed)
         for name, key in (("ge", "minimum"), ("gt", "exclusiveMinimum"), ("le", "maximum"), ("lt", "exclusiveMaximum")):
             if getattr(self, name) is not None:
                 out[key] = getattr(self, name)
@@ -98,6 +105,8 @@ def bounded(
     choices: Optional[Sequence] = None,
 ) -> Any:
     """A dataclass field with an allowed range (for a list: the range of each element)."""
+    if isinstance(choices, Registry):
+        choices = (choices,)  # kept as the registry: what is registered when a value is checked
     rng = Range(ge=ge, gt=gt, le=le, lt=lt, choices=tuple(choices) if choices is not None else None)
     return dataclasses.field(default=default, default_factory=factory, metadata={RANGE: rng})
 

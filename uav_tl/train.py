@@ -15,7 +15,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from uav_tl import CONF_DIR
-from uav_tl.cli.config_errors import config_error
+from uav_tl.cli.config_errors import config_error, load_plugins_or_exit
 from uav_tl.config import register_configs
 from uav_tl.ranges import range_errors
 
@@ -53,7 +53,7 @@ def _interpolated(cfg: DictConfig, key: str) -> bool:
 
 
 def check_config(cfg: DictConfig) -> None:
-    from uav_tl.training import ExperimentConfig
+    from uav_tl.transfer import ExperimentConfig
 
     extra = unknown_keys(cfg, OmegaConf.structured(ExperimentConfig))
     if extra:
@@ -113,6 +113,7 @@ _hydra_main = hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_n
 
 
 def main() -> None:
+    load_plugins_or_exit()
     argv = sys.argv[1:]
     helping = any(
         a in ("-h", "--help", "--hydra-help", "--info", "--cfg", "-c") or a.startswith("--info") for a in argv

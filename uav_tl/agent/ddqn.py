@@ -28,8 +28,9 @@ from torchrl.data import LazyTensorStorage, TensorDictPrioritizedReplayBuffer, T
 from torchrl.modules import EGreedyModule, QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
 
+from uav_tl.agent.interface import AGENTS
 from uav_tl.agent.multistep import TerminalAwareMultiStep
-from uav_tl.agent.network import DuelingQNetwork
+from uav_tl.agent.network import NETWORKS, build_network, describe_signature
 from uav_tl.ranges import bounded, check_ranges
 
 # what a transition in the replay buffer keeps
@@ -46,7 +47,10 @@ TRANSITION_KEYS = (
 
 @dataclass
 class AgentConfig:
-    hidden: List[int] = bounded(factory=lambda: [128, 128], ge=1)
+    algorithm: str = bounded("ddqn", choices=AGENTS)  # the learner (uav_tl.agent.AGENTS)
+    network: str = bounded("mlp", choices=NETWORKS)  # its Q-network: mlp | cnn (obs_mode=patch)
+    hidden: List[int] = bounded(factory=lambda: [128, 128], ge=1)  # fully connected layers (cnn: after the convs)
+    channels: List[int] = bounded(factory=lambda: [16, 32], ge=1)  # cnn: 3 x 3 convolutions over the map patch
     lr: float = bounded(3e-4, gt=0)  # the paper: 1e-3 (docs/task.md, "The learner")
     gamma: float = bounded(
         0.995, gt=0, le=1
@@ -86,16 +90,26 @@ class AgentConfig:
 class DDQNAgent:
     """Owns the networks, the exploration module, the loss, the target updater and the buffer."""
 
-    def __init__(self, cfg: AgentConfig, obs_dim: int, action_spec: TensorSpec, device: str | torch.device = "cpu"):
+    def __init__(
+        self,
+        cfg: AgentConfig,
+        obs_dim: int,
+        action_spec: TensorSpec,
+        device: str | torch.device = "cpu",
+        patch_size: int = 0,
+    ):
+        """``obs_dim``: features per observation; ``patch_size``: side of the map patch at its end
+        (``obs_mode=patch``; 0: none), read by networks that see the patch as an image."""
         check_ranges(cfg, "agent.")
         self.cfg, self.device = cfg, torch.device(device)
-        self.net = DuelingQNetwork(obs_dim, action_spec.space.n, cfg.hidden).to(self.device)
+        self.signature = NETWORKS.get(cfg.network).signature_for(cfg, obs_dim, patch_size, action_spec.space.n)
+        self.net = build_network(self.signature).to(self.device)
         self.actor = QValueActor(self.net, in_keys=["observation"], spec=action_spec)
         # the greedy policy (evaluated, stored, served): the online network or its running average
         self.average_net = None
         self.greedy_actor = self.actor
         if cfg.policy_average > 0:
-            self.average_net = DuelingQNetwork(obs_dim, action_spec.space.n, cfg.hidden).to(self.device)
+            self.average_net = build_network(self.signature).to(self.device)
             self.average_net.load_state_dict(self.net.state_dict())
             self.average_net.requires_grad_(False)
             self.greedy_actor = QValueActor(self.average_net, in_keys=["observation"], spec=action_spec)
@@ -148,6 +162,10 @@ class DDQNAgent:
     @property
     def epsilon(self) -> float:
         return float(self.explorer.eps)
+
+    def set_epsilon(self, eps: float) -> float:
+        self.explorer.eps.fill_(eps)
+        return float(eps)
 
     def set_epsilon_for(self, episodes: int, eps_init: float | None = None) -> float:
         """The paper's schedule: eps = max(eps_min, eps_init * decay ** episodes)."""
@@ -262,7 +280,7 @@ class DDQNAgent:
                 wrong[:2] + [f"missing {missing[:3]}"] * bool(missing) + [f"unexpected {extra[:3]}"] * bool(extra)
             )
             raise NetworkMismatch(
-                f"{source} does not fit this run's network {self.net.signature()} ({detail}); "
+                f"{source} does not fit this run's network {describe_signature(self.signature)} ({detail}); "
                 "was it trained with another observation mode or hidden sizes?"
             )
         self.net.load_state_dict(weights)
@@ -278,6 +296,10 @@ class DDQNAgent:
             if t.data_ptr() != s.data_ptr():
                 t.data.copy_(s.data)
 
+    def network_signature(self) -> dict:
+        """What the Q-network is (kind and sizes): checkpoints, library entries and dispatches carry it."""
+        return dict(self.signature)
+
     def network_weights(self) -> dict[str, torch.Tensor]:
         """The greedy policy's Q-network weights (the running average where there is one)."""
         net = self.net if self.average_net is None else self.average_net
@@ -285,7 +307,7 @@ class DDQNAgent:
 
     def set_trunk_frozen(self, frozen: bool) -> None:
         """Freeze the shared layers (only the value and advantage heads learn) or unfreeze them."""
-        if self.net.trunk[0].weight.requires_grad == (not frozen):
+        if next(self.net.trunk.parameters()).requires_grad == (not frozen):
             return
         self.net.trunk.requires_grad_(not frozen)
         self._soft_pairs = None  # rebuilt with the trainable set
@@ -300,7 +322,7 @@ class DDQNAgent:
         effects: saving a checkpoint does not change the run (the batches of the current sample
         not used yet and the n-step transform's open windows are saved, not dropped)."""
         return {
-            "network": self.net.signature(),
+            "network": self.network_signature(),
             "loss": self.loss.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             "epsilon": self.epsilon,

@@ -26,12 +26,15 @@ from importlib import resources
 from pathlib import Path
 from typing import Optional
 
+from uav_tl.cities import procedural
 from uav_tl.cities.city import City, CityError, place_stations, seeded_areas
 from uav_tl.cities.features import CityFeatures
 from uav_tl.cities.geometry import Area
+from uav_tl.cities.osm import osm_city
+from uav_tl.cities.sionna_scenes import sionna_city
 from uav_tl.ranges import bounded
+from uav_tl.registry import Registry
 
-SOURCES = ("builtin", "procedural", "osm", "sionna", "shadowing", "file")
 LIBRARY_CITIES = ("birmingham", "manchester", "london", "rosslyn")  # the paper's initial library (docs/method.md §7.2)
 SIONNA_CITIES = ("munich", "etoile", "florence", "san_francisco")
 OSM_CITIES = {"kirchberg_osm": "munich-small.osm"}  # osmnx's "munich-small" test file lies in Kirchberg an der Iller
@@ -39,11 +42,20 @@ OSM_CITIES = {"kirchberg_osm": "munich-small.osm"}  # osmnx's "munich-small" tes
 REAL_LIBRARY_CITIES = ("munich", "etoile", "san_francisco")
 AVERAGE_CITIES = {"synthetic_average": LIBRARY_CITIES, "real_average": REAL_LIBRARY_CITIES}
 
+# city.source -> a function CityConfig -> City: a city with geometry, whose radio map uav_tl.radio
+# computes (filled below)
+CITY_SOURCES: Registry = Registry("city source")
+# city.source -> a function (CityConfig, RadioConfig) -> RadioMap: a map without geometry (no City,
+# no features), made by uav_tl.radio and imported when one is used
+MAP_SOURCES: Registry = Registry(
+    "map source", {"shadowing": "uav_tl.radio.builder:shadowing_map", "file": "uav_tl.radio.builder:saved_map"}
+)
+
 
 @dataclass
 class CityConfig:
     name: str = "synthetic_a"
-    source: str = bounded("shadowing", choices=SOURCES)
+    source: str = bounded("shadowing", choices=(CITY_SOURCES, MAP_SOURCES))
     # cities with geometry: overrides of the city's own settings (None keeps them)
     altitude: Optional[float] = bounded(None, gt=0)
     n_stations: Optional[int] = bounded(None, ge=1)
@@ -82,9 +94,7 @@ def task_city_names() -> list[str]:
 
 
 def builtin_names() -> list[str]:
-    from uav_tl.cities.procedural import PAPER_CITIES
-
-    return [*PAPER_CITIES, *AVERAGE_CITIES, *SIONNA_CITIES, *OSM_CITIES]
+    return [*procedural.PAPER_CITIES, *AVERAGE_CITIES, *SIONNA_CITIES, *OSM_CITIES]
 
 
 def data_path(*parts: str) -> Path:
@@ -97,8 +107,6 @@ def shipped_city_path(name: str) -> Path:
 
 
 def _builtin(name: str, cfg: CityConfig) -> City:
-    from uav_tl.cities import procedural
-
     if name in procedural.PAPER_CITIES:
         targets = procedural.twin_targets(name)
         if cfg.altitude is not None or cfg.n_stations is not None:
@@ -126,12 +134,8 @@ def _builtin(name: str, cfg: CityConfig) -> City:
         path = shipped_city_path(name)
         if path.is_file():
             return City.load(path)
-        from uav_tl.cities.sionna_scenes import sionna_city
-
         return sionna_city(name, cell_size=cfg.cell_size, station_seed=cfg.station_seed)
     if name in OSM_CITIES:
-        from uav_tl.cities.osm import osm_city
-
         return osm_city(
             data_path("osm", OSM_CITIES[name]), name=name, cell_size=cfg.cell_size, station_seed=cfg.station_seed
         )
@@ -143,57 +147,13 @@ def area_seed_of(name: str) -> int:
     return zlib.crc32(name.encode()) % 10_000
 
 
-def build_city(cfg: CityConfig) -> City:
-    """The `City` a config names, with its overrides applied."""
-    if cfg.source == "builtin":
-        city = _builtin(cfg.name, cfg)
-        seed = area_seed_of(cfg.name) if cfg.area_seed is None else int(cfg.area_seed)
-        launch, target = seeded_areas(city.window, seed)
-        city = dataclasses.replace(city, launch_area=launch, target_area=target, meta={**city.meta, "area_seed": seed})
-    elif cfg.source == "procedural":
-        from uav_tl.cities.procedural import procedural_city
-
-        missing = [k for k in ("area_m2", "coverage", "mean_height", "max_height") if getattr(cfg, k) is None]
-        unset = [k for k in ("altitude", "n_stations") if getattr(cfg, k) is None]
-        if missing or unset:
-            raise CityError(
-                f"city {cfg.name!r}: a procedural city needs area_m2, coverage, mean_height, max_height, "
-                f"altitude and n_stations (missing: {', '.join(missing + unset)})"
-            )
-        targets = CityFeatures(
-            area_m2=cfg.area_m2,
-            coverage=cfg.coverage,
-            mean_height=cfg.mean_height,
-            max_height=cfg.max_height,
-            n_stations=cfg.n_stations,
-            uav_altitude=cfg.altitude,
-        )
-        return _with_areas(
-            procedural_city(
-                cfg.name, targets, seed=cfg.layout_seed, cell_size=cfg.cell_size, station_seed=cfg.station_seed
-            ),
-            cfg,
-        )
-    elif cfg.source == "osm":
-        from uav_tl.cities.osm import osm_city
-
-        if not cfg.osm_file:
-            raise CityError(f"city {cfg.name!r}: source 'osm' needs city.osm_file")
-        kw = {k: v for k, v in (("altitude", cfg.altitude), ("n_stations", cfg.n_stations)) if v is not None}
-        return _with_areas(
-            osm_city(cfg.osm_file, name=cfg.name, cell_size=cfg.cell_size, station_seed=cfg.station_seed, **kw), cfg
-        )
-    elif cfg.source == "sionna":
-        from uav_tl.cities.sionna_scenes import sionna_city
-
-        kw = {k: v for k, v in (("altitude", cfg.altitude), ("n_stations", cfg.n_stations)) if v is not None}
-        return _with_areas(sionna_city(cfg.name, cell_size=cfg.cell_size, station_seed=cfg.station_seed, **kw), cfg)
-    else:
-        raise CityError(
-            f"city {cfg.name!r}: source {cfg.source!r} has no geometry "
-            f"(sources with geometry: builtin, procedural, osm, sionna)"
-        )
-    # overrides for built-in cities that keep their geometry
+def builtin_city(cfg: CityConfig) -> City:
+    """A built-in city by name, its launch and target areas drawn from its seed, and the config's
+    altitude and station count if given."""
+    city = _builtin(cfg.name, cfg)
+    seed = area_seed_of(cfg.name) if cfg.area_seed is None else int(cfg.area_seed)
+    launch, target = seeded_areas(city.window, seed)
+    city = dataclasses.replace(city, launch_area=launch, target_area=target, meta={**city.meta, "area_seed": seed})
     if cfg.altitude is not None and cfg.altitude != city.altitude:
         city = dataclasses.replace(city, altitude=float(cfg.altitude))
     if cfg.n_stations is not None and cfg.n_stations != len(city.stations):
@@ -208,7 +168,64 @@ def build_city(cfg: CityConfig) -> City:
                 ground=city.ground,
             ),
         )
-    return _with_areas(city, cfg)
+    return city
+
+
+def procedural_from_config(cfg: CityConfig) -> City:
+    """A layout generated to match the config's targets (area, coverage, heights, altitude, stations)."""
+    missing = [k for k in ("area_m2", "coverage", "mean_height", "max_height") if getattr(cfg, k) is None]
+    unset = [k for k in ("altitude", "n_stations") if getattr(cfg, k) is None]
+    if missing or unset:
+        raise CityError(
+            f"city {cfg.name!r}: a procedural city needs area_m2, coverage, mean_height, max_height, "
+            f"altitude and n_stations (missing: {', '.join(missing + unset)})"
+        )
+    targets = CityFeatures(
+        area_m2=cfg.area_m2,
+        coverage=cfg.coverage,
+        mean_height=cfg.mean_height,
+        max_height=cfg.max_height,
+        n_stations=cfg.n_stations,
+        uav_altitude=cfg.altitude,
+    )
+    return procedural.procedural_city(
+        cfg.name, targets, seed=cfg.layout_seed, cell_size=cfg.cell_size, station_seed=cfg.station_seed
+    )
+
+
+def _given(cfg: CityConfig) -> dict:
+    return {k: v for k, v in (("altitude", cfg.altitude), ("n_stations", cfg.n_stations)) if v is not None}
+
+
+def osm_from_config(cfg: CityConfig) -> City:
+    """The buildings of an OpenStreetMap file (``city.osm_file``)."""
+    if not cfg.osm_file:
+        raise CityError(f"city {cfg.name!r}: source 'osm' needs city.osm_file")
+    return osm_city(cfg.osm_file, name=cfg.name, cell_size=cfg.cell_size, station_seed=cfg.station_seed, **_given(cfg))
+
+
+def sionna_from_config(cfg: CityConfig) -> City:
+    """One of Sionna RT's scenes, measured by ray casting (needs Sionna RT)."""
+    return sionna_city(cfg.name, cell_size=cfg.cell_size, station_seed=cfg.station_seed, **_given(cfg))
+
+
+for _name, _build in (
+    ("builtin", builtin_city),
+    ("procedural", procedural_from_config),
+    ("osm", osm_from_config),
+    ("sionna", sionna_from_config),
+):
+    CITY_SOURCES.register(_name, _build)
+
+
+def build_city(cfg: CityConfig) -> City:
+    """The `City` a config names (:data:`CITY_SOURCES`), with its launch and target areas if given."""
+    if cfg.source in MAP_SOURCES:
+        raise CityError(
+            f"city {cfg.name!r}: source {cfg.source!r} has no geometry "
+            f"(sources with geometry: {', '.join(CITY_SOURCES.names())})"
+        )
+    return _with_areas(CITY_SOURCES.get(cfg.source)(cfg), cfg)
 
 
 def _with_areas(city: City, cfg: CityConfig) -> City:

@@ -21,6 +21,7 @@ import numpy as np
 
 from uav_tl.cities import City, CityError
 from uav_tl.cities.catalog import SIONNA_CITIES, CityConfig, build_city, builtin_names, data_path, shipped_city_path
+from uav_tl.cli.config_errors import load_plugins_or_exit
 from uav_tl.radio import RadioConfig, RadioMapError, city_radio_map, gain_map_for
 from uav_tl.radio.builder import RAYTRACE_MODEL, map_key
 
@@ -220,6 +221,7 @@ def cmd_build(args) -> None:
 
 
 def main(argv=None) -> None:
+    load_plugins_or_exit()
     ap = argparse.ArgumentParser(prog="python -m uav_tl.cities", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     p = sub.add_parser("list", help="the built-in cities, their measured features and how much the map matters")

@@ -13,6 +13,16 @@ from hydra.errors import HydraException, MissingConfigException
 from omegaconf.errors import OmegaConfBaseException
 
 from uav_tl import CONF_DIR
+from uav_tl.registry import PluginError, load_plugins
+
+
+def load_plugins_or_exit() -> None:
+    """Import the extensions (:func:`uav_tl.registry.load_plugins`) before any config is checked;
+    a broken one stops the command in one line."""
+    try:
+        load_plugins()
+    except PluginError as err:
+        raise SystemExit(f"uav-tl: {err}") from None
 
 
 def config_error(config_name: str, argv: list[str]) -> str | None:

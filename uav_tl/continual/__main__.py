@@ -14,7 +14,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import OmegaConf
 
 from uav_tl import CONF_DIR
-from uav_tl.cli.config_errors import config_error
+from uav_tl.cli.config_errors import config_error, load_plugins_or_exit
 from uav_tl.continual.fedavg import CLConfig
 
 
@@ -30,6 +30,7 @@ ConfigStore.instance().store(name="continual_schema", node=ContinualRunConfig)
 
 
 def main() -> None:
+    load_plugins_or_exit()
     if error := config_error("continual", sys.argv[1:]):
         sys.exit(f"uav-tl: {error}")
     _run()

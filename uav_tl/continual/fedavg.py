@@ -24,15 +24,14 @@ from typing import Callable, Optional
 
 import numpy as np
 import torch
-from torchrl.collectors import Collector
 
-from uav_tl.agent import AgentConfig, DDQNAgent
-from uav_tl.env import UAVWorld, WorldConfig
-from uav_tl.env.dynamics import obs_dim
+from uav_tl.agent import AgentConfig
+from uav_tl.env import WorldConfig
 from uav_tl.radio import CityMap
 from uav_tl.ranges import bounded, check_ranges
 from uav_tl.training.checkpoint import load_checkpoint, save_checkpoint
 from uav_tl.training.evaluation import EvalConfig, Evaluator
+from uav_tl.training.factory import make_run
 
 WEIGHTINGS = ("similarity", "equal", "none")
 
@@ -102,24 +101,17 @@ class Client:
         seed: int,
     ):
         self.name, self.cl = name, cl
-        launch, target = city_map.launch_area, city_map.target_area
-        self.env = UAVWorld(city_map.radio_map, env_cfg, launch, target, num_envs=cl.num_envs, seed=seed)
-        self.agent = DDQNAgent(agent_cfg, obs_dim(env_cfg.obs_mode, env_cfg.patch_size), self.env.action_spec_unbatched)
-        self.evaluator = Evaluator(city_map.radio_map, env_cfg, launch, target, eval_cfg)
-        self.collector = Collector(
-            self.env,
-            self.agent.policy,
-            frames_per_batch=cl.num_envs * cl.frames_per_env,
-            total_frames=-1,
-            auto_register_policy_transforms=False,
+        parts = make_run(
+            city_map, env_cfg, agent_cfg, eval_cfg, num_envs=cl.num_envs, frames_per_env=cl.frames_per_env, seed=seed
         )
+        self.env, self.agent, self.evaluator, self.collector = parts.env, parts.agent, parts.evaluator, parts.collector
         self._batches = iter(self.collector)
         self.episodes = 0
 
     def train_episodes(self, n: int, eps: float) -> None:
         """Fly until ``n`` more episodes have finished, updating as in single-city training."""
         goal = self.episodes + n
-        self.agent.explorer.eps.fill_(eps)
+        self.agent.set_epsilon(eps)
         while self.episodes < goal:
             batch = next(self._batches)
             self.episodes += int(batch["next", "done"].sum())
@@ -246,7 +238,7 @@ class ContinualLearner:
 
     def _load(self) -> None:
         state = load_checkpoint(self.checkpoint)
-        if state["mg"]["network"] != self.mg.agent.net.signature():
+        if state["mg"]["network"] != self.mg.agent.network_signature():
             raise AggregationError(f"{self.checkpoint} holds another network; use a new run folder")
         if {**state["cl"], "rounds": self.cl.rounds} != asdict(self.cl):  # more rounds: fine
             raise AggregationError(f"{self.checkpoint} was made with another cl config; use a new run folder")

@@ -2,10 +2,12 @@
 
     entry = update_fallback("york", cl=CLConfig(rounds=50))   # M_G -> M_G^1 (+york)
 
-M_new starts from the new city's best library model (the TL rApp's result) if there is one,
-else from M_G. The new version is written to the library only when the run has finished, with
-lineage (``parent_id`` = the previous M_G) and the list of cities folded in so far; a killed
-run leaves the previous version the library's fallback, and resumes from ``run_dir``.
+M_new starts from the new city's best library model of M_G's network (the TL rApp's result) if
+there is one, else from M_G. Both clients observe and learn with the settings M_G was trained
+with (its stored ``env`` and ``agent`` config): a CNN M_G is continued as a CNN. The new version
+is written to the library only when the run has finished, with lineage (``parent_id`` = the
+previous M_G) and the list of cities folded in so far; a killed run leaves the previous version
+the library's fallback, and resumes from ``run_dir``.
 """
 
 from __future__ import annotations
@@ -14,10 +16,13 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Optional
 
+from uav_tl.agent import AgentConfig, describe_signature, network_signature_for
 from uav_tl.cities import CityFeatures
 from uav_tl.cities.catalog import CityConfig, build_city
 from uav_tl.continual.fedavg import CLConfig, ContinualLearner
-from uav_tl.library import BUILD_HINT, LibraryMissing, ModelEntry, ModelStore, open_library
+from uav_tl.dataclass_dict import dataclass_from
+from uav_tl.env import WorldConfig
+from uav_tl.library import BUILD_HINT, LibraryMissing, ModelEntry, ModelStore, open_library, same_network
 from uav_tl.radio import RadioConfig, city_map_for
 from uav_tl.transfer.similarity import Normalisers, SimilarityWeights, similarity
 
@@ -30,6 +35,21 @@ def similarity_to_mg(
     mg_features = CityFeatures.from_dict(mg.features)
     norms = Normalisers.from_features([*cities, mg_features, new])
     return float(similarity(new, [mg_features], weights, norms)[0])
+
+
+def training_setup_of(entry: ModelEntry) -> tuple[WorldConfig, AgentConfig]:
+    """The world and agent settings a library model was trained with (its stored config; the
+    defaults where it stores none), checked against the network the entry declares."""
+    stored = entry.config if isinstance(entry.config, dict) else {}
+    env = dataclass_from(WorldConfig, stored.get("env")) if isinstance(stored.get("env"), dict) else WorldConfig()
+    agent = dataclass_from(AgentConfig, stored.get("agent")) if isinstance(stored.get("agent"), dict) else AgentConfig()
+    built = network_signature_for(agent, env)
+    if entry.network and not same_network(entry, built):
+        raise LibraryMissing(
+            f"the {entry.kind} model {entry.id[:8]} of {entry.city} is a {describe_signature(entry.network)} network, "
+            f"but its stored settings build {describe_signature(built)}: retrain it with this version of uav-tl"
+        )
+    return env, agent
 
 
 def update_fallback(
@@ -50,7 +70,9 @@ def update_fallback(
     new_cfg, mg_cfg = CityConfig(name=new_city, source="builtin"), CityConfig(name=mg.city, source="builtin")
     new_features = build_city(new_cfg).features()
     s = similarity_to_mg(library, new_features, mg)
-    own = library.best_for_city(new_city)
+    # the clients observe and learn as M_G was trained to (its observation, network and learner)
+    env_cfg, agent_cfg = training_setup_of(mg)
+    own = library.best_for_city(new_city, mg.network)  # only a model of M_G's network can be averaged with it
     folded = list(mg.extra.get("folded", []))
     earlier = {c: city_map_for(CityConfig(name=c, source="builtin"), radio) for c in folded}
     learner = ContinualLearner(
@@ -60,6 +82,8 @@ def update_fallback(
         s,
         library.load_weights(mg.id),
         library.load_weights(own.id) if own else None,
+        env_cfg=env_cfg,
+        agent_cfg=agent_cfg,
         seed=seed,
         run_dir=run_dir,
         extra_cities=earlier,
@@ -71,7 +95,7 @@ def update_fallback(
             city=mg.city,
             kind="fallback",
             features=mg.features,
-            config={"cl": asdict(cl)},
+            config={"cl": asdict(cl), "env": asdict(env_cfg), "agent": asdict(agent_cfg)},
             seed=seed,
             strategy=f"cl-{cl.weighting}",
             parent_id=mg.id,

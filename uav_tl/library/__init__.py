@@ -11,6 +11,7 @@ from uav_tl.library.store import (
     ModelStore,
     check_weights,
     non_finite_tensors,
+    same_network,
 )
 
 __all__ = [
@@ -22,6 +23,7 @@ __all__ = [
     "ModelStore",
     "SQLiteLibrary",
     "check_weights",
+    "same_network",
     "non_finite_tensors",
     "open_library",
 ]

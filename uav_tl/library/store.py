@@ -14,6 +14,7 @@ from typing import Optional
 
 import torch
 
+from uav_tl.agent.network import SignatureError, build_network, canonical_signature
 from uav_tl.cities.features import FEATURE_NAMES
 
 KINDS = ("city", "fallback")  # "fallback" is M_G, trained in the synthetic average city
@@ -95,36 +96,30 @@ def non_finite_tensors(state_dict: dict[str, torch.Tensor]) -> list[str]:
     return [k for k, v in state_dict.items() if v.is_floating_point() and not bool(torch.isfinite(v).all())]
 
 
-NETWORK_KEYS = ("obs_dim", "hidden", "n_actions")
-
-
 def network_shapes(network: dict) -> dict[str, tuple[int, ...]]:
-    """The state_dict layout (name -> shape) of the :class:`uav_tl.agent.network.DuelingQNetwork`
-    that ``network`` (its ``signature()``) declares. LibraryError if ``network`` is not such a
-    signature."""
-
-    def positive(v) -> bool:
-        return isinstance(v, numbers.Integral) and not isinstance(v, bool) and v >= 1
-
+    """The state_dict layout (name -> shape) of the Q-network that ``network`` (its signature,
+    :mod:`uav_tl.agent.network`) declares. LibraryError if ``network`` describes no network."""
     if not isinstance(network, dict) or not network:
         raise LibraryError(
             "the model has no network signature: pass network={'obs_dim': ..., 'hidden': [...], "
-            "'n_actions': ...} (the Q-network's signature())"
+            "'n_actions': ...} (the agent's network_signature())"
         )
-    hidden = network.get("hidden")
-    if (
-        set(network) != set(NETWORK_KEYS)
-        or not positive(network["obs_dim"])
-        or not positive(network["n_actions"])
-        or not isinstance(hidden, (list, tuple))
-        or not all(map(positive, hidden))
-    ):
-        raise LibraryError(f"the network signature {network} is not obs_dim, hidden and n_actions as positive integers")
-    from uav_tl.agent.network import DuelingQNetwork
-
-    with torch.device("meta"):  # the layout only: no memory, no initialisation
-        net = DuelingQNetwork(int(network["obs_dim"]), int(network["n_actions"]), [int(h) for h in hidden])
+    try:
+        with torch.device("meta"):  # the layout only: no memory, no initialisation
+            net = build_network(network)
+    except SignatureError as err:
+        raise LibraryError(str(err)) from None
     return {k: tuple(v.shape) for k, v in net.state_dict().items()}
+
+
+def same_network(entry: "ModelEntry", network: Optional[dict]) -> bool:
+    """Whether ``entry`` holds weights for ``network`` (None: any network)."""
+    if network is None:
+        return True
+    try:
+        return canonical_signature(entry.network) == canonical_signature(network)
+    except SignatureError:
+        return False
 
 
 def check_weights(network: dict, state_dict: dict[str, torch.Tensor]) -> None:
@@ -208,7 +203,7 @@ def checked_entry(entry: ModelEntry) -> ModelEntry:
     if problem:
         raise LibraryError(f"the {entry.kind} model of {entry.city}: {problem}")
     network_shapes(entry.network)  # a declared, well-formed network
-    return entry
+    return replace(entry, network=canonical_signature(entry.network))
 
 
 def best_of(entries: list[ModelEntry]) -> Optional[ModelEntry]:
@@ -273,18 +268,32 @@ class ModelStore(abc.ABC):
         """All versions of (city, kind), version 1 first."""
         return sorted(self.list(kind=kind, city=city), key=lambda e: e.version)
 
-    def best_for_city(self, city: str) -> Optional[ModelEntry]:
-        """The city's model to transfer from: see :func:`best_of`."""
-        return best_of(self.list(kind="city", city=city))
+    def best_for_city(self, city: str, network: Optional[dict] = None) -> Optional[ModelEntry]:
+        """The city's model to transfer from (see :func:`best_of`); with ``network``, among the
+        models of that network only (a library never hands weights to another architecture)."""
+        return best_of([e for e in self.list(kind="city", city=city) if same_network(e, network)])
 
-    def similarity_entries(self) -> list[ModelEntry]:
-        """The best entry of every city (kind "city"), for model selection; cities ordered by first entry."""
+    def similarity_entries(self, network: Optional[dict] = None) -> list[ModelEntry]:
+        """The best entry of every city (kind "city"), for model selection; cities ordered by first
+        entry; with ``network``, models of that network only."""
         by_city: dict[str, list[ModelEntry]] = {}
         for entry in self.list(kind="city"):
-            by_city.setdefault(entry.city, []).append(entry)
+            if same_network(entry, network):
+                by_city.setdefault(entry.city, []).append(entry)
         best = (best_of(entries) for entries in by_city.values())
         return [e for e in best if e is not None]
 
-    def fallback(self) -> Optional[ModelEntry]:
-        """The newest M_G (kind "fallback"), or None."""
-        return self.latest("fallback")
+    def fallback(self, network: Optional[dict] = None) -> Optional[ModelEntry]:
+        """The newest M_G (kind "fallback") of ``network`` (None: of any network), or None."""
+        if network is None:
+            return self.latest("fallback")
+        entries = [e for e in self.list(kind="fallback") if same_network(e, network)]
+        return entries[-1] if entries else None
+
+    def networks(self) -> list[dict]:
+        """The distinct network signatures of the library's models."""
+        out: list[dict] = []
+        for e in self.list():
+            if e.network not in out:
+                out.append(e.network)
+        return out

@@ -18,6 +18,7 @@ import os
 import secrets
 import sys
 
+from uav_tl.cli.config_errors import load_plugins_or_exit
 from uav_tl.oran.config import DEFAULT_HOST, DEFAULT_PORT, TOKEN_ENV
 
 QUICK_TL = {"episodes": 600, "max_wall_s": 240.0}  # --quick: minutes on 2 cores
@@ -146,6 +147,7 @@ def worker(args) -> None:
 
 
 def main(argv=None) -> None:
+    load_plugins_or_exit()
     ap = argparse.ArgumentParser(prog="python -m uav_tl.oran", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="command", required=True, metavar="{serve,deploy}")
 

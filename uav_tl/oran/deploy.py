@@ -15,6 +15,7 @@ import hashlib
 import time
 from typing import Callable, Optional
 
+from uav_tl.agent.network import build_network, describe_signature
 from uav_tl.oran.errors import ORANError
 from uav_tl.transfer.similarity import FACTORS
 
@@ -58,16 +59,12 @@ def verify_weights(data: bytes, sha256: str, network: dict) -> str:
     """Check dispatched bytes as the UAV would: sha256, safetensors, and a strict load into its Q-network."""
     import safetensors.torch
 
-    from uav_tl.agent.network import DuelingQNetwork
-
     if hashlib.sha256(data).hexdigest() != sha256:
         raise ORANError("the dispatched weights do not match their sha256")
     tensors = safetensors.torch.load(data)
     if network:
-        net = DuelingQNetwork(network["obs_dim"], network["n_actions"], network["hidden"])
-        net.load_state_dict(tensors, strict=True)
-        hidden = "-".join(map(str, network["hidden"]))
-        return f"verified; loads into the Q-network {network['obs_dim']}-{hidden}-{network['n_actions']}"
+        build_network(network).load_state_dict(tensors, strict=True)
+        return f"verified; loads into the Q-network {describe_signature(network)}"
     return f"verified; {len(tensors)} tensors"
 
 

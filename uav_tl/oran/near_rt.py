@@ -35,12 +35,9 @@ from uav_tl.library import BUILD_HINT
 from uav_tl.oran.a1 import MODEL_SELECTION_TYPE_ID, PolicyInstance, PolicyStatus
 from uav_tl.oran.errors import Conflict, NotFound, Unavailable
 from uav_tl.oran.schemas import DecisionRequest
-from uav_tl.transfer.similarity import FACTORS, Normalisers, SimilarityWeights, select
+from uav_tl.transfer.similarity import FACTORS, Choice, SimilarityWeights, choose
 
 log = logging.getLogger("uav_tl.oran.near_rt")
-_AREA, _HEIGHT, _STATIONS, _ALTITUDE = (
-    FEATURE_NAMES.index(k) for k in ("area_m2", "mean_height", "n_stations", "uav_altitude")
-)
 
 
 def model_summary(entry) -> dict:
@@ -75,8 +72,6 @@ class Candidates:
     size: int = 0  # entries in the library (all kinds and versions)
     cities: list[str] = field(init=False)
     row_of_city: dict = field(init=False)
-    converged_rows: np.ndarray = field(init=False)
-    converged_matrix: np.ndarray = field(init=False)
     _extremes: tuple = field(init=False)
 
     def __post_init__(self):
@@ -85,14 +80,11 @@ class Candidates:
         if len(self.models) != len(m) or len(conv) != len(m):
             raise ValueError("models, matrix and converged must have one row per candidate")
         cities = [c["city"] for c in self.models]
-        rows = np.flatnonzero(conv)
         set_ = object.__setattr__
         set_(self, "matrix", m)
         set_(self, "converged", conv)
         set_(self, "cities", cities)
         set_(self, "row_of_city", {c: i for i, c in enumerate(cities)})
-        set_(self, "converged_rows", rows)
-        set_(self, "converged_matrix", np.ascontiguousarray(m[rows]))
         set_(self, "_extremes", _two_extremes(m))
 
     def __len__(self) -> int:
@@ -243,17 +235,20 @@ class SelectionPolicy:
 
 # xApps ---------------------------------------------------------------------------------------
 class SimilarityXApp:
-    """Scores a new city against the candidates: normalisers over every library city but the
-    target's own, plus the new city (as the selection strategy does)."""
+    """Scores a new city against the candidates with the selection strategy's own rule
+    (:func:`uav_tl.transfer.similarity.choose`), the normalisers' span taken from the snapshot's
+    cached extremes."""
 
-    def normalisers(self, x: np.ndarray, cands: Candidates, target_row: Optional[int]) -> Normalisers:
-        rng = cands.feature_range(without=target_row)
-        lo, hi = (x, x) if rng is None else (np.minimum(rng[0], x), np.maximum(rng[1], x))
-        return Normalisers(
-            h_max=float(hi[_HEIGHT] - lo[_HEIGHT]),
-            a_max=float(hi[_AREA] - lo[_AREA]),
-            alt_max=float(hi[_ALTITUDE] - lo[_ALTITUDE]),
-            n_max=float(hi[_STATIONS]),
+    def choose(self, x: np.ndarray, cands: Candidates, policy: "SelectionPolicy", target_row: Optional[int]) -> Choice:
+        return choose(
+            x,
+            cands.matrix,
+            cands.converged,
+            tau=policy.tau,
+            weights=policy.weights,
+            selectable=policy.selectable,
+            exclude_row=target_row,
+            feature_range=cands.feature_range(without=target_row),
         )
 
 
@@ -455,20 +450,11 @@ class NearRTRIC:
         cands = self.current()
         policy = self.selection.policy
         x = np.array([getattr(req.features, k) for k in FEATURE_NAMES], dtype=np.float64)
-        target_row = cands.row_of_city.get(req.city)
-        if policy.selectable == "all":
-            rows, matrix = None, cands.matrix
-        else:
-            rows, matrix = cands.converged_rows, cands.converged_matrix
-        if target_row is not None:  # the city's own model is not a transfer source
-            keep = np.arange(len(cands)) if rows is None else rows
-            rows = keep[keep != target_row]
-            matrix = cands.matrix[rows]
-        norms = self.similarity.normalisers(x, cands, target_row)
-        d = select(x, matrix, tau=policy.tau, weights=policy.weights, norms=norms)
+        target_row = cands.row_of_city.get(req.city)  # the city's own model is not a transfer source
+        choice = self.similarity.choose(x, cands, policy, target_row)
+        d, rows = choice.decision, choice.rows
         n = len(d.scores)
-        best = int(np.argmax(d.scores)) if n else None  # = d.index when it is not a fallback
-        best_row = best if best is None or rows is None else int(rows[best])
+        best_row = choice.best_row
         if not d.fallback:
             model, outcome = cands.models[best_row], "selected"
         elif policy.fallback == "scratch":
@@ -480,7 +466,7 @@ class NearRTRIC:
             if model is None:
                 raise Conflict(self._no_model_message(cands, d, policy))
         top = _top_k(d.scores, req.top_k)
-        top_rows = (rows[top] if rows is not None else top).tolist()
+        top_rows = rows[top].tolist()
         scores = [
             {"id": cands.models[r]["id"], "city": cands.models[r]["city"], "score": s, "factors": dict(zip(FACTORS, f))}
             for r, s, f in zip(top_rows, d.scores[top].tolist(), d.factors[top].tolist())

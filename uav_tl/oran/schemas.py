@@ -281,7 +281,7 @@ def config_keys(cls, prefix: str = "", reserved: tuple = ()) -> dict[str, dict]:
 def override_keys(which: str) -> dict[str, dict]:
     """The settings a TL (``which="tl"``) or CL job may override, with the JSON schema of each."""
     if which == "tl":
-        from uav_tl.training import ExperimentConfig
+        from uav_tl.transfer import ExperimentConfig
 
         return config_keys(ExperimentConfig, reserved=TL_RESERVED)
     from uav_tl.continual.fedavg import CLConfig
@@ -407,9 +407,14 @@ class JobOut(BaseModel):
 
 
 class NetworkSignature(Strict):
+    """A Q-network's signature (uav_tl.agent.network): kind ``mlp`` (the default) or ``cnn``."""
+
+    kind: Literal["mlp", "cnn"] = "mlp"
     obs_dim: Int(ge=1, le=65_536)
     hidden: list[Int(ge=1, le=65_536)] = Field(min_length=1, max_length=8)
     n_actions: Int(ge=1, le=1024)
+    patch_size: Optional[Int(ge=1, le=64)] = Field(None, description="cnn: side of the map patch")
+    channels: Optional[list[Int(ge=1, le=1024)]] = Field(None, min_length=1, max_length=8, description="cnn")
 
 
 class ModelUpload(Strict):

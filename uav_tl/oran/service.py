@@ -201,7 +201,7 @@ class ORAN:
                     city=upload.city,
                     kind=upload.kind,
                     features=upload.features.to_features().as_dict(),
-                    network=upload.network.model_dump(),
+                    network=upload.network.model_dump(exclude_none=True),
                     seed=upload.seed,
                     strategy=upload.strategy,
                     parent_id=upload.parent_id,

@@ -22,15 +22,21 @@ from typing import Optional
 
 import numpy as np
 
-from uav_tl.cities import Area, City
+from uav_tl.cities import Area, City, Window, default_areas
+from uav_tl.cities.catalog import MAP_SOURCES, as_area, build_city, data_path
+from uav_tl.radio.analytic import CHANNEL_MODEL, analytic_path_gain
 from uav_tl.radio.antenna import AntennaConfig, AntennaPlan
 from uav_tl.radio.gain_map import GainMap
 from uav_tl.radio.link import fading_name, fill_missing, noise_power_dbm, outage_probability, serving_sinr_db
+from uav_tl.radio.procedural import procedural_radio_map
 from uav_tl.radio.radio_map import Provenance, RadioMap, RadioMapError
+from uav_tl.radio.raytrace import trace_path_gain
 from uav_tl.ranges import bounded, check_ranges
+from uav_tl.registry import Registry
+from uav_tl.sionna_runtime import RayTracerUnavailable, raytracer_available
 
 log = logging.getLogger(__name__)
-CHANNELS = ("auto", "raytrace", "analytic")
+CHANNELS: Registry = Registry("radio channel")  # filled below (auto, raytrace, analytic)
 ALGORITHM_VERSION = 2  # bump when the way a gain map is computed changes (2: antenna plans)
 RAYTRACE_MODEL = "sionna-rt"
 
@@ -157,8 +163,6 @@ class GainMapCache:
 
 def shipped_gain_map(city: City, spec_key: str) -> Optional[GainMap]:
     """A gain map shipped with the package (``uav_tl/data/gain_maps``) for this exact city and settings."""
-    from uav_tl.cities.catalog import data_path
-
     path = data_path("gain_maps", f"{city.name}.npz")
     if not path.is_file():
         return None
@@ -180,8 +184,6 @@ def _to_db(path_gain: np.ndarray) -> np.ndarray:
 
 
 def trace_gain_map(city: City, radio: RadioConfig) -> GainMap:
-    from uav_tl.radio.raytrace import trace_path_gain
-
     res = trace_path_gain(
         city,
         frequency_hz=radio.frequency_hz,
@@ -213,8 +215,6 @@ def trace_gain_map(city: City, radio: RadioConfig) -> GainMap:
 
 
 def analytic_gain_map(city: City, radio: RadioConfig, note: str = "") -> GainMap:
-    from uav_tl.radio.analytic import CHANNEL_MODEL, analytic_path_gain
-
     plan = AntennaPlan(radio.antenna, city.stations)
     info = {"antenna": plan.as_dict(), **({"note": note} if note else {})}
     return GainMap(
@@ -229,48 +229,63 @@ def analytic_gain_map(city: City, radio: RadioConfig, note: str = "") -> GainMap
     )
 
 
-def gain_map_for(city: City, radio: RadioConfig) -> GainMap:
-    radio.validate()
-    cache = GainMapCache(radio.cache_dir)
-    if radio.channel in ("auto", "raytrace"):
-        spec_key = map_key(city, RAYTRACE_MODEL, radio, with_versions=False)
-        found = shipped_gain_map(city, spec_key)
-        key = map_key(city, RAYTRACE_MODEL, radio)
-        found = found or cache.get(city, key)
-        if found is not None:
-            return found
-        from uav_tl.sionna_runtime import raytracer_available
+def raytraced_channel(city: City, radio: RadioConfig, cache: "GainMapCache") -> GainMap:
+    """``channel=raytrace``: the shipped or cached ray-traced map, else Sionna RT now;
+    :class:`RayTracerUnavailable` (naming what to install) if it cannot run."""
+    spec_key = map_key(city, RAYTRACE_MODEL, radio, with_versions=False)
+    key = map_key(city, RAYTRACE_MODEL, radio)
+    found = shipped_gain_map(city, spec_key) or cache.get(city, key)
+    if found is not None:
+        return found
+    ok, reason = raytracer_available()
+    if not ok:
+        raise RayTracerUnavailable(reason)
+    log.info(
+        "ray tracing %s (%d sites, %s, %.0e samples per transmitter)",
+        city.name,
+        len(city.stations),
+        radio.antenna.describe(),
+        radio.samples_per_tx,
+    )
+    gm = trace_gain_map(city, radio)
+    gm.info["spec_key"] = spec_key
+    cache.put(city, key, gm)
+    return gm
 
-        ok, reason = raytracer_available()
-        if ok:
-            log.info(
-                "ray tracing %s (%d sites, %s, %.0e samples per transmitter)",
-                city.name,
-                len(city.stations),
-                radio.antenna.describe(),
-                radio.samples_per_tx,
-            )
-            gm = trace_gain_map(city, radio)
-            gm.info["spec_key"] = spec_key
-            cache.put(city, key, gm)
-            return gm
-        if radio.channel == "raytrace":
-            from uav_tl.sionna_runtime import RayTracerUnavailable
 
-            raise RayTracerUnavailable(reason)
-        note = f"fallback: ray tracer unavailable ({reason})"
-        warnings.warn(
-            f"city {city.name!r}: {note}; using the analytic 3GPP air-to-ground channel instead",
-            FallbackWarning,
-            stacklevel=2,
-        )
-        return _cached_analytic(city, radio, cache, note)
+def analytic_channel(city: City, radio: RadioConfig, cache: "GainMapCache") -> GainMap:
+    """``channel=analytic``: the 3GPP air-to-ground model with line of sight from the building map."""
     return _cached_analytic(city, radio, cache)
 
 
-def _cached_analytic(city: City, radio: RadioConfig, cache: GainMapCache, note: str = "") -> GainMap:
-    from uav_tl.radio.analytic import CHANNEL_MODEL
+def auto_channel(city: City, radio: RadioConfig, cache: "GainMapCache") -> GainMap:
+    """``channel=auto``: ray traced where it can be, else the analytic model, with a warning and
+    ``fallback`` in the map's provenance."""
+    try:
+        return raytraced_channel(city, radio, cache)
+    except RayTracerUnavailable as err:
+        note = f"fallback: ray tracer unavailable ({err})"
+    warnings.warn(
+        f"city {city.name!r}: {note}; using the analytic 3GPP air-to-ground channel instead",
+        FallbackWarning,
+        stacklevel=3,
+    )
+    return _cached_analytic(city, radio, cache, note)
 
+
+# radio.channel -> a function (City, RadioConfig, GainMapCache) -> GainMap
+CHANNELS.register("auto", auto_channel)
+CHANNELS.register("raytrace", raytraced_channel)
+CHANNELS.register("analytic", analytic_channel)
+
+
+def gain_map_for(city: City, radio: RadioConfig) -> GainMap:
+    """The path gain of every station to every cell, by the channel ``radio.channel`` names."""
+    radio.validate()
+    return CHANNELS.get(radio.channel)(city, radio, GainMapCache(radio.cache_dir))
+
+
+def _cached_analytic(city: City, radio: RadioConfig, cache: GainMapCache, note: str = "") -> GainMap:
     key = map_key(city, CHANNEL_MODEL, radio)
     gm = cache.get(city, key)
     if gm is None:
@@ -329,30 +344,35 @@ class CityMap:
     city: Optional[City] = None  # None for sources without geometry (shadowing, file)
 
 
-def city_map_for(city_cfg, radio: Optional[RadioConfig] = None) -> CityMap:
-    """The radio map and areas a :class:`~uav_tl.cities.catalog.CityConfig` stands for."""
-    from uav_tl.cities import Window, default_areas
-    from uav_tl.cities.catalog import as_area, build_city
-    from uav_tl.radio.procedural import procedural_radio_map
+def shadowing_map(city_cfg, radio: RadioConfig) -> RadioMap:
+    """``city.source=shadowing``: a log-distance map with correlated shadowing, no geometry."""
+    return procedural_radio_map(
+        width_m=city_cfg.width_m,
+        height_m=city_cfg.height_m,
+        cell_size=city_cfg.cell_size,
+        altitude=city_cfg.altitude if city_cfg.altitude is not None else 100.0,
+        n_stations=city_cfg.n_stations if city_cfg.n_stations is not None else 4,
+        seed=city_cfg.map_seed,
+        frequency_hz=radio.frequency_hz,
+        k_factor=radio.k_factor,
+    )
 
+
+def saved_map(city_cfg, radio: RadioConfig) -> RadioMap:
+    """``city.source=file``: a radio map saved with :meth:`RadioMap.save` (``city.radio_map_file``)."""
+    if not city_cfg.radio_map_file:
+        raise ValueError(f"city {city_cfg.name!r}: source 'file' needs city.radio_map_file")
+    return RadioMap.load(city_cfg.radio_map_file)
+
+
+def city_map_for(city_cfg, radio: Optional[RadioConfig] = None) -> CityMap:
+    """The radio map and areas a :class:`~uav_tl.cities.catalog.CityConfig` stands for: a city of
+    :data:`~uav_tl.cities.catalog.CITY_SOURCES` and its radio map, or a map of
+    :data:`~uav_tl.cities.catalog.MAP_SOURCES` (no geometry)."""
     radio = radio or RadioConfig()
     radio.validate()
-    if city_cfg.source in ("shadowing", "file"):
-        if city_cfg.source == "shadowing":
-            rm = procedural_radio_map(
-                width_m=city_cfg.width_m,
-                height_m=city_cfg.height_m,
-                cell_size=city_cfg.cell_size,
-                altitude=city_cfg.altitude if city_cfg.altitude is not None else 100.0,
-                n_stations=city_cfg.n_stations if city_cfg.n_stations is not None else 4,
-                seed=city_cfg.map_seed,
-                frequency_hz=radio.frequency_hz,
-                k_factor=radio.k_factor,
-            )
-        elif not city_cfg.radio_map_file:
-            raise ValueError(f"city {city_cfg.name!r}: source 'file' needs city.radio_map_file")
-        else:
-            rm = RadioMap.load(city_cfg.radio_map_file)
+    if city_cfg.source in MAP_SOURCES:
+        rm = MAP_SOURCES.get(city_cfg.source)(city_cfg, radio)
         x0, x1, y0, y1 = rm.extent
         launch, target = default_areas(Window(x0, y0, x1 - x0, y1 - y0, rm.cell_size))
         return CityMap(rm, as_area(city_cfg.launch_area) or launch, as_area(city_cfg.target_area) or target)

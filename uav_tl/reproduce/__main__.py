@@ -14,13 +14,14 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from uav_tl import CONF_DIR
-from uav_tl.cli.config_errors import config_error
+from uav_tl.cli.config_errors import config_error, load_plugins_or_exit
 from uav_tl.reproduce.config import ReproduceConfig, register
 
 register()
 
 
 def main() -> None:
+    load_plugins_or_exit()
     if error := config_error("reproduce", sys.argv[1:]):
         sys.exit(f"uav-tl: {error}")
     _run()

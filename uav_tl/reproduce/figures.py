@@ -25,7 +25,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import typing
 import warnings
 from pathlib import Path
 from typing import Any, Callable, Iterable, Optional
@@ -39,6 +38,7 @@ import numpy as np  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch, Rectangle  # noqa: E402
 
+from uav_tl.dataclass_dict import dataclass_from  # noqa: E402
 from uav_tl.reproduce.collect import PAPER_S_PER_EPISODE  # noqa: E402
 from uav_tl.reproduce.tables import DERIVED, strategy_runs  # noqa: E402,F401
 from uav_tl.training.evaluation import EvalConfig  # noqa: E402
@@ -447,28 +447,10 @@ def convergence_bars(exp: dict, out_dir: Path, name: str = "exp", pdf: bool = Fa
 _CITY_MAPS: dict[str, Any] = {}
 
 
-def _dataclass_from(cls, data):
-    """A dataclass instance from a (possibly nested) dict such as ``asdict`` writes; keys the
-    dataclass does not have are ignored, missing ones keep their defaults."""
-    if not dataclasses.is_dataclass(cls) or not isinstance(data, dict):
-        return data
-    hints = typing.get_type_hints(cls)
-    kwargs = {}
-    for f in dataclasses.fields(cls):
-        if f.name not in data or not f.init:
-            continue
-        value, hint = data[f.name], hints.get(f.name)
-        for candidate in (hint, *typing.get_args(hint)):
-            if dataclasses.is_dataclass(candidate) and isinstance(value, dict):
-                value = _dataclass_from(candidate, value)
-                break
-        kwargs[f.name] = value
-    return cls(**kwargs)
-
-
 def _run_config(run_dir) -> Optional[Any]:
     """The ExperimentConfig a run folder was made with (``config.json``, else the checkpoint's)."""
-    from uav_tl.training.experiment import CHECKPOINT_FILE, CONFIG_FILE, ExperimentConfig
+    from uav_tl.training.experiment import CHECKPOINT_FILE, CONFIG_FILE
+    from uav_tl.transfer import ExperimentConfig
 
     if not run_dir:
         return None
@@ -486,7 +468,7 @@ def _run_config(run_dir) -> Optional[Any]:
             data = load_checkpoint(run_dir / CHECKPOINT_FILE).get("config")
         except CheckpointError:
             data = None
-    return _dataclass_from(ExperimentConfig, data) if isinstance(data, dict) else None
+    return dataclass_from(ExperimentConfig, data) if isinstance(data, dict) else None
 
 
 def _city_map(city_cfg, radio_cfg=None):
@@ -633,8 +615,7 @@ def load_policy(run_dir):
     anything; the agent is built as :class:`~uav_tl.training.Experiment` builds it."""
     import torch
 
-    from uav_tl.agent import DDQNAgent
-    from uav_tl.env.dynamics import obs_dim
+    from uav_tl.agent import make_agent
     from uav_tl.training.checkpoint import load_checkpoint
     from uav_tl.training.experiment import CHECKPOINT_FILE
 
@@ -644,7 +625,7 @@ def load_policy(run_dir):
     state = load_checkpoint(Path(run_dir) / CHECKPOINT_FILE)
     from torchrl.data import Categorical
 
-    agent = DDQNAgent(cfg.agent, obs_dim(cfg.env.obs_mode, cfg.env.patch_size), Categorical(4, dtype=torch.int64))
+    agent = make_agent(cfg.agent, cfg.env, Categorical(4, dtype=torch.int64))
     agent.load_state_dict({**state["agent"], "buffer": None})  # the networks; the replay buffer is not needed
     return cfg, agent.greedy_actor
 

@@ -16,12 +16,13 @@ from omegaconf import DictConfig
 
 from uav_tl import CONF_DIR
 from uav_tl.atomic import write_text
+from uav_tl.registry import load_plugins
 
 
 def run_one(run_dir: Path) -> None:
     from omegaconf import OmegaConf
 
-    from uav_tl.training import ExperimentConfig
+    from uav_tl.transfer import ExperimentConfig
     from uav_tl.transfer.strategies import run_experiment
 
     spec = json.loads((run_dir / "run.json").read_text())
@@ -50,4 +51,5 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    load_plugins()  # the extensions the parent command loaded (it stopped if one was broken)
     main()

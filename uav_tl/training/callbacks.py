@@ -11,9 +11,22 @@ if TYPE_CHECKING:
 
 
 class Callback:
-    """Override any hook; each receives the experiment first."""
+    """Override any hook; each receives the experiment first. In the order they are called:
+
+    * ``on_setup``: everything is built (world, agent, collector; a resumed run restored);
+    * ``on_run_start``: before the first collection of :meth:`Experiment.run`;
+    * ``on_collected``: a batch was collected and counted, epsilon set by the schedule, before the
+      agent stores it and learns (may change epsilon, or set ``experiment.learning_paused``);
+    * ``on_batch``: after the agent learned from the batch;
+    * ``on_evaluation``, ``on_checkpoint``: after each;
+    * ``on_end``: with the results, before they are written (may add to them).
+    """
 
     def on_setup(self, experiment: "Experiment") -> None: ...
+
+    def on_run_start(self, experiment: "Experiment") -> None: ...
+
+    def on_collected(self, experiment: "Experiment", batch: "TensorDictBase") -> None: ...
 
     def on_batch(self, experiment: "Experiment", batch: "TensorDictBase") -> None: ...
 

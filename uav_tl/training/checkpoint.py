@@ -12,6 +12,7 @@ from pathlib import Path
 
 import torch
 
+from uav_tl.agent.network import describe_signature
 from uav_tl.atomic import write_bytes
 
 CHECKPOINT_VERSION = 3  # 3: the world's and the collector's state (exact resume); 2: no pickled objects
@@ -59,12 +60,7 @@ def load_checkpoint(path: str | os.PathLike, expect_network: dict | None = None)
         found = state.get("agent", {}).get("network")
         if found != expect_network:
             raise CheckpointError(
-                f"checkpoint {path} holds a network {_describe(found)}, this run builds {_describe(expect_network)}"
+                f"checkpoint {path} holds a network {describe_signature(found)}, "
+                f"this run builds {describe_signature(expect_network)}"
             )
     return state
-
-
-def _describe(sig: dict | None) -> str:
-    if not sig:
-        return "of unknown shape"
-    return f"{sig['obs_dim']} -> {sig['hidden']} -> {sig['n_actions']}"

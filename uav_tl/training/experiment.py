@@ -2,7 +2,7 @@
 
 Read top to bottom, one run is:
   city -> radio map -> batched world (+ a fixed evaluation set scored by the planner)
-  -> DDQN agent -> collector -> [collect, store, update, evaluate, checkpoint]* -> results.json
+  -> agent (uav_tl.agent.make_agent) -> collector -> [collect, store, update, evaluate, checkpoint]* -> results.json
 """
 
 from __future__ import annotations
@@ -20,75 +20,23 @@ from tensordict import TensorDict
 from torchrl.collectors import Collector
 from tqdm.auto import tqdm
 
-from uav_tl.agent import AgentConfig, DDQNAgent
+from uav_tl.agent import AgentConfig, network_signature_for
 from uav_tl.atomic import STORAGE_ERRNOS, StorageError, write_text
 from uav_tl.cities.catalog import CityConfig
-from uav_tl.env import UAVWorld, WorldConfig
-from uav_tl.env.dynamics import MOVES, obs_dim
+from uav_tl.env import WorldConfig
+from uav_tl.env.dynamics import obs_dim
 from uav_tl.lock import FolderLock
 from uav_tl.radio import CityMap, RadioConfig, city_map_for
 from uav_tl.ranges import available_memory_bytes, bounded, check_ranges, gib
 from uav_tl.training.callbacks import Callback
 from uav_tl.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from uav_tl.training.evaluation import EvalConfig, Evaluator
+from uav_tl.training.evaluation import EvalConfig
+from uav_tl.training.factory import make_run
 from uav_tl.training.logging import LoggerConfig, MultiLogger
 
 RESULTS_FILE = "results.json"
 CHECKPOINT_FILE = "checkpoint.pt"
 CONFIG_FILE = "config.json"
-STRATEGIES = ("scratch", "naive", "selection", "mg", "transfer")  # resolved by uav_tl.transfer.strategies
-
-
-@dataclass
-class StrategyConfig:
-    """Where a run starts from; resolved by :mod:`uav_tl.transfer.strategies` (scratch needs nothing)."""
-
-    name: str = bounded(
-        "scratch", choices=STRATEGIES
-    )  # scratch | naive | selection | mg | transfer (from source= or source_id=)
-    selectable: str = bounded(
-        "converged", choices=("converged", "all")
-    )  # library models naive/selection may pick: "converged" (met the
-    # criterion in their own city) or "all" (the paper's protocol does not say)
-    naive_pick: str = bounded("latest", choices=("latest", "random"))  # naive: "latest" or "random" library model
-    naive_seed: int = 0
-    tau: float = bounded(0.6, ge=0, le=1)  # selection: transfer only if the best similarity reaches tau, else M_G
-    w_height: float = bounded(0.2, ge=0)  # similarity weights (the paper does not publish its own)
-    w_coverage: float = bounded(0.2, ge=0)
-    w_uav_altitude: float = bounded(0.2, ge=0)
-    w_map_size: float = bounded(0.2, ge=0)
-    w_stations: float = bounded(0.2, ge=0)
-    learned_weights: bool = False  # selection: weights fitted on the library's transfer history
-
-
-@dataclass
-class LibraryConfig:
-    path: Optional[str] = None  # None: $UAV_TL_LIBRARY or ~/.local/share/uav-tl/library
-    register: str = bounded(
-        "city", choices=("city", "fallback", "none")
-    )  # what the trained model becomes: "city", "fallback" (M_G) or "none"
-    history: bool = True  # append every run (scratch baselines too) to the transfer history
-
-
-@dataclass
-class FineTuneConfig:
-    """How a transferred model is fine-tuned (only when a run starts from source weights).
-
-    The paper's recipe is epsilon 0.5 and nothing else (``finetune=paper``). The remedies
-    against the fine-tuning dip: fly the transferred policy almost greedily for the first
-    ``prefill_frames`` frames without updates (the buffer fills with its own good rollouts),
-    a lower starting epsilon, frozen shared layers and a smaller learning rate at first. The
-    default (``finetune=guarded``) is the prefill, the remedy that measured best on the
-    previous task (README, *Status and limits*).
-    """
-
-    eps_init: float = bounded(0.5, ge=0, le=1)  # the paper's
-    prefill_frames: int = bounded(8192, ge=0)
-    prefill_epsilon: float = bounded(0.05, ge=0, le=1)
-    freeze_episodes: int = bounded(0, ge=0)
-    lr_scale: float = bounded(1.0, gt=0)
-    lr_scale_episodes: int = bounded(0, ge=0)
-    zero_shot_eval: bool = True
 
 
 @dataclass
@@ -104,16 +52,15 @@ class TrainConfig:
 
 
 @dataclass
-class ExperimentConfig:
+class RunConfig:
+    """What one training run needs: the city and its radio map, the world, the agent, the
+    budget, the evaluation and the loggers. Where it starts from (a strategy, a library, fine-tuning)
+    is the business of :class:`uav_tl.transfer.ExperimentConfig`, which extends this."""
+
     seed: int = bounded(0, ge=0)
     num_threads: int = bounded(1, ge=1)  # torch threads per process; run seeds side by side instead
     device: str = "cpu"
     resume: bool = False
-    strategy: StrategyConfig = field(default_factory=StrategyConfig)
-    source: Optional[str] = None  # transfer from this city's library model, whatever the strategy picks
-    source_id: Optional[str] = None  # transfer from this library entry (e.g. one version of M_G); wins over source
-    finetune: FineTuneConfig = field(default_factory=FineTuneConfig)
-    library: LibraryConfig = field(default_factory=LibraryConfig)
     city: CityConfig = field(default_factory=CityConfig)
     radio: RadioConfig = field(default_factory=RadioConfig)
     env: WorldConfig = field(default_factory=WorldConfig)
@@ -139,7 +86,7 @@ class ExperimentConfig:
 MEMORY_SHARE = 0.5  # of the available memory one run may plan to use
 
 
-def memory_estimate_bytes(cfg: ExperimentConfig) -> int:
+def memory_estimate_bytes(cfg: RunConfig) -> int:
     """Bytes of one collected batch (the collector's, the n-step copy and the stored one) plus
     the full replay buffer: float32 observations and next observations and ~100 bytes of
     actions, rewards, flags and episode statistics per frame."""
@@ -150,19 +97,27 @@ def memory_estimate_bytes(cfg: ExperimentConfig) -> int:
 class Experiment:
     def __init__(
         self,
-        cfg: ExperimentConfig,
+        cfg: RunConfig,
         run_dir: str | Path,
         callbacks: Iterable[Callback] = (),
         init_weights: Optional[dict] = None,
-        source: Optional[dict] = None,
+        init_label: str = "the given weights",
         city_map: Optional[CityMap] = None,
+        run_name: Optional[str] = None,
     ):
-        """``init_weights``: a Q-network state dict to start from (transfer); ``source``: what it
-        is (library entry, similarity decision), recorded in the results; ``city_map``: the
-        city's map if the caller has built it already (else built from ``cfg.city``)."""
+        """``init_weights``: a Q-network state dict to start from instead of random weights
+        (``init_label`` names it in errors); ``city_map``: the city's map if the caller has built it
+        already (else built from ``cfg.city``); ``run_name``: the loggers' name for the run.
+        How a transferred model is fine-tuned is a callback's business
+        (:class:`uav_tl.transfer.FineTune`), through :attr:`eps_init` and :attr:`learning_paused`."""
         self.cfg, self.run_dir = cfg, Path(run_dir)
         self._given_city_map = city_map
-        self.init_weights, self.source = init_weights, source
+        self.init_weights, self.init_label = init_weights, init_label
+        self.run_name = run_name or f"{cfg.city.name}-s{cfg.seed}"
+        # exploration: epsilon = max(eps_min, eps_init * decay ** episodes); None: agent.eps_init
+        self.eps_init: Optional[float] = None
+        # set by a callback's on_collected to store a batch without gradient steps
+        self.learning_paused = False
         self.callbacks = list(callbacks)
         self.checkpoint_path = self.run_dir / CHECKPOINT_FILE
         self.lock = FolderLock(self.run_dir, hint="choose another hydra.run.dir")
@@ -207,31 +162,24 @@ class Experiment:
                 f"[uav-tl] city {cfg.city.name!r}: radio map from {self.radio_map.provenance.channel_model!r}, "
                 f"not ray-traced {self.radio_map.provenance.notes}".rstrip()
             )
-        launch, target = self.city_map.launch_area, self.city_map.target_area
-        self.env = UAVWorld(
-            self.radio_map, cfg.env, launch, target, num_envs=cfg.train.num_envs, seed=cfg.seed, device=cfg.device
+        parts = make_run(
+            self.city_map,
+            cfg.env,
+            cfg.agent,
+            cfg.eval,
+            num_envs=cfg.train.num_envs,
+            frames_per_env=cfg.train.frames_per_env,
+            seed=cfg.seed,
+            device=cfg.device,
         )
-        self.evaluator = Evaluator(self.radio_map, cfg.env, launch, target, cfg.eval)
-        self.agent = DDQNAgent(
-            cfg.agent, obs_dim(cfg.env.obs_mode, cfg.env.patch_size), self.env.action_spec_unbatched, device=cfg.device
-        )
+        self.env, self.agent, self.evaluator, self.collector = parts.env, parts.agent, parts.evaluator, parts.collector
         if self.init_weights is not None:
-            label = (self.source or {}).get("label", "the source model")
-            self.agent.load_network(self.init_weights, source=label)
+            self.agent.load_network(self.init_weights, source=self.init_label)
         config = asdict(cfg)
         write_text(self.run_dir / CONFIG_FILE, json.dumps(config, indent=2))
-        self.collector = Collector(
-            self.env,
-            self.agent.policy,
-            frames_per_batch=cfg.train.num_envs * cfg.train.frames_per_env,
-            total_frames=-1,
-            auto_register_policy_transforms=False,
-        )
         if saved is not None:  # after the collector, whose first reset would move the world on
             self._restore(saved)
-        self.logger = MultiLogger(
-            cfg.logger, self.run_dir, exp_name=f"{cfg.city.name}-{cfg.strategy.name}-s{cfg.seed}", config=config
-        )
+        self.logger = MultiLogger(cfg.logger, self.run_dir, exp_name=self.run_name, config=config)
         for cb in self.callbacks:
             cb.on_setup(self)
 
@@ -267,12 +215,10 @@ class Experiment:
             disable=not cfg.train.progress,
             dynamic_ncols=True,
         )
-        ft, transferred = cfg.finetune, self.init_weights is not None
-        eps0 = ft.eps_init if transferred else None
         if c["frames"] == 0:  # a resumed run keeps the epsilon it was checkpointed with
-            self.agent.set_epsilon_for(c["episodes"], eps0)
-        if transferred and ft.zero_shot_eval and c["evaluations"] == 0:
-            self.evaluate()  # the source's zero-shot performance, at episode 0 of the curve
+            self.agent.set_epsilon_for(c["episodes"], self.eps_init)
+        for cb in self.callbacks:
+            cb.on_run_start(self)
         start, last_ckpt = time.perf_counter() - c["wall_s"], time.perf_counter()
         next_eval = (c["episodes"] // cfg.eval.every_episodes + 1) * cfg.eval.every_episodes
         last_success = float("nan")
@@ -290,15 +236,13 @@ class Experiment:
                         for k in ("success", "step_count", "outage_count", "cost")
                     }
                     last_success = episode_stats["train/success"]
-                eps = self.agent.set_epsilon_for(c["episodes"], eps0)
-                prefilling = transferred and c["frames"] <= ft.prefill_frames
-                if transferred:
-                    if prefilling:
-                        eps = float(self.agent.explorer.eps.fill_(ft.prefill_epsilon))
-                    self.agent.set_trunk_frozen(c["episodes"] < ft.freeze_episodes)
-                    self.agent.set_lr_scale(ft.lr_scale if c["episodes"] < ft.lr_scale_episodes else 1.0)
+                self.agent.set_epsilon_for(c["episodes"], self.eps_init)
+                self.learning_paused = False
+                for cb in self.callbacks:  # e.g. fine-tuning: another epsilon, no updates yet, frozen layers
+                    cb.on_collected(self, batch)
+                eps = self.agent.epsilon
                 self.agent.on_episodes(c["episodes"])
-                losses = self.agent.learn(batch, cfg.train.frames_per_update, updates=not prefilling)
+                losses = self.agent.learn(batch, cfg.train.frames_per_update, updates=not self.learning_paused)
                 c["updates"] += len(losses)
                 c["wall_s"] = time.perf_counter() - start
                 scalars = {"epsilon": eps, "frames": c["frames"], **episode_stats}
@@ -400,7 +344,6 @@ class Experiment:
         cfg = self.cfg
         return {
             "city": cfg.city.name,
-            "strategy": cfg.strategy.name,
             "seed": cfg.seed,
             "converged": self.convergence["t_adapt_episodes"] is not None,
             "t_adapt_episodes": self.convergence["t_adapt_episodes"],
@@ -417,36 +360,12 @@ class Experiment:
             "counters": dict(self.counters),
             "final": self.curve[-1] if self.curve else None,
             "curve": self.curve,
-            "source": self.source,
-            "finetune_dip": self.finetune_dip(),
             "radio_map": asdict(self.radio_map.provenance),
             "city_features": self.city_map.city.features().as_dict() if self.city_map.city else None,
             "optimal_cost_mean": float(self.evaluator.optimal_cost.mean()),
             "blind_cost_mean": float(self.evaluator.blind_cost.mean()),
             "map_gap": self.evaluator.map_gap,
             "areas": {"launch": asdict(self.city_map.launch_area), "target": asdict(self.city_map.target_area)},
-        }
-
-    def finetune_dip(self) -> Optional[dict]:
-        """For a transferred run: zero-shot success and the lowest success seen after it."""
-        if self.init_weights is None or not self.curve or self.curve[0]["episodes"] != 0:
-            return None
-        zero, later = self.curve[0], self.curve[1:]
-        if not later:
-            return {
-                "zero_shot_success": zero["success_rate"],
-                "zero_shot_gain_share": zero.get("gain_share"),
-                "min_success": None,
-                "dip": None,
-            }
-        low = min(later, key=lambda p: p["success_rate"])
-        return {
-            "zero_shot_success": zero["success_rate"],
-            "zero_shot_gain_share": zero.get("gain_share"),
-            "zero_shot_regret": zero["regret_ratio"],
-            "min_success": low["success_rate"],
-            "min_success_at_episodes": low["episodes"],
-            "dip": zero["success_rate"] - low["success_rate"],
         }
 
     # checkpoints ------------------------------------------------------------------------
@@ -482,11 +401,7 @@ class Experiment:
     def _read_checkpoint(self) -> dict:
         """The checkpoint to resume from, checked before anything is built."""
         cfg = self.cfg
-        network = {
-            "obs_dim": obs_dim(cfg.env.obs_mode, cfg.env.patch_size),
-            "hidden": list(cfg.agent.hidden),
-            "n_actions": len(MOVES),
-        }  # what DDQNAgent will build (DuelingQNetwork.signature)
+        network = network_signature_for(cfg.agent, cfg.env)  # what the agent will build
         state = load_checkpoint(self.checkpoint_path, expect_network=network)
         changed = _config_changes(state["config"], asdict(self.cfg))
         if changed:

@@ -1,4 +1,9 @@
-"""Loggers through TorchRL's classes: CSV (default), TensorBoard and wandb (offline by default)."""
+"""Loggers through TorchRL's classes: CSV (default), TensorBoard and wandb (offline by default).
+
+:data:`LOGGERS` maps a ``logger.backends`` name to a factory
+``(cfg: LoggerConfig, log_dir: Path, exp_name: str, config: dict) -> torchrl Logger``; a run logs
+every scalar to each backend it lists. CSV and TensorBoard come from TorchRL's ``get_logger``.
+"""
 
 from __future__ import annotations
 
@@ -7,16 +12,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import List, Optional
 
-from torchrl.record.loggers import CSVLogger, Logger, TensorboardLogger, WandbLogger
+from torchrl.record.loggers import Logger, WandbLogger, get_logger
 
 from uav_tl.ranges import bounded, check_ranges
+from uav_tl.registry import Registry
 
-BACKENDS = ("csv", "tensorboard", "wandb")
+LOGGERS = Registry("logger backend")
 
 
 @dataclass
 class LoggerConfig:
-    backends: List[str] = bounded(factory=lambda: ["csv"], choices=BACKENDS)
+    backends: List[str] = bounded(factory=lambda: ["csv"], choices=LOGGERS)
     project: str = "uav-tl"
     group: Optional[str] = None
     tags: List[str] = field(default_factory=list)
@@ -37,38 +43,47 @@ def wandb_logged_in() -> bool:
         return False
 
 
+@LOGGERS.register("csv")
+def csv_logger(cfg: LoggerConfig, log_dir: Path, exp_name: str, config: Optional[dict]) -> Logger:
+    return get_logger("csv", logger_name=str(log_dir), experiment_name=exp_name)
+
+
+@LOGGERS.register("tensorboard")
+def tensorboard_logger(cfg: LoggerConfig, log_dir: Path, exp_name: str, config: Optional[dict]) -> Logger:
+    return get_logger("tensorboard", logger_name=str(log_dir), experiment_name=exp_name)
+
+
+@LOGGERS.register("wandb")
+def wandb_logger(cfg: LoggerConfig, log_dir: Path, exp_name: str, config: Optional[dict]) -> Logger:
+    """Offline unless ``wandb_mode=online`` (or ``auto`` and logged in); its files go to the run folder."""
+    mode = cfg.wandb_mode
+    if mode == "auto":
+        mode = "online" if wandb_logged_in() else "offline"
+    previous = os.environ.get("WANDB_MODE")
+    logger = WandbLogger(
+        exp_name,
+        offline=(mode == "offline"),
+        save_dir=str(log_dir.parent),
+        project=cfg.project,
+        group=cfg.group,
+        tags=list(cfg.tags),
+        config=config,
+    )
+    # TorchRL's WandbLogger sets WANDB_MODE for the whole process and never restores it
+    if previous is None:
+        os.environ.pop("WANDB_MODE", None)
+    else:
+        os.environ["WANDB_MODE"] = previous
+    return logger
+
+
 class MultiLogger:
-    """Fans scalars out to every configured TorchRL logger."""
+    """Fans scalars out to every configured logger backend (:data:`LOGGERS`)."""
 
     def __init__(self, cfg: LoggerConfig, run_dir: Path, exp_name: str, config: dict | None = None):
         check_ranges(cfg, "logger.")
-        self.loggers: list[Logger] = []
-        log_dir = str(run_dir / "logs")
-        for backend in cfg.backends:
-            if backend == "csv":
-                self.loggers.append(CSVLogger(exp_name, log_dir=log_dir))
-            elif backend == "tensorboard":
-                self.loggers.append(TensorboardLogger(exp_name, log_dir=log_dir))
-            elif backend == "wandb":
-                mode = cfg.wandb_mode
-                if mode == "auto":
-                    mode = "online" if wandb_logged_in() else "offline"
-                previous = os.environ.get("WANDB_MODE")
-                logger = WandbLogger(
-                    exp_name,
-                    offline=(mode == "offline"),
-                    save_dir=str(run_dir),
-                    project=cfg.project,
-                    group=cfg.group,
-                    tags=list(cfg.tags),
-                    config=config,
-                )
-                # TorchRL's WandbLogger sets WANDB_MODE for the whole process and never restores it
-                if previous is None:
-                    os.environ.pop("WANDB_MODE", None)
-                else:
-                    os.environ["WANDB_MODE"] = previous
-                self.loggers.append(logger)
+        log_dir = Path(run_dir) / "logs"
+        self.loggers: list[Logger] = [LOGGERS.get(b)(cfg, log_dir, exp_name, config) for b in cfg.backends]
 
     def log(self, scalars: dict, step: int) -> None:
         for logger in self.loggers:

@@ -1,5 +1,8 @@
-"""Transfer learning between cities: similarity of cities and selection of a source model (docs/method.md §4)."""
+"""Transfer learning between cities (docs/method.md §4): the command line's config, similarity of
+cities, the strategies that pick a source model, fine-tuning, and a run recorded in the library."""
 
+from uav_tl.transfer.config import STRATEGIES, ExperimentConfig, FineTuneConfig, LibraryConfig, StrategyConfig
+from uav_tl.transfer.finetune import FineTune, finetune_dip
 from uav_tl.transfer.similarity import (
     FACTORS,
     Decision,
@@ -12,8 +15,20 @@ from uav_tl.transfer.similarity import (
     select,
     similarity,
 )
+from uav_tl.transfer.strategies import StartingPoint, StartRequest, resolve_start, run_experiment
 
 __all__ = [
+    "STRATEGIES",
+    "ExperimentConfig",
+    "FineTune",
+    "FineTuneConfig",
+    "LibraryConfig",
+    "StartRequest",
+    "StartingPoint",
+    "StrategyConfig",
+    "finetune_dip",
+    "resolve_start",
+    "run_experiment",
     "FACTORS",
     "Decision",
     "Normalisers",

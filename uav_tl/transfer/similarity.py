@@ -172,6 +172,63 @@ def select(
     return Decision(best if score >= tau else None, score, scores, factors, score < tau, tau)
 
 
+@dataclass
+class Choice:
+    """Model selection over a library's rows: ``rows`` are the candidates (``decision.scores[i]`` is
+    row ``rows[i]``'s score), ``decision`` the outcome over them."""
+
+    rows: np.ndarray
+    decision: Decision
+
+    @property
+    def best_row(self) -> int | None:
+        """The library row of the best score (None without candidates); chosen unless it fell back."""
+        if len(self.rows) == 0:
+            return None
+        return int(self.rows[int(np.argmax(self.decision.scores))])
+
+    @property
+    def chosen_row(self) -> int | None:
+        return None if self.decision.fallback else self.best_row
+
+
+def choose(
+    new: CityFeatures | np.ndarray,
+    library: Library,
+    converged: np.ndarray,
+    *,
+    tau: float = 0.6,
+    weights: SimilarityWeights = SimilarityWeights(),
+    selectable: str = "converged",
+    exclude_row: int | None = None,
+    feature_range: tuple[np.ndarray, np.ndarray] | None = None,
+) -> Choice:
+    """The model-selection rule, one function for the ``selection`` strategy and the Near-RT RIC.
+
+    ``library``: one row per library city (its best model's city features), ``converged``: whether
+    each model met the criterion in its own city. Candidates are every row but ``exclude_row`` (the
+    new city's own model is not a transfer), only converged ones unless ``selectable="all"``. The
+    normalisers span every library city but ``exclude_row`` plus the new city, whichever are
+    selectable. ``feature_range``: that span's per-column (min, max) without the new city, if the
+    caller keeps it (the Near-RT RIC caches it per library snapshot).
+    """
+    if selectable not in ("converged", "all"):
+        raise ValueError(f"selectable must be 'converged' or 'all', got {selectable!r}")
+    m, x = feature_matrix(library), _vector(new)
+    conv = np.asarray(converged, dtype=bool).reshape(-1)
+    if len(conv) != len(m):
+        raise ValueError(f"converged has {len(conv)} entries for {len(m)} library rows")
+    keep = np.ones(len(m), bool)
+    if exclude_row is not None:
+        keep[exclude_row] = False
+    rows = np.flatnonzero(keep if selectable == "all" else keep & conv)
+    if feature_range is None and keep.any():
+        feature_range = (m[keep].min(axis=0), m[keep].max(axis=0))
+    lo, hi = (x, x) if feature_range is None else (np.minimum(feature_range[0], x), np.maximum(feature_range[1], x))
+    norms = Normalisers._from_range(lo[_COLS], hi[_COLS])
+    return Choice(rows, select(x, m[rows], tau=tau, weights=weights, norms=norms))
+
+
 def _ranks(x: np.ndarray) -> np.ndarray:
     """Average ranks (ties share their mean rank) along axis 0 of an [m, k] array."""
     m, k = x.shape

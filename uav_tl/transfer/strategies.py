@@ -3,7 +3,11 @@ transfer from a given model, and a training run that starts from what its strate
 outcome in the model library.
 
     start = resolve_start(cfg, features, library)       # which model, and why
-    results = run_experiment(cfg, run_dir)              # train, register, record history
+    results = run_experiment(cfg, run_dir)              # fine-tune, register, record history
+
+Each strategy is a :data:`Pick` function registered in :data:`uav_tl.transfer.config.STRATEGIES`;
+candidates are the library's models of the network the run builds (an MLP's weights never start a
+CNN run).
 """
 
 from __future__ import annotations
@@ -11,10 +15,11 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Optional
+from typing import Callable, Optional
 
 import numpy as np
 
+from uav_tl.agent import describe_signature, network_signature_for
 from uav_tl.cities import CityFeatures
 from uav_tl.library import (
     BUILD_HINT,
@@ -25,11 +30,13 @@ from uav_tl.library import (
     ModelStore,
     check_weights,
     open_library,
+    same_network,
 )
 from uav_tl.radio import city_map_for
-from uav_tl.training import Callback, Experiment, ExperimentConfig
-from uav_tl.training.experiment import STRATEGIES
-from uav_tl.transfer.similarity import Normalisers, SimilarityWeights, select
+from uav_tl.training import Callback, Experiment
+from uav_tl.transfer.config import STRATEGIES, ExperimentConfig
+from uav_tl.transfer.finetune import FineTune
+from uav_tl.transfer.similarity import SimilarityWeights, choose
 
 
 @dataclass
@@ -69,92 +76,162 @@ def similarity_weights(cfg: ExperimentConfig, library: ModelStore) -> Similarity
     )
 
 
-def _candidates(library: ModelStore, target_city: str, selectable: str) -> list[ModelEntry]:
-    """Library models of other cities, one per city (a city's own model is not a transfer);
-    with ``selectable="converged"`` only models that met the criterion in their own city."""
-    if selectable not in ("converged", "all"):
-        raise ValueError(f"strategy.selectable must be 'converged' or 'all', got {selectable!r}")
-    return [e for e in library.similarity_entries() if e.city != target_city and (selectable == "all" or e.converged)]
+@dataclass
+class StartRequest:
+    """What a strategy picks its starting model from."""
+
+    cfg: ExperimentConfig
+    features: Optional[CityFeatures]  # the new city's (None: a map without geometry)
+    library: Optional[ModelStore]
+    network: dict  # the signature of the network this run builds: only its models are candidates
+
+    def need_library(self) -> ModelStore:
+        if self.library is None or len(self.library) == 0:
+            raise LibraryMissing(
+                f"strategy {self.cfg.strategy.name!r} needs a model library, and it is empty; build one with "
+                f"`{BUILD_HINT}` (or pass library.path=...)"
+            )
+        return self.library
+
+    def candidates(self, selectable: Optional[str] = None) -> list[ModelEntry]:
+        """Library models of other cities for this run's network, one per city (a city's own
+        model is not a transfer); with ``selectable="converged"`` only models that met the criterion
+        in their own city."""
+        selectable = selectable or self.cfg.strategy.selectable
+        return [
+            e
+            for e in self.need_library().similarity_entries(self.network)
+            if e.city != self.cfg.city.name and (selectable == "all" or e.converged)
+        ]
+
+    def fallback(self, why: str) -> ModelEntry:
+        entry = self.need_library().fallback(self.network)
+        if entry is None:
+            raise LibraryMissing(f"{why}, and the library has no M_G {self.other_networks('fallback')}".rstrip())
+        return entry
+
+    def other_networks(self, kind: str = "city") -> str:
+        """Why nothing fits, when models of other networks exist: a hint for messages."""
+        others = [
+            describe_signature(e.network)
+            for e in (self.library.list(kind=kind) if self.library is not None else [])
+            if not same_network(e, self.network)
+        ]
+        if not others:
+            return f"(train it with `{BUILD_HINT}`)" if kind == "fallback" else ""
+        return (
+            f"for this run's network {describe_signature(self.network)} (it holds models of "
+            f"{', '.join(sorted(set(others)))}: a library never hands weights to another architecture)"
+        )
+
+
+# A strategy: picks the model a run starts from, and says why (None: random weights).
+Pick = Callable[[StartRequest], tuple[Optional[ModelEntry], dict]]
+
+
+def from_scratch(req: StartRequest) -> tuple[None, dict]:
+    return None, {}
+
+
+def given_source(req: StartRequest):
+    raise ValueError("strategy 'transfer' needs the model to start from: source=<city> or source_id=<library id>")
+
+
+def fallback_model(req: StartRequest) -> tuple[ModelEntry, dict]:
+    return req.fallback("strategy 'mg' needs the fallback model M_G"), {}
+
+
+def naive_transfer(req: StartRequest) -> tuple[ModelEntry, dict]:
+    s = req.cfg.strategy
+    pool = req.candidates()
+    if not pool:
+        raise LibraryMissing(
+            f"strategy 'naive' needs a ({s.selectable}) library model of another city {req.other_networks()}; "
+            f"build them with `{BUILD_HINT}`"
+        )
+    if s.naive_pick == "latest":
+        entry = max(pool, key=lambda e: e.created_at)
+    else:  # random
+        entry = pool[int(np.random.default_rng(s.naive_seed + req.cfg.seed).integers(len(pool)))]
+    return entry, {"naive_pick": s.naive_pick}
+
+
+def model_selection(req: StartRequest) -> tuple[ModelEntry, dict]:
+    """The most similar library city's model if its similarity reaches tau, else M_G (:func:`choose`)."""
+    cfg, features = req.cfg, req.features
+    if features is None:
+        raise ValueError(f"city {cfg.city.name!r} has no geometry, so it has no features to select a model by")
+    library = req.need_library()
+    entries = library.similarity_entries(req.network)
+    weights = similarity_weights(cfg, library)
+    own = next((i for i, e in enumerate(entries) if e.city == cfg.city.name), None)
+    choice = choose(
+        features,
+        [CityFeatures.from_dict(e.features) for e in entries],
+        np.array([e.converged for e in entries], dtype=bool),
+        tau=cfg.strategy.tau,
+        weights=weights,
+        selectable=cfg.strategy.selectable,
+        exclude_row=own,
+    )
+    d = choice.decision
+    decision = {
+        "similarity": None if d.fallback else float(d.score),
+        "best_score": float(d.score),
+        "tau": d.tau,
+        "fallback": bool(d.fallback),
+        "weights": asdict(weights),
+        "scores": {entries[r].city: float(v) for r, v in zip(choice.rows, d.scores)},
+    }
+    if d.fallback:
+        return req.fallback(f"selection fell back to M_G (best similarity {d.score:.3f} < tau {d.tau:g})"), decision
+    return entries[choice.chosen_row], decision
 
 
 def resolve_start(
-    cfg: ExperimentConfig, features: Optional[CityFeatures], library: Optional[ModelStore]
+    cfg: ExperimentConfig,
+    features: Optional[CityFeatures],
+    library: Optional[ModelStore],
+    network: Optional[dict] = None,
 ) -> StartingPoint:
-    name, target = cfg.strategy.name, cfg.city.name
-    if name not in STRATEGIES:
-        raise ValueError(f"unknown strategy {name!r}; choose one of {', '.join(STRATEGIES)}")
-    if name == "scratch" and cfg.source is None and cfg.source_id is None:
-        return StartingPoint(name)
-    if name == "transfer" and cfg.source is None and cfg.source_id is None:
-        raise ValueError("strategy 'transfer' needs the model to start from: source=<city> or source_id=<library id>")
-    if library is None or len(library) == 0:
-        raise LibraryMissing(
-            f"strategy {name!r} needs a model library, and it is empty; build one with "
-            f"`{BUILD_HINT}` (or pass library.path=...)"
-        )
-    decision: dict = {}
+    """The model a run starts from: a forced ``source_id`` or ``source`` if given, else what its
+    strategy (:data:`STRATEGIES`) picks, among the library's models of the run's network."""
+    name = cfg.strategy.name
+    pick: Pick = STRATEGIES.get(name)
+    req = StartRequest(cfg, features, library, network or network_signature_for(cfg.agent, cfg.env))
     if cfg.source_id is not None:
-        entry = library.get(cfg.source_id)  # LibraryError names an unknown id
-        decision = {"forced_source_id": cfg.source_id}
-    elif cfg.source is not None:
-        entry = library.best_for_city(cfg.source)
-        if entry is None:
-            known = sorted({e.city for e in library.similarity_entries()})
+        entry = req.need_library().get(cfg.source_id)  # LibraryError names an unknown id
+        if not same_network(entry, req.network):
             raise LibraryMissing(
-                f"source={cfg.source!r}: no library model for that city; the library holds {', '.join(known) or 'none'}"
+                f"source_id={cfg.source_id}: that model is a {describe_signature(entry.network)} network, this run "
+                f"builds {describe_signature(req.network)}"
+            )
+        entry, decision = entry, {"forced_source_id": cfg.source_id}
+    elif cfg.source is not None:
+        entry = req.need_library().best_for_city(cfg.source, req.network)
+        if entry is None:
+            known = sorted({e.city for e in req.library.similarity_entries(req.network)})
+            raise LibraryMissing(
+                f"source={cfg.source!r}: no library model for that city {req.other_networks()}".rstrip()
+                + f"; the library holds {', '.join(known) or 'none'}"
             )
         decision = {"forced_source": cfg.source}
-    elif name == "mg":
-        entry = library.fallback()
-        if entry is None:
-            raise LibraryMissing(f"strategy 'mg' needs the fallback model M_G; train it with `{BUILD_HINT}`")
-    elif name == "naive":
-        pool = _candidates(library, target, cfg.strategy.selectable)
-        if not pool:
-            raise LibraryMissing(
-                f"strategy 'naive' needs a ({cfg.strategy.selectable}) library model of another city; "
-                f"build them with `{BUILD_HINT}`"
-            )
-        if cfg.strategy.naive_pick == "latest":
-            entry = max(pool, key=lambda e: e.created_at)
-        elif cfg.strategy.naive_pick == "random":
-            entry = pool[int(np.random.default_rng(cfg.strategy.naive_seed + cfg.seed).integers(len(pool)))]
-        else:
-            raise ValueError(f"strategy.naive_pick must be 'latest' or 'random', got {cfg.strategy.naive_pick!r}")
-        decision = {"naive_pick": cfg.strategy.naive_pick}
-    else:  # selection
-        if features is None:
-            raise ValueError(f"city {target!r} has no geometry, so it has no features to select a model by")
-        pool = _candidates(library, target, cfg.strategy.selectable)
-        weights = similarity_weights(cfg, library)
-        # normalisers over every city of the library (and the new one), whichever models are selectable
-        cities = [CityFeatures.from_dict(e.features) for e in _candidates(library, target, "all")]
-        norms = Normalisers.from_features([*cities, features])
-        d = select(
-            features,
-            [CityFeatures.from_dict(e.features) for e in pool],
-            tau=cfg.strategy.tau,
-            weights=weights,
-            norms=norms,
-        )
-        decision = {
-            "similarity": None if d.fallback else float(d.score),
-            "best_score": float(d.score),
-            "tau": d.tau,
-            "fallback": bool(d.fallback),
-            "weights": asdict(weights),
-            "scores": {e.city: float(v) for e, v in zip(pool, d.scores)},
-        }
-        if d.fallback:
-            entry = library.fallback()
-            if entry is None:
-                raise LibraryMissing(
-                    f"selection fell back to M_G (best similarity {d.score:.3f} < tau "
-                    f"{d.tau:g}), and the library has no M_G; train it with `{BUILD_HINT}`"
-                )
-        else:
-            entry = pool[d.index]
+    else:
+        entry, decision = pick(req)
+    if entry is None:
+        return StartingPoint(name)
     return StartingPoint(name, entry, library.load_weights(entry.id), decision)
+
+
+class StartInfo(Callback):
+    """Records in the results which strategy the run used and the model it started from."""
+
+    def __init__(self, start: StartingPoint):
+        self.start = start
+
+    def on_end(self, exp: Experiment, results: dict) -> None:
+        results["strategy"] = self.start.strategy
+        results["source"] = self.start.source_info()
 
 
 class LibraryRecorder(Callback):
@@ -173,7 +250,7 @@ class LibraryRecorder(Callback):
         weights = exp.agent.network_weights() if cfg.library.register != "none" else {}
         if weights:
             try:
-                check_weights(exp.agent.net.signature(), weights)  # also when there is no city to store it under
+                check_weights(exp.agent.network_signature(), weights)  # also when there is no city to store it under
                 entry = (
                     None
                     if self.features is None
@@ -192,7 +269,7 @@ class LibraryRecorder(Callback):
                             final_success=final.get("success_rate"),
                             final_regret=final.get("regret_ratio"),
                             curve=results["curve"],
-                            network=exp.agent.net.signature(),
+                            network=exp.agent.network_signature(),
                             created_at=0.0,
                             weights_sha256="",
                             extra={"run_dir": str(exp.run_dir)},
@@ -260,9 +337,11 @@ def run_experiment(
     exp = Experiment(
         cfg,
         run_dir,
-        callbacks=[*callbacks, *recorder],
+        # fine-tuning and the start's record first: the library recorder reads what they add
+        callbacks=[FineTune(cfg.finetune), StartInfo(start), *callbacks, *recorder],
         init_weights=start.weights,
-        source=start.source_info(),
+        init_label=(start.source_info() or {}).get("label", "the source model"),
         city_map=city_map,
+        run_name=f"{cfg.city.name}-{cfg.strategy.name}-s{cfg.seed}",
     )
     return exp.run()

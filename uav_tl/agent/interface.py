@@ -1,0 +1,79 @@
+"""What the rest of uav-tl asks of a learner: the :class:`Agent` interface, the :data:`AGENTS`
+registry (``agent.algorithm``) and :func:`make_agent`, the one place an agent is built.
+
+The training loop, checkpoints, transfer, the library, federated averaging, the figures and the
+O-RAN dispatch talk to this interface only; :class:`~uav_tl.agent.ddqn.DDQNAgent` is its one
+algorithm today, with any network of :data:`~uav_tl.agent.network.NETWORKS`. A second algorithm
+is a module with a class that has these methods, a line ``AGENTS.register("name", ...)`` in
+``uav_tl/agent/__init__.py`` and the settings it reads in :class:`~uav_tl.agent.ddqn.AgentConfig`
+(``docs/extending.md``).
+"""
+
+from __future__ import annotations
+
+from typing import Optional, Protocol, runtime_checkable
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torchrl.data import TensorSpec
+
+from uav_tl.agent.network import NETWORKS
+from uav_tl.env.dynamics import MOVES, obs_dim
+from uav_tl.registry import Registry
+
+
+@runtime_checkable
+class Agent(Protocol):
+    policy: TensorDictModuleBase  # acts while training (with exploration)
+    greedy_actor: TensorDictModuleBase  # the policy that is evaluated, stored and served
+
+    # exploration
+    @property
+    def epsilon(self) -> float: ...
+
+    def set_epsilon(self, eps: float) -> float: ...
+
+    def set_epsilon_for(self, episodes: int, eps_init: Optional[float] = None) -> float: ...
+
+    # learning
+    def learn(self, rollout: TensorDictBase, frames_per_update: int, updates: bool = True) -> list[float]: ...
+
+    def on_episodes(self, episodes: int) -> None: ...
+
+    # transfer and fine-tuning
+    def network_signature(self) -> dict: ...
+
+    def network_weights(self) -> dict[str, torch.Tensor]: ...
+
+    def load_network(self, weights: dict[str, torch.Tensor], source: str = "source model") -> None: ...
+
+    def set_trunk_frozen(self, frozen: bool) -> None: ...
+
+    def set_lr_scale(self, scale: float) -> None: ...
+
+    # persistence (tensors, numbers and strings only: checkpoints load with weights_only=True)
+    def state_dict(self) -> dict: ...
+
+    def load_state_dict(self, state: dict) -> None: ...
+
+
+AGENTS: Registry = Registry("agent algorithm")
+
+
+def observation_layout(env_cfg) -> tuple[int, int]:
+    """(features per observation, side of the map patch in it or 0) of a world config."""
+    patch = int(env_cfg.patch_size) if env_cfg.obs_mode == "patch" else 0
+    return obs_dim(env_cfg.obs_mode, env_cfg.patch_size), patch
+
+
+def network_signature_for(agent_cfg, env_cfg) -> dict:
+    """The signature of the network a run with these settings builds (checked before it is built)."""
+    dim, patch = observation_layout(env_cfg)
+    return NETWORKS.get(agent_cfg.network).signature_for(agent_cfg, dim, patch, len(MOVES))
+
+
+def make_agent(agent_cfg, env_cfg, action_spec: TensorSpec, device: str | torch.device = "cpu") -> Agent:
+    """The agent ``agent.algorithm`` names, with the network ``agent.network`` names, for this observation."""
+    dim, patch = observation_layout(env_cfg)
+    return AGENTS.get(agent_cfg.algorithm)(agent_cfg, dim, action_spec, device=device, patch_size=patch)

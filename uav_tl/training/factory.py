@@ -1,0 +1,54 @@
+"""One factory for what every training caller builds: the batched world of a city, the agent,
+the evaluator on the city's fixed launch/target pairs, and the collector that flies the agent's
+policy in the world. :class:`~uav_tl.training.Experiment` and the federated clients of continual
+learning both start here."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torchrl.collectors import Collector
+
+from uav_tl.agent import Agent, make_agent
+from uav_tl.env import UAVWorld, WorldConfig
+from uav_tl.radio import CityMap
+from uav_tl.training.evaluation import EvalConfig, Evaluator
+
+
+@dataclass
+class RunParts:
+    env: UAVWorld
+    agent: Agent
+    evaluator: Evaluator
+    collector: Collector
+
+    def close(self) -> None:
+        self.collector.shutdown()
+
+
+def make_run(
+    city_map: CityMap,
+    env_cfg: WorldConfig,
+    agent_cfg,
+    eval_cfg: EvalConfig,
+    *,
+    num_envs: int,
+    frames_per_env: int,
+    seed: int,
+    device: str | torch.device = "cpu",
+) -> RunParts:
+    """World (``num_envs`` UAVs), agent (``agent.algorithm`` with ``agent.network``), evaluator and a
+    collector of ``num_envs * frames_per_env`` frames per batch, for ``city_map``."""
+    launch, target = city_map.launch_area, city_map.target_area
+    env = UAVWorld(city_map.radio_map, env_cfg, launch, target, num_envs=num_envs, seed=seed, device=device)
+    evaluator = Evaluator(city_map.radio_map, env_cfg, launch, target, eval_cfg)
+    agent = make_agent(agent_cfg, env_cfg, env.action_spec_unbatched, device=device)
+    collector = Collector(
+        env,
+        agent.policy,
+        frames_per_batch=num_envs * frames_per_env,
+        total_frames=-1,
+        auto_register_policy_transforms=False,
+    )
+    return RunParts(env, agent, evaluator, collector)
