@@ -10,28 +10,9 @@ defaults:
   - finetune: guarded
   - _self_
 
-seed: 0
-num_threads: 1
-device: cpu
-resume: false
-
-train:
-  num_envs: 64
-  frames_per_env: 16
-  frames_per_update: 16
-  max_episodes: 5000
-  max_wall_s: 0
-  stop_on_convergence: true
-  checkpoint_every_s: 60
-  progress: true
-
-eval:
-  every_episodes: 50
-  n_pairs: 256
-  seed: 12345
-  success_threshold: 0.95
-  gain_threshold: 0.5
-  window_episodes: 150
+# seed, threads, device, the training budget (train.*) and the evaluation (eval.*): their
+# defaults are declared once in uav_tl.training.RunConfig (uav_tl/training/experiment.py) and
+# uav_tl.training.EvalConfig; `python -m uav_tl.train +strategy=scratch --cfg job` prints them all.
 
 hydra:
   job:

@@ -91,3 +91,14 @@ def library_entry(city: str, network: dict, converged: bool = True):
         created_at=0.0,
         weights_sha256="",
     )
+
+
+def exit_message(monkeypatch, main, *argv: str) -> str:
+    """Run a command-line ``main`` in this process (imports done once for many cases) with
+    ``argv``; the message it exits with (the tests of the real terminal output run a process)."""
+    import sys
+
+    monkeypatch.setattr(sys, "argv", ["uav-tl", *argv])
+    with pytest.raises(SystemExit) as err:
+        main()
+    return str(err.value.code)

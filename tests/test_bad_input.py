@@ -22,8 +22,9 @@ from pathlib import Path
 
 import pytest
 import torch
-from conftest import small_config
+from conftest import exit_message, small_config
 
+import uav_tl.train
 from uav_tl import atomic
 from uav_tl.atomic import StorageError
 from uav_tl.lock import FolderLock, FolderLocked
@@ -106,12 +107,9 @@ def test_the_defaults_and_every_shipped_config_are_in_range():
         ("agent.lr=nan", "uav-tl: agent.lr=nan is not a finite number"),
     ],
 )
-@pytest.mark.slow
-def test_the_command_line_says_the_same_in_one_line(tmp_path, override, message):
-    out = train_smoke(override, f"hydra.run.dir={tmp_path / 'run'}")
-    assert out.returncode != 0
-    assert message in single_line(out.stderr.strip().splitlines()[-1])
-    assert "Traceback" not in out.stderr
+def test_the_command_line_says_the_same_in_one_line(tmp_path, monkeypatch, override, message):
+    argv = ["+strategy=scratch", "+experiment=smoke", override, f"hydra.run.dir={tmp_path / 'run'}"]
+    assert message in single_line(exit_message(monkeypatch, uav_tl.train.main, *argv))
     assert not (tmp_path / "run" / "checkpoint.pt").exists()
 
 

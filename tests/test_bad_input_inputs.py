@@ -3,6 +3,7 @@ an OSM file whose extent is world-sized, a radio-map cache that cannot be writte
 option values on the command lines of reproduce, continual and build_library."""
 
 import errno
+import importlib
 import os
 import subprocess
 import sys
@@ -10,6 +11,7 @@ import warnings
 
 import numpy as np
 import pytest
+from conftest import exit_message
 from test_city import small_city
 
 from uav_tl import atomic
@@ -190,10 +192,11 @@ def one_line_failure(r: subprocess.CompletedProcess) -> str:
         ("uav_tl.continual", ["cl=nonexistent"], "uav-tl: unknown cl 'nonexistent' (available: paper, quick)"),
     ],
 )
-@pytest.mark.slow
-def test_hydra_commands_report_config_errors_in_one_line(tmp_path, module, args, message):
-    out = one_line_failure(run_module(module, *args, f"hydra.run.dir={tmp_path / 'run'}", cwd=tmp_path))
-    assert message in out
+def test_hydra_commands_report_config_errors_in_one_line(tmp_path, monkeypatch, module, args, message):
+    monkeypatch.chdir(tmp_path)
+    main = importlib.import_module(f"{module}.__main__").main
+    out = exit_message(monkeypatch, main, *args, f"hydra.run.dir={tmp_path / 'run'}")
+    assert message in out and "\n" not in out
     assert list(tmp_path.iterdir()) == []  # no run folder, no outputs
 
 

@@ -6,6 +6,9 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import exit_message
+
+import uav_tl.train
 
 SMOKE = [
     "+experiment=smoke",
@@ -54,12 +57,21 @@ def test_no_strategy_lists_the_choices():
         ("city=york city.name=atlantis", "unknown city 'atlantis'"),
     ],
 )
-@pytest.mark.slow
-def test_config_errors_are_clear(tmp_path, override, message):
-    out = train("+strategy=scratch", *SMOKE, *override.split(), f"hydra.run.dir={tmp_path}")
-    assert out.returncode != 0
-    assert message in out.stderr + out.stdout
+def test_config_errors_are_clear(tmp_path, monkeypatch, override, message):
+    said = exit_message(
+        monkeypatch, uav_tl.train.main, "+strategy=scratch", *SMOKE, *override.split(), f"hydra.run.dir={tmp_path}"
+    )
+    assert message in said and said.startswith("uav-tl: ") and "\n" not in said
     assert not (tmp_path / "checkpoint.pt").exists()
+
+
+@pytest.mark.slow
+def test_a_config_error_is_one_line_on_the_terminal(tmp_path):
+    """The same errors as printed by the real process: one line on stderr, no traceback, exit status 1."""
+    for override, message in [("agent.lr=fast", "could not be converted to Float"), ("city=atlantis", "unknown city")]:
+        out = train("+strategy=scratch", *SMOKE, override, f"hydra.run.dir={tmp_path}")
+        assert out.returncode == 1 and message in out.stderr, out.stderr[-2000:]
+        assert len(out.stderr.strip().splitlines()) == 1 and "Traceback" not in out.stderr
 
 
 @pytest.mark.slow

@@ -81,7 +81,7 @@ def test_corrupt_checkpoint_and_other_network(tmp_path):
     other.resume = True
     other.agent.hidden = [64]
     with pytest.raises(
-        CheckpointError, match=r"holds a network 33 -> \[128, 128\] -> 4, this run builds 33 -> \[64\] -> 4"
+        CheckpointError, match=r"holds a network mlp 33 -> \[128, 128\] -> 4, this run builds mlp 33 -> \[64\] -> 4"
     ):
         Experiment(other, tmp_path)
     ckpt = tmp_path / "checkpoint.pt"

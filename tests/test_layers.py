@@ -4,11 +4,16 @@ Every ``import uav_tl...`` in the source, inside functions too, is an edge from 
 another. A module may import its own package, a lower layer or the shared utilities; command-line
 entry points (``__main__`` modules, ``train``, ``build_library``, ``cli``) may import anything and
 are imported by entry points only.
+
+Imports sit at the top of their module. Inside a function only: in entry points (they defer heavy
+imports so that ``--help`` stays fast), of the optional heavy dependencies in ``LAZY_PACKAGES``,
+and in a package's lazy exports (``LAZY_EXPORTS``).
 """
 
 from __future__ import annotations
 
 import ast
+import sys
 from pathlib import Path
 
 import uav_tl
@@ -40,6 +45,25 @@ LAYERS = [
     {"reproduce", "oran"},
 ]
 ENTRY_POINTS = {"train", "build_library", "cli"}
+
+# imports inside functions, allowed by what they import: optional heavy dependencies, imported only
+# by the runs that use them (top-level package or module -> why)
+LAZY_PACKAGES = {
+    "sionna": "ray tracing only (extras rt, test), through uav_tl.sionna_runtime.import_sionna",
+    "mitsuba": "Sionna RT's renderer, with sionna",
+    "drjit": "Sionna RT's JIT, with sionna",
+    "wandb": "the wandb logger backend only",
+    "uvicorn": "serving the O-RAN app only",
+    "markdown": "optional, not a dependency: report.html beside report.md",
+    "importlib.metadata": "package version lookups, where they are reported",
+}
+# ... by the module they sit in: also started like an entry point (``python -m``), cheap to start
+LAZY_MODULES = {"uav_tl.reproduce.worker": "one protocol run, launched as a Hydra task by the protocol"}
+# ... in a package's module-level ``__getattr__`` (PEP 562): names exported lazily
+LAZY_EXPORTS = {"uav_tl.oran": "``import uav_tl.oran`` stays cheap; ORAN, ORANConfig, create_app load on use"}
+# ... kept inside a function because moving them up would close an import cycle:
+# {module: {imported module: "import cycle: <a> -> <b>"}}
+CYCLE_IMPORTS: dict[str, dict[str, str]] = {}
 
 
 def module_name(path: Path) -> str:
@@ -152,3 +176,97 @@ def test_the_checker_sees_an_upward_import(tmp_path, monkeypatch):
         assert "uav_tl.env.world (env) imports uav_tl.training (training), a higher layer" in str(err)
     else:
         raise AssertionError("an upward import went unnoticed")
+
+
+def function_imports(tree: ast.Module) -> list[tuple[ast.AST, ast.stmt]]:
+    """(outermost enclosing function, import) for every import statement inside a function."""
+    found = []
+
+    def visit(node: ast.AST, outer) -> None:
+        for child in ast.iter_child_nodes(node):
+            if outer is not None and isinstance(child, (ast.Import, ast.ImportFrom)):
+                found.append((outer, child))
+            is_function = isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda))
+            visit(child, child if outer is None and is_function else outer)
+
+    visit(tree, None)
+    return found
+
+
+def lazy_allowed(module: str, imported: str) -> bool:
+    if imported in CYCLE_IMPORTS.get(module, {}):
+        return True
+    return any(imported == p or imported.startswith(p + ".") for p in LAZY_PACKAGES)
+
+
+def misplaced_imports() -> list[str]:
+    """``file:line: import`` for every import inside a function that is not allowed there."""
+    out = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        module = module_name(path)
+        if is_entry(module) or module in LAZY_MODULES:
+            continue
+        tree = ast.parse(path.read_text(), str(path))
+        for outer, node in function_imports(tree):
+            if module in LAZY_EXPORTS and outer in tree.body and getattr(outer, "name", "") == "__getattr__":
+                continue
+            if isinstance(node, ast.ImportFrom):
+                names = [node.module if node.level == 0 and node.module else "." * node.level + (node.module or "")]
+            else:
+                names = [a.name for a in node.names]
+            if not all(lazy_allowed(module, n) for n in names):
+                where = path.relative_to(PACKAGE.parent).as_posix()
+                out.append(f"{where}:{node.lineno}: {ast.unparse(node)} (in {getattr(outer, 'name', 'lambda')})")
+    return out
+
+
+def test_imports_sit_at_module_top():
+    misplaced = misplaced_imports()
+    assert not misplaced, (
+        "imports inside functions: move them to the top of the module (or list an optional heavy "
+        "dependency in LAZY_PACKAGES, an unbreakable cycle in CYCLE_IMPORTS):\n" + "\n".join(misplaced)
+    )
+    for module, cycles in CYCLE_IMPORTS.items():  # no stale exception
+        for imported, reason in cycles.items():
+            assert reason.startswith("import cycle: "), f"{module}: {reason!r}"
+            assert imported in imports().get(module, ()), f"{module} no longer imports {imported}"
+
+
+def test_the_checker_sees_an_import_inside_a_function(tmp_path, monkeypatch):
+    """The walk is not vacuous: imports inside functions, methods and a __getattr__ of a package
+    not in LAZY_EXPORTS are reported with file:line; entry points and optional packages are not."""
+    fake = tmp_path / "uav_tl"
+    (fake / "env").mkdir(parents=True)
+    (fake / "__init__.py").write_text("")
+    (fake / "env" / "__init__.py").write_text("def __getattr__(name):\n    from uav_tl.env.world import f\n")
+    (fake / "env" / "world.py").write_text(
+        "import os\n"
+        "\n"
+        "\n"
+        "def f():\n"
+        "    from uav_tl.training import Experiment\n"
+        "\n"
+        "\n"
+        "def g():\n"
+        "    import sionna.rt as rt\n"
+        "    from importlib.metadata import version\n"
+        "\n"
+        "\n"
+        "class A:\n"
+        "    def m(self):\n"
+        "        if os:\n"
+        "            import json, wandb\n"
+    )
+    (fake / "env" / "__main__.py").write_text("def main():\n    import torch\n")
+    monkeypatch.setattr(sys.modules[__name__], "PACKAGE", fake)
+    assert misplaced_imports() == [
+        "uav_tl/env/__init__.py:2: from uav_tl.env.world import f (in __getattr__)",
+        "uav_tl/env/world.py:5: from uav_tl.training import Experiment (in f)",
+        "uav_tl/env/world.py:16: import json, wandb (in m)",
+    ]
+    try:
+        test_imports_sit_at_module_top()
+    except AssertionError as err:
+        assert "uav_tl/env/world.py:5: from uav_tl.training import Experiment" in str(err)
+    else:
+        raise AssertionError("an import inside a function went unnoticed")

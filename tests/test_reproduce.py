@@ -83,12 +83,11 @@ def test_smoke_report_has_every_section_with_numbers(smoke):
     assert (out / "report.html").read_text().count("<table>") == len(found)
     summary = json.loads((out / "summary.json").read_text())  # strict JSON (no NaN)
     paper = summary["experiments"]["paper"]
-    assert [c for c in paper["stages"]] == ["york", "ottawa", "beijing"]
+    assert [c for c in paper["stages"]] == ["york", "ottawa"]
     assert all(len(st["runs"]) == st["planned_runs"] for st in paper["stages"].values())
-    # york joined the library before ottawa, and ottawa before beijing
-    assert "york" in paper["stages"]["ottawa"]["library"] and "ottawa" in paper["stages"]["beijing"]["library"]
-    assert [v["label"] for v in paper["cl"]["versions"]] == ["M_G", "M_G^1", "M_G^2"]
-    assert paper["cl"]["versions"][2]["folded"] == ["york", "ottawa"]
+    assert "york" in paper["stages"]["ottawa"]["library"]  # york joined the library before ottawa
+    assert [v["label"] for v in paper["cl"]["versions"]] == ["M_G", "M_G^1"]
+    assert paper["cl"]["versions"][1]["folded"] == ["york"]
     progress = json.loads((out / "progress.json").read_text())
     assert progress["done"] == progress["total"] > 0
 
@@ -99,12 +98,12 @@ def test_rerun_skips_finished_runs(smoke):
     before it finished (its checkpoint there, no results.json); every finished run is left alone."""
     out, _ = smoke
     results = sorted(out.glob("*/runs/*/results.json"))
-    killed = next(p for p in results if "/runs/beijing-scratch-s1-" in str(p))
+    killed = next(p for p in results if "/runs/ottawa-scratch-s1-" in str(p))
     finished = {p: p.stat().st_mtime_ns for p in results if p != killed}
     killed.unlink()
     r = reproduce("preset=smoke", f"out={out}", "tracker=csv")
     assert r.returncode == 0, r.stderr[-3000:]
-    assert "paper/beijing: 1 run(s) in" in r.stderr and r.stderr.count(" run(s) in ") == 1, r.stderr[-2000:]
+    assert "paper/ottawa: 1 run(s) in" in r.stderr and r.stderr.count(" run(s) in ") == 1, r.stderr[-2000:]
     assert killed.exists()
     assert {p: p.stat().st_mtime_ns for p in finished} == finished
 

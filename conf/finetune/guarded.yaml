@@ -4,10 +4,4 @@
 # Chosen over a lower epsilon, frozen layers and a smaller learning rate by
 # benchmarks/transfer.py --dip-episodes 800 on the previous task
 # (benchmarks/results/previous_task/transfer_york_remedies_800*.json); not re-compared on this one.
-eps_init: 0.5
-prefill_frames: 8192
-prefill_epsilon: 0.05
-freeze_episodes: 0
-lr_scale: 1.0
-lr_scale_episodes: 0
-zero_shot_eval: true
+# These are the defaults of uav_tl.transfer.FineTuneConfig (uav_tl/transfer/config.py).

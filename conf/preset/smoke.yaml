@@ -1,15 +1,16 @@
-# Tiny budgets, for CI: every stage, table and figure of the protocol in a few minutes. The
-# numbers mean nothing (nothing trains long enough to converge).
+# Tiny budgets, for CI: every stage, table and figure of the protocol in a few minutes, on the
+# smallest plan that still has each of them (two library cities, two new cities of which the first
+# is folded into M_G, two seeds). The numbers mean nothing (nothing trains long enough to converge).
 name: smoke
 library_seeds: [0]
-scratch_episodes: 100
-transfer_episodes: 100
+scratch_episodes: 60
+transfer_episodes: 60
 run_overrides:
   - train.num_envs=32
   - agent.learning_starts=300
   - agent.buffer_size=20000
   - agent.n_steps=5
-  - eval.every_episodes=50
+  - eval.every_episodes=30
   - eval.n_pairs=32
   - finetune.prefill_frames=512
 cl:
@@ -22,14 +23,14 @@ cl_seed: 0
 experiments:
   paper:
     title: "The paper's cities (statistical twins on ray-traced maps)"
-    library: [birmingham, manchester, london, rosslyn]
+    library: [london, rosslyn]
     mg_city: synthetic_average
-    new_cities: [york, ottawa, beijing]
+    new_cities: [york, ottawa]
     seeds: [0, 1]
     continual: true
   real:
     title: "Real geometry (Sionna RT scenes; florence held out)"
-    library: [munich, etoile, san_francisco]
+    library: [munich, etoile]
     mg_city: real_average
     new_cities: [florence]
     seeds: [0, 1]

@@ -3,7 +3,5 @@
 # (strategy.naive_pick=random for a seeded random one). Epsilon from 0.5, budget 6 000 episodes.
 strategy:
   name: naive
-  naive_pick: latest
-  selectable: converged
 train:
   max_episodes: 6000

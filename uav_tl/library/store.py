@@ -12,6 +12,7 @@ import numbers
 from dataclasses import dataclass, field, replace
 from typing import Optional
 
+import safetensors.torch
 import torch
 
 from uav_tl.agent.network import SignatureError, build_network, canonical_signature
@@ -239,8 +240,6 @@ class ModelStore(abc.ABC):
     def weights_bytes(self, id: str) -> bytes:
         """The entry's weights as a safetensors file (what dispatch sends); stores that keep the
         file override this to return it as stored."""
-        import safetensors.torch
-
         return safetensors.torch.save(self.load_weights(id))
 
     @abc.abstractmethod

@@ -21,6 +21,7 @@ import logging
 import secrets
 import socket
 import threading
+import time
 from typing import Any, Optional
 
 from fastapi import Body, Depends, FastAPI, HTTPException, Path, Query, Request
@@ -32,6 +33,7 @@ from pydantic import BaseModel
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 import uav_tl
+from uav_tl.library import LibraryError
 from uav_tl.oran.a1 import POLICY_TYPE_ID_MAX
 from uav_tl.oran.config import ORANConfig
 from uav_tl.oran.errors import ORANError
@@ -51,6 +53,7 @@ from uav_tl.oran.schemas import (
     TLJobRequest,
     describe_errors,
 )
+from uav_tl.oran.service import ORAN
 
 log = logging.getLogger("uav_tl.oran.app")
 ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.~-]{0,127}$"
@@ -134,9 +137,6 @@ async def _reject(send, status: int, detail: str) -> None:
 def create_app(oran=None, config: Optional[ORANConfig] = None) -> FastAPI:
     """The FastAPI app over ``oran`` (an :class:`~uav_tl.oran.service.ORAN`), or over one made from
     ``config`` that the app starts and closes with its lifespan."""
-    from uav_tl.library import LibraryError
-    from uav_tl.oran.service import ORAN
-
     owned = oran is None
     if owned:
         oran = ORAN(config or ORANConfig())
@@ -495,8 +495,6 @@ class BackgroundServer:
         )
 
     def __enter__(self) -> str:
-        import time
-
         self.thread.start()
         deadline = time.monotonic() + 30
         while not self.server.started:

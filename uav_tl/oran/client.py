@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import time
 from typing import Optional
 
@@ -62,8 +63,6 @@ class RICClient:
         t0 = time.perf_counter()
         r = self._call("GET", path)
         h = r.headers
-        import json
-
         model = {
             "id": h["x-model-id"],
             "city": h["x-model-city"],

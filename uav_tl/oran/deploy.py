@@ -15,7 +15,10 @@ import hashlib
 import time
 from typing import Callable, Optional
 
+import safetensors.torch
+
 from uav_tl.agent.network import build_network, describe_signature
+from uav_tl.cities.catalog import CityConfig, build_city
 from uav_tl.oran.errors import ORANError
 from uav_tl.transfer.similarity import FACTORS
 
@@ -57,8 +60,6 @@ def _wait(ric, job: dict, follow: bool, out: Callable[[str], None], poll_s: floa
 
 def verify_weights(data: bytes, sha256: str, network: dict) -> str:
     """Check dispatched bytes as the UAV would: sha256, safetensors, and a strict load into its Q-network."""
-    import safetensors.torch
-
     if hashlib.sha256(data).hexdigest() != sha256:
         raise ORANError("the dispatched weights do not match their sha256")
     tensors = safetensors.torch.load(data)
@@ -79,8 +80,6 @@ def deploy(
     where: str = "",
 ) -> dict:
     """Play the scenario; returns the timeline as a dict. Raises ORANError when a step fails."""
-    from uav_tl.cities.catalog import CityConfig, build_city
-
     health = ric.health()
     if health["models"] == 0:
         raise ORANError(

@@ -31,10 +31,12 @@ from typing import Callable, Optional, Protocol
 import numpy as np
 
 from uav_tl.cities.features import FEATURE_NAMES
-from uav_tl.library import BUILD_HINT
+from uav_tl.library import BUILD_HINT, LibraryError
+from uav_tl.library.store import DamagedWeights, MissingWeights
 from uav_tl.oran.a1 import MODEL_SELECTION_TYPE_ID, PolicyInstance, PolicyStatus
 from uav_tl.oran.errors import Conflict, NotFound, Unavailable
 from uav_tl.oran.schemas import DecisionRequest
+from uav_tl.transfer.learned import learned_weights
 from uav_tl.transfer.similarity import FACTORS, Choice, SimilarityWeights, choose
 
 log = logging.getLogger("uav_tl.oran.near_rt")
@@ -369,8 +371,6 @@ class Dispatch:
         self.count = 0
 
     def model(self, model_id: str) -> dict:
-        from uav_tl.library import LibraryError
-
         if self.library is None:
             raise NotFound(f"no model {model_id!r}: this Near-RT RIC has no model library")
         try:
@@ -399,8 +399,6 @@ class Dispatch:
         return DispatchedModel(hit[0], hit[1], hit[0]["weights_sha256"], (time.perf_counter() - t0) * 1e3)
 
     def _read(self, model_id: str, summary: dict) -> bytes:
-        from uav_tl.library.store import DamagedWeights, MissingWeights
-
         try:
             data = self.library.weights_bytes(model_id)  # sha256-checked by the library
         except DamagedWeights as err:
@@ -424,8 +422,6 @@ class NearRTRIC:
         if library is not None:
 
             def learned():
-                from uav_tl.transfer.learned import learned_weights
-
                 return learned_weights(library)
 
         self.similarity = SimilarityXApp()

@@ -17,20 +17,28 @@ import subprocess
 import sys
 import threading
 import time
+import traceback
 from pathlib import Path
 from typing import Callable, Optional
 
-from uav_tl.oran.errors import Conflict, Invalid, NotFound
+from uav_tl.agent import NetworkMismatch
+from uav_tl.atomic import atomic_write
+from uav_tl.cities import CityError
+from uav_tl.cities.catalog import CityConfig, build_city, builtin_names
+from uav_tl.continual.fedavg import AggregationError
+from uav_tl.library import LibraryError, LibraryMissing
+from uav_tl.oran import rapps
+from uav_tl.oran.errors import Conflict, Invalid, NotFound, ORANError
 from uav_tl.oran.jobs import Job, JobStore
+from uav_tl.oran.rapps import cl_config, tl_config
 from uav_tl.oran.schemas import CityFeaturesIn, CLJobRequest, DecisionRequest, TLJobRequest
+from uav_tl.training import CheckpointError
 
 log = logging.getLogger("uav_tl.oran.non_rt")
 RESULT_FILE = "result.json"
 
 
 def _builtin_city(city: str) -> None:
-    from uav_tl.cities.catalog import builtin_names
-
     names = builtin_names()
     if city not in names:
         raise Invalid(f"city {city!r} is not a built-in city (jobs train in one); known: {', '.join(names)}")
@@ -130,8 +138,6 @@ class NonRTRIC:
 
     # submitting ----------------------------------------------------------------------------------
     def submit_tl(self, req: TLJobRequest) -> Job:
-        from uav_tl.oran.rapps import tl_config
-
         _builtin_city(req.city)
         if req.source_id is not None:
             source = self.near_rt.dispatch.model(req.source_id)  # NotFound: 404
@@ -142,8 +148,6 @@ class NonRTRIC:
                 if d["city"] != req.city:
                     raise Invalid(f"decision {req.decision_id} was made for {d['city']!r}, not {req.city!r}")
             else:
-                from uav_tl.cities.catalog import CityConfig, build_city
-
                 features = build_city(CityConfig(name=req.city, source="builtin")).features()
                 d = self.near_rt.decide(DecisionRequest(city=req.city, features=CityFeaturesIn.of(features)))
             decision = decision_summary(d)
@@ -163,8 +167,6 @@ class NonRTRIC:
         return self._submit("tl", params)
 
     def submit_cl(self, req: CLJobRequest) -> Job:
-        from uav_tl.oran.rapps import cl_config
-
         _builtin_city(req.city)
         params = req.model_dump(mode="json")
         cl_config(params)
@@ -309,8 +311,6 @@ class NonRTRIC:
 
 def worker_main(job_id: str, attempt: int, state_dir: str, library_root: str) -> int:
     """The worker process: run one job's rApp and write its result file (``python -m uav_tl.oran worker``)."""
-    from uav_tl.atomic import atomic_write
-
     _exit_with_parent()
     store = JobStore(Path(state_dir) / "jobs.sqlite")
     job = store.get(job_id)
@@ -328,13 +328,9 @@ def worker_main(job_id: str, attempt: int, state_dir: str, library_root: str) ->
         print(text, flush=True)
 
     try:
-        from uav_tl.oran import rapps
-
         runner = {"tl": rapps.run_tl, "cl": rapps.run_cl}[job.kind]
         result = runner(job.params, library_root, run_dir, emit=emit)
     except Exception as err:  # the job fails with a one-line reason; the traceback stays in its log
-        import traceback
-
         expected = _expected_errors()
         if not isinstance(err, expected):
             traceback.print_exc(file=sys.stdout)
@@ -352,13 +348,6 @@ def worker_main(job_id: str, attempt: int, state_dir: str, library_root: str) ->
 
 
 def _expected_errors() -> tuple:
-    from uav_tl.agent import NetworkMismatch
-    from uav_tl.cities import CityError
-    from uav_tl.continual.fedavg import AggregationError
-    from uav_tl.library import LibraryError, LibraryMissing
-    from uav_tl.oran.errors import ORANError
-    from uav_tl.training import CheckpointError
-
     return (ORANError, LibraryError, LibraryMissing, AggregationError, CheckpointError, NetworkMismatch, CityError)
 
 

@@ -17,18 +17,23 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Callable, Optional
 
+from omegaconf import OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from uav_tl.config import compose_experiment
+from uav_tl.continual.fedavg import CLConfig
+from uav_tl.continual.rapp import update_fallback
+from uav_tl.library import open_library
 from uav_tl.oran.errors import Invalid
-from uav_tl.oran.schemas import CL_FIELDS, TL_RESERVED
+from uav_tl.oran.schemas import CL_FIELDS, TL_RESERVED, override_keys, value_error
+from uav_tl.ranges import range_errors
+from uav_tl.training import Callback
+from uav_tl.transfer.strategies import StartingPoint, run_experiment
 
 
 def _merged(base, overrides: dict, what: str, which: str):
     """``base`` (a config dataclass) with ``overrides`` (dotted keys) applied; each is checked
     against the documented schema of its setting first, then by OmegaConf."""
-    from omegaconf import OmegaConf
-    from omegaconf.errors import OmegaConfBaseException
-
-    from uav_tl.oran.schemas import override_keys, value_error
-
     keys = override_keys(which)
     for key, value in overrides.items():
         if key not in keys:
@@ -57,8 +62,6 @@ def _merged(base, overrides: dict, what: str, which: str):
 def _in_range(cfg, what: str) -> None:
     """The job's whole config within its declared ranges (:mod:`uav_tl.ranges`), e.g. the memory
     its collections and buffer would take."""
-    from uav_tl.ranges import range_errors
-
     errors = range_errors(cfg)
     if errors:
         raise Invalid(f"{what}: {'; '.join(errors)}")
@@ -68,8 +71,6 @@ def tl_config(params: dict, library_root: Optional[str] = None):
     """The :class:`~uav_tl.training.ExperimentConfig` of a TL job: what
     ``python -m uav_tl.train +strategy=<strategy> city=<city>`` runs (the same YAML groups, so the
     same budget and recipe), then the job's budget and overrides."""
-    from uav_tl.config import compose_experiment
-
     overrides = dict(params.get("overrides") or {})
     reserved = sorted(k for k in overrides if k.split(".")[0] in TL_RESERVED)
     if reserved:
@@ -102,8 +103,6 @@ def tl_config(params: dict, library_root: Optional[str] = None):
 
 def cl_config(params: dict):
     """The :class:`~uav_tl.continual.CLConfig` of a CL job."""
-    from uav_tl.continual.fedavg import CLConfig
-
     overrides = dict(params.get("overrides") or {})
     for key in CL_FIELDS:
         if key in overrides:
@@ -119,13 +118,11 @@ def _num(x) -> str:
 
 
 def _progress_callback(emit: Callable[[str], None]):
-    from uav_tl.training import Callback
-
     class JobProgress(Callback):
         """One log line per evaluation, for the job's log."""
 
         def on_setup(self, exp):
-            src = (exp.source or {}).get("label", "random weights (scratch)")
+            src = exp.init_label if exp.init_weights is not None else "random weights (scratch)"
             emit(
                 f"TL rApp: {exp.cfg.city.name}, starting from {src}, budget {exp.cfg.train.max_episodes} episodes"
                 + (f" / {exp.cfg.train.max_wall_s:g} s" if exp.cfg.train.max_wall_s else "")
@@ -145,9 +142,6 @@ def _progress_callback(emit: Callable[[str], None]):
 def run_tl(params: dict, library_root: str, run_dir: str | Path, emit: Callable[[str], None] = print) -> dict:
     """Fine-tune ``params['source_id']`` (None: from scratch) in ``params['city']``; the result is
     registered in the library as the city's model."""
-    from uav_tl.library import open_library
-    from uav_tl.transfer.strategies import StartingPoint, run_experiment
-
     t0 = time.perf_counter()
     cfg = tl_config(params, library_root)
     library = open_library(library_root)
@@ -197,9 +191,6 @@ def _cl_progress(emit: Callable[[str], None], rounds: int) -> Callable[[dict], N
 
 def run_cl(params: dict, library_root: str, run_dir: str | Path, emit: Callable[[str], None] = print) -> dict:
     """M_G -> M_G' with ``params['city']``'s newest best model (or M_G itself when it has none)."""
-    from uav_tl.continual.rapp import update_fallback
-    from uav_tl.library import open_library
-
     t0 = time.perf_counter()
     cl = cl_config(params)
     library = open_library(library_root)

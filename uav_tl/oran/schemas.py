@@ -3,15 +3,22 @@ and over HTTP alike, and they give the OpenAPI document its schemas."""
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import numbers
 import operator
+import typing
 from typing import Annotated, Any, Literal, Optional, Union
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StringConstraints, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StringConstraints, ValidationError, model_validator
 
+from uav_tl.cities.catalog import builtin_names
 from uav_tl.cities.features import CityFeatures
+from uav_tl.continual.fedavg import CLConfig
+from uav_tl.oran.errors import Invalid
+from uav_tl.ranges import field_range
+from uav_tl.transfer import ExperimentConfig
 
 CityName = Annotated[str, StringConstraints(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")]
 EntityId = Annotated[str, StringConstraints(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.~-]{0,127}$")]
@@ -213,8 +220,6 @@ class PolicyInEffect(BaseModel):
 
 # Non-RT RIC ----------------------------------------------------------------------------
 def _builtin_cities() -> tuple:
-    from uav_tl.cities.catalog import builtin_names
-
     return tuple(builtin_names())
 
 
@@ -226,9 +231,6 @@ CL_FIELDS = ("rounds", "local_episodes", "eval_every")  # CL job fields of their
 
 def _leaf_schema(tp, rng) -> Optional[dict]:
     """The JSON schema of one setting of type ``tp`` with allowed range ``rng`` (None: any)."""
-    import dataclasses
-    import typing
-
     origin, args = typing.get_origin(tp), typing.get_args(tp)
     if origin is Union:
         inner = [a for a in args if a is not type(None)]
@@ -256,11 +258,6 @@ def _leaf_schema(tp, rng) -> Optional[dict]:
 def config_keys(cls, prefix: str = "", reserved: tuple = ()) -> dict[str, dict]:
     """Dotted keys of a config dataclass with the JSON schema of each value (what an override may
     set), its limits those the dataclass declares (:mod:`uav_tl.ranges`)."""
-    import dataclasses
-    import typing
-
-    from uav_tl.ranges import field_range
-
     out: dict[str, dict] = {}
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
@@ -281,11 +278,7 @@ def config_keys(cls, prefix: str = "", reserved: tuple = ()) -> dict[str, dict]:
 def override_keys(which: str) -> dict[str, dict]:
     """The settings a TL (``which="tl"``) or CL job may override, with the JSON schema of each."""
     if which == "tl":
-        from uav_tl.transfer import ExperimentConfig
-
         return config_keys(ExperimentConfig, reserved=TL_RESERVED)
-    from uav_tl.continual.fedavg import CLConfig
-
     return {k: v for k, v in config_keys(CLConfig).items() if k not in CL_FIELDS}
 
 
@@ -472,10 +465,6 @@ def describe_errors(errors: list[dict], drop_prefix: tuple = ()) -> str:
 
 def parse(model: type[BaseModel], data: Any) -> BaseModel:
     """``model`` validated from ``data`` (a model instance passes through); Invalid with one line otherwise."""
-    from pydantic import ValidationError
-
-    from uav_tl.oran.errors import Invalid
-
     if isinstance(data, model):
         return data
     try:

@@ -17,7 +17,12 @@ import gc
 import logging
 from typing import Optional
 
+import safetensors
+import safetensors.torch
+
 from uav_tl.cities.features import FEATURE_NAMES, CityFeatures
+from uav_tl.library import LibraryError, ModelEntry, open_library
+from uav_tl.library.store import ReadOnlyLibrary
 from uav_tl.oran.a1 import MODEL_SELECTION, MODEL_SELECTION_TYPE_ID, A1Mediator, PolicyStore
 from uav_tl.oran.config import ORANConfig
 from uav_tl.oran.errors import Conflict, Invalid, NotFound
@@ -33,8 +38,6 @@ class ORAN:
     """The Near-RT RIC, the Non-RT RIC and the A1 interface between them, over one model library."""
 
     def __init__(self, config: Optional[ORANConfig] = None, candidates: Optional[CandidateSource] = None):
-        from uav_tl.library import open_library
-
         self.config = config = config or ORANConfig()
         config.validate()
         self.library = open_library(config.library)
@@ -187,9 +190,6 @@ class ORAN:
         """Add an uploaded model to the library (weights: safetensors, checked against ``network``)."""
         upload = parse(ModelUpload, upload if upload is not None else fields)
         tensors = _upload_tensors(upload)
-        from uav_tl.library import LibraryError, ModelEntry
-        from uav_tl.library.store import ReadOnlyLibrary
-
         if upload.parent_id is not None:
             try:
                 self.library.get(upload.parent_id)
@@ -223,9 +223,6 @@ class ORAN:
 
 def _upload_tensors(upload: ModelUpload) -> dict:
     """The upload's weights as floating-point tensors (the library checks them against ``network``)."""
-    import safetensors
-    import safetensors.torch
-
     try:
         data = base64.b64decode(upload.weights_safetensors_b64, validate=True)
     except (binascii.Error, ValueError):

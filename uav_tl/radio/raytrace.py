@@ -34,7 +34,11 @@ from pathlib import Path
 from typing import Optional, Union
 
 import numpy as np
+import shapely
+from shapely.geometry import Polygon
+from shapely.geometry.polygon import orient
 
+from uav_tl.cities.sionna_scenes import scene_shapes
 from uav_tl.radio.antenna import AntennaConfig, AntennaPlan
 from uav_tl.sionna_runtime import RayTracerUnavailable, import_sionna, raytracer_available
 
@@ -174,10 +178,6 @@ def extrude_buildings(buildings) -> tuple[np.ndarray, np.ndarray]:
     prism shares its ring vertices between walls, roof and floor so that Sionna finds the
     roof and corner edges as wedges for diffraction.
     """
-    import shapely
-    from shapely.geometry import Polygon
-    from shapely.geometry.polygon import orient
-
     verts, faces, offset = [], [], 0
     for b in buildings:
         ring = np.asarray(b.footprint, dtype=np.float64)
@@ -241,8 +241,6 @@ def extruded_scene_xml(
 def builtin_scene_xml(scene_name: str, materials: dict[str, tuple[float, float]], ground_only: bool = False) -> str:
     """Sionna's built-in scene with every material replaced: ground shapes get the ground
     material, all other shapes the building material; mesh paths made absolute."""
-    from uav_tl.cities.sionna_scenes import scene_shapes
-
     root = _scene_root(materials)
     for sid, filename, is_ground in scene_shapes(scene_name, ground_only=ground_only):
         root.append(_shape_element(sid, filename, GROUND_MATERIAL_ID if is_ground else BUILDING_MATERIAL_ID))

@@ -13,7 +13,10 @@ from importlib import metadata
 from pathlib import Path
 from typing import Optional
 
+from uav_tl.cities import CityFeatures
+from uav_tl.cities.catalog import CityConfig, build_city
 from uav_tl.reproduce.protocol import ExperimentRun, Protocol, RunSpec
+from uav_tl.transfer.similarity import Normalisers, SimilarityWeights, similarity
 
 PAPER_S_PER_EPISODE = 14.0  # the paper's own estimate, on a laptop GPU
 
@@ -63,16 +66,11 @@ def _clean(x):
 
 
 def _features(cities: list[str]) -> dict[str, dict]:
-    from uav_tl.cities.catalog import CityConfig, build_city
-
     return {c: build_city(CityConfig(name=c, source="builtin")).features().as_dict() for c in cities}
 
 
 def similarity_matrix(rows: list[str], cols: list[str], features: dict[str, dict], weights: dict) -> list[list[float]]:
     """S(row, col) with the paper's factors, normalised over all the listed cities."""
-    from uav_tl.cities import CityFeatures
-    from uav_tl.transfer.similarity import Normalisers, SimilarityWeights, similarity
-
     every = [CityFeatures.from_dict(features[c]) for c in dict.fromkeys([*cols, *rows])]
     norms = Normalisers.from_features(every)
     w = SimilarityWeights(**weights)
@@ -103,8 +101,6 @@ def collect_experiment(er: ExperimentRun) -> dict:
         }
         selected[city] = plan.decision["chosen"]
         weights, tau = plan.decision.get("weights"), plan.decision.get("tau")
-    from uav_tl.transfer.similarity import SimilarityWeights
-
     weights = weights or asdict(SimilarityWeights())
     cols = [*exp.library, *exp.new_cities]
     out = {

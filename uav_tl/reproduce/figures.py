@@ -35,13 +35,28 @@ matplotlib.use("Agg")
 import matplotlib.patheffects as pe  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+import torch  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch, Rectangle  # noqa: E402
+from scipy import stats  # noqa: E402
+from tensordict import TensorDict  # noqa: E402
+from torchrl.data import Categorical  # noqa: E402
+from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp  # noqa: E402
 
+from uav_tl.agent import make_agent  # noqa: E402
+from uav_tl.cities.catalog import CityConfig  # noqa: E402
 from uav_tl.dataclass_dict import dataclass_from  # noqa: E402
+from uav_tl.env import UAVWorld  # noqa: E402
+from uav_tl.env import dynamics as dyn  # noqa: E402
+from uav_tl.env.planner import OptimalPlanner, evaluation_pairs  # noqa: E402
+from uav_tl.figures import draw_overlay, draw_panel  # noqa: E402
+from uav_tl.radio import RadioConfig, city_map_for  # noqa: E402
 from uav_tl.reproduce.collect import PAPER_S_PER_EPISODE  # noqa: E402
 from uav_tl.reproduce.tables import DERIVED, strategy_runs  # noqa: E402,F401
+from uav_tl.training.checkpoint import CheckpointError, load_checkpoint  # noqa: E402
 from uav_tl.training.evaluation import EvalConfig  # noqa: E402
+from uav_tl.training.experiment import CHECKPOINT_FILE, CONFIG_FILE  # noqa: E402
+from uav_tl.transfer import ExperimentConfig  # noqa: E402
 
 DPI = 150
 OFFSET_M = 4.0  # trajectories: shift of the model paths, metres (less than a 5 m cell)
@@ -328,8 +343,6 @@ def _ci95(values: np.ndarray) -> float:
     n = len(values)
     if n < 2:
         return 0.0
-    from scipy import stats
-
     return float(stats.t.ppf(0.975, n - 1) * values.std(ddof=1) / math.sqrt(n))
 
 
@@ -449,9 +462,6 @@ _CITY_MAPS: dict[str, Any] = {}
 
 def _run_config(run_dir) -> Optional[Any]:
     """The ExperimentConfig a run folder was made with (``config.json``, else the checkpoint's)."""
-    from uav_tl.training.experiment import CHECKPOINT_FILE, CONFIG_FILE
-    from uav_tl.transfer import ExperimentConfig
-
     if not run_dir:
         return None
     run_dir = Path(run_dir)
@@ -462,8 +472,6 @@ def _run_config(run_dir) -> Optional[Any]:
         except (OSError, ValueError):
             data = None
     if data is None and (run_dir / CHECKPOINT_FILE).is_file():
-        from uav_tl.training.checkpoint import CheckpointError, load_checkpoint
-
         try:
             data = load_checkpoint(run_dir / CHECKPOINT_FILE).get("config")
         except CheckpointError:
@@ -472,8 +480,6 @@ def _run_config(run_dir) -> Optional[Any]:
 
 
 def _city_map(city_cfg, radio_cfg=None):
-    from uav_tl.radio import RadioConfig, city_map_for
-
     radio_cfg = radio_cfg or RadioConfig()
     key = json.dumps([dataclasses.asdict(city_cfg), dataclasses.asdict(radio_cfg)], sort_keys=True, default=str)
     if key not in _CITY_MAPS:
@@ -492,8 +498,6 @@ def _all_runs(exp: dict) -> list[dict]:
 def city_map_of(name: str, exp: Optional[dict] = None):
     """A city's CityMap: built from the config of one of the experiment's runs in that city
     (the exact map it trained on), else the built-in city of that name with default radio."""
-    from uav_tl.cities.catalog import CityConfig
-
     for r in _all_runs(exp or {}):
         if r.get("city") == name and r.get("run_dir"):
             cfg = _run_config(r["run_dir"])
@@ -503,8 +507,6 @@ def city_map_of(name: str, exp: Optional[dict] = None):
 
 
 def _map_panel(ax, fig, cm, title: str) -> None:
-    from uav_tl.figures import draw_overlay, draw_panel
-
     rm = cm.radio_map
     draw_panel(ax, fig, rm.psi, rm.extent, title, "magma_r", "psi = Pr(SINR <= 0 dB)", 0, 1)
     draw_overlay(ax, np.asarray(rm.stations), cm.launch_area, cm.target_area)
@@ -579,8 +581,6 @@ def optimal_path(planner, launch, target, w_r: float) -> Optional[np.ndarray]:
     ``1 + w_r psi(v) + cost_to_go(v)``, exactly the Dijkstra recursion of
     :class:`~uav_tl.env.planner.OptimalPlanner`.
     """
-    from uav_tl.env import dynamics as dyn
-
     geo = planner.geo
     ctg = planner.cost_to_go(np.asarray(target, dtype=np.float64))
     psi = planner.map.psi.reshape(-1).astype(np.float64)
@@ -613,18 +613,10 @@ def optimal_path(planner, launch, target, w_r: float) -> Optional[np.ndarray]:
 def load_policy(run_dir):
     """(config, greedy actor) of a finished run, read from its ``checkpoint.pt`` without writing
     anything; the agent is built as :class:`~uav_tl.training.Experiment` builds it."""
-    import torch
-
-    from uav_tl.agent import make_agent
-    from uav_tl.training.checkpoint import load_checkpoint
-    from uav_tl.training.experiment import CHECKPOINT_FILE
-
     cfg = _run_config(run_dir)
     if cfg is None:
         raise FileNotFoundError(f"{run_dir} holds no readable config.json or checkpoint")
     state = load_checkpoint(Path(run_dir) / CHECKPOINT_FILE)
-    from torchrl.data import Categorical
-
     agent = make_agent(cfg.agent, cfg.env, Categorical(4, dtype=torch.int64))
     agent.load_state_dict({**state["agent"], "buffer": None})  # the networks; the replay buffer is not needed
     return cfg, agent.greedy_actor
@@ -634,12 +626,6 @@ def greedy_paths(actor, city_map, world_cfg, launches: np.ndarray, targets: np.n
     """Fly ``actor`` greedily (deterministic exploration) for each launch/target pair; returns
     per pair the positions flown ``[K + 1, 2]``, whether it reached the target, its steps and
     its cost sum(1 + w_r psi)."""
-    import torch
-    from tensordict import TensorDict
-    from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
-
-    from uav_tl.env import UAVWorld
-
     n = len(launches)
     env = UAVWorld(city_map.radio_map, world_cfg, city_map.launch_area, city_map.target_area, num_envs=n, seed=0)
     td = env.reset(
@@ -693,8 +679,6 @@ def trajectories(exp: dict, out_dir: Path, name: str = "exp", n_pairs: int = 2, 
     """``<name>_trajectories_<city>.png`` for each new city: the optimal path and the greedy
     paths of the scratch and the selected model (same seed where possible) for the first
     ``n_pairs`` launch/target pairs of the run's fixed evaluation set, over the outage map."""
-    from uav_tl.env.planner import OptimalPlanner, evaluation_pairs
-
     paths = []
     for city, stage in _stages(exp):
         groups = strategy_runs(stage)

@@ -32,12 +32,19 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable, Optional
 
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
 from omegaconf import OmegaConf
+from tqdm import tqdm
 
 from uav_tl import CONF_DIR
 from uav_tl.atomic import write_text
+from uav_tl.cities.catalog import CityConfig, build_city, builtin_names
+from uav_tl.config import register_configs
+from uav_tl.library import SQLiteLibrary
 from uav_tl.ranges import range_errors
 from uav_tl.reproduce.config import ProtocolExperiment, ReproduceConfig
+from uav_tl.transfer.strategies import resolve_start
 
 PACKAGE_DIR = Path(__file__).resolve().parent.parent
 # code that does not change what a training run computes (a change here does not void runs)
@@ -91,11 +98,6 @@ def git_commit() -> Optional[str]:
 
 def compose_training_config(overrides: list[str]):
     """The resolved training config ``python -m uav_tl.train <overrides>`` would run."""
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-
-    from uav_tl.config import register_configs
-
     register_configs()
     if GlobalHydra.instance().is_initialized():
         return compose(config_name="config", overrides=overrides)
@@ -171,8 +173,6 @@ class Progress:
     """Runs done / left and the time left, over the whole protocol; also ``progress.json``."""
 
     def __init__(self, total: int, path: Path):
-        from tqdm import tqdm
-
         self.path, self.t0, self.new_done = path, time.time(), 0
         self.bar = tqdm(
             total=total,
@@ -254,8 +254,6 @@ class Protocol:
         errors = range_errors(self.cfg)
         if errors:
             raise ProtocolError("; ".join(errors))
-        from uav_tl.cities.catalog import builtin_names
-
         known = set(builtin_names())
         if not self.preset.experiments:
             raise ProtocolError(f"preset {self.preset.name!r} defines no experiments")
@@ -455,8 +453,6 @@ class ExperimentRun:
         return specs
 
     def library(self):
-        from uav_tl.library import SQLiteLibrary
-
         return SQLiteLibrary(self.library_path)
 
     def run(self) -> None:
@@ -493,9 +489,6 @@ class ExperimentRun:
         path = self.stage_file(city)
         if path.exists():
             return StagePlan(**json.loads(path.read_text()))
-        from uav_tl.cities.catalog import CityConfig, build_city
-        from uav_tl.transfer.strategies import resolve_start
-
         lib = self.library()
         features = build_city(CityConfig(name=city, source="builtin")).features()
         extra = [*self.p.logger_overrides(), *self.p.preset.run_overrides]

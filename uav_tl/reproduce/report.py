@@ -10,6 +10,7 @@ from pathlib import Path
 from uav_tl.atomic import write_text
 from uav_tl.reproduce import tables as T
 from uav_tl.reproduce.collect import collect
+from uav_tl.reproduce.figures import make_figures
 from uav_tl.reproduce.protocol import Protocol, git_commit
 
 METHOD_NOTES = """\
@@ -37,8 +38,6 @@ METHOD_NOTES = """\
 
 
 def _figures(summary: dict, out: Path) -> dict[str, list[Path]]:
-    from uav_tl.reproduce.figures import make_figures
-
     return make_figures(summary, out / "figures")
 
 

@@ -12,6 +12,7 @@ import math
 from typing import Optional, Sequence
 
 import numpy as np
+from scipy import stats
 
 # the paper's published mean episodes to converge, from scratch and with the best transfer (docs/method.md §7.3)
 PAPER_SCRATCH = {"york": 1380, "ottawa": 1340, "beijing": 1090}
@@ -26,8 +27,6 @@ def t_adapt(run: dict) -> float:
 
 
 def describe(values: Sequence[float]) -> dict:
-    from scipy import stats
-
     x = np.asarray(values, dtype=np.float64)
     n = len(x)
     mean = float(x.mean()) if n else math.nan

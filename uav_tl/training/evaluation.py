@@ -26,6 +26,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
+from uav_tl.env.baselines import BLIND_POLICIES, BlindPolicy, OptimalPolicy
 from uav_tl.env.dynamics import cell_index
 from uav_tl.env.planner import OptimalPlanner, blind_costs, evaluation_pairs
 from uav_tl.env.users import Area
@@ -153,8 +154,6 @@ def task_report(
     G, regret and whether one evaluation meets the criterion (``passes``; the random staircase
     is averaged over ``staircase_seeds`` seeds and passes only if its mean does).
     """
-    from uav_tl.env.baselines import BLIND_POLICIES, BlindPolicy, OptimalPolicy
-
     ev = Evaluator(radio_map, world, launch, target, cfg, keep_costs_to_go=True)
     out = {
         "outage_share": float((radio_map.psi > 0.5).mean()),

@@ -7,6 +7,7 @@ every scalar to each backend it lists. CSV and TensorBoard come from TorchRL's `
 
 from __future__ import annotations
 
+import netrc
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,8 +36,6 @@ def wandb_logged_in() -> bool:
     if os.environ.get("WANDB_API_KEY"):
         return True
     try:
-        import netrc
-
         rc = netrc.netrc(os.path.expanduser("~/.netrc"))
         return any(host and "wandb" in host for host in rc.hosts)
     except (FileNotFoundError, netrc.NetrcParseError, OSError):

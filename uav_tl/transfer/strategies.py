@@ -36,6 +36,7 @@ from uav_tl.radio import city_map_for
 from uav_tl.training import Callback, Experiment
 from uav_tl.transfer.config import STRATEGIES, ExperimentConfig
 from uav_tl.transfer.finetune import FineTune
+from uav_tl.transfer.learned import learned_weights
 from uav_tl.transfer.similarity import SimilarityWeights, choose
 
 
@@ -64,8 +65,6 @@ class StartingPoint:
 def similarity_weights(cfg: ExperimentConfig, library: ModelStore) -> SimilarityWeights:
     s = cfg.strategy
     if s.learned_weights:
-        from uav_tl.transfer.learned import learned_weights
-
         return learned_weights(library)
     return SimilarityWeights(
         height=s.w_height,
