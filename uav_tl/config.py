@@ -16,7 +16,7 @@ from typing import Sequence
 from hydra import compose, initialize_config_dir
 from hydra.core.config_store import ConfigStore
 from hydra.core.global_hydra import GlobalHydra
-from omegaconf import OmegaConf
+from omegaconf import DictConfig, OmegaConf
 
 from uav_tl import CONF_DIR
 from uav_tl.transfer.config import ExperimentConfig
@@ -28,11 +28,17 @@ def register_configs() -> None:
     ConfigStore.instance().store(name=SCHEMA_NAME, node=ExperimentConfig)
 
 
-def compose_experiment(overrides: Sequence[str] = ()) -> ExperimentConfig:
-    """The :class:`ExperimentConfig` that ``python -m uav_tl.train <overrides>`` runs, e.g.
-    ``compose_experiment(["+strategy=selection", "city=ottawa"])`` (Hydra composes ``conf/``)."""
+def compose_config(config_name: str, overrides: Sequence[str] = ()) -> DictConfig:
+    """Hydra's composition of ``conf/<config_name>.yaml`` with command-line ``overrides``, the one
+    way every tool composes a config outside a Hydra app (inside one, within its own search path)."""
     register_configs()
     if GlobalHydra.instance().is_initialized():  # inside a Hydra app: its search path is CONF_DIR too
-        return OmegaConf.to_object(compose("config", overrides=list(overrides)))
+        return compose(config_name, overrides=list(overrides))
     with initialize_config_dir(version_base="1.3", config_dir=str(CONF_DIR)):
-        return OmegaConf.to_object(compose("config", overrides=list(overrides)))
+        return compose(config_name, overrides=list(overrides))
+
+
+def compose_experiment(overrides: Sequence[str] = ()) -> ExperimentConfig:
+    """The :class:`ExperimentConfig` that ``python -m uav_tl.train <overrides>`` runs, e.g.
+    ``compose_experiment(["+strategy=selection", "city=ottawa"])``."""
+    return OmegaConf.to_object(compose_config("config", overrides))

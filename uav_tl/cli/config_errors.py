@@ -8,11 +8,10 @@ stops with ``uav-tl: <one line>`` instead. Runs with Hydra's own flags (``--help
 
 from __future__ import annotations
 
-from hydra import compose, initialize_config_dir
 from hydra.errors import HydraException, MissingConfigException
 from omegaconf.errors import OmegaConfBaseException
 
-from uav_tl import CONF_DIR
+from uav_tl.config import compose_config
 from uav_tl.registry import PluginError, load_plugins
 
 
@@ -31,8 +30,7 @@ def config_error(config_name: str, argv: list[str]) -> str | None:
     if any(a.startswith("-") for a in argv):
         return None
     try:
-        with initialize_config_dir(version_base="1.3", config_dir=str(CONF_DIR)):
-            compose(config_name, overrides=argv)
+        compose_config(config_name, argv)
     except MissingConfigException as err:  # an option group's value without a conf/<group>/<value>.yaml
         group, _, value = (err.missing_cfg_file or "").rpartition("/")
         if group and err.options is not None:
