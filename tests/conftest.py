@@ -102,3 +102,24 @@ def exit_message(monkeypatch, main, *argv: str) -> str:
     with pytest.raises(SystemExit) as err:
         main()
     return str(err.value.code)
+
+
+# The longest files first: with `-n 2 --dist loadfile` (the README's command) each file runs on one
+# worker, in this order, so the two workers finish together instead of one waiting for the
+# reproduction at the end. The order within a file is kept.
+LONGEST_FIRST = (
+    "test_reproduce.py",
+    "test_experiment.py",
+    "test_transfer.py",
+    "test_oran.py",
+    "test_learning.py",
+    "test_task.py",
+    "test_cities_cli.py",
+    "test_cli.py",
+    "test_continual.py",
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(LONGEST_FIRST)))
