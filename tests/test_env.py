@@ -5,6 +5,7 @@ import torch
 from conftest import make_map
 from gymnasium.utils.env_checker import check_env
 from tensordict import TensorDict
+from torchrl.envs import Compose, ObservationNorm, RewardSum, StepCounter, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 from uav_tl.env import Area, RewardParams, UAVWorld, WorldConfig
@@ -91,7 +92,7 @@ def test_outage_count_psi_sum_and_cost():
     env = world(make_map(psi, sinr))
     outs = fly(env, [[52.5, 52.5]] * 2, [[192.5, 192.5]] * 2, [[E, N], [W, S]])
     last = outs[-1]
-    assert last["step_count"].squeeze(-1).tolist() == [2, 2]
+    assert last["episode_steps"].squeeze(-1).tolist() == [2, 2]
     assert last["outage_count"].squeeze(-1).tolist() == [1, 0]
     assert last["psi_sum"][0].item() == pytest.approx(0.9)
     assert last["cost"][0].item() == pytest.approx(2 + 5.0 * 0.9)
@@ -156,7 +157,7 @@ def test_bad_inputs_raise_clear_errors(flat_map):
 def test_gymnasium_make_imports_the_module_itself():
     env = gym.make("uav_tl.env:uav_tl/RadioMap-v0")
     obs, info = env.reset(seed=1)
-    assert obs.shape == (33,) and info["step_count"] == 0
+    assert obs.shape == (33,) and info["episode_steps"] == 0
 
 
 def test_returned_tensors_do_not_alias_the_state(flat_map):
@@ -164,12 +165,12 @@ def test_returned_tensors_do_not_alias_the_state(flat_map):
     env = world(flat_map)
     td = env.reset()
     start = td["position"].clone()
-    for k in ("observation", "position", "target", "step_count", "cost"):
+    for k in ("observation", "position", "target", "episode_steps", "cost"):
         td[k].zero_()
     td["action"] = torch.tensor([E, N])
     out = env.step(td)["next"]
     assert torch.equal(out["position"], start + torch.tensor([[20.0, 0.0], [0.0, 20.0]]))
-    assert out["step_count"].squeeze(-1).tolist() == [1, 1]
+    assert out["episode_steps"].squeeze(-1).tolist() == [1, 1]
     out["position"].zero_()
     assert torch.equal(env.step(out.set("action", torch.tensor([W, S])))["next", "position"], start)
 
@@ -204,3 +205,18 @@ def test_exploring_starts_launch_anywhere_but_evaluation_pairs_are_kept(flat_map
     assert out["position"].tolist() == [[72.5, 52.5], [62.5, 92.5]]
     with pytest.raises(ValueError, match=r"env.explore_starts=1.5 is outside its range \[0, 1\]"):
         world(flat_map, explore_starts=1.5)
+
+
+def test_from_city_and_torchrl_transforms_keep_the_specs():
+    """``UAVWorld.from_city`` builds a city's world in one call; TorchRL's common transforms
+    (StepCounter's default key included) stack on it and the specs still hold."""
+    world = UAVWorld.from_city("york", num_envs=3, seed=1)
+    assert world.batch_size == (3,) and world.radio_map.provenance.channel_model
+    env = TransformedEnv(
+        world, Compose(StepCounter(), RewardSum(), ObservationNorm(loc=0.0, scale=1.0, in_keys=["observation"]))
+    )
+    check_env_specs(env)
+    td = env.rollout(5, break_when_any_done=False)
+    assert td["next", "step_count"].shape == (3, 5, 1) and "episode_steps" in td["next"].keys()
+    with pytest.raises(Exception, match="unknown city 'atlantis'"):
+        UAVWorld.from_city("atlantis")

@@ -54,7 +54,7 @@ class RadioMapGymEnv(gym.Env):
 
     def _info(self) -> dict:
         return {
-            "step_count": self.steps,
+            "episode_steps": self.steps,
             "outage_count": self.outages,
             "psi_sum": self.psi_sum,
             "cost": self.cost,

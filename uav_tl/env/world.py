@@ -7,7 +7,7 @@ of them (see :mod:`uav_tl.env.dynamics`), with no Python loop over UAVs.
 * An episode starts at a cell centre in the launch area, aims at a target set by the moving
   users of the target area (:mod:`uav_tl.env.users`), terminates on reaching the target
   (within one step) or on leaving the map, and is truncated after ``max_steps`` moves.
-* Per-episode record, reported in every step's output: ``step_count`` (S), ``outage_count``
+* Per-episode record, reported in every step's output: ``episode_steps`` (S), ``outage_count``
   (Gamma: visited cells whose mean SINR is at or below the outage threshold), ``psi_sum``,
   ``cost`` (sum of 1 + w_r psi, the planner's cost) and ``success``.
 * A reset tensordict may carry ``init_position`` and ``init_target`` ([N, 2], metres) to fly
@@ -24,12 +24,14 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from uav_tl.cities.catalog import CityConfig
 from uav_tl.env import dynamics as dyn
 from uav_tl.env.users import Area, MovingUsers, UserModel
+from uav_tl.radio import RadioConfig, city_map_for
 from uav_tl.radio.radio_map import RadioMap
 from uav_tl.ranges import bounded, check_ranges
 
-STAT_KEYS = ("step_count", "outage_count", "psi_sum", "cost", "success")
+STAT_KEYS = ("episode_steps", "outage_count", "psi_sum", "cost", "success")
 
 
 @dataclass
@@ -127,6 +129,31 @@ class UAVWorld(EnvBase):
         self._set_seed(seed)
 
     # specs ------------------------------------------------------------------------------
+    @classmethod
+    def from_city(
+        cls,
+        city,
+        cfg: WorldConfig | None = None,
+        num_envs: int = 1,
+        seed: int = 0,
+        device: str | torch.device = "cpu",
+        radio: RadioConfig | None = None,
+    ) -> "UAVWorld":
+        """The world of a city: a built-in city's name (``"york"``) or a :class:`CityConfig`, its
+        radio map (``radio``: the default ``auto`` channel unless given) and its launch and target
+        areas, e.g. ``UAVWorld.from_city("york", num_envs=64)``."""
+        city_cfg = city if isinstance(city, CityConfig) else CityConfig(name=str(city), source="builtin")
+        cm = city_map_for(city_cfg, radio)
+        return cls(
+            cm.radio_map,
+            cfg if cfg is not None else WorldConfig(),
+            cm.launch_area,
+            cm.target_area,
+            num_envs=num_envs,
+            seed=seed,
+            device=device,
+        )
+
     def _make_specs(self) -> None:
         n, d = self.n, dyn.obs_dim(self.cfg.obs_mode, self.cfg.patch_size)
         dev = self.device
@@ -135,7 +162,7 @@ class UAVWorld(EnvBase):
             observation=Unbounded((n, d), dtype=torch.float32, device=dev),
             position=Unbounded((n, 2), dtype=torch.float32, device=dev),
             target=Unbounded((n, 2), dtype=torch.float32, device=dev),
-            step_count=Bounded(0, self.cfg.max_steps, col, dtype=torch.int64, device=dev),
+            episode_steps=Bounded(0, self.cfg.max_steps, col, dtype=torch.int64, device=dev),
             outage_count=Bounded(0, self.cfg.max_steps, col, dtype=torch.int64, device=dev),
             psi_sum=Unbounded(col, dtype=torch.float32, device=dev),
             cost=Unbounded(col, dtype=torch.float32, device=dev),
@@ -200,7 +227,7 @@ class UAVWorld(EnvBase):
             "observation": self._obs.clone(),
             "position": self._pos.clone(),
             "target": self._target.clone(),
-            "step_count": self._steps.unsqueeze(-1).clone(),
+            "episode_steps": self._steps.unsqueeze(-1).clone(),
             "outage_count": self._outages.unsqueeze(-1).clone(),
             "psi_sum": self._psi_sum.unsqueeze(-1).clone(),
             "cost": self._cost.unsqueeze(-1).clone(),

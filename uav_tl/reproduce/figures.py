@@ -648,7 +648,7 @@ def greedy_paths(actor, city_map, world_cfg, launches: np.ndarray, targets: np.n
                 if done[i]:
                     out[i].update(
                         success=bool(td["next", "success"].reshape(n)[i]),
-                        steps=int(td["next", "step_count"].reshape(n)[i]),
+                        steps=int(td["next", "episode_steps"].reshape(n)[i]),
                         cost=float(td["next", "cost"].reshape(n)[i]),
                         left=bool(td["next", "terminated"].reshape(n)[i])
                         and not bool(td["next", "success"].reshape(n)[i]),

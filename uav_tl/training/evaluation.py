@@ -106,7 +106,7 @@ class Evaluator:
             )
         )
         finished = torch.zeros(n, dtype=torch.bool)
-        record = {k: torch.zeros(n) for k in ("success", "cost", "step_count", "outage_count", "psi_sum")}
+        record = {k: torch.zeros(n) for k in ("success", "cost", "episode_steps", "outage_count", "psi_sum")}
         episode_return = torch.zeros(n)
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             for _ in range(env.cfg.max_steps):
@@ -128,7 +128,7 @@ class Evaluator:
             "gain_share": self.gain_share(cost, success),
             # over the pairs reached; None (JSON null) when none was
             "regret_ratio": float(regret[success].mean()) if success.any() else None,
-            "steps": float(record["step_count"].mean()),
+            "steps": float(record["episode_steps"].mean()),
             "outage_count": float(record["outage_count"].mean()),
             "psi_sum": float(record["psi_sum"].mean()),
             "reward": float(episode_return.mean()),  # mean episode return

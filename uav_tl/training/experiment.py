@@ -233,7 +233,7 @@ class Experiment:
                     nxt = batch["next"]
                     episode_stats = {
                         f"train/{k}": float(nxt[k][done].float().mean())
-                        for k in ("success", "step_count", "outage_count", "cost")
+                        for k in ("success", "episode_steps", "outage_count", "cost")
                     }
                     last_success = episode_stats["train/success"]
                 self.agent.set_epsilon_for(c["episodes"], self.eps_init)
