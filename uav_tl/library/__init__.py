@@ -11,6 +11,7 @@ from uav_tl.library.store import (
     ModelStore,
     check_weights,
     non_finite_tensors,
+    of_network,
     same_network,
 )
 
@@ -23,6 +24,7 @@ __all__ = [
     "ModelStore",
     "SQLiteLibrary",
     "check_weights",
+    "of_network",
     "same_network",
     "non_finite_tensors",
     "open_library",

@@ -113,14 +113,22 @@ def network_shapes(network: dict) -> dict[str, tuple[int, ...]]:
     return {k: tuple(v.shape) for k, v in net.state_dict().items()}
 
 
+def of_network(entries, network: Optional[dict]) -> list["ModelEntry"]:
+    """The entries that hold weights for ``network`` (None: all of them). Stored entries carry the
+    canonical signature (:func:`checked_entry` writes it so), so only ``network`` is canonicalised,
+    once; a ``network`` that describes no network matches nothing."""
+    if network is None:
+        return list(entries)
+    try:
+        want = canonical_signature(network)
+    except SignatureError:
+        return []
+    return [e for e in entries if e.network == want]
+
+
 def same_network(entry: "ModelEntry", network: Optional[dict]) -> bool:
     """Whether ``entry`` holds weights for ``network`` (None: any network)."""
-    if network is None:
-        return True
-    try:
-        return canonical_signature(entry.network) == canonical_signature(network)
-    except SignatureError:
-        return False
+    return bool(of_network([entry], network))
 
 
 def check_weights(network: dict, state_dict: dict[str, torch.Tensor]) -> None:
@@ -270,15 +278,14 @@ class ModelStore(abc.ABC):
     def best_for_city(self, city: str, network: Optional[dict] = None) -> Optional[ModelEntry]:
         """The city's model to transfer from (see :func:`best_of`); with ``network``, among the
         models of that network only (a library never hands weights to another architecture)."""
-        return best_of([e for e in self.list(kind="city", city=city) if same_network(e, network)])
+        return best_of(of_network(self.list(kind="city", city=city), network))
 
     def similarity_entries(self, network: Optional[dict] = None) -> list[ModelEntry]:
         """The best entry of every city (kind "city"), for model selection; cities ordered by first
         entry; with ``network``, models of that network only."""
         by_city: dict[str, list[ModelEntry]] = {}
-        for entry in self.list(kind="city"):
-            if same_network(entry, network):
-                by_city.setdefault(entry.city, []).append(entry)
+        for entry in of_network(self.list(kind="city"), network):
+            by_city.setdefault(entry.city, []).append(entry)
         best = (best_of(entries) for entries in by_city.values())
         return [e for e in best if e is not None]
 
@@ -286,13 +293,5 @@ class ModelStore(abc.ABC):
         """The newest M_G (kind "fallback") of ``network`` (None: of any network), or None."""
         if network is None:
             return self.latest("fallback")
-        entries = [e for e in self.list(kind="fallback") if same_network(e, network)]
+        entries = of_network(self.list(kind="fallback"), network)
         return entries[-1] if entries else None
-
-    def networks(self) -> list[dict]:
-        """The distinct network signatures of the library's models."""
-        out: list[dict] = []
-        for e in self.list():
-            if e.network not in out:
-                out.append(e.network)
-        return out

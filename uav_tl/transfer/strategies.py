@@ -29,6 +29,7 @@ from uav_tl.library import (
     ModelEntry,
     ModelStore,
     check_weights,
+    of_network,
     open_library,
     same_network,
 )
@@ -111,11 +112,9 @@ class StartRequest:
 
     def other_networks(self, kind: str = "city") -> str:
         """Why nothing fits, when models of other networks exist: a hint for messages."""
-        others = [
-            describe_signature(e.network)
-            for e in (self.library.list(kind=kind) if self.library is not None else [])
-            if not same_network(e, self.network)
-        ]
+        entries = self.library.list(kind=kind) if self.library is not None else []
+        mine = {e.id for e in of_network(entries, self.network)}
+        others = [describe_signature(e.network) for e in entries if e.id not in mine]
         if not others:
             return f"(train it with `{BUILD_HINT}`)" if kind == "fallback" else ""
         return (
@@ -205,7 +204,7 @@ def resolve_start(
                 f"source_id={cfg.source_id}: that model is a {describe_signature(entry.network)} network, this run "
                 f"builds {describe_signature(req.network)}"
             )
-        entry, decision = entry, {"forced_source_id": cfg.source_id}
+        decision = {"forced_source_id": cfg.source_id}
     elif cfg.source is not None:
         entry = req.need_library().best_for_city(cfg.source, req.network)
         if entry is None:
