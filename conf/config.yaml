@@ -11,8 +11,8 @@ defaults:
   - _self_
 
 # seed, threads, device, the training budget (train.*) and the evaluation (eval.*): their
-# defaults are declared once in uav_tl.training.RunConfig (uav_tl/training/experiment.py) and
-# uav_tl.training.EvalConfig; `python -m uav_tl.train +strategy=scratch --cfg job` prints them all.
+# defaults are declared once in uav_tl.training.RunConfig and uav_tl.training.EvalConfig
+# (uav_tl/training/config.py); `python -m uav_tl.train +strategy=scratch --cfg job` prints them all.
 
 hydra:
   job:

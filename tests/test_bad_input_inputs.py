@@ -215,7 +215,10 @@ def test_build_library_names_an_unknown_city_before_touching_the_library(tmp_pat
             "Could not override 'jbos'; To append to your config use +jbos=3; Key 'jbos' not in 'ReproduceConfig'",
         ),
         ("preset", "Error parsing override 'preset'; missing EQUAL at '<EOF>'"),
-        ("hydra/launcher=nonexistent", "unknown hydra/launcher 'nonexistent' (available: basic, joblib)"),
+        (
+            "hydra/launcher=nonexistent",
+            "unknown hydra/launcher 'nonexistent' (available: basic, joblib, submitit_local, submitit_slurm)",
+        ),
     ],
 )
 def test_other_config_errors_are_one_line_too(override, message):

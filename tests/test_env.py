@@ -1,15 +1,13 @@
-import gymnasium as gym
 import numpy as np
 import pytest
 import torch
 from conftest import make_map
-from gymnasium.utils.env_checker import check_env
 from tensordict import TensorDict
 from torchrl.envs import Compose, ObservationNorm, RewardSum, StepCounter, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 from uav_tl.env import Area, RewardParams, UAVWorld, WorldConfig
-from uav_tl.env.gym_env import ENV_ID, RadioMapGymEnv
+from uav_tl.env.gym_env import RadioMapGymEnv  # the gymnasium env's own tests: test_gym.py
 from uav_tl.radio import procedural_radio_map
 
 N, S, E, W = 0, 1, 2, 3
@@ -50,12 +48,6 @@ def test_torchrl_specs(obs_mode, n):
         num_envs=n,
     )
     check_env_specs(env)
-
-
-@pytest.mark.parametrize("obs_mode", ["paper", "relative", "patch"])
-def test_gymnasium_checker(obs_mode):
-    env = gym.make(ENV_ID, cfg=WorldConfig(obs_mode=obs_mode))
-    check_env(env.unwrapped, skip_render_check=True)
 
 
 def test_shaped_reward_progress_goal_and_exit(flat_map):
@@ -152,12 +144,6 @@ def test_bad_inputs_raise_clear_errors(flat_map):
         world(flat_map, step_time=0.33)
     with pytest.raises(ValueError, match="env.reward.kind='dense' is not one of paper, shaped"):
         world(flat_map, reward=RewardParams(kind="dense"))
-
-
-def test_gymnasium_make_imports_the_module_itself():
-    env = gym.make("uav_tl.env:uav_tl/RadioMap-v0")
-    obs, info = env.reset(seed=1)
-    assert obs.shape == (33,) and info["episode_steps"] == 0
 
 
 def test_returned_tensors_do_not_alias_the_state(flat_map):

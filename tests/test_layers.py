@@ -13,6 +13,8 @@ and in a package's lazy exports (``LAZY_EXPORTS``).
 from __future__ import annotations
 
 import ast
+import importlib
+import inspect
 import sys
 from pathlib import Path
 
@@ -31,6 +33,7 @@ LAYERS = [
         "lock",
         "npzfile",
         "sionna_runtime",
+        "lazy",
     },  # shared utilities
     {"cities"},
     {"radio"},
@@ -59,8 +62,12 @@ LAZY_PACKAGES = {
 }
 # ... by the module they sit in: also started like an entry point (``python -m``), cheap to start
 LAZY_MODULES = {"uav_tl.reproduce.worker": "one protocol run, launched as a Hydra task by the protocol"}
-# ... in a package's module-level ``__getattr__`` (PEP 562): names exported lazily
+# ... in a package's module-level ``__getattr__`` (PEP 562): names exported lazily. (The packages that
+# export through uav_tl.lazy.lazy_exports name their modules as strings, imported by importlib: no
+# import statement to allow; test_lazy_exports_resolve checks their names.)
 LAZY_EXPORTS = {"uav_tl.oran": "``import uav_tl.oran`` stays cheap; ORAN, ORANConfig, create_app load on use"}
+# packages whose __init__ exports lazily (uav_tl.lazy), so that their typed configs load without torch
+LAZY_PACKAGES_EXPORTS = ("uav_tl.env", "uav_tl.agent", "uav_tl.training", "uav_tl.radio", "uav_tl.transfer")
 # ... kept inside a function because moving them up would close an import cycle:
 # {module: {imported module: "import cycle: <a> -> <b>"}}
 CYCLE_IMPORTS: dict[str, dict[str, str]] = {}
@@ -270,3 +277,17 @@ def test_the_checker_sees_an_import_inside_a_function(tmp_path, monkeypatch):
         assert "uav_tl/env/world.py:5: from uav_tl.training import Experiment" in str(err)
     else:
         raise AssertionError("an import inside a function went unnoticed")
+
+
+def test_lazy_exports_resolve():
+    """Every name a lazily exporting package lists in ``__all__`` loads, from uav-tl's own modules,
+    and ``dir()`` shows it; an unknown name is an AttributeError."""
+    for name in LAZY_PACKAGES_EXPORTS:
+        package = importlib.import_module(name)
+        assert set(package.__all__) <= set(dir(package)), name
+        for export in package.__all__:
+            value = getattr(package, export)
+            assert not inspect.ismodule(value), f"{name}.{export} is a module, not the name it exports"
+            owner = getattr(value, "__module__", None) or name
+            assert owner.startswith("uav_tl."), (name, export, owner)
+        assert not hasattr(package, "not_exported"), name

@@ -87,7 +87,7 @@ def test_bz2_reads_the_same(tmp_path):
 
 def test_osm_city_features_match_rasterised_buildings():
     city = osm_city(EXTRACT)
-    assert (city.name, city.source, city.meta["file"]) == ("munich-small", "osm", "munich-small.osm")
+    assert (city.name, city.source, city.meta["file"]) == ("munich_small", "osm", "munich-small.osm")
     assert city.meta["n_buildings"] == 30 and city.meta["origin_latlon"] == pytest.approx([48.136, 10.0695])
     w = city.window
     x0, x1, y0, y1 = read_osm(EXTRACT).bounds
@@ -95,9 +95,13 @@ def test_osm_city_features_match_rasterised_buildings():
     heights, _ = rasterise(city.buildings, w)
     np.testing.assert_array_equal(city.heights, heights)
     f = city.features()
-    assert f == measure_features(heights, w.cell_size, 3, 50.0)
+    # derived from the map: 2 stations (the paper's density on 0.05 km2, at least 2), 9 m + 20 m -> 40 m (the floor)
+    assert f == measure_features(heights, w.cell_size, 2, 40.0)
+    assert city.meta["derived"] == ["altitude", "n_stations"]
     assert 0 < f.coverage < 1 and f.mean_height > 0 and f.max_height == pytest.approx(9.0)
     assert (city.launch_area, city.target_area) == default_areas(w)
+    given = osm_city(EXTRACT, altitude=60, n_stations=3)
+    assert (given.altitude, len(given.stations), given.meta["derived"]) == (60.0, 3, [])
 
 
 def test_default_areas_keep_the_paper_layout_and_shrink_on_small_windows():

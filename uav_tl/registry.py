@@ -3,11 +3,13 @@
 A :class:`Registry` maps names to implementations of one kind: Q-networks (``agent.network``),
 strategies (``strategy.name``), city sources (``city.source``), radio channels
 (``radio.channel``) and logger backends (``logger.backends``). Each package declares its registry
-next to the interface its entries implement and lists its built-in entries in one place;
-adding one is a module with the implementation, one ``register`` line and, for Hydra, its YAML
-(``docs/extending.md`` shows each with a real example)::
+beside the typed config whose field names it (``uav_tl.agent.config``, ``uav_tl.radio.config``,
+``uav_tl.training.config``, ``uav_tl.transfer.config``, ``uav_tl.cities.catalog``) and lists its
+built-in entries there, as ``"module:attribute"`` where the implementation is heavy (the command
+line checks names without importing torch). Adding one is a module with the implementation, one
+``register`` line and, for Hydra, its YAML (``docs/extending.md`` shows each with a real example)::
 
-    from uav_tl.training.logging import LOGGERS
+    from uav_tl.training import LOGGERS
 
     @LOGGERS.register("jsonl")
     def jsonl_logger(cfg, run_dir, exp_name, config):

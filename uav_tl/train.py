@@ -3,6 +3,12 @@
 ``strategy=<name>`` (without the ``+``) works too. Multirun:
 ``python -m uav_tl.train -m +strategy=scratch city=synthetic_a,synthetic_b seed=0,1,2``
 (add ``hydra/launcher=joblib hydra.launcher.n_jobs=2`` to run two at a time).
+
+Installed, the same command is ``uav-tl-train``. Hydra's flags that print instead of running
+(``--help``, ``--hydra-help``, ``--cfg``, ``--info``, ``--shell-completion``) need no strategy;
+``--version`` prints uav-tl's version (and Hydra's). Shell completion works through the console
+script: ``eval "$(uav-tl-train -sc install=bash)"``. Importing this module stays cheap (no torch):
+the run's heavy imports are in :func:`run`.
 """
 
 from __future__ import annotations
@@ -16,6 +22,8 @@ from omegaconf import DictConfig, OmegaConf
 
 from uav_tl import CONF_DIR
 from uav_tl.cli.config_errors import config_error, load_plugins_or_exit
+from uav_tl.cli.hydra_compat import share_config_store
+from uav_tl.cli.version import exit_on_version
 from uav_tl.config import register_configs
 from uav_tl.ranges import range_errors
 
@@ -32,6 +40,15 @@ def normalise_argv(argv: list[str]) -> list[str]:
 
 def has_strategy(argv: list[str]) -> bool:
     return any(a.lstrip("+").startswith("strategy=") for a in argv)
+
+
+# Hydra's flags that print something (help, a config, information, shell completion) instead of running
+SHOWING_FLAGS = ("-h", "--help", "--hydra-help", "-c", "--cfg", "-i", "--info", "-sc", "--shell-completion")
+
+
+def runs(argv: list[str]) -> bool:
+    """Whether Hydra runs the app with these arguments (only a run needs a strategy)."""
+    return not any(a.split("=", 1)[0] in SHOWING_FLAGS for a in argv)
 
 
 def unknown_keys(cfg: DictConfig, schema: DictConfig, prefix: str = "") -> list[str]:
@@ -61,9 +78,12 @@ def check_config(cfg: DictConfig) -> None:
     missing = OmegaConf.missing_keys(cfg)
     if missing:
         raise SystemExit(f"uav-tl: missing config values: {', '.join(sorted(missing))}")
-    errors = range_errors(OmegaConf.to_object(cfg))  # before anything is built
+    from uav_tl.cities.catalog import city_config_errors
+
+    obj = OmegaConf.to_object(cfg)
+    errors = range_errors(obj)  # before anything is built
     own = [e for e in errors if not _interpolated(cfg, e.split("=", 1)[0])]
-    errors = own or errors  # a value copied by ${...} is reported under the key the user set
+    errors = (own or errors) + city_config_errors(obj.city)  # a value copied by ${...}: under the key the user set
     if errors:
         raise SystemExit(f"uav-tl: {'; '.join(errors)}")
 
@@ -113,12 +133,11 @@ _hydra_main = hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_n
 
 
 def main() -> None:
-    load_plugins_or_exit()
     argv = sys.argv[1:]
-    helping = any(
-        a in ("-h", "--help", "--hydra-help", "--info", "--cfg", "-c") or a.startswith("--info") for a in argv
-    )
-    if not has_strategy(argv) and not helping:
+    exit_on_version(argv)  # before Hydra, whose --version is its own
+    share_config_store()  # --help and shell completion list groups without copying the schema each time
+    load_plugins_or_exit()
+    if runs(argv) and not has_strategy(argv):
         sys.exit(f"uav-tl: choose a strategy, e.g. +strategy=scratch. Available: {', '.join(strategies())}")
     argv = normalise_argv(argv)
     if error := config_error("config", argv):

@@ -4,8 +4,8 @@ registry (``agent.algorithm``) and :func:`make_agent`, the one place an agent is
 The training loop, checkpoints, transfer, the library, federated averaging, the figures and the
 O-RAN dispatch talk to this interface only; :class:`~uav_tl.agent.ddqn.DDQNAgent` is its one
 algorithm today, with any network of :data:`~uav_tl.agent.network.NETWORKS`. A second algorithm
-is a module with a class that has these methods, a line ``AGENTS.register("name", ...)`` in
-``uav_tl/agent/__init__.py`` and the settings it reads in :class:`~uav_tl.agent.ddqn.AgentConfig`
+is a module with a class that has these methods, its entry in :data:`~uav_tl.agent.config.AGENTS`
+(``uav_tl/agent/config.py``) and the settings it reads in :class:`~uav_tl.agent.config.AgentConfig`
 (``docs/extending.md``).
 """
 
@@ -18,9 +18,8 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.data import TensorSpec
 
-from uav_tl.agent.network import NETWORKS
+from uav_tl.agent.config import AGENTS, NETWORKS
 from uav_tl.env.dynamics import MOVES, obs_dim
-from uav_tl.registry import Registry
 
 
 @runtime_checkable
@@ -56,9 +55,6 @@ class Agent(Protocol):
     def state_dict(self) -> dict: ...
 
     def load_state_dict(self, state: dict) -> None: ...
-
-
-AGENTS: Registry = Registry("agent algorithm")
 
 
 def observation_layout(env_cfg) -> tuple[int, int]:

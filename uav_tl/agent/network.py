@@ -23,7 +23,7 @@ import torch
 from torch import nn
 from torchrl.modules import MLP, ConvNet
 
-from uav_tl.registry import Registry
+from uav_tl.agent.config import NETWORKS
 
 
 class SignatureError(ValueError):
@@ -181,11 +181,6 @@ class PatchCnnQNetwork(DuelingQ):
     def from_signature(cls, sig: dict) -> "PatchCnnQNetwork":
         _check(sig, ("obs_dim", "patch_size", "n_actions"), ("channels", "hidden"), "cnn")
         return cls(sig["obs_dim"], sig["n_actions"], sig["patch_size"], sig["channels"], sig["hidden"])
-
-
-NETWORKS: Registry[type[DuelingQ]] = Registry("network")
-NETWORKS.register("mlp", DuelingQNetwork)
-NETWORKS.register("cnn", PatchCnnQNetwork)
 
 
 def signature_kind(sig) -> str:

@@ -26,11 +26,13 @@ from importlib import resources
 from pathlib import Path
 from typing import Optional
 
+from omegaconf import OmegaConf
+
 from uav_tl.cities import procedural
 from uav_tl.cities.city import City, CityError, place_stations, seeded_areas
 from uav_tl.cities.features import CityFeatures
 from uav_tl.cities.geometry import Area
-from uav_tl.cities.osm import osm_city
+from uav_tl.cities.osm import osm_city, osm_city_name
 from uav_tl.cities.sionna_scenes import sionna_city
 from uav_tl.ranges import bounded
 from uav_tl.registry import Registry
@@ -135,9 +137,14 @@ def _builtin(name: str, cfg: CityConfig) -> City:
         if path.is_file():
             return City.load(path)
         return sionna_city(name, cell_size=cfg.cell_size, station_seed=cfg.station_seed)
-    if name in OSM_CITIES:
+    if name in OSM_CITIES:  # its own altitude and stations, fixed before the importer derived them
         return osm_city(
-            data_path("osm", OSM_CITIES[name]), name=name, cell_size=cfg.cell_size, station_seed=cfg.station_seed
+            data_path("osm", OSM_CITIES[name]),
+            name=name,
+            cell_size=cfg.cell_size,
+            station_seed=cfg.station_seed,
+            altitude=50.0,
+            n_stations=3,
         )
     raise CityError(f"unknown city {name!r}; built-in cities: {', '.join(builtin_names())}")
 
@@ -193,12 +200,83 @@ def procedural_from_config(cfg: CityConfig) -> City:
     )
 
 
+# settings that only some sources read: setting one for another source is a mistake
+_SOURCE_ONLY = {
+    "area_m2": ("procedural",),
+    "coverage": ("procedural",),
+    "mean_height": ("procedural",),
+    "max_height": ("procedural",),
+    "osm_file": ("osm",),
+    "radio_map_file": ("file",),
+    "width_m": ("shadowing",),
+    "height_m": ("shadowing",),
+    "map_seed": ("shadowing",),
+    "area_seed": ("builtin",),
+}
+
+
+def city_config_errors(cfg: CityConfig) -> list[str]:
+    """What is inconsistent in a city's config, each with the override that fixes it (empty: none).
+
+    Catches the overrides of a built-in city that would silently mean something else: a source's
+    setting given to another source (``city.osm_file`` on the default shadowing city), and a city
+    of another source still carrying a built-in city's name (its runs and library entry would be
+    filed under that city)."""
+    defaults = CityConfig()
+    if cfg.source != "builtin" and cfg.name in builtin_names():
+        return [  # the fix (a name of its own, or city=osm) makes the rest of a built-in city's settings moot
+            f"city.name={cfg.name!r} is a built-in city, but city.source={cfg.source!r}: its runs and library "
+            f"models would be filed under {cfg.name!r}; give it its own name (city.name=...)"
+            + (" or use city=osm city.osm_file=<file>" if cfg.source == "osm" else "")
+        ]
+    if cfg.name == defaults.name and cfg.source != defaults.source:
+        return [
+            f"city.source={cfg.source!r} on the default city {defaults.name!r} keeps its name, areas, altitude and "
+            "stations: "
+            + (
+                "use city=osm city.osm_file=<file> instead (the importer's defaults, named after the file)"
+                if cfg.source == "osm"
+                else "choose a city (city=<name>) or set city.name=<name> city.launch_area=null city.target_area=null"
+            )
+        ]
+    errors = []
+    for key, sources in _SOURCE_ONLY.items():
+        value = getattr(cfg, key)
+        if cfg.source not in sources and value is not None and value != getattr(defaults, key):
+            fix = (
+                "use city=osm city.osm_file=<file> (a city of its own, named after the file)"
+                if key == "osm_file"
+                else f"set city.source={sources[0]} or drop city.{key}"
+            )
+            errors.append(f"city.{key} is read only by source {sources[0]!r}, not {cfg.source!r}: {fix}")
+    return errors
+
+
+def check_city_config(cfg: CityConfig) -> None:
+    """Raise :class:`CityError` with every inconsistency :func:`city_config_errors` finds."""
+    if errors := city_config_errors(cfg):
+        raise CityError(f"city {cfg.name!r}: " + "; ".join(errors))
+
+
+def check_areas(name: str, launch: Area, target: Area, extent: tuple[float, float, float, float]) -> None:
+    """Launch and target areas must lie on the map; the error names the overrides that fix it."""
+    for key, area in (("launch_area", launch), ("target_area", target)):
+        try:
+            area.check_within(f"city.{key}", extent)
+        except ValueError as err:
+            raise CityError(
+                f"city {name!r}: {err}; set city.{key}=null to place it on the map (city.launch_area=null "
+                "city.target_area=null for both), or give an area inside it"
+            ) from None
+
+
 def _given(cfg: CityConfig) -> dict:
     return {k: v for k, v in (("altitude", cfg.altitude), ("n_stations", cfg.n_stations)) if v is not None}
 
 
 def osm_from_config(cfg: CityConfig) -> City:
-    """The buildings of an OpenStreetMap file (``city.osm_file``)."""
+    """The buildings of an OpenStreetMap file (``city.osm_file``); its altitude and stations derived
+    from the map unless the config gives them (:func:`uav_tl.cities.osm.osm_city`)."""
     if not cfg.osm_file:
         raise CityError(f"city {cfg.name!r}: source 'osm' needs city.osm_file")
     return osm_city(cfg.osm_file, name=cfg.name, cell_size=cfg.cell_size, station_seed=cfg.station_seed, **_given(cfg))
@@ -220,6 +298,7 @@ for _name, _build in (
 
 def build_city(cfg: CityConfig) -> City:
     """The `City` a config names (:data:`CITY_SOURCES`), with its launch and target areas if given."""
+    check_city_config(cfg)
     if cfg.source in MAP_SOURCES:
         raise CityError(
             f"city {cfg.name!r}: source {cfg.source!r} has no geometry "
@@ -231,11 +310,20 @@ def build_city(cfg: CityConfig) -> City:
 def _with_areas(city: City, cfg: CityConfig) -> City:
     if cfg.launch_area is None and cfg.target_area is None:
         return city
-    return dataclasses.replace(
-        city,
-        launch_area=as_area(cfg.launch_area) or city.launch_area,
-        target_area=as_area(cfg.target_area) or city.target_area,
-    )
+    launch, target = as_area(cfg.launch_area) or city.launch_area, as_area(cfg.target_area) or city.target_area
+    check_areas(cfg.name, launch, target, city.window.extent)
+    return dataclasses.replace(city, launch_area=launch, target_area=target)
+
+
+def _osm_name(osm_file) -> str:
+    """``${osm_name:${.osm_file}}`` in ``conf/city/osm.yaml``: the city's name from its file."""
+    if osm_file in (None, "", "???"):
+        return "osm_city"
+    return osm_city_name(osm_file)
+
+
+# conf/city/osm.yaml names the city after its file before the run folder is named
+OmegaConf.register_new_resolver("osm_name", _osm_name, replace=True)
 
 
 def as_area(a) -> Optional[Area]:

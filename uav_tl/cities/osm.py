@@ -17,16 +17,25 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from shapely.geometry import Polygon
+from shapely.geometry import Polygon, box
 from shapely.validation import explain_validity
 
-from uav_tl.cities.city import City, CityError, place_stations
+from uav_tl.cities.city import ALTITUDE_RANGE, City, CityError, place_stations
 from uav_tl.cities.geometry import Building, Window, polygon_area, rasterise
 
 R_EARTH = 6371008.8  # mean Earth radius (IUGG), m
 # the largest map an OSM file may set (5 km x 5 km; a 5 m grid of it is 1e6 cells): larger extents
 # (a world-sized <bounds>, a stray node far away) are refused before any raster is allocated
 MAX_MAP_AREA_M2 = 25e6
+# an imported city's own settings, derived from its map unless given (osm_city): stations at the
+# pooled density of the paper's seven cities (37 sites on 5.19 km2), at least 2 so that the UAV
+# has a choice of serving station; the UAV 20 m above the tallest building, rounded up to 10 m,
+# within the paper's altitudes
+STATION_DENSITY_PER_KM2 = 37 / 5.190992
+MIN_STATIONS = 2
+ALTITUDE_CLEARANCE_M = 20.0
+# `show` warns when an import lost more than this share of the file's buildings or footprint area
+LOSS_WARNING_SHARE = 0.2
 _METRES = re.compile(r"^\s*(\d+(?:[.,]\d+)?)\s*(m|metres?|meters?)?\s*$", re.I)
 _FEET = re.compile(r"""^\s*(\d+(?:[.,]\d+)?)\s*(?:'|ft|feet)\s*(?:(\d+(?:[.,]\d+)?)\s*(?:"|in))?\s*$""", re.I)
 
@@ -66,6 +75,26 @@ class OsmBuildings:
             "n_bad_height_tag": self.n_bad_height_tag,
             "skipped": dict(self.skipped),
         }
+
+
+def osm_city_name(path) -> str:
+    """A city's name from its file: ``west-oakland.osm.bz2`` -> ``west_oakland`` (lower case, runs
+    of anything but letters and digits replaced by ``_``)."""
+    stem = re.sub(r"\.osm(\.bz2)?$", "", Path(str(path)).name, flags=re.I)
+    return re.sub(r"[^a-z0-9]+", "_", stem.lower()).strip("_") or "osm_city"
+
+
+def derived_stations(window: Window) -> int:
+    """Base stations for a map of this size: :data:`STATION_DENSITY_PER_KM2`, at least :data:`MIN_STATIONS`."""
+    return max(MIN_STATIONS, int(round(STATION_DENSITY_PER_KM2 * window.width * window.height / 1e6)))
+
+
+def derived_altitude(heights: np.ndarray) -> float:
+    """The UAV's altitude over these buildings: :data:`ALTITUDE_CLEARANCE_M` above the tallest,
+    rounded up to 10 m, within :data:`~uav_tl.cities.city.ALTITUDE_RANGE`."""
+    lo, hi = ALTITUDE_RANGE
+    tallest = float(np.max(heights)) if heights.size else 0.0
+    return float(min(hi, max(lo, 10.0 * math.ceil((tallest + ALTITUDE_CLEARANCE_M) / 10.0))))
 
 
 def project(lat, lon, origin_latlon: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
@@ -290,13 +319,60 @@ def _check_map_area(path: Path, area_m2: float, what: str) -> None:
         )
 
 
+def clipped_footprints(buildings: list[Building], window: Window) -> dict:
+    """How much of the buildings' footprint area lies outside the map window (cut off at the
+    file's bounds): total and clipped area, buildings cut and buildings wholly outside."""
+    frame = box(*window.extent[::2], *window.extent[1::2])
+    total = clipped = 0.0
+    n_cut = n_outside = 0
+    for b in buildings:
+        poly = Polygon(b.footprint)
+        inside = poly.intersection(frame).area
+        total += poly.area
+        clipped += poly.area - inside
+        n_outside += inside <= 1e-9
+        n_cut += 1e-9 < poly.area - inside and inside > 1e-9
+    return {
+        "footprint_area_m2": round(total, 1),
+        "clipped_area_m2": round(max(clipped, 0.0), 1),
+        "clipped_share": round(max(clipped, 0.0) / total, 4) if total > 0 else 0.0,
+        "n_cut_at_bounds": int(n_cut),
+        "n_outside_bounds": int(n_outside),
+    }
+
+
+def import_warnings(meta: dict) -> list[str]:
+    """What an import lost that a user should know about (more than :data:`LOSS_WARNING_SHARE`)."""
+    out = []
+    skipped = sum(meta.get("skipped", {}).values())
+    found = meta.get("n_buildings", 0) + skipped
+    if found and skipped / found > LOSS_WARNING_SHARE:
+        reasons = ", ".join(f"{n} {why}" for why, n in sorted(meta["skipped"].items()))
+        out.append(
+            f"{skipped} of {found} buildings ({skipped / found:.0%}) were skipped ({reasons}): "
+            "the extract may be cut mid-way; download it again with its nodes (e.g. 'complete ways')"
+        )
+    if meta.get("clipped_share", 0.0) > LOSS_WARNING_SHARE:
+        out.append(
+            f"{meta['clipped_share']:.0%} of the footprint area lies outside the file's bounds and was cut off; "
+            "use an extract whose <bounds> hold its buildings"
+        )
+    n = meta.get("n_buildings", 0)
+    if n and meta.get("n_default_height", 0) / n > 0.5:
+        out.append(
+            f"{meta['n_default_height']} of {n} buildings have neither height nor building:levels and are "
+            f"{meta.get('default_height_m', 9.0):g} m tall by default"
+        )
+    return out
+
+
 def osm_city(
     path,
     name: str | None = None,
     window: Window | None = None,
     cell_size: float = 5.0,
-    altitude: float = 50.0,
-    n_stations: int = 3,
+    altitude: float | None = None,
+    n_stations: int | None = None,
     station_seed: int = 0,
     antenna_height: float = 25.0,
     **read_kwargs,
@@ -304,6 +380,11 @@ def osm_city(
     """A :class:`City` from an OSM file: its buildings rasterised on ``window`` (default: the
     data's bounds on a ``cell_size`` grid; a given window keeps its own cell size) with
     street-level stations placed at least min(50 m, 10 % of the window's shorter side) from the edge.
+
+    Unless given, the name comes from the file (:func:`osm_city_name`), the number of stations
+    from the map's area (:func:`derived_stations`) and the UAV altitude from the tallest building
+    (:func:`derived_altitude`); ``meta`` records which were derived and what the import did
+    (buildings used and skipped, height sources, footprint area cut off at the bounds).
     A map over :data:`MAX_MAP_AREA_M2` is refused (:class:`OsmError`) before its raster is made."""
     path = Path(path)
     osm = read_osm(path, **read_kwargs)
@@ -315,14 +396,24 @@ def osm_city(
     else:
         _check_map_area(path, window.width * window.height, "the given window's area")
     heights, _ = rasterise(osm.buildings, window)
+    derived = [k for k, v in (("altitude", altitude), ("n_stations", n_stations)) if v is None]
+    altitude = derived_altitude(heights) if altitude is None else float(altitude)
+    n_stations = derived_stations(window) if n_stations is None else int(n_stations)
     margin = min(50.0, 0.1 * min(window.width, window.height))
     stations = place_stations(
         heights, window, n_stations, seed=station_seed, antenna_height=antenna_height, margin_m=margin
     )
-    name = name or re.sub(r"\.osm(\.bz2)?$", "", path.name)
-    meta = {"file": path.name, "origin_latlon": list(osm.origin_latlon), **osm.counts()}
+    meta = {
+        "file": path.name,
+        "origin_latlon": list(osm.origin_latlon),
+        "bounds_from": osm.bounds_from,
+        **osm.counts(),
+        "default_height_m": read_kwargs.get("default_levels", 3) * read_kwargs.get("level_height", 3.0),
+        **clipped_footprints(osm.buildings, window),
+        "derived": derived,
+    }
     return City(
-        name,
+        name or osm_city_name(path),
         "osm",
         window,
         altitude,

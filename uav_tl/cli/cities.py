@@ -1,10 +1,15 @@
-"""``python -m uav_tl.cities``: list the built-in cities with their features, render their maps,
-and (re)build their radio maps.
+"""``python -m uav_tl.cities``: list the built-in cities with their features, show what a city
+(or your own OpenStreetMap file) holds, render its maps, and (re)build its radio maps.
 
     python -m uav_tl.cities list [--json]
     python -m uav_tl.cities maps [--json]
+    python -m uav_tl.cities show district.osm [--json]       # or a built-in name, or a city YAML
     python -m uav_tl.cities render york [--out figures/] [--channel analytic]
-    python -m uav_tl.cities build [york munich ...] [--samples 1e7] [--ship]
+    python -m uav_tl.cities build [york district.osm ...] [--samples 1e7] [--ship]
+
+A city argument is a built-in name (``york``), an OpenStreetMap file (``.osm``/``.osm.bz2``:
+named after the file, its altitude and stations derived from the map unless ``--altitude`` /
+``--stations`` are given), or a city config (``.yaml``, the fields of ``conf/city/*.yaml``).
 
 ``build --ship`` writes the package's own shipped files (``uav_tl/data``): the measured city
 files of Sionna's scenes and the ray-traced gain maps, each with its provenance.
@@ -14,14 +19,20 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
+from omegaconf import OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
 from uav_tl.cities import City, CityError
 from uav_tl.cities.catalog import SIONNA_CITIES, CityConfig, build_city, builtin_names, data_path, shipped_city_path
+from uav_tl.cities.osm import import_warnings, osm_city_name
 from uav_tl.cli.config_errors import load_plugins_or_exit
+from uav_tl.cli.version import version_line
 from uav_tl.radio import RadioConfig, RadioMapError, city_radio_map, gain_map_for
 from uav_tl.radio.builder import RAYTRACE_MODEL, map_key
 
@@ -48,6 +59,123 @@ TASK_COLUMNS = [
 
 def _city(name: str) -> City:
     return build_city(CityConfig(name=name, source="builtin"))
+
+
+def is_osm_file(arg: str) -> bool:
+    return arg.lower().endswith((".osm", ".osm.bz2"))
+
+
+def city_config_of(arg: str, altitude: float | None = None, n_stations: int | None = None) -> CityConfig:
+    """The :class:`CityConfig` a command-line city argument stands for: an OSM file, a city YAML
+    or a built-in name (see the module's docstring)."""
+    if is_osm_file(arg) or arg.lower().endswith((".yaml", ".yml")):
+        if not Path(arg).is_file():
+            raise CityError(f"no such file: {arg}")
+    if is_osm_file(arg):
+        cfg = CityConfig(name=osm_city_name(arg), source="osm", osm_file=str(Path(arg).resolve()))
+    elif arg.lower().endswith((".yaml", ".yml")):
+        try:
+            node = OmegaConf.merge(OmegaConf.structured(CityConfig), OmegaConf.load(arg))
+            cfg = OmegaConf.to_object(node)
+        except (OmegaConfBaseException, ValueError) as err:
+            raise CityError(f"city file {arg}: {str(err).splitlines()[0]}") from None
+    else:
+        if arg not in builtin_names():
+            raise CityError(
+                f"unknown city {arg!r}: give a built-in city ({', '.join(builtin_names())}), "
+                "an OpenStreetMap file (.osm, .osm.bz2) or a city YAML"
+            )
+        cfg = CityConfig(name=arg, source="builtin")
+    if altitude is not None:
+        cfg.altitude = altitude
+    if n_stations is not None:
+        cfg.n_stations = n_stations
+    return cfg
+
+
+def city_of(arg: str, args=None) -> City:
+    return build_city(city_config_of(arg, getattr(args, "altitude", None), getattr(args, "stations", None)))
+
+
+def import_summary(city: City) -> dict:
+    """What a city holds and, for an imported one, what the import did (from ``city.meta``)."""
+    w = city.window
+    meta = dict(city.meta)
+    out = {
+        "city": city.name,
+        "source": city.source,
+        "map_m": [w.width, w.height],
+        "cells": list(w.shape[::-1]),
+        "cell_size_m": w.cell_size,
+        "features": city.features().as_dict(),
+        "uav_altitude_m": city.altitude,
+        "stations": city.stations[:, :2].round(1).tolist(),
+        "launch_area": vars(city.launch_area),
+        "target_area": vars(city.target_area),
+        "meta": meta,
+        "warnings": import_warnings(meta) if city.source == "osm" else [],
+    }
+    return out
+
+
+def format_summary(s: dict) -> list[str]:
+    f, meta = s["features"], s["meta"]
+    derived = set(meta.get("derived", []))
+    tag = lambda key: " (derived from the map)" if key in derived else ""  # noqa: E731
+    lines = [
+        f"{s['city']} ({s['source']}{', ' + meta['file'] if 'file' in meta else ''})",
+        f"  map: {s['map_m'][0]:g} m x {s['map_m'][1]:g} m ({s['cells'][0]} x {s['cells'][1]} cells of "
+        f"{s['cell_size_m']:g} m)",
+    ]
+    if s["source"] == "osm":
+        lat, lon = meta["origin_latlon"]
+        skipped = meta.get("skipped", {})
+        why = ", ".join(f"{n} {reason}" for reason, n in sorted(skipped.items()))
+        lines += [
+            f"  centred on {lat:.5f}, {lon:.5f} (bounds from the file's {meta['bounds_from']})",
+            f"  buildings: {meta['n_buildings']} used, {sum(skipped.values())} skipped" + (f" ({why})" if why else ""),
+            f"  heights: {meta['n_from_height_tag']} from height, {meta['n_from_levels']} from building:levels, "
+            f"{meta['n_default_height']} default ({meta['default_height_m']:g} m)"
+            + (f"; {meta['n_bad_height_tag']} unreadable height tags" if meta.get("n_bad_height_tag") else ""),
+            f"  footprints: {meta['footprint_area_m2']:,.0f} m2, {meta['clipped_share']:.0%} cut off at the bounds "
+            f"({meta['n_cut_at_bounds']} buildings cut, {meta['n_outside_bounds']} wholly outside)",
+        ]
+    la, ta = s["launch_area"], s["target_area"]
+    lines += [
+        f"  features: area {f['area_m2']:,.0f} m2, coverage {f['coverage']:.3f}, mean height {f['mean_height']:.1f} m, "
+        f"max height {f['max_height']:.1f} m",
+        f"  UAV altitude {s['uav_altitude_m']:g} m{tag('altitude')}; {len(s['stations'])} stations{tag('n_stations')}",
+        f"  launch area centre ({la['cx']:.0f}, {la['cy']:.0f}) m, {la['width']:.0f} m x {la['height']:.0f} m; "
+        f"target area centre ({ta['cx']:.0f}, {ta['cy']:.0f}) m, {ta['width']:.0f} m x {ta['height']:.0f} m",
+    ]
+    lines += [f"warning: {w}" for w in s["warnings"]]
+    return lines
+
+
+def cmd_show(args) -> None:
+    city = city_of(args.city, args)
+    summary = import_summary(city)
+    if args.task:  # the radio map, and whether the map decides the path here
+        radio = RadioConfig(channel=args.channel)
+        task = _task_columns(city, radio, _shipped(city, radio) if args.channel != "analytic" else None)
+        summary["task"] = {k: v for k, v in task.items() if k != "task"}
+    if args.json:
+        print(json.dumps(summary, indent=2))
+        return
+    lines = format_summary(summary)
+    if args.task:
+        t = summary["task"]
+        lines.append(
+            f"  task: outage share {t['outage_share']:.2f}, map gap {t['map_gap']:.3f}, best map-blind policy "
+            f"{t['best_blind_policy']} (G {t['best_blind_G']:+.2f}), {t['blind_passing']} of 4 map-blind policies meet "
+            f"the convergence criterion, the optimum {'meets' if t['optimum_passes'] else 'does NOT meet'} it"
+        )
+        if t["blind_passing"]:
+            lines.append(
+                "warning: a map-blind policy meets the criterion here, so a run's T_adapt does not show that "
+                "the radio map was learned (docs/task.md)"
+            )
+    print("\n".join(lines))
 
 
 def _shipped(city: City, radio: RadioConfig):
@@ -190,10 +318,10 @@ def cmd_maps(args) -> None:
 def cmd_render(args) -> None:
     from uav_tl.figures import render_city
 
-    city = _city(args.name)
+    city = city_of(args.name, args)
     radio = RadioConfig(channel=args.channel)
     rm = city_radio_map(city, radio)
-    for p in render_city(city, rm, city.launch_area, city.target_area, args.out, args.name):
+    for p in render_city(city, rm, city.launch_area, city.target_area, args.out, city.name):
         print(p)
 
 
@@ -201,20 +329,22 @@ def cmd_build(args) -> None:
     names = args.names or builtin_names()
     radio = RadioConfig(channel="raytrace", samples_per_tx=int(args.samples))
     data = data_path()
+    if args.ship and (files := [n for n in names if n not in builtin_names()]):
+        raise CityError(f"--ship writes the package's built-in cities only, not {', '.join(files)}")
     for i, name in enumerate(names, 1):
         start = time.perf_counter()
         if args.ship and name in SIONNA_CITIES and (args.remeasure or not shipped_city_path(name).is_file()):
             from uav_tl.cities.sionna_scenes import sionna_city
 
             sionna_city(name).save(data / "cities" / f"{name}.npz")
-        city = _city(name)
+        city = city_of(name, args)
         gm = gain_map_for(city, radio)
         if args.ship:
             gm.info["spec_key"] = map_key(city, RAYTRACE_MODEL, radio, with_versions=False)
             gm.info["command"] = "python -m uav_tl.cities build --ship " + name
             gm.save(data / "gain_maps" / f"{name}.npz")
         print(
-            f"[{i}/{len(names)}] {name}: {len(city.stations)} stations, no-ray fraction "
+            f"[{i}/{len(names)}] {city.name}: {len(city.stations)} stations, no-ray fraction "
             f"{gm.no_ray_fraction:.4f}, {time.perf_counter() - start:.1f} s",
             flush=True,
         )
@@ -223,6 +353,7 @@ def cmd_build(args) -> None:
 def main(argv=None) -> None:
     load_plugins_or_exit()
     ap = argparse.ArgumentParser(prog="python -m uav_tl.cities", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--version", action="version", version=version_line())
     sub = ap.add_subparsers(dest="cmd", required=True)
     p = sub.add_parser("list", help="the built-in cities, their measured features and how much the map matters")
     p.add_argument("--json", action="store_true")
@@ -231,18 +362,36 @@ def main(argv=None) -> None:
     p = sub.add_parser("maps", help="the shipped ray-traced maps: rays, no-ray fraction, outage")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_maps)
+    city_help = "a built-in city, an OpenStreetMap file (.osm, .osm.bz2) or a city YAML"
+
+    def own_settings(p) -> None:
+        p.add_argument("--altitude", type=float, default=None, help="UAV altitude, m (default: the city's own)")
+        p.add_argument("--stations", type=int, default=None, help="number of stations (default: the city's own)")
+
+    p = sub.add_parser("show", help="what a city holds; for an OSM file, what the import used, skipped and cut")
+    p.add_argument("city", help=city_help)
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--task", action="store_true", help="also make its radio map and check how much the map matters")
+    p.add_argument("--channel", default="auto", choices=("auto", "raytrace", "analytic"))
+    own_settings(p)
+    p.set_defaults(func=cmd_show)
     p = sub.add_parser("render", help="PNG figures of a city's heights, SINR and outage maps")
-    p.add_argument("name")
+    p.add_argument("name", help=city_help)
     p.add_argument("--out", default="figures")
     p.add_argument("--channel", default="auto", choices=("auto", "raytrace", "analytic"))
+    own_settings(p)
     p.set_defaults(func=cmd_render)
-    p = sub.add_parser("build", help="ray-trace the built-in cities' gain maps into the cache (or the package)")
-    p.add_argument("names", nargs="*")
+    p = sub.add_parser("build", help="ray-trace cities' gain maps into the cache (or, --ship, the package's)")
+    p.add_argument("names", nargs="*", help=city_help + " (default: every built-in city)")
+    own_settings(p)
     p.add_argument("--samples", type=float, default=1e7)
     p.add_argument("--ship", action="store_true", help="write into the package's shipped data (maintainers)")
     p.add_argument("--remeasure", action="store_true", help="re-measure Sionna scenes' height maps")
     p.set_defaults(func=cmd_build)
     args = ap.parse_args(argv)
+    if args.cmd in ("render", "build"):  # ray tracing reports its progress through logging
+        logging.basicConfig(level=logging.WARNING, format="[%(name)s] %(message)s")
+        logging.getLogger("uav_tl").setLevel(logging.INFO)
     try:
         args.func(args)
     except (CityError, RadioMapError, ValueError, RuntimeError) as err:

@@ -15,6 +15,8 @@ from omegaconf import OmegaConf
 
 from uav_tl import CONF_DIR
 from uav_tl.cli.config_errors import config_error, load_plugins_or_exit
+from uav_tl.cli.hydra_compat import share_config_store
+from uav_tl.cli.version import exit_on_version
 from uav_tl.continual.fedavg import CLConfig
 
 
@@ -30,6 +32,8 @@ ConfigStore.instance().store(name="continual_schema", node=ContinualRunConfig)
 
 
 def main() -> None:
+    exit_on_version(sys.argv[1:])  # before Hydra, whose --version is its own
+    share_config_store()
     load_plugins_or_exit()
     if error := config_error("continual", sys.argv[1:]):
         sys.exit(f"uav-tl: {error}")

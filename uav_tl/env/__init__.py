@@ -1,9 +1,22 @@
-"""The world the UAV flies in: a radio map, launch and target areas, moving users."""
+"""The world the UAV flies in: a radio map, launch and target areas, moving users.
 
-from uav_tl.env.dynamics import OBS_MODES, REWARDS, RewardParams
-from uav_tl.env.users import Area, UserModel
-from uav_tl.env.world import STAT_KEYS, UAVWorld, WorldConfig
+Names load on first use (:mod:`uav_tl.lazy`): the typed config (:mod:`uav_tl.env.config`) is
+read without torch. ``import uav_tl.env`` registers the gymnasium env ``uav_tl/RadioMap-v0``
+(by its entry point, so the env's module loads when the env is made).
+"""
 
-__all__ = ["OBS_MODES", "REWARDS", "STAT_KEYS", "Area", "RewardParams", "UAVWorld", "UserModel", "WorldConfig"]
+from uav_tl.env.registration import GYM_ENV_ID, register_gym_env  # noqa: F401  (GYM_ENV_ID: re-exported)
+from uav_tl.lazy import lazy_exports
 
-from uav_tl.env import gym_env as _gym_env  # noqa: E402,F401  (registers uav_tl/RadioMap-v0)
+__getattr__, __dir__, __all__ = lazy_exports(
+    __name__,
+    {
+        "uav_tl.env.config": ["OBS_MODES", "REWARDS", "RewardParams", "UserModel", "WorldConfig"],
+        "uav_tl.env.users": ["Area"],
+        "uav_tl.env.world": ["STAT_KEYS", "UAVWorld"],
+    },
+)
+
+# gymnasium.make("uav_tl.env:uav_tl/RadioMap-v0") imports this package first; an installed uav-tl
+# registers the bare id in every interpreter too (uav_tl.env.registration)
+register_gym_env()

@@ -14,36 +14,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from uav_tl.ranges import bounded
+from uav_tl.env.config import OBS_MODES, REWARDS, RewardParams
 
 MOVES = ((0.0, 1.0), (0.0, -1.0), (1.0, 0.0), (-1.0, 0.0))
-OBS_MODES = ("paper", "relative", "patch")
-REWARDS = ("paper", "shaped")
 FAR_SCALE_M = 100.0  # tanh(d / 100 m) resolves offsets up to a few hundred metres
 OBS_SCALE_M = 500.0  # positions and offsets in the observation: metres / 500, whatever the map's size
-
-
-@dataclass
-class RewardParams:
-    kind: str = bounded("shaped", choices=REWARDS)  # "paper" or "shaped"
-    w_r: float = bounded(5.0, ge=0)  # weight of the outage probability (the paper's 0.8: env=paper; README, "The task")
-    gamma: float = bounded(0.995, gt=0, le=1)  # discount, for potential-based shaping (= agent.gamma)
-    # paper: R = -d - w_r psi - step_penalty + R_goal [reached] - C_out [left]
-    step_penalty: float = bounded(1.0, ge=0)
-    r_goal: float = bounded(2000.0, ge=0)
-    c_out: float = bounded(10000.0, ge=0)
-    distance_unit_m: float = bounded(1.0, gt=0)
-    # shaped: scale * (-(1 + w_r psi) + gamma Phi(s') - Phi(s) + bonus [reached] - penalty [left]),
-    # Phi = -distance / step length, and Phi = 0 at the goal so the optimum is unchanged.
-    goal_bonus: float = bounded(2.0, ge=0)
-    exit_penalty: float = bounded(
-        100.0, ge=0
-    )  # must beat the discounted cost of the longest route: 30 (1 + w_r) / 1.8 (README)
-    # the map's edge: "fence" refuses the move (the UAV stays where it is and pays that cell's cost), a
-    # geofence; "exit" ends the episode with the exit penalty (the paper's C_out), which a learner
-    # can prefer to a long route through outage (docs/task.md, "The map's edge")
-    edge: str = bounded("fence", choices=("fence", "exit"))
-    scale: float = bounded(0.1, gt=0)
 
 
 @dataclass(frozen=True)

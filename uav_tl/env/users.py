@@ -14,19 +14,10 @@ slots with numpy and seeded through a ``numpy.random.Generator``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from uav_tl.cities.geometry import Area
-from uav_tl.ranges import bounded
-
-
-@dataclass
-class UserModel:
-    n_users: int = bounded(20, ge=1)
-    spread_m: float = bounded(40.0, ge=0)
-    drift_m: float = bounded(60.0, ge=0)
+from uav_tl.env.config import UserModel
 
 
 class MovingUsers:

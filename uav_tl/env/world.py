@@ -16,50 +16,22 @@ of them (see :mod:`uav_tl.env.dynamics`), with no Python loop over UAVs.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from uav_tl.cities.catalog import CityConfig
+from uav_tl.cities.catalog import CityConfig, builtin_names
+from uav_tl.cities.city import CityError
 from uav_tl.env import dynamics as dyn
-from uav_tl.env.users import Area, MovingUsers, UserModel
-from uav_tl.radio import RadioConfig, city_map_for
+from uav_tl.env.config import WorldConfig, paper_world  # noqa: F401  (paper_world: re-exported)
+from uav_tl.env.users import Area, MovingUsers
+from uav_tl.radio import CityMap, RadioConfig, city_map_for
 from uav_tl.radio.radio_map import RadioMap
-from uav_tl.ranges import bounded, check_ranges
+from uav_tl.ranges import check_ranges
 
 STAT_KEYS = ("episode_steps", "outage_count", "psi_sum", "cost", "success")
-
-
-@dataclass
-class WorldConfig:
-    speed: float = bounded(20.0, gt=0)  # m/s (V_max)
-    step_time: float = bounded(1.0, gt=0)  # s per move
-    max_steps: int = bounded(100, ge=1)
-    obs_mode: str = bounded("patch", choices=dyn.OBS_MODES)  # paper | relative | patch (relative + psi around the UAV)
-    patch_size: int = bounded(5, ge=1)
-    patch_stride_cells: int = bounded(0, ge=0)  # 0: one step
-    # exploring starts: the share of episodes that launch from a uniformly drawn cell of the whole map
-    # instead of the launch area, so that a learner meets the target area early; evaluation flies its
-    # own launch/target pairs whatever this is (docs/task.md, "The learner")
-    explore_starts: float = bounded(0.5, ge=0, le=1)
-    reward: dyn.RewardParams = field(default_factory=dyn.RewardParams)
-    users: UserModel = field(default_factory=UserModel)
-
-    @property
-    def step_length(self) -> float:
-        return self.speed * self.step_time
-
-
-def paper_world() -> WorldConfig:
-    """The paper's task as written (``env=paper``): absolute observations, its reward, w_r = 0.8,
-    every episode launched in the launch area, and leaving the map ends the episode."""
-    return WorldConfig(
-        obs_mode="paper", reward=dyn.RewardParams(kind="paper", w_r=0.8, edge="exit"), explore_starts=0.0
-    )
 
 
 def geometry_of(radio_map: RadioMap, cfg: WorldConfig) -> dyn.Geometry:
@@ -97,6 +69,31 @@ def draw_launches(
         cells = rng.integers(0, (geo.nx, geo.ny), size=(int(anywhere.sum()), 2))
         launch[anywhere] = np.asarray(origin) + (cells + 0.5) * geo.cell
     return launch
+
+
+DEFAULT_CITY = CityConfig().name  # "synthetic_a", the shadowing map conf/city/synthetic_a.yaml describes
+
+
+def city_config_of(city: str | CityConfig | None) -> CityConfig:
+    """The :class:`CityConfig` a city argument stands for: a config as it is; a built-in city's name
+    (:func:`~uav_tl.cities.catalog.builtin_names`); ``None`` or ``"synthetic_a"``: the default city,
+    ``CityConfig()`` (a 960 m x 630 m shadowing map without geometry, the command line's default).
+    An unknown name raises :class:`CityError` listing the known ones."""
+    if isinstance(city, CityConfig):
+        return city
+    if city is None or city == DEFAULT_CITY:
+        return CityConfig()
+    if not isinstance(city, str):
+        raise TypeError(f"city must be a built-in city's name or a CityConfig, got {type(city).__name__}")
+    if city not in builtin_names():
+        raise CityError(f"unknown city {city!r}; built-in cities: {', '.join([DEFAULT_CITY, *builtin_names()])}")
+    return CityConfig(name=city, source="builtin")
+
+
+def city_world(city: str | CityConfig | None, radio: RadioConfig | None = None) -> CityMap:
+    """A city's radio map and launch and target areas (:func:`city_config_of`; ``radio``: the default
+    ``auto`` channel unless given), as :meth:`UAVWorld.from_city` and the gymnasium env's ``city=`` fly it."""
+    return city_map_for(city_config_of(city), radio)
 
 
 class UAVWorld(EnvBase):
@@ -141,9 +138,8 @@ class UAVWorld(EnvBase):
     ) -> "UAVWorld":
         """The world of a city: a built-in city's name (``"york"``) or a :class:`CityConfig`, its
         radio map (``radio``: the default ``auto`` channel unless given) and its launch and target
-        areas, e.g. ``UAVWorld.from_city("york", num_envs=64)``."""
-        city_cfg = city if isinstance(city, CityConfig) else CityConfig(name=str(city), source="builtin")
-        cm = city_map_for(city_cfg, radio)
+        areas, e.g. ``UAVWorld.from_city("york", num_envs=64)`` (:func:`city_world`)."""
+        cm = city_world(city, radio)
         return cls(
             cm.radio_map,
             cfg if cfg is not None else WorldConfig(),

@@ -19,6 +19,7 @@ import secrets
 import sys
 
 from uav_tl.cli.config_errors import load_plugins_or_exit
+from uav_tl.cli.version import version_line
 from uav_tl.oran.config import DEFAULT_HOST, DEFAULT_PORT, TOKEN_ENV
 
 QUICK_TL = {"episodes": 600, "max_wall_s": 240.0}  # --quick: minutes on 2 cores
@@ -149,6 +150,7 @@ def worker(args) -> None:
 def main(argv=None) -> None:
     load_plugins_or_exit()
     ap = argparse.ArgumentParser(prog="python -m uav_tl.oran", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--version", action="version", version=version_line())
     sub = ap.add_subparsers(dest="command", required=True, metavar="{serve,deploy}")
 
     def common(p):

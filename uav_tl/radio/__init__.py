@@ -1,44 +1,29 @@
 """Radio maps: per-transmitter path gain (ray traced or analytic) from the sites' antennas, SINR and outage
-probability at the UAV altitude."""
+probability at the UAV altitude.
 
-from uav_tl.radio.antenna import AntennaConfig, AntennaPlan
-from uav_tl.radio.builder import (
-    CHANNELS,
-    CacheWarning,
-    CityMap,
-    FallbackWarning,
-    GainMapCache,
-    RadioConfig,
-    city_map_for,
-    city_radio_map,
-    gain_map_for,
-    radio_map_from_gain,
+Names load on first use (:mod:`uav_tl.lazy`): the typed config (:mod:`uav_tl.radio.config`) is
+read without SciPy or the ray tracer."""
+
+from uav_tl.lazy import lazy_exports
+
+__getattr__, __dir__, __all__ = lazy_exports(
+    __name__,
+    {
+        "uav_tl.radio.antenna": ["AntennaPlan"],
+        "uav_tl.radio.builder": [
+            "CacheWarning",
+            "CityMap",
+            "FallbackWarning",
+            "GainMapCache",
+            "city_map_for",
+            "city_radio_map",
+            "gain_map_for",
+            "radio_map_from_gain",
+        ],
+        "uav_tl.radio.config": ["CHANNELS", "AntennaConfig", "RadioConfig"],
+        "uav_tl.radio.gain_map": ["GainMap"],
+        "uav_tl.radio.link": ["noise_power_dbm", "outage_probability", "serving_sinr_db"],
+        "uav_tl.radio.procedural": ["procedural_radio_map"],
+        "uav_tl.radio.radio_map": ["FORMAT_VERSION", "Provenance", "RadioMap", "RadioMapError"],
+    },
 )
-from uav_tl.radio.gain_map import GainMap
-from uav_tl.radio.link import noise_power_dbm, outage_probability, serving_sinr_db
-from uav_tl.radio.procedural import procedural_radio_map
-from uav_tl.radio.radio_map import FORMAT_VERSION, Provenance, RadioMap, RadioMapError
-
-__all__ = [
-    "AntennaConfig",
-    "AntennaPlan",
-    "CHANNELS",
-    "CacheWarning",
-    "CityMap",
-    "FORMAT_VERSION",
-    "FallbackWarning",
-    "GainMap",
-    "GainMapCache",
-    "Provenance",
-    "RadioConfig",
-    "RadioMap",
-    "RadioMapError",
-    "city_map_for",
-    "city_radio_map",
-    "gain_map_for",
-    "noise_power_dbm",
-    "outage_probability",
-    "procedural_radio_map",
-    "radio_map_from_gain",
-    "serving_sinr_db",
-]

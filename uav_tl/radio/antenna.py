@@ -27,38 +27,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from uav_tl.ranges import bounded, check_ranges
-
-PATTERNS = ("tr38901", "hw_dipole")
-
-
-@dataclass
-class AntennaConfig:
-    """The antennas of every site (typed config behind ``radio.antenna``)."""
-
-    sectors: int = bounded(3, ge=0)  # transmitters per site; 0: one omnidirectional vertical half-wave dipole
-    pattern: str = bounded("tr38901", choices=PATTERNS)  # element pattern of a sector panel
-    rows: int = bounded(8, ge=1)  # elements in the panel's vertical column
-    spacing_wavelengths: float = bounded(0.5, gt=0)  # vertical element spacing
-    electrical_tilt_deg: float = bounded(10.0, ge=-90, le=90)  # down-tilt by precoding (degrees below the horizon)
-    mechanical_tilt_deg: float = bounded(0.0, ge=-90, le=90)  # down-tilt by pitching the panel
-    azimuth_offset_deg: float = 30.0  # boresight of the first sector (from east, counter-clockwise)
-
-    def validate(self) -> None:
-        check_ranges(self, "radio.antenna.")
-
-    @property
-    def omni(self) -> bool:
-        return self.sectors == 0
-
-    def describe(self) -> str:
-        if self.omni:
-            return "omnidirectional vertical half-wave dipole per site"
-        return (
-            f"{self.sectors} sectors per site ({self.pattern} element, {self.rows}-element column at "
-            f"{self.spacing_wavelengths:g} wavelengths, tilt {self.electrical_tilt_deg:g} deg electrical + "
-            f"{self.mechanical_tilt_deg:g} deg mechanical, first boresight {self.azimuth_offset_deg:g} deg)"
-        )
+from uav_tl.radio.config import PATTERNS, AntennaConfig  # noqa: F401  (defined there, re-exported)
 
 
 @dataclass(frozen=True)

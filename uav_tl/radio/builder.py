@@ -15,7 +15,7 @@ import json
 import logging
 import os
 import warnings
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from importlib import metadata
 from pathlib import Path
 from typing import Optional
@@ -23,51 +23,24 @@ from typing import Optional
 import numpy as np
 
 from uav_tl.cities import Area, City, Window, default_areas
-from uav_tl.cities.catalog import MAP_SOURCES, as_area, build_city, data_path
+from uav_tl.cities.catalog import MAP_SOURCES, as_area, build_city, check_areas, check_city_config, data_path
 from uav_tl.radio.analytic import CHANNEL_MODEL, analytic_path_gain
-from uav_tl.radio.antenna import AntennaConfig, AntennaPlan
+from uav_tl.radio.antenna import AntennaPlan
+from uav_tl.radio.config import CHANNELS, AntennaConfig, RadioConfig  # noqa: F401  (defined there, re-exported)
 from uav_tl.radio.gain_map import GainMap
 from uav_tl.radio.link import fading_name, fill_missing, noise_power_dbm, outage_probability, serving_sinr_db
 from uav_tl.radio.procedural import procedural_radio_map
 from uav_tl.radio.radio_map import Provenance, RadioMap, RadioMapError
 from uav_tl.radio.raytrace import trace_path_gain
-from uav_tl.ranges import bounded, check_ranges
-from uav_tl.registry import Registry
 from uav_tl.sionna_runtime import RayTracerUnavailable, raytracer_available
 
 log = logging.getLogger(__name__)
-CHANNELS: Registry = Registry("radio channel")  # filled below (auto, raytrace, analytic)
 ALGORITHM_VERSION = 2  # bump when the way a gain map is computed changes (2: antenna plans)
 RAYTRACE_MODEL = "sionna-rt"
 
 
 class FallbackWarning(UserWarning):
     """The ray tracer could not run; a radio map was made with the analytic channel instead."""
-
-
-@dataclass
-class RadioConfig:
-    channel: str = bounded("auto", choices=CHANNELS)
-    frequency_hz: float = bounded(450e6, gt=0)
-    samples_per_tx: int = bounded(10_000_000, ge=1)
-    # coverage check: shoot more rays while more than this share of station-cell pairs got none
-    max_no_ray_fraction: float = bounded(0.02, ge=0, le=1)
-    max_samples_per_tx: int = bounded(40_000_000, ge=1)
-    max_depth: int = bounded(3, ge=0)  # reflections
-    diffraction: bool = True
-    trace_seed: int = 0
-    # fading behind psi: 0 Rayleigh, > 0 Rician with this K (linear). 10 (10 dB): a UAV above the roofs
-    # sees its serving station mostly in line of sight (README, "The task")
-    k_factor: float = bounded(10.0, ge=0)
-    noise_figure_db: float = 7.0
-    bandwidth_hz: float = bounded(1e6, gt=0)
-    outage_threshold_db: float = 0.0
-    load: float = bounded(1.0, ge=0, le=1)  # share of the interferers' resources in use (1: full buffer)
-    cache_dir: Optional[str] = None  # None: $UAV_TL_CACHE or ~/.cache/uav-tl/radio-maps
-    antenna: AntennaConfig = field(default_factory=AntennaConfig)  # sectorised sites (uav_tl.radio.antenna)
-
-    def validate(self) -> None:
-        check_ranges(self, "radio.")
 
 
 # keys and storage ------------------------------------------------------------------------
@@ -234,8 +207,13 @@ def raytraced_channel(city: City, radio: RadioConfig, cache: "GainMapCache") -> 
     :class:`RayTracerUnavailable` (naming what to install) if it cannot run."""
     spec_key = map_key(city, RAYTRACE_MODEL, radio, with_versions=False)
     key = map_key(city, RAYTRACE_MODEL, radio)
-    found = shipped_gain_map(city, spec_key) or cache.get(city, key)
+    found = shipped_gain_map(city, spec_key)
     if found is not None:
+        found.info["origin"] = "shipped with uav-tl"
+        return found
+    found = cache.get(city, key)
+    if found is not None:
+        found.info["origin"] = "cache"
         return found
     ok, reason = raytracer_available()
     if not ok:
@@ -250,6 +228,7 @@ def raytraced_channel(city: City, radio: RadioConfig, cache: "GainMapCache") -> 
     gm = trace_gain_map(city, radio)
     gm.info["spec_key"] = spec_key
     cache.put(city, key, gm)
+    gm.info["origin"] = "traced now"
     return gm
 
 
@@ -273,12 +252,6 @@ def auto_channel(city: City, radio: RadioConfig, cache: "GainMapCache") -> GainM
     return _cached_analytic(city, radio, cache, note)
 
 
-# radio.channel -> a function (City, RadioConfig, GainMapCache) -> GainMap
-CHANNELS.register("auto", auto_channel)
-CHANNELS.register("raytrace", raytraced_channel)
-CHANNELS.register("analytic", analytic_channel)
-
-
 def gain_map_for(city: City, radio: RadioConfig) -> GainMap:
     """The path gain of every station to every cell, by the channel ``radio.channel`` names."""
     radio.validate()
@@ -291,6 +264,9 @@ def _cached_analytic(city: City, radio: RadioConfig, cache: GainMapCache, note: 
     if gm is None:
         gm = analytic_gain_map(city, radio)
         cache.put(city, key, gm)
+        gm.info["origin"] = "computed now"
+    else:
+        gm.info["origin"] = "cache"
     if note:
         gm.info["note"] = note
     return gm
@@ -334,6 +310,44 @@ def city_radio_map(city: City, radio: Optional[RadioConfig] = None) -> RadioMap:
     return radio_map_from_gain(gain_map_for(city, radio), city, radio)
 
 
+def radio_summary(rm: RadioMap) -> dict:
+    """What a run's radio map is, in a few numbers: channel, where it came from (shipped, cache,
+    traced now), tracing time and rays, the share of station-cell pairs no ray reached, and the
+    share of cells in outage (psi > 0.5). ``results.json`` records it as ``radio_summary``."""
+    gm_info = rm.extra.get("gain_map", {})
+    settings = gm_info.get("settings", {})
+    traced = rm.provenance.channel_model == RAYTRACE_MODEL
+    return {
+        "city": rm.extra.get("city"),
+        "channel_model": rm.provenance.channel_model,
+        "from": gm_info.get("origin", "computed now"),
+        "stations": int(len(rm.stations)),
+        "trace_s": round(float(gm_info["seconds"]), 1) if traced and "seconds" in gm_info else None,
+        "rays_per_transmitter": int(settings.get("samples_shot_per_tx", rm.provenance.samples_per_tx))
+        if traced
+        else None,
+        "no_ray_share": round(float(rm.extra["no_ray_fraction"]), 4)
+        if traced and "no_ray_fraction" in rm.extra
+        else None,
+        "outage_share": round(float(rm.outage().mean()), 4),
+        "mean_psi": round(float(rm.psi.mean()), 4),
+        "fallback": "fallback" in rm.provenance.notes,
+    }
+
+
+def format_radio_summary(s: dict) -> str:
+    """:func:`radio_summary` as one line."""
+    parts = [f"radio map of {s['city']}: {s['channel_model']} ({s['from']})", f"{s['stations']} stations"]
+    if s["rays_per_transmitter"] is not None:
+        parts.append(f"{s['rays_per_transmitter']:.1e} rays per transmitter")
+    if s["trace_s"] is not None:
+        parts.append(f"traced in {s['trace_s']:.0f} s")
+    if s["no_ray_share"] is not None:
+        parts.append(f"no-ray share {100 * s['no_ray_share']:.1f} %")
+    parts.append(f"outage share {100 * s['outage_share']:.0f} %")
+    return ", ".join(parts) + (" (FALLBACK: analytic channel, no ray tracer)" if s["fallback"] else "")
+
+
 @dataclass
 class CityMap:
     """What a training run needs from a city: its radio map and its launch and target areas."""
@@ -371,10 +385,18 @@ def city_map_for(city_cfg, radio: Optional[RadioConfig] = None) -> CityMap:
     :data:`~uav_tl.cities.catalog.MAP_SOURCES` (no geometry)."""
     radio = radio or RadioConfig()
     radio.validate()
+    check_city_config(city_cfg)
     if city_cfg.source in MAP_SOURCES:
         rm = MAP_SOURCES.get(city_cfg.source)(city_cfg, radio)
         x0, x1, y0, y1 = rm.extent
         launch, target = default_areas(Window(x0, y0, x1 - x0, y1 - y0, rm.cell_size))
-        return CityMap(rm, as_area(city_cfg.launch_area) or launch, as_area(city_cfg.target_area) or target)
-    city = build_city(city_cfg)
-    return CityMap(city_radio_map(city, radio), city.launch_area, city.target_area, city)
+        launch, target = as_area(city_cfg.launch_area) or launch, as_area(city_cfg.target_area) or target
+        check_areas(city_cfg.name, launch, target, rm.extent)
+        cm = CityMap(rm, launch, target)
+    else:
+        city = build_city(city_cfg)
+        cm = CityMap(city_radio_map(city, radio), city.launch_area, city.target_area, city)
+    cm.radio_map.extra.setdefault("city", city_cfg.name)
+    cm.radio_map.extra["summary"] = radio_summary(cm.radio_map)
+    log.info(format_radio_summary(cm.radio_map.extra["summary"]))
+    return cm

@@ -24,6 +24,7 @@ Sionna, mitsuba and drjit are imported inside functions only, after :func:`confi
 
 from __future__ import annotations
 
+import logging
 import os
 import tempfile
 import time
@@ -60,6 +61,8 @@ __all__ = [
 
 BUILDING_MATERIAL_ID = "uav-building"  # must not be an ITU name: Sionna rejects those for plain radio materials
 GROUND_MATERIAL_ID = "uav-ground"
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -372,15 +375,6 @@ def trace_path_gain(
         plan = AntennaPlan(antenna or AntennaConfig(), city.stations)
         scene.tx_array = panel_array(rt, plan)
         scene.rx_array = rt.PlanarArray(num_rows=1, num_cols=1, pattern="iso", polarization="V")
-        for i, t in enumerate(plan.transmitters):
-            scene.add(
-                rt.Transmitter(
-                    name=f"tx-{i}-site-{t.site}",
-                    position=mi.Point3f(*t.position),
-                    orientation=mi.Point3f(t.yaw, t.pitch, 0.0),
-                    power_dbm=float(city.tx_power_dbm),
-                )
-            )
         w_pre = plan.precoding()
         precoding = (mi.Float(w_pre.real.astype(np.float32)), mi.Float(w_pre.imag.astype(np.float32)))
         where = dict(
@@ -397,47 +391,82 @@ def trace_path_gain(
             where = dict(measurement_surface=mesh)
         solver = rt.RadioMapSolver()
         gain = np.zeros((len(plan), ny, nx))
-        left, chunk, shot = int(samples_per_tx), 0, 0
         budget = max(int(max_samples_per_tx or samples_per_tx), int(samples_per_tx))
-        while left > 0:
-            n = min(left, int(chunk_samples))
-            rm = solver(
-                scene,
-                **where,
-                precoding_vec=precoding,
-                samples_per_tx=n,
-                max_depth=int(max_depth),
-                los=True,
-                specular_reflection=True,
-                diffuse_reflection=False,
-                refraction=bool(refraction),
-                diffraction=bool(diffraction),
-                edge_diffraction=False,
-                seed=int(seed) + chunk,
+        sites = sorted({t.site for t in plan.transmitters})
+        shot_per_site, chunks = [], 0
+        # one site at a time (its sectors together), so a long trace reports its progress per site
+        for k, site in enumerate(sites, 1):
+            rows = [i for i, t in enumerate(plan.transmitters) if t.site == site]
+            names = [f"tx-{i}-site-{site}" for i in rows]
+            for i, name in zip(rows, names):
+                t = plan.transmitters[i]
+                scene.add(
+                    rt.Transmitter(
+                        name=name,
+                        position=mi.Point3f(*t.position),
+                        orientation=mi.Point3f(t.yaw, t.pitch, 0.0),
+                        power_dbm=float(city.tx_power_dbm),
+                    )
+                )
+            site_gain = np.zeros((len(rows), ny, nx))
+            left, chunk, shot = int(samples_per_tx), 0, 0
+            while left > 0:
+                n = min(left, int(chunk_samples))
+                rm = solver(
+                    scene,
+                    **where,
+                    precoding_vec=precoding,
+                    samples_per_tx=n,
+                    max_depth=int(max_depth),
+                    los=True,
+                    specular_reflection=True,
+                    diffuse_reflection=False,
+                    refraction=bool(refraction),
+                    diffraction=bool(diffraction),
+                    edge_diffraction=False,
+                    seed=int(seed) + chunk,
+                )
+                pg = np.array(rm.path_gain, dtype=np.float64)
+                if terrain:
+                    pg = (pg.reshape(-1, ny, nx, 2) * areas).sum(-1) / areas.sum(-1)
+                if chunk == 0 and k == 1:
+                    _check_grid(rm, w, terrain)
+                pg = np.where(np.isfinite(pg), pg, 0.0)
+                site_gain = (site_gain * shot + pg * n) / (shot + n)
+                shot += n
+                left -= n
+                chunk += 1
+                if (
+                    left == 0
+                    and max_no_ray_fraction is not None
+                    and float(np.mean(site_gain <= 0.0)) > max_no_ray_fraction
+                    and shot < budget
+                ):
+                    left = min(int(samples_per_tx), budget - shot)
+            for name in names:
+                scene.remove(name)
+            gain[rows] = site_gain
+            shot_per_site.append(shot)
+            chunks = max(chunks, chunk)
+            log.info(
+                "ray tracing %s: site %d/%d done (%d transmitter%s, %.1e rays each, no-ray share %.1f %%), "
+                "%.0f s so far",
+                city.name,
+                k,
+                len(sites),
+                len(rows),
+                "" if len(rows) == 1 else "s",
+                shot,
+                100 * float(np.mean(site_gain <= 0.0)),
+                time.perf_counter() - t0,
             )
-            pg = np.array(rm.path_gain, dtype=np.float64)
-            if terrain:
-                pg = (pg.reshape(-1, ny, nx, 2) * areas).sum(-1) / areas.sum(-1)
-            if chunk == 0:
-                _check_grid(rm, w, terrain)
-            pg = np.where(np.isfinite(pg), pg, 0.0)
-            gain = (gain * shot + pg * n) / (shot + n)
-            shot += n
-            left -= n
-            chunk += 1
-            if (
-                left == 0
-                and max_no_ray_fraction is not None
-                and float(np.mean(gain <= 0.0)) > max_no_ray_fraction
-                and shot < budget
-            ):
-                left = min(int(samples_per_tx), budget - shot)
     mats = _resolve_materials(materials, frequency_hz)
     settings = {
         "frequency_hz": float(frequency_hz),
         "samples_per_tx": int(samples_per_tx),
-        "chunks": chunk,
-        "samples_shot_per_tx": int(shot),
+        "chunks": chunks,  # per site (the most any site needed)
+        "samples_shot_per_tx": int(max(shot_per_site)),  # the most any site needed
+        "samples_shot_per_site": [int(n) for n in shot_per_site],
         "max_no_ray_fraction": max_no_ray_fraction,
         "max_depth": int(max_depth),
         "diffraction": bool(diffraction),

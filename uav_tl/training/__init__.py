@@ -1,24 +1,19 @@
 """Training runs: the `Experiment` (one run, from setup to results), its config, the factory of
-world + agent + evaluator + collector, evaluation against the optimum, checkpoints, loggers, callbacks."""
+world + agent + evaluator + collector, evaluation against the optimum, checkpoints, loggers, callbacks.
 
-from uav_tl.training.callbacks import Callback, StopAfterEpisodes
-from uav_tl.training.checkpoint import CheckpointError
-from uav_tl.training.evaluation import EvalConfig, Evaluator
-from uav_tl.training.experiment import Experiment, RunConfig, TrainConfig
-from uav_tl.training.factory import RunParts, make_run
-from uav_tl.training.logging import LOGGERS, LoggerConfig
+Names load on first use (:mod:`uav_tl.lazy`): the typed config (:mod:`uav_tl.training.config`)
+is read without torch."""
 
-__all__ = [
-    "LOGGERS",
-    "Callback",
-    "CheckpointError",
-    "EvalConfig",
-    "Evaluator",
-    "Experiment",
-    "LoggerConfig",
-    "RunConfig",
-    "RunParts",
-    "StopAfterEpisodes",
-    "TrainConfig",
-    "make_run",
-]
+from uav_tl.lazy import lazy_exports
+
+__getattr__, __dir__, __all__ = lazy_exports(
+    __name__,
+    {
+        "uav_tl.training.callbacks": ["Callback", "StopAfterEpisodes"],
+        "uav_tl.training.checkpoint": ["CheckpointError"],
+        "uav_tl.training.config": ["LOGGERS", "EvalConfig", "LoggerConfig", "RunConfig", "TrainConfig"],
+        "uav_tl.training.evaluation": ["Evaluator"],
+        "uav_tl.training.experiment": ["Experiment"],
+        "uav_tl.training.factory": ["RunParts", "make_run"],
+    },
+)

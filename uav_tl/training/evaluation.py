@@ -18,7 +18,6 @@ shorter streak count. The regret ratio (C / O over the pairs reached) is kept in
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -32,23 +31,10 @@ from uav_tl.env.planner import OptimalPlanner, blind_costs, evaluation_pairs
 from uav_tl.env.users import Area
 from uav_tl.env.world import UAVWorld, WorldConfig
 from uav_tl.radio.radio_map import RadioMap
-from uav_tl.ranges import bounded, check_ranges
+from uav_tl.ranges import check_ranges
+from uav_tl.training.config import EvalConfig
 
 MIN_GAP = 0.01  # pairs where B - O is below this share of O carry no gain and are left out of G
-
-
-@dataclass
-class EvalConfig:
-    every_episodes: int = bounded(50, ge=1)
-    n_pairs: int = bounded(256, ge=1)
-    seed: int = bounded(12345, ge=0)  # the pairs are the same for every run in the same city that shares this seed
-    success_threshold: float = bounded(0.95, ge=0, le=1)
-    gain_threshold: float = bounded(0.5, le=1)  # G: share of the map's possible gain the policy captures
-    window_episodes: int = bounded(150, ge=0)  # the criterion must hold at every evaluation over this many episodes
-
-    @property
-    def evaluations_in_window(self) -> int:
-        return self.window_episodes // self.every_episodes + 1
 
 
 class Evaluator:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import random
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 from typing import Iterable, Optional
 
@@ -20,78 +20,25 @@ from tensordict import TensorDict
 from torchrl.collectors import Collector
 from tqdm.auto import tqdm
 
-from uav_tl.agent import AgentConfig, network_signature_for
+from uav_tl.agent import network_signature_for
 from uav_tl.atomic import STORAGE_ERRNOS, StorageError, write_text
-from uav_tl.cities.catalog import CityConfig
-from uav_tl.env import WorldConfig
-from uav_tl.env.dynamics import obs_dim
 from uav_tl.lock import FolderLock
-from uav_tl.radio import CityMap, RadioConfig, city_map_for
-from uav_tl.ranges import available_memory_bytes, bounded, check_ranges, gib
+from uav_tl.radio import CityMap, city_map_for
+from uav_tl.ranges import check_ranges
 from uav_tl.training.callbacks import Callback
 from uav_tl.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from uav_tl.training.evaluation import EvalConfig
+from uav_tl.training.config import (  # noqa: F401  (defined there, re-exported)
+    MEMORY_SHARE,
+    RunConfig,
+    TrainConfig,
+    memory_estimate_bytes,
+)
 from uav_tl.training.factory import make_run
-from uav_tl.training.logging import LoggerConfig, MultiLogger
+from uav_tl.training.logging import MultiLogger
 
 RESULTS_FILE = "results.json"
 CHECKPOINT_FILE = "checkpoint.pt"
 CONFIG_FILE = "config.json"
-
-
-@dataclass
-class TrainConfig:
-    num_envs: int = bounded(64, ge=1)  # UAVs flown in parallel by the batched world
-    frames_per_env: int = bounded(16, ge=1)  # steps per UAV per collection
-    frames_per_update: int = bounded(16, ge=1)  # collected frames per gradient step
-    max_episodes: int = bounded(5000, ge=0)  # training budget
-    max_wall_s: float = bounded(0.0, ge=0)  # 0: no wall-clock limit
-    stop_on_convergence: bool = True
-    checkpoint_every_s: float = bounded(60.0, ge=0)
-    progress: bool = True
-
-
-@dataclass
-class RunConfig:
-    """What one training run needs: the city and its radio map, the world, the agent, the
-    budget, the evaluation and the loggers. Where it starts from (a strategy, a library, fine-tuning)
-    is the business of :class:`uav_tl.transfer.ExperimentConfig`, which extends this."""
-
-    seed: int = bounded(0, ge=0)
-    num_threads: int = bounded(1, ge=1)  # torch threads per process; run seeds side by side instead
-    device: str = "cpu"
-    resume: bool = False
-    city: CityConfig = field(default_factory=CityConfig)
-    radio: RadioConfig = field(default_factory=RadioConfig)
-    env: WorldConfig = field(default_factory=WorldConfig)
-    agent: AgentConfig = field(default_factory=AgentConfig)
-    train: TrainConfig = field(default_factory=TrainConfig)
-    eval: EvalConfig = field(default_factory=EvalConfig)
-    logger: LoggerConfig = field(default_factory=LoggerConfig)
-
-    def range_errors(self) -> list[str]:
-        """What fits the ranges setting by setting but not the machine: the memory one collection
-        and the replay buffer take (an estimate; refused above half of the available memory)."""
-        need = memory_estimate_bytes(self)
-        available = available_memory_bytes()
-        if available is None or need <= MEMORY_SHARE * available:
-            return []
-        return [
-            f"train.num_envs={self.train.num_envs} x train.frames_per_env={self.train.frames_per_env} frames per "
-            f"collection and agent.buffer_size={self.agent.buffer_size} need about {gib(need)}, more than half of "
-            f"the {gib(available)} this machine has available"
-        ]
-
-
-MEMORY_SHARE = 0.5  # of the available memory one run may plan to use
-
-
-def memory_estimate_bytes(cfg: RunConfig) -> int:
-    """Bytes of one collected batch (the collector's, the n-step copy and the stored one) plus
-    the full replay buffer: float32 observations and next observations and ~100 bytes of
-    actions, rewards, flags and episode statistics per frame."""
-    per_frame = 2 * 4 * obs_dim(cfg.env.obs_mode, cfg.env.patch_size) + 100
-    return per_frame * (3 * cfg.train.num_envs * cfg.train.frames_per_env + cfg.agent.buffer_size)
 
 
 class Experiment:
@@ -212,7 +159,7 @@ class Experiment:
             total=cfg.train.max_episodes,
             initial=min(c["episodes"], cfg.train.max_episodes),
             unit="ep",
-            disable=not cfg.train.progress,
+            disable=not cfg.train.progress or cfg.train.progress_every_s > 0,
             dynamic_ncols=True,
         )
         if c["frames"] == 0:  # a resumed run keeps the epsilon it was checkpointed with
@@ -220,6 +167,7 @@ class Experiment:
         for cb in self.callbacks:
             cb.on_run_start(self)
         start, last_ckpt = time.perf_counter() - c["wall_s"], time.perf_counter()
+        last_line = time.perf_counter()
         next_eval = (c["episodes"] // cfg.eval.every_episodes + 1) * cfg.eval.every_episodes
         last_success = float("nan")
         try:
@@ -251,6 +199,9 @@ class Experiment:
                 self.logger.log(scalars, step=c["episodes"])
                 bar.update(min(c["episodes"], cfg.train.max_episodes) - bar.n)
                 bar.set_postfix(success=f"{last_success:.2f}", eps=f"{eps:.3f}", refresh=False)
+                if cfg.train.progress and 0 < cfg.train.progress_every_s <= time.perf_counter() - last_line:
+                    self._progress_line(last_success, eps)
+                    last_line = time.perf_counter()
                 for cb in self.callbacks:
                     cb.on_batch(self, batch)
 
@@ -280,6 +231,21 @@ class Experiment:
             self.logger.log({"t_adapt_episodes": results["t_adapt_episodes"]}, step=c["episodes"])
         self.logger.close()
         return results
+
+    def _progress_line(self, success: float, eps: float) -> None:
+        """One line of progress (``train.progress_every_s``): episodes, training success, the last
+        greedy evaluation, elapsed time."""
+        c, last = self.counters, (self.curve[-1] if self.curve else None)
+        evaluated = (
+            f"; eval at {last['episodes']}: success {last['success_rate']:.2f}, G {last['gain_share']:+.2f}"
+            if last
+            else ""
+        )
+        print(
+            f"[{self.cfg.city.name} seed {self.cfg.seed}] {c['episodes']}/{self.cfg.train.max_episodes} episodes, "
+            f"train success {success:.2f}, eps {eps:.3f}{evaluated}, {c['wall_s']:.0f} s",
+            flush=True,
+        )
 
     def _save_or_stop(self) -> None:
         try:
@@ -361,7 +327,12 @@ class Experiment:
             "final": self.curve[-1] if self.curve else None,
             "curve": self.curve,
             "radio_map": asdict(self.radio_map.provenance),
+            "radio_summary": self.radio_map.extra.get("summary"),  # channel, tracing time, rays, no-ray, outage share
             "city_features": self.city_map.city.features().as_dict() if self.city_map.city else None,
+            # what an imported city's import did (buildings used / skipped, height sources, clipped area)
+            "city_import": self.city_map.city.meta
+            if self.city_map.city and self.city_map.city.source == "osm"
+            else None,
             "optimal_cost_mean": float(self.evaluator.optimal_cost.mean()),
             "blind_cost_mean": float(self.evaluator.blind_cost.mean()),
             "map_gap": self.evaluator.map_gap,
@@ -460,6 +431,7 @@ RESUMABLE_CHANGES = {
     "train.stop_on_convergence",
     "train.checkpoint_every_s",
     "train.progress",
+    "train.progress_every_s",
     "logger",
 }
 

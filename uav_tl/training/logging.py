@@ -9,27 +9,13 @@ from __future__ import annotations
 
 import netrc
 import os
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import List, Optional
+from typing import Optional
 
 from torchrl.record.loggers import Logger, WandbLogger, get_logger
 
-from uav_tl.ranges import bounded, check_ranges
-from uav_tl.registry import Registry
-
-LOGGERS = Registry("logger backend")
-
-
-@dataclass
-class LoggerConfig:
-    backends: List[str] = bounded(factory=lambda: ["csv"], choices=LOGGERS)
-    project: str = "uav-tl"
-    group: Optional[str] = None
-    tags: List[str] = field(default_factory=list)
-    wandb_mode: str = bounded(
-        "auto", choices=("auto", "offline", "online")
-    )  # auto: online when logged in to wandb, else offline | offline | online
+from uav_tl.ranges import check_ranges
+from uav_tl.training.config import LOGGERS, LoggerConfig
 
 
 def wandb_logged_in() -> bool:
@@ -42,17 +28,14 @@ def wandb_logged_in() -> bool:
         return False
 
 
-@LOGGERS.register("csv")
 def csv_logger(cfg: LoggerConfig, log_dir: Path, exp_name: str, config: Optional[dict]) -> Logger:
     return get_logger("csv", logger_name=str(log_dir), experiment_name=exp_name)
 
 
-@LOGGERS.register("tensorboard")
 def tensorboard_logger(cfg: LoggerConfig, log_dir: Path, exp_name: str, config: Optional[dict]) -> Logger:
     return get_logger("tensorboard", logger_name=str(log_dir), experiment_name=exp_name)
 
 
-@LOGGERS.register("wandb")
 def wandb_logger(cfg: LoggerConfig, log_dir: Path, exp_name: str, config: Optional[dict]) -> Logger:
     """Offline unless ``wandb_mode=online`` (or ``auto`` and logged in); its files go to the run folder."""
     mode = cfg.wandb_mode

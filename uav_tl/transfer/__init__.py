@@ -1,42 +1,34 @@
 """Transfer learning between cities (docs/method.md §4): the command line's config, similarity of
-cities, the strategies that pick a source model, fine-tuning, and a run recorded in the library."""
+cities, the strategies that pick a source model, fine-tuning, and a run recorded in the library.
 
-from uav_tl.transfer.config import STRATEGIES, ExperimentConfig, FineTuneConfig, LibraryConfig, StrategyConfig
-from uav_tl.transfer.finetune import FineTune, finetune_dip
-from uav_tl.transfer.similarity import (
-    FACTORS,
-    Decision,
-    Normalisers,
-    SimilarityWeights,
-    composite,
-    factor_scores,
-    feature_matrix,
-    fit_weights,
-    select,
-    similarity,
+Names load on first use (:mod:`uav_tl.lazy`): the command line's schema
+(:mod:`uav_tl.transfer.config`) is read without torch."""
+
+from uav_tl.lazy import lazy_exports
+
+__getattr__, __dir__, __all__ = lazy_exports(
+    __name__,
+    {
+        "uav_tl.transfer.config": [
+            "STRATEGIES",
+            "ExperimentConfig",
+            "FineTuneConfig",
+            "LibraryConfig",
+            "StrategyConfig",
+        ],
+        "uav_tl.transfer.finetune": ["FineTune", "finetune_dip"],
+        "uav_tl.transfer.similarity": [
+            "FACTORS",
+            "Decision",
+            "Normalisers",
+            "SimilarityWeights",
+            "composite",
+            "factor_scores",
+            "feature_matrix",
+            "fit_weights",
+            "select",
+            "similarity",
+        ],
+        "uav_tl.transfer.strategies": ["StartRequest", "StartingPoint", "resolve_start", "run_experiment"],
+    },
 )
-from uav_tl.transfer.strategies import StartingPoint, StartRequest, resolve_start, run_experiment
-
-__all__ = [
-    "STRATEGIES",
-    "ExperimentConfig",
-    "FineTune",
-    "FineTuneConfig",
-    "LibraryConfig",
-    "StartRequest",
-    "StartingPoint",
-    "StrategyConfig",
-    "finetune_dip",
-    "resolve_start",
-    "run_experiment",
-    "FACTORS",
-    "Decision",
-    "Normalisers",
-    "SimilarityWeights",
-    "composite",
-    "factor_scores",
-    "feature_matrix",
-    "fit_weights",
-    "select",
-    "similarity",
-]

@@ -10,7 +10,7 @@ from typing import Optional
 
 from uav_tl.ranges import bounded
 from uav_tl.registry import Registry
-from uav_tl.training.experiment import RunConfig
+from uav_tl.training.config import RunConfig
 
 # strategy name -> the function that picks its starting model (uav_tl.transfer.strategies.Pick)
 STRATEGIES = Registry(

@@ -38,7 +38,7 @@ from uav_tl.training import Callback, Experiment
 from uav_tl.transfer.config import STRATEGIES, ExperimentConfig
 from uav_tl.transfer.finetune import FineTune
 from uav_tl.transfer.learned import learned_weights
-from uav_tl.transfer.similarity import SimilarityWeights, choose
+from uav_tl.transfer.similarity import FACTORS, SimilarityWeights, choose
 
 
 @dataclass
@@ -173,6 +173,21 @@ def model_selection(req: StartRequest) -> tuple[ModelEntry, dict]:
         exclude_row=own,
     )
     d = choice.decision
+    candidates = {int(r): i for i, r in enumerate(choice.rows)}
+    table = []
+    for row, e in enumerate(entries):  # every library model, candidate or not, and why not
+        i = candidates.get(row)
+        table.append(
+            {
+                "city": e.city,
+                "id": e.id,
+                "converged": bool(e.converged),
+                "score": None if i is None else float(d.scores[i]),
+                "factors": None if i is None else dict(zip(FACTORS, map(float, d.factors[i]))),
+                "excluded": None if i is not None else ("the run's own city" if row == own else "not converged"),
+                "chosen": row == choice.chosen_row,
+            }
+        )
     decision = {
         "similarity": None if d.fallback else float(d.score),
         "best_score": float(d.score),
@@ -180,10 +195,39 @@ def model_selection(req: StartRequest) -> tuple[ModelEntry, dict]:
         "fallback": bool(d.fallback),
         "weights": asdict(weights),
         "scores": {entries[r].city: float(v) for r, v in zip(choice.rows, d.scores)},
+        "table": table,
     }
+    print("\n".join(format_score_table(cfg.city.name, decision)), flush=True)
     if d.fallback:
         return req.fallback(f"selection fell back to M_G (best similarity {d.score:.3f} < tau {d.tau:g})"), decision
     return entries[choice.chosen_row], decision
+
+
+def format_score_table(city: str, decision: dict) -> list[str]:
+    """Model selection's score table: each library model, its factor scores, weighted score, and
+    the outcome (chosen, below tau, excluded and why)."""
+    w = decision["weights"]
+    head = f"{'library model':<22}" + "".join(f"{f:>13}" for f in FACTORS) + f"{'score':>8}  outcome"
+    lines = [
+        f"[uav-tl] model selection for {city}: weights "
+        + ", ".join(f"{f} {w[f]:g}" for f in FACTORS)
+        + f"; tau {decision['tau']:g}",
+        head,
+    ]
+    for r in sorted(decision["table"], key=lambda r: -1.0 if r["score"] is None else r["score"], reverse=True):
+        label = f"{r['city']} ({r['id'][:8]})"
+        if r["score"] is None:
+            lines.append(
+                f"{label:<22}" + "".join(f"{'-':>13}" for _ in FACTORS) + f"{'-':>8}  excluded: {r['excluded']}"
+            )
+            continue
+        outcome = "CHOSEN" if r["chosen"] else ("below tau" if r["score"] < decision["tau"] else "")
+        lines.append(
+            f"{label:<22}" + "".join(f"{r['factors'][f]:>13.3f}" for f in FACTORS) + f"{r['score']:>8.3f}  {outcome}"
+        )
+    if decision["fallback"]:
+        lines.append(f"no model reaches tau {decision['tau']:g}: the run starts from M_G")
+    return lines
 
 
 def resolve_start(

@@ -1,0 +1,68 @@
+"""The learner's typed config (``agent.*``): :class:`AgentConfig`, and the registries its names are
+looked up in: :data:`AGENTS` (``agent.algorithm``) and :data:`NETWORKS` (``agent.network``).
+
+The built-in entries are listed here by ``"module:attribute"``, imported when first used, so the
+command line reads its schema without torch. An extension registers its own the same way, or with
+the object itself (``NETWORKS.register("tiny", TinyQ)``; ``docs/extending.md``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, List
+
+from uav_tl.ranges import bounded
+from uav_tl.registry import Registry
+
+if TYPE_CHECKING:
+    from uav_tl.agent.network import DuelingQ
+
+# agent.algorithm -> a class implementing uav_tl.agent.Agent
+AGENTS: Registry = Registry("agent algorithm", {"ddqn": "uav_tl.agent.ddqn:DDQNAgent"})
+# agent.network -> a DuelingQ subclass (uav_tl.agent.network)
+NETWORKS: Registry[type[DuelingQ]] = Registry(
+    "network",
+    {"mlp": "uav_tl.agent.network:DuelingQNetwork", "cnn": "uav_tl.agent.network:PatchCnnQNetwork"},
+)
+
+
+@dataclass
+class AgentConfig:
+    algorithm: str = bounded("ddqn", choices=AGENTS)  # the learner (uav_tl.agent.AGENTS)
+    network: str = bounded("mlp", choices=NETWORKS)  # its Q-network: mlp | cnn (obs_mode=patch)
+    hidden: List[int] = bounded(factory=lambda: [128, 128], ge=1)  # fully connected layers (cnn: after the convs)
+    channels: List[int] = bounded(factory=lambda: [16, 32], ge=1)  # cnn: 3 x 3 convolutions over the map patch
+    lr: float = bounded(3e-4, gt=0)  # the paper: 1e-3 (docs/task.md, "The learner")
+    gamma: float = bounded(
+        0.995, gt=0, le=1
+    )  # 0.99 makes hovering in a clear cell beat long routes through outage (README)
+    n_steps: int = bounded(
+        10, ge=1
+    )  # multi-step return length (1 = one-step TD); the paper uses 30 (benchmarks/converge.py)
+    buffer_size: int = bounded(100_000, ge=1)
+    learning_starts: int = bounded(5_000, ge=0)  # transitions in the buffer before the first update
+    batch_size: int = bounded(128, ge=1)  # the paper: 32 (docs/task.md, "The learner")
+    alpha: float = bounded(0.6, ge=0)  # prioritisation exponent
+    beta: float = bounded(0.4, ge=0, le=1)  # importance-sampling exponent
+    loss: str = bounded("l2", choices=("l2", "smooth_l1", "l1"))  # l2 | smooth_l1 | l1
+    grad_clip: float = bounded(10.0, ge=0)  # 0: no clipping
+    target_update: str = bounded("soft", choices=("soft", "hard"))  # soft | hard
+    tau: float = bounded(0.01, gt=0, le=1)  # soft update rate per gradient step
+    hard_update_episodes: int = bounded(5, ge=1)  # hard update period, in finished episodes
+    eps_init: float = bounded(1.0, ge=0, le=1)
+    eps_decay: float = bounded(0.998, gt=0, le=1)  # per finished episode
+    eps_min: float = bounded(0.05, ge=0, le=1)
+    # gradient steps per prioritized-buffer sample (K). The buffer is sampled once for
+    # K * batch_size transitions, with the priorities of that moment; each of the next K
+    # update() calls takes the next batch_size of them, and the new td_errors of all the
+    # batches used are written back in one priority update after the K-th step (or earlier,
+    # at store() / state_dict()). K = 1 is the textbook per-step sample-and-update; with
+    # K > 1 a group is drawn from priorities up to K - 1 steps old. Every gradient step is
+    # still one DDQN step on batch_size transitions with PER weights and a soft target update.
+    updates_per_sample: int = bounded(8, ge=1)
+    # The greedy policy that is evaluated, stored and served: an exponential moving average of
+    # the online network's weights (rate per gradient step; 0 = the online network itself).
+    # The online network still acts (with epsilon) and learns; averaging its recent iterates
+    # removes the evaluation-to-evaluation flips of a greedy policy whose action values are
+    # near ties (benchmarks/converge.py, variant "no_average").
+    policy_average: float = bounded(0.003, ge=0, lt=1)

@@ -1,0 +1,80 @@
+"""The radio map's typed config (``radio.*``): :class:`RadioConfig`, the station antennas
+(:class:`AntennaConfig`, ``radio.antenna.*``) and the :data:`CHANNELS` registry (``radio.channel``).
+
+Nothing here imports NumPy, SciPy or Sionna: the command line reads the schema without loading
+the channels (:mod:`uav_tl.radio.builder` and :mod:`uav_tl.radio.antenna` use these and
+re-export them). The built-in channels are listed by ``"module:attribute"``, imported when first used.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Optional
+
+from uav_tl.ranges import bounded, check_ranges
+from uav_tl.registry import Registry
+
+# radio.channel -> a function (City, RadioConfig, GainMapCache) -> GainMap
+CHANNELS: Registry = Registry(
+    "radio channel",
+    {
+        "auto": "uav_tl.radio.builder:auto_channel",
+        "raytrace": "uav_tl.radio.builder:raytraced_channel",
+        "analytic": "uav_tl.radio.builder:analytic_channel",
+    },
+)
+PATTERNS = ("tr38901", "hw_dipole")  # element patterns of a sector panel (uav_tl.radio.antenna)
+
+
+@dataclass
+class AntennaConfig:
+    """The antennas of every site (typed config behind ``radio.antenna``)."""
+
+    sectors: int = bounded(3, ge=0)  # transmitters per site; 0: one omnidirectional vertical half-wave dipole
+    pattern: str = bounded("tr38901", choices=PATTERNS)  # element pattern of a sector panel
+    rows: int = bounded(8, ge=1)  # elements in the panel's vertical column
+    spacing_wavelengths: float = bounded(0.5, gt=0)  # vertical element spacing
+    electrical_tilt_deg: float = bounded(10.0, ge=-90, le=90)  # down-tilt by precoding (degrees below the horizon)
+    mechanical_tilt_deg: float = bounded(0.0, ge=-90, le=90)  # down-tilt by pitching the panel
+    azimuth_offset_deg: float = 30.0  # boresight of the first sector (from east, counter-clockwise)
+
+    def validate(self) -> None:
+        check_ranges(self, "radio.antenna.")
+
+    @property
+    def omni(self) -> bool:
+        return self.sectors == 0
+
+    def describe(self) -> str:
+        if self.omni:
+            return "omnidirectional vertical half-wave dipole per site"
+        return (
+            f"{self.sectors} sectors per site ({self.pattern} element, {self.rows}-element column at "
+            f"{self.spacing_wavelengths:g} wavelengths, tilt {self.electrical_tilt_deg:g} deg electrical + "
+            f"{self.mechanical_tilt_deg:g} deg mechanical, first boresight {self.azimuth_offset_deg:g} deg)"
+        )
+
+
+@dataclass
+class RadioConfig:
+    channel: str = bounded("auto", choices=CHANNELS)
+    frequency_hz: float = bounded(450e6, gt=0)
+    samples_per_tx: int = bounded(10_000_000, ge=1)
+    # coverage check: shoot more rays while more than this share of station-cell pairs got none
+    max_no_ray_fraction: float = bounded(0.02, ge=0, le=1)
+    max_samples_per_tx: int = bounded(40_000_000, ge=1)
+    max_depth: int = bounded(3, ge=0)  # reflections
+    diffraction: bool = True
+    trace_seed: int = 0
+    # fading behind psi: 0 Rayleigh, > 0 Rician with this K (linear). 10 (10 dB): a UAV above the roofs
+    # sees its serving station mostly in line of sight (README, "The task")
+    k_factor: float = bounded(10.0, ge=0)
+    noise_figure_db: float = 7.0
+    bandwidth_hz: float = bounded(1e6, gt=0)
+    outage_threshold_db: float = 0.0
+    load: float = bounded(1.0, ge=0, le=1)  # share of the interferers' resources in use (1: full buffer)
+    cache_dir: Optional[str] = None  # None: $UAV_TL_CACHE or ~/.cache/uav-tl/radio-maps
+    antenna: AntennaConfig = field(default_factory=AntennaConfig)  # sectorised sites (uav_tl.radio.antenna)
+
+    def validate(self) -> None:
+        check_ranges(self, "radio.")

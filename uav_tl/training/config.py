@@ -1,0 +1,113 @@
+"""The typed config of a training run (:class:`RunConfig`) and of its parts owned by this package:
+the budget (:class:`TrainConfig`, ``train.*``), the evaluation (:class:`EvalConfig`, ``eval.*``) and
+the loggers (:class:`LoggerConfig`, ``logger.*``, with the :data:`LOGGERS` registry of backends).
+
+Nothing here imports torch or TorchRL: the command line reads the schema without loading the run
+(:mod:`uav_tl.training.experiment`, :mod:`~uav_tl.training.evaluation` and
+:mod:`~uav_tl.training.logging` use these and re-export them).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import List, Optional
+
+from uav_tl.agent.config import AgentConfig
+from uav_tl.cities.catalog import CityConfig
+from uav_tl.env.config import WorldConfig
+from uav_tl.env.dynamics import obs_dim
+from uav_tl.radio.config import RadioConfig
+from uav_tl.ranges import available_memory_bytes, bounded, gib
+from uav_tl.registry import Registry
+
+# logger.backends -> a factory (LoggerConfig, log_dir, exp_name, config) -> torchrl Logger
+LOGGERS = Registry(
+    "logger backend",
+    {
+        "csv": "uav_tl.training.logging:csv_logger",
+        "tensorboard": "uav_tl.training.logging:tensorboard_logger",
+        "wandb": "uav_tl.training.logging:wandb_logger",
+    },
+)
+
+
+@dataclass
+class EvalConfig:
+    every_episodes: int = bounded(50, ge=1)
+    n_pairs: int = bounded(256, ge=1)
+    seed: int = bounded(12345, ge=0)  # the pairs are the same for every run in the same city that shares this seed
+    success_threshold: float = bounded(0.95, ge=0, le=1)
+    gain_threshold: float = bounded(0.5, le=1)  # G: share of the map's possible gain the policy captures
+    window_episodes: int = bounded(150, ge=0)  # the criterion must hold at every evaluation over this many episodes
+
+    @property
+    def evaluations_in_window(self) -> int:
+        return self.window_episodes // self.every_episodes + 1
+
+
+@dataclass
+class LoggerConfig:
+    backends: List[str] = bounded(factory=lambda: ["csv"], choices=LOGGERS)
+    project: str = "uav-tl"
+    group: Optional[str] = None
+    tags: List[str] = field(default_factory=list)
+    wandb_mode: str = bounded(
+        "auto", choices=("auto", "offline", "online")
+    )  # auto: online when logged in to wandb, else offline | offline | online
+
+
+@dataclass
+class TrainConfig:
+    num_envs: int = bounded(64, ge=1)  # UAVs flown in parallel by the batched world
+    frames_per_env: int = bounded(16, ge=1)  # steps per UAV per collection
+    frames_per_update: int = bounded(16, ge=1)  # collected frames per gradient step
+    max_episodes: int = bounded(5000, ge=0)  # training budget
+    max_wall_s: float = bounded(0.0, ge=0)  # 0: no wall-clock limit
+    stop_on_convergence: bool = True
+    checkpoint_every_s: float = bounded(60.0, ge=0)
+    progress: bool = True
+    # 0: a progress bar; > 0: one progress line every that many seconds instead (logs, parallel runs)
+    progress_every_s: float = bounded(0.0, ge=0)
+
+
+@dataclass
+class RunConfig:
+    """What one training run needs: the city and its radio map, the world, the agent, the
+    budget, the evaluation and the loggers. Where it starts from (a strategy, a library, fine-tuning)
+    is the business of :class:`uav_tl.transfer.ExperimentConfig`, which extends this."""
+
+    seed: int = bounded(0, ge=0)
+    num_threads: int = bounded(1, ge=1)  # torch threads per process; run seeds side by side instead
+    device: str = "cpu"
+    resume: bool = False
+    city: CityConfig = field(default_factory=CityConfig)
+    radio: RadioConfig = field(default_factory=RadioConfig)
+    env: WorldConfig = field(default_factory=WorldConfig)
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+
+    def range_errors(self) -> list[str]:
+        """What fits the ranges setting by setting but not the machine: the memory one collection
+        and the replay buffer take (an estimate; refused above half of the available memory)."""
+        need = memory_estimate_bytes(self)
+        available = available_memory_bytes()
+        if available is None or need <= MEMORY_SHARE * available:
+            return []
+        return [
+            f"train.num_envs={self.train.num_envs} x train.frames_per_env={self.train.frames_per_env} frames per "
+            f"collection and agent.buffer_size={self.agent.buffer_size} need about {gib(need)}, more than half of "
+            f"the {gib(available)} this machine has available"
+        ]
+
+
+MEMORY_SHARE = 0.5  # of the available memory one run may plan to use
+
+
+def memory_estimate_bytes(cfg: RunConfig) -> int:
+    """Bytes of one collected batch (the collector's, the n-step copy and the stored one) plus
+    the full replay buffer: float32 observations and next observations and ~100 bytes of
+    actions, rewards, flags and episode statistics per frame."""
+    per_frame = 2 * 4 * obs_dim(cfg.env.obs_mode, cfg.env.patch_size) + 100
+    return per_frame * (3 * cfg.train.num_envs * cfg.train.frames_per_env + cfg.agent.buffer_size)
