@@ -2,6 +2,7 @@
 defaults:
   - reproduce_schema
   - preset: quick
+  - launcher: joblib  # or submitit_local, submitit_slurm (uav_tl/reproduce/config.py)
   - _self_
 
 out: outputs/reproduce/${preset.name}

@@ -111,11 +111,14 @@ LONGEST_FIRST = (
     "test_reproduce.py",
     "test_experiment.py",
     "test_transfer.py",
+    "test_cluster.py",
+    "test_gym.py",
     "test_oran.py",
     "test_learning.py",
     "test_task.py",
     "test_cities_cli.py",
     "test_cli.py",
+    "test_own_city.py",
     "test_continual.py",
 )
 

@@ -226,3 +226,15 @@ def test_build_library_takes_a_file_and_reports_failures_truthfully(tmp_path, ow
     assert bad.returncode == 1
     assert "[build_library] york seed 0: FAILED, the run did not finish" in bad.stdout, bad.stdout[-3000:]
     assert bad.stdout.rstrip().endswith("1 run(s) FAILED")
+
+
+def test_a_radio_map_ends_with_its_summary(caplog):
+    """The summary a run prints and records in results.json: shipped ray-traced map of york."""
+    with caplog.at_level("INFO", logger="uav_tl.radio.builder"):
+        cm = city_map_for(CityConfig(name="york", source="builtin"), RadioConfig())
+    s = cm.radio_map.extra["summary"]
+    assert s["channel_model"] == "sionna-rt"  # shipped: no ray tracer needed
+    assert s["from"] == "shipped with uav-tl" and s["rays_per_transmitter"] >= 1e7 and s["stations"] == 8
+    assert 0 <= s["no_ray_share"] < 0.15 and 0.15 <= s["outage_share"] <= 0.85 and s["trace_s"] > 0
+    line = next(m for m in caplog.messages if m.startswith("radio map of york: sionna-rt (shipped with uav-tl)"))
+    assert "rays per transmitter" in line and "no-ray share" in line and "outage share" in line

@@ -116,14 +116,20 @@ def test_frequency_is_honoured(traces):
 
 
 @needs_raytracer
-def test_sectorised_sites_trace_one_map_per_sector():
-    """Three down-tilted sectors per station: one row each, the boresight sector strongest there."""
+def test_sectorised_sites_trace_one_map_per_sector(caplog):
+    """Three down-tilted sectors per station: one row each, the boresight sector strongest there.
+    Sites are traced one at a time, each reported as it is done."""
     from uav_tl.radio.raytrace import trace_path_gain
 
     city = tiny_city()
-    r = trace_path_gain(
-        city, samples_per_tx=100_000, diffraction=False, seed=2, antenna=AntennaConfig(azimuth_offset_deg=90.0)
-    )
+    with caplog.at_level("INFO", logger="uav_tl.radio.raytrace"):
+        r = trace_path_gain(
+            city, samples_per_tx=100_000, diffraction=False, seed=2, antenna=AntennaConfig(azimuth_offset_deg=90.0)
+        )
+    done = [m for m in caplog.messages if ": site " in m]
+    assert [m.split(": site ")[1].split(" done")[0] for m in done] == ["1/2", "2/2"], caplog.messages
+    assert "(3 transmitters, 1.0e+05 rays each, no-ray share" in done[0]
+    assert r.settings["samples_shot_per_site"] == [100_000, 100_000]
     assert r.path_gain.shape == (6, *city.window.shape)
     assert r.settings["antenna"]["transmitters"] == 6 and r.settings["antenna"]["sectors"] == 3
     # the SW station's sector 0 points north, along the open strip x < 40 m; sector 1 at 210 deg, off the map

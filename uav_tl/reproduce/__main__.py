@@ -36,7 +36,8 @@ def _run(cfg: DictConfig) -> None:
     from uav_tl.reproduce.protocol import Protocol, ProtocolError
     from uav_tl.reproduce.report import write_report
 
-    signal.signal(signal.SIGTERM, lambda *_: sys.exit("uav-tl: stopped; run the same command again to resume"))
+    for sig in (signal.SIGTERM, signal.SIGHUP):  # kill, or the terminal closed: the runs are stopped and resumable
+        signal.signal(sig, lambda *_: sys.exit("uav-tl: stopped; run the same command again to resume"))
     rc: ReproduceConfig = OmegaConf.to_object(cfg)
     try:
         protocol = Protocol(rc)

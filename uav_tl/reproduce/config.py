@@ -10,6 +10,33 @@ from hydra.core.config_store import ConfigStore
 from uav_tl.continual.fedavg import CLConfig
 from uav_tl.ranges import bounded
 
+# Hydra launchers of the training runs (``launcher=``): this machine through joblib, this machine
+# through submitit (the Slurm launcher's local twin), or one Slurm job per run
+LAUNCHERS = ("joblib", "submitit_local", "submitit_slurm")
+
+
+@dataclass
+class LauncherConfig:
+    """How the protocol launches each stage's runs: a Hydra multirun of ``uav_tl.reproduce.worker``
+    through ``hydra/launcher=<name>``. The settings left at None keep the launcher's own default;
+    each set one becomes ``hydra.launcher.<key>=<value>`` (docs/reproduction.md, "On a cluster")."""
+
+    name: str = bounded("joblib", choices=LAUNCHERS)  # set by the option: launcher=joblib|submitit_local|submitit_slurm
+    timeout_min: Optional[int] = bounded(None, ge=1)  # submitit: a run's time limit (Slurm --time; default 60)
+    partition: Optional[str] = None  # Slurm --partition
+    account: Optional[str] = None  # Slurm --account
+    qos: Optional[str] = None  # Slurm --qos
+    mem_gb: Optional[int] = bounded(None, ge=1)  # Slurm --mem, per run
+    cpus_per_task: Optional[int] = bounded(None, ge=1)  # Slurm --cpus-per-task (default: the runs' num_threads)
+    gpus_per_node: Optional[int] = bounded(None, ge=0)  # per run (with device=cuda in preset.run_overrides)
+    # any other Hydra override of the worker's multirun, after the protocol's own (which it replaces
+    # for the same key), e.g. '[hydra.launcher.constraint=skylake]' (quoted: "launcher.overrides=['...']")
+    overrides: List[str] = field(default_factory=list)
+
+
+SUBMITIT_SETTINGS = ("timeout_min", "mem_gb", "cpus_per_task", "gpus_per_node")  # both submitit launchers
+SLURM_SETTINGS = ("partition", "account", "qos")  # submitit_slurm only (submitit_local leaves them out)
+
 
 @dataclass
 class ProtocolExperiment:
@@ -44,7 +71,9 @@ class PresetConfig:
 class ReproduceConfig:
     preset: PresetConfig = field(default_factory=PresetConfig)
     out: str = "outputs/reproduce/quick"
-    jobs: int = bounded(2, ge=1)  # training runs at a time (Hydra's joblib launcher)
+    # training runs at a time: joblib's n_jobs, Slurm's array_parallelism (submitit_local: a batch)
+    jobs: int = bounded(2, ge=1)
+    launcher: LauncherConfig = field(default_factory=LauncherConfig)  # launcher=joblib|submitit_local|submitit_slurm
     tracker: str = bounded(
         "wandb", choices=("csv", "tensorboard", "wandb")
     )  # the runs' logger: csv | tensorboard | wandb (offline unless logged in; one group per protocol)
@@ -53,4 +82,7 @@ class ReproduceConfig:
 
 
 def register() -> None:
-    ConfigStore.instance().store(name="reproduce_schema", node=ReproduceConfig)
+    cs = ConfigStore.instance()
+    cs.store(name="reproduce_schema", node=ReproduceConfig)
+    for name in LAUNCHERS:  # the options of the launcher group (no YAML: each is its name)
+        cs.store(group="launcher", name=name, node=LauncherConfig(name=name))

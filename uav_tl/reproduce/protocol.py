@@ -23,8 +23,10 @@ from __future__ import annotations
 import copy
 import functools
 import hashlib
+import importlib.util
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -34,7 +36,10 @@ from typing import Callable, Optional
 
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.errors import HydraException
 from omegaconf import OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 from tqdm import tqdm
 
 from uav_tl import CONF_DIR
@@ -43,7 +48,7 @@ from uav_tl.cities.catalog import CityConfig, build_city, builtin_names
 from uav_tl.config import register_configs
 from uav_tl.library import SQLiteLibrary
 from uav_tl.ranges import range_errors
-from uav_tl.reproduce.config import ProtocolExperiment, ReproduceConfig
+from uav_tl.reproduce.config import SLURM_SETTINGS, SUBMITIT_SETTINGS, ProtocolExperiment, ReproduceConfig
 from uav_tl.transfer.strategies import resolve_start
 
 PACKAGE_DIR = Path(__file__).resolve().parent.parent
@@ -110,6 +115,14 @@ def _resolved_training_config(overrides: tuple[str, ...]) -> dict:
     """Composed once per process for each set of overrides (about 0.1 s each; the protocol plans
     its runs, and the report plans them again)."""
     return OmegaConf.to_container(compose_training_config(list(overrides)), resolve=True)
+
+
+def _override_value(value) -> str:
+    """A value on a Hydra command line: strings quoted (a Slurm partition list ``a,b`` is one
+    value, not a sweep)."""
+    if isinstance(value, str):
+        return "'" + value.replace("'", "\\'") + "'"
+    return str(value)
 
 
 def _slug(label: str) -> str:
@@ -271,6 +284,76 @@ class Protocol:
                 raise ProtocolError(f"preset.experiments.{name} needs library, new_cities and seeds")
             if set(exp.library) & set(exp.new_cities):
                 raise ProtocolError(f"preset.experiments.{name}: a city cannot be both in the library and new")
+        self.check_launcher()
+
+    def check_launcher(self) -> None:
+        """The launcher and its settings compose with the worker's config: a setting of another
+        launcher, or a typo in ``launcher.overrides``, stops here in one line, not in every job."""
+        lc = self.cfg.launcher
+        if lc.name.startswith("submitit") and importlib.util.find_spec("hydra_plugins.hydra_submitit_launcher") is None:
+            raise ProtocolError(
+                f"launcher={lc.name} needs Hydra's submitit launcher: pip install -e '.[slurm]' "
+                "(or pip install hydra-submitit-launcher==1.2.0)"
+            )
+        if lc.name == "joblib":
+            given = [k for k in (*SUBMITIT_SETTINGS, *SLURM_SETTINGS) if getattr(lc, k) is not None]
+            if given:
+                raise ProtocolError(
+                    f"launcher.{given[0]} is a setting of the submitit launchers; add launcher=submitit_slurm "
+                    "(or launcher=submitit_local)"
+                )
+        if lc.name == "submitit_local" and (left := [k for k in SLURM_SETTINGS if getattr(lc, k) is not None]):
+            log(f"launcher=submitit_local: leaving out launcher.{', launcher.'.join(left)} (Slurm only)")
+        for o in lc.overrides:
+            if "=" not in o or not o.lstrip("+~").startswith("hydra."):
+                raise ProtocolError(
+                    f"launcher.overrides: {o!r} is not an override of hydra.* (e.g. hydra.launcher.constraint=skylake)"
+                )
+            try:
+                sweep = OverridesParser.create().parse_override(o).is_sweep_override()
+            except HydraException as err:
+                raise ProtocolError(f"launcher.overrides: {o!r}: {str(err).splitlines()[0]}") from None
+            if sweep:  # the worker's command is a multirun: a,b would launch every run twice
+                key, _, value = o.partition("=")
+                raise ProtocolError(f"launcher.overrides: {o!r} would be a sweep; quote the value: {key}='{value}'")
+        overrides = ["run=check", "runs_dir=check", *self.launcher_args("check", "check", 1, 1)]
+        try:
+            if GlobalHydra.instance().is_initialized():  # inside the reproduce command
+                compose(config_name="reproduce_worker", overrides=overrides, return_hydra_config=True)
+            else:
+                with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+                    compose(config_name="reproduce_worker", overrides=overrides, return_hydra_config=True)
+        except (HydraException, OmegaConfBaseException) as err:
+            lines = [line.strip().rstrip(".") for e in (err, err.__cause__) for line in str(e or "").splitlines()]
+            detail = "; ".join(dict.fromkeys(line for line in lines if line))  # the cause names the key
+            raise ProtocolError(f"launcher={lc.name}: {detail}") from None
+
+    def launcher_args(self, experiment: str, stage: str, pending: int, threads: int) -> list[str]:
+        """The Hydra overrides that launch a stage's ``pending`` runs: at most ``jobs`` at a time
+        (joblib's ``n_jobs``; Slurm's ``array_parallelism``; submitit_local starts a multirun's
+        jobs all at once, so the sweeper hands it ``jobs`` at a time), the ``launcher.*`` settings
+        that are set, then ``launcher.overrides`` (which replace the protocol's own, key by key)."""
+        lc = self.cfg.launcher
+        n = max(1, min(self.cfg.jobs, pending))
+        own: dict = {}
+        if lc.name == "joblib":
+            own["hydra.launcher.n_jobs"] = n
+        elif lc.name == "submitit_local":
+            own["hydra.sweeper.max_batch_size"] = n
+        else:
+            own["hydra.launcher.array_parallelism"] = n
+            own["hydra.launcher.cpus_per_task"] = threads  # the runs' torch threads (num_threads)
+        if lc.name != "joblib":
+            own["hydra.launcher.name"] = f"uav-tl-{experiment}-{stage}"  # in squeue and submitit's logs
+            for key in SUBMITIT_SETTINGS + (SLURM_SETTINGS if lc.name == "submitit_slurm" else ()):
+                if getattr(lc, key) is not None:
+                    own[f"hydra.launcher.{key}"] = _override_value(getattr(lc, key))
+        theirs = {o.lstrip("+~").partition("=")[0] for o in lc.overrides}
+        return [
+            f"hydra/launcher={lc.name}",
+            *(f"{k}={v}" for k, v in own.items() if k not in theirs),
+            *lc.overrides,
+        ]
 
     def check_manifest(self) -> dict:
         """One folder, one code version: results of different training code are never mixed."""
@@ -334,7 +417,8 @@ class Protocol:
         return json.loads(path.read_text()) if path.exists() else []
 
     def launch(self, experiment: str, stage: str, specs: list[RunSpec], runs_dir: Path) -> None:
-        """Run the specs that have no results yet, ``jobs`` at a time, through Hydra's joblib launcher."""
+        """Run the specs that have no results yet, ``jobs`` at a time, as a multirun of the worker
+        through the ``launcher`` (joblib, submitit_local or submitit_slurm)."""
         self.progress.set_stage(f"{experiment}/{stage}")
         runs_dir.mkdir(parents=True, exist_ok=True)
         for s in specs:
@@ -360,6 +444,7 @@ class Protocol:
         t0 = time.time()
         logs = self.out / "logs"
         logs.mkdir(exist_ok=True)
+        threads = max(int(s.config.get("num_threads", 1)) for s in pending)
         cmd = [
             sys.executable,
             "-m",
@@ -367,23 +452,28 @@ class Protocol:
             "-m",
             f"runs_dir={runs_dir}",
             "run=" + ",".join(s.run_id for s in pending),
-            "hydra/launcher=joblib",
-            f"hydra.launcher.n_jobs={max(1, min(self.cfg.jobs, len(pending)))}",
+            *self.launcher_args(experiment, stage, len(pending), threads),
         ]
         env = {**os.environ, "WANDB_SILENT": "true", "HYDRA_FULL_ERROR": "1"}
+        # submitit_local's launcher returns at the first job that fails; its other jobs finish
+        controllers = "submitit.local._local" if self.cfg.launcher.name == "submitit_local" else None
         with open(logs / f"{experiment}-{stage}.log", "a") as fh:
             proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env)
-            seen = 0
+            tree, seen = ProcessTree(proc.pid), 0
             try:
-                while proc.poll() is None:
+                while proc.poll() is None or (controllers and tree.alive(controllers)):
                     time.sleep(1.0)
+                    tree.scan()
                     now = sum(done(s) for s in pending)
                     self.progress.add_done(now - seen, fresh=True)
                     seen = now
-            finally:  # killed or interrupted: stop the runs too (they resume from their checkpoints)
+            except BaseException:  # killed or interrupted: stop the runs too (they resume from their checkpoints)
+                tree.scan()
                 if proc.poll() is None:
                     proc.terminate()
                     proc.wait(timeout=60)
+                tree.stop()
+                raise
         now = sum(done(s) for s in pending)
         self.progress.add_done(now - seen, fresh=True)
         failed = [s.run_id for s in pending if not done(s)]
@@ -391,9 +481,12 @@ class Protocol:
         wall = time.time() - t0
         self.stage_times.append({"experiment": experiment, "stage": stage, "wall_s": wall, "runs": len(pending)})
         eta = self.progress.eta_s()
+        where = f"{runs_dir}/<run>/error.json, {logs}" + (
+            f" and submitit's logs in {runs_dir / '.submitit'}" if self.cfg.launcher.name.startswith("submitit") else ""
+        )
         log(
             f"{experiment}/{stage}: {len(pending) - len(failed)} run(s) in {wall:.0f} s"
-            + (f", {len(failed)} FAILED (see {runs_dir}/<run>/error.json and {logs})" if failed else "")
+            + (f", {len(failed)} FAILED (see {where})" if failed else "")
             + f"; {self.progress.bar.n}/{self.progress.bar.total} done"
             + (f", about {eta / 60:.0f} min left" if eta is not None else "")
         )
@@ -402,6 +495,75 @@ class Protocol:
                 f"the launcher of {experiment}/{stage} exited with {proc.returncode}; see "
                 f"{logs / f'{experiment}-{stage}.log'}"
             )
+
+
+class ProcessTree:
+    """Every process a launch starts: the launcher's descendants, noted while they run (from
+    ``/proc``; elsewhere nothing is noted), so that none outlives the launch. Without it, a
+    launcher stopped early leaves its workers behind: joblib's loky processes finish their runs,
+    and submitit_local's job controllers (which outlive the launcher by design) go on with theirs,
+    into folders that the same command run again would start into too."""
+
+    def __init__(self, root: int):
+        self.root = root
+        self.seen: dict[int, str] = {}  # pid -> its start time (a PID reused later is not ours)
+
+    @staticmethod
+    def _stat(pid: int) -> Optional[tuple[str, int, str]]:
+        """(state, parent pid, start time) of a process, or None when it is gone."""
+        try:
+            text = Path(f"/proc/{pid}/stat").read_text()
+        except OSError:
+            return None
+        fields = text[text.rindex(")") + 2 :].split()
+        return fields[0], int(fields[1]), fields[19]
+
+    def scan(self) -> None:
+        procs = {}
+        for entry in Path("/proc").glob("[0-9]*") if Path("/proc/self/stat").exists() else ():
+            if (st := self._stat(int(entry.name))) is not None:
+                procs[int(entry.name)] = st
+        parents = {self.root, *self.seen}
+        grew = True
+        while grew:  # descendants of the launcher, and of the processes noted before (orphans' children)
+            grew = False
+            for pid, (_, ppid, start) in procs.items():
+                if ppid in parents and pid not in parents:
+                    self.seen.setdefault(pid, start)
+                    parents.add(pid)
+                    grew = True
+
+    def alive(self, command: str = "") -> list[int]:
+        """The noted processes still running (zombies are not), those whose command line holds
+        ``command`` if given."""
+        out = []
+        for pid, start in self.seen.items():
+            st = self._stat(pid)
+            if st is None or st[0] == "Z" or st[2] != start:
+                continue
+            if command:
+                try:
+                    if command.encode() not in Path(f"/proc/{pid}/cmdline").read_bytes():
+                        continue
+                except OSError:
+                    continue
+            out.append(pid)
+        return out
+
+    def stop(self, grace_s: float = 10.0) -> None:
+        """SIGTERM and SIGINT to each (a submitit job ignores SIGTERM and stops on SIGINT), then
+        SIGKILL to what is left after ``grace_s``; a run stopped at any moment resumes from its
+        checkpoint."""
+        for sigs in ((signal.SIGTERM, signal.SIGINT), (signal.SIGKILL,)):
+            for pid in self.alive():
+                for sig in sigs:
+                    try:
+                        os.kill(pid, sig)
+                    except ProcessLookupError:
+                        pass
+            deadline = time.time() + grace_s
+            while self.alive() and time.time() < deadline:
+                time.sleep(0.1)
 
 
 class ExperimentRun:

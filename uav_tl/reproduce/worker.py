@@ -1,7 +1,7 @@
 """One training run of the reproduction, as a Hydra task (the protocol launches a multirun of these
-through the joblib launcher). ``<runs_dir>/<run>/run.json`` holds the run's resolved training
-config; the run writes ``results.json`` (done) or ``error.json`` (failed) beside it, and
-``timing.json`` (wall and CPU seconds)."""
+through Hydra's launcher: joblib, submitit_local or submitit_slurm). ``<runs_dir>/<run>/run.json``
+holds the run's resolved training config; the run writes ``results.json`` (done) or ``error.json``
+(failed) beside it, and ``timing.json`` (wall and CPU seconds)."""
 
 from __future__ import annotations
 
