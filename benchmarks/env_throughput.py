@@ -29,18 +29,31 @@ Measured:
   ``speedup_vs_gym_n1024_gym_at_n256`` and ``speedup_vs_gym_n8192_gym_at_n256`` (``_gym_at_n64``
   with ``--quick``) compare the native env at N against the vector env measured at the largest
   M run.
+* Several cities in one world: ``native_multicity_crop_steps_per_s_n8192`` is
+  ``UAVWorld.from_cities(MULTICITY)`` (K = 4 cities of different sizes, each UAV's city drawn per
+  episode) with ``obs_mode=crop`` (31 x 31 metric crop, 1928 features), N = 8192, driven as
+  ``native_steps_per_s_n*``; ``gym_sync_vector_multicity_crop_steps_per_s_n{M}`` a SyncVectorEnv of
+  M = 64 (``--quick``: 16) ``RadioMapGymEnv`` of the same cities (M / 4 envs each, ``obs_mode=crop``);
+  ``speedup_vs_gym_multicity_n8192`` their ratio (the target: >= 50). ``--no-multicity`` skips it.
 
 The figures are printed as one JSON object on the last line of output. Timings on a shared
 machine are noisy: compare ratios measured in the same run rather than absolute rates across runs;
 ``--cpu-time`` times with the process's CPU time (everything here runs on one thread), which other
 processes on the machine disturb less than wall-clock time.
 
-    python benchmarks/env_throughput.py [--quick] [--cpu-time]
+``--malloc-keep`` asks glibc (``mallopt``) to keep freed memory for reuse instead of handing
+blocks over 32 MB back to the OS: the crop world's tensors at N = 8192 (8192 x 1928 float32, 63 MB)
+are otherwise page-faulted in afresh at every allocation, which costs more than the step itself
+(about 4x the step time on the 2-core machine the figures in docs/world.md came from).
+
+    python benchmarks/env_throughput.py [--quick] [--cpu-time] [--no-multicity] [--malloc-keep]
 """
 
 from __future__ import annotations
 
 import argparse
+import ctypes
+import ctypes.util
 import json
 import statistics
 import time
@@ -53,11 +66,13 @@ from torchrl.envs.utils import step_mdp
 
 from uav_tl.env import Area, UAVWorld, WorldConfig
 from uav_tl.env.gym_env import RadioMapGymEnv
+from uav_tl.env.world import city_world
 from uav_tl.radio import procedural_radio_map
 
 LAUNCH = Area(150.0, 150.0, 200.0, 200.0)
 TARGET = Area(700.0, 380.0, 400.0, 400.0)
 NATIVE_N = (1, 64, 1024, 8192)
+MULTICITY = ("york", "ottawa", "munich", "synthetic_a")  # shipped maps: 197 x 128 and 192 x 126 cells
 clock = time.perf_counter  # --cpu-time: time.process_time
 
 
@@ -112,6 +127,13 @@ class NativeRollout(NativeLoop):
         return dt
 
 
+class NativeMultiCity(NativeLoop):
+    def __init__(self, cities, cfg, n: int):
+        self.n, self.env = n, UAVWorld.from_cities(cities, cfg, num_envs=n, seed=0)
+        self.gen = torch.Generator().manual_seed(0)
+        self.td = self.env.reset()
+
+
 class RawStep(Bench):
     def __init__(self, radio_map, cfg, n: int):
         self.n, self.env = n, UAVWorld(radio_map, cfg, LAUNCH, TARGET, num_envs=n, seed=0)
@@ -141,6 +163,21 @@ class GymSyncVector(Bench):
         return clock() - t
 
 
+def _gym_maker(cm, cfg):
+    return lambda: RadioMapGymEnv(cm.radio_map, cfg, cm.launch_area, cm.target_area)
+
+
+class GymMultiCity(GymSyncVector):
+    """M envs, the cities in turn (M / K each): one env flies one city, as gymnasium envs do."""
+
+    def __init__(self, cities, cfg, n: int):
+        maps = [city_world(c) for c in cities]
+        self.n = n
+        self.env = gym.vector.SyncVectorEnv([_gym_maker(maps[i % len(maps)], cfg) for i in range(n)])
+        self.env.reset(seed=0)
+        self.rng = np.random.default_rng(0)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="fewer repetitions and shorter runs (~10 s)")
@@ -149,7 +186,17 @@ def main() -> None:
         action="store_true",
         help="time with this process's CPU time instead of wall-clock time (steadier on a busy machine)",
     )
+    parser.add_argument("--no-multicity", action="store_true", help="skip the world of several cities (obs_mode=crop)")
+    parser.add_argument(
+        "--malloc-keep",
+        action="store_true",
+        help="glibc: keep freed memory for reuse (no page faults on every large tensor; both sides alike)",
+    )
     args = parser.parse_args()
+    if args.malloc_keep:  # M_MMAP_THRESHOLD = -3, M_TRIM_THRESHOLD = -1 (malloc.h)
+        libc = ctypes.CDLL(ctypes.util.find_library("c"))
+        libc.mallopt(-3, 1 << 30)
+        libc.mallopt(-1, (1 << 31) - 1)
     global clock
     clock = time.process_time if args.cpu_time else time.perf_counter
     torch.set_num_threads(1)
@@ -166,6 +213,11 @@ def main() -> None:
         benches[f"raw_step_steps_per_s_n{n}"] = RawStep(radio_map, cfg, n)
     for n in gym_n:
         benches[f"gym_sync_vector_steps_per_s_n{n}"] = GymSyncVector(radio_map, cfg, n)
+    multi_m = 16 if args.quick else 64
+    if not args.no_multicity:
+        crop = WorldConfig(obs_mode="crop")
+        benches["native_multicity_crop_steps_per_s_n8192"] = NativeMultiCity(MULTICITY, crop, 8192)
+        benches[f"gym_sync_vector_multicity_crop_steps_per_s_n{multi_m}"] = GymMultiCity(MULTICITY, crop, multi_m)
 
     # warm up past the first, synchronised episodes (max_steps = 100) so that resets are spread
     # out as in a long collection, then size each measurement to about target_s seconds
@@ -204,11 +256,19 @@ def main() -> None:
     gym_m = res[f"gym_sync_vector_steps_per_s_n{m}"]
     for n in (1024, 8192):
         out[f"speedup_vs_gym_n{n}_gym_at_n{m}"] = res[f"native_steps_per_s_n{n}"] / gym_m
+    if not args.no_multicity:
+        native_multi = res["native_multicity_crop_steps_per_s_n8192"]
+        gym_multi = res[f"gym_sync_vector_multicity_crop_steps_per_s_n{multi_m}"]
+        out["native_multicity_crop_steps_per_s_n8192"] = native_multi
+        out[f"gym_sync_vector_multicity_crop_steps_per_s_n{multi_m}"] = gym_multi
+        out["speedup_vs_gym_multicity_n8192"] = native_multi / gym_multi
+        out["multicity_cities"] = len(MULTICITY)
     out["native_done_fraction_per_step_n8192"] = done_frac
     out["repetitions"] = reps
     out["torch_threads"] = torch.get_num_threads()
     out["quick"] = bool(args.quick)
     out["clock"] = "cpu" if args.cpu_time else "wall"
+    out["malloc_keep"] = bool(args.malloc_keep)
     out["wall_s"] = time.perf_counter() - t_start
 
     width = max(map(len, out))

@@ -19,6 +19,7 @@ from uav_tl.agent import (
     SignatureError,
     build_network,
     canonical_signature,
+    describe_signature,
     make_agent,
     network_signature_for,
 )
@@ -163,3 +164,48 @@ def test_the_dispatch_check_loads_a_cnn():
     data = safetensors.torch.save(agent.network_weights())
     msg = verify_weights(data, hashlib.sha256(data).hexdigest(), agent.network_signature())
     assert msg.startswith("verified") and "cnn" in msg
+
+
+CROP = WorldConfig(obs_mode="crop", crop_cells=15)  # a 15 x 15 crop (2 channels) keeps the test quick
+
+
+def test_a_crop_cnn_reads_two_strided_channels_trains_and_round_trips_its_signature():
+    from uav_tl.env import Area, UAVWorld
+    from uav_tl.radio import procedural_radio_map
+
+    dim = 6 + 2 * 15 * 15
+    sig = network_signature_for(CNN, CROP)
+    assert sig == {
+        "kind": "cnn",
+        "obs_dim": dim,
+        "patch_size": 15,
+        "channels": [4, 8],
+        "hidden": [32],
+        "n_actions": 4,
+        "in_channels": 2,
+    }
+    net = build_network(sig)
+    assert net.signature() == sig and canonical_signature(sig) == sig
+    assert "15x15 crop of 2 channels" in describe_signature(sig)
+    # the patch signature is what it always was (no in_channels key)
+    assert "in_channels" not in network_signature_for(CNN, PATCH)
+    obs = torch.zeros(3, dim)
+    base = net(obs)
+    masked = obs.clone()
+    masked[:, 6 + 15 * 15 :] = 1.0  # the off-map channel
+    assert not torch.allclose(net(masked), base)
+    # strided: 15 -> 8 -> 4, so the MLP sees 8 channels x 4 x 4 and the 6 scalars
+    assert net.trunk.mlp[0].in_features == 8 * 4 * 4 + 6
+
+    env = UAVWorld(procedural_radio_map(), CROP, Area(150, 150, 200, 200), Area(700, 380, 400, 400), num_envs=8)
+    cfg = AgentConfig(network="cnn", channels=[4, 8], hidden=[32], learning_starts=64, batch_size=16, n_steps=1)
+    agent = make_agent(cfg, CROP, env.action_spec_unbatched)
+    assert agent.network_signature() == sig
+    before = {k: v.clone() for k, v in agent.network_weights().items()}
+    losses = agent.learn(env.rollout(20, agent.policy, break_when_any_done=False), frames_per_update=16)
+    assert len(losses) >= 3 and all(map(torch.isfinite, map(torch.as_tensor, losses)))
+    after = agent.network_weights()
+    assert any(not torch.equal(before[k], after[k]) for k in before)
+    agent.load_network(after)  # its weights fit a network built again from its signature
+    with pytest.raises(ValueError):
+        make_agent(CNN, PATCH, Categorical(4)).load_network(after, source="a crop CNN")

@@ -19,7 +19,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.data import TensorSpec
 
 from uav_tl.agent.config import AGENTS, NETWORKS
-from uav_tl.env.dynamics import MOVES, obs_dim
+from uav_tl.env.dynamics import MOVES, obs_dim, obs_layout
 
 
 @runtime_checkable
@@ -58,9 +58,11 @@ class Agent(Protocol):
 
 
 def observation_layout(env_cfg) -> tuple[int, int]:
-    """(features per observation, side of the map patch in it or 0) of a world config."""
-    patch = int(env_cfg.patch_size) if env_cfg.obs_mode == "patch" else 0
-    return obs_dim(env_cfg.obs_mode, env_cfg.patch_size), patch
+    """(features per observation, side of the map image at its end or 0) of a world config: the
+    patch's side (``obs_mode=patch``) or the crop's (``obs_mode=crop``); the scalar features and the
+    image's channels follow from these two (:func:`uav_tl.env.dynamics.obs_layout`, ``image_layout``)."""
+    _, channels, side = obs_layout(env_cfg.obs_mode, env_cfg.patch_size, getattr(env_cfg, "crop_cells", 31))
+    return obs_dim(env_cfg.obs_mode, env_cfg.patch_size, getattr(env_cfg, "crop_cells", 31)), side if channels else 0
 
 
 def network_signature_for(agent_cfg, env_cfg) -> dict:

@@ -6,7 +6,8 @@ Two trunks are registered in :data:`NETWORKS` (``agent.network``):
   observation, whatever the observation mode;
 * ``cnn`` (:class:`PatchCnnQNetwork`): for ``env.obs_mode=patch``, TorchRL's ``ConvNet`` reads
   the k x k patch of the map around the UAV as an image and TorchRL's ``MLP`` joins its
-  features with the position and target features.
+  features with the position and target features; for ``env.obs_mode=crop`` it reads the
+  two-channel metric crop (psi, off-map mask) with strided convolutions.
 
 A network is described by its **signature** (a small dict of numbers and strings): what a
 checkpoint, a library entry or a dispatched model must match to be loaded, and all that is
@@ -24,6 +25,7 @@ from torch import nn
 from torchrl.modules import MLP, ConvNet
 
 from uav_tl.agent.config import NETWORKS
+from uav_tl.env.dynamics import image_layout
 
 
 class SignatureError(ValueError):
@@ -106,16 +108,32 @@ class DuelingQNetwork(DuelingQ):
 
 
 class PatchTrunk(nn.Module):
-    """The last ``patch_size**2`` features as a one-channel image through a ConvNet, its features
-    concatenated with the others (position and target offsets) through an MLP."""
+    """The last ``in_channels * patch_size**2`` features as an image through a ConvNet, its features
+    concatenated with the others (position and target offsets) through an MLP.
 
-    def __init__(self, obs_dim: int, patch_size: int, channels: Sequence[int], hidden: Sequence[int]):
+    One channel (``obs_mode=patch``): 3 x 3 convolutions of stride 1 that keep the patch's size.
+    Several (``obs_mode=crop``: psi and the off-map mask): 3 x 3 convolutions of stride 2, each
+    halving the side (31 -> 16 -> 8 with two layers), so a large crop stays cheap."""
+
+    def __init__(
+        self, obs_dim: int, patch_size: int, channels: Sequence[int], hidden: Sequence[int], in_channels: int = 1
+    ):
         super().__init__()
-        self.k, self.n_other = patch_size, obs_dim - patch_size * patch_size
+        self.k, self.c = patch_size, in_channels
+        self.n_other = obs_dim - in_channels * patch_size * patch_size
+        stride = 1 if in_channels == 1 else 2
         self.conv = ConvNet(
-            in_features=1, num_cells=list(channels), kernel_sizes=3, strides=1, paddings=1, activation_class=nn.ReLU
+            in_features=in_channels,
+            num_cells=list(channels),
+            kernel_sizes=3,
+            strides=stride,
+            paddings=1,
+            activation_class=nn.ReLU,
         )
-        conv_out = channels[-1] * patch_size * patch_size  # same padding: the patch keeps its size
+        side = patch_size
+        for _ in channels:  # same padding: stride 1 keeps the side, stride 2 halves it (rounding up)
+            side = (side - 1) // stride + 1
+        conv_out = channels[-1] * side * side
         self.mlp = MLP(
             in_features=conv_out + self.n_other,
             out_features=hidden[-1],
@@ -126,13 +144,17 @@ class PatchTrunk(nn.Module):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         lead = obs.shape[:-1]
-        patch = obs[..., self.n_other :].reshape(-1, 1, self.k, self.k)
+        patch = obs[..., self.n_other :].reshape(-1, self.c, self.k, self.k)
         image = self.conv(patch).reshape(*lead, -1)
         return self.mlp(torch.cat([obs[..., : self.n_other], image], -1))
 
 
 class PatchCnnQNetwork(DuelingQ):
-    """Dueling Q-network that reads the map patch around the UAV with convolutions (``obs_mode=patch``)."""
+    """Dueling Q-network that reads the map around the UAV with convolutions: the psi patch
+    (``obs_mode=patch``) or the two-channel metric crop (``obs_mode=crop``, psi and off-map mask).
+
+    A crop network's signature adds ``in_channels`` (2); a patch network's has none (one channel),
+    as it always had."""
 
     kind = "cnn"
 
@@ -143,19 +165,22 @@ class PatchCnnQNetwork(DuelingQ):
         patch_size: int,
         channels: Sequence[int] = (16, 32),
         hidden: Sequence[int] = (128,),
+        in_channels: int | None = None,
     ):
         self.obs_dim, self.n_actions, self.patch_size = int(obs_dim), int(n_actions), int(patch_size)
         self.channels, self.hidden = tuple(int(c) for c in channels), tuple(int(h) for h in hidden)
-        if self.patch_size < 1 or self.obs_dim <= self.patch_size**2:
+        self.in_channels = None if in_channels is None else int(in_channels)
+        c = self.in_channels or 1
+        if self.patch_size < 1 or self.obs_dim <= c * self.patch_size**2:
             raise SignatureError(
-                f"the cnn network reads a map patch: it needs env.obs_mode=patch (observation of {obs_dim} "
-                f"features, patch size {patch_size})"
+                f"the cnn network reads a map patch: it needs env.obs_mode=patch or crop (observation of "
+                f"{obs_dim} features, patch size {patch_size}, {c} channel(s))"
             )
-        trunk = PatchTrunk(self.obs_dim, self.patch_size, self.channels, self.hidden)
+        trunk = PatchTrunk(self.obs_dim, self.patch_size, self.channels, self.hidden, c)
         super().__init__(trunk, self.hidden[-1], self.n_actions)
 
     def signature(self) -> dict:
-        return {
+        sig = {
             "kind": self.kind,
             "obs_dim": self.obs_dim,
             "patch_size": self.patch_size,
@@ -163,12 +188,17 @@ class PatchCnnQNetwork(DuelingQ):
             "hidden": list(self.hidden),
             "n_actions": self.n_actions,
         }
+        if self.in_channels is not None:
+            sig["in_channels"] = self.in_channels
+        return sig
 
     @classmethod
     def signature_for(cls, agent_cfg, obs_dim: int, patch_size: int, n_actions: int) -> dict:
         if not patch_size:
-            raise SignatureError("agent.network=cnn reads the map patch around the UAV: set env.obs_mode=patch")
-        return {
+            raise SignatureError(
+                "agent.network=cnn reads the map around the UAV: set env.obs_mode=patch (or env.obs_mode=crop)"
+            )
+        sig = {
             "kind": cls.kind,
             "obs_dim": int(obs_dim),
             "patch_size": int(patch_size),
@@ -176,11 +206,18 @@ class PatchCnnQNetwork(DuelingQ):
             "hidden": [int(h) for h in agent_cfg.hidden],
             "n_actions": int(n_actions),
         }
+        _, in_channels = image_layout(int(obs_dim), int(patch_size))
+        if in_channels > 1:  # a crop (uav_tl.env.dynamics.obs_layout)
+            sig["in_channels"] = in_channels
+        return sig
 
     @classmethod
     def from_signature(cls, sig: dict) -> "PatchCnnQNetwork":
-        _check(sig, ("obs_dim", "patch_size", "n_actions"), ("channels", "hidden"), "cnn")
-        return cls(sig["obs_dim"], sig["n_actions"], sig["patch_size"], sig["channels"], sig["hidden"])
+        ints = ("obs_dim", "patch_size", "n_actions") + (("in_channels",) if "in_channels" in sig else ())
+        _check(sig, ints, ("channels", "hidden"), "cnn")
+        return cls(
+            sig["obs_dim"], sig["n_actions"], sig["patch_size"], sig["channels"], sig["hidden"], sig.get("in_channels")
+        )
 
 
 def signature_kind(sig) -> str:
@@ -204,11 +241,14 @@ def canonical_signature(sig: dict) -> dict:
 
 
 def describe_signature(sig) -> str:
-    """One line for messages: ``mlp 33 -> [128, 128] -> 4`` or ``cnn 33 (5x5 patch, [16, 32]) -> [128] -> 4``."""
+    """One line for messages: ``mlp 33 -> [128, 128] -> 4``, ``cnn 33 (5x5 patch, [16, 32]) -> [128] -> 4``
+    or ``cnn 1928 (31x31 crop of 2 channels, channels [16, 32]) -> [128] -> 4``."""
     if not isinstance(sig, dict) or not sig:
         return "of unknown shape"
     kind = sig.get("kind", "mlp")
-    extra = f" ({sig.get('patch_size')}x{sig.get('patch_size')} patch, channels {sig.get('channels')})"
+    k = sig.get("patch_size")
+    image = f"crop of {sig['in_channels']} channels" if "in_channels" in sig else "patch"
+    extra = f" ({k}x{k} {image}, channels {sig.get('channels')})"
     return (
         f"{kind} {sig.get('obs_dim')}{extra if kind == 'cnn' else ''} -> {sig.get('hidden')} -> {sig.get('n_actions')}"
     )

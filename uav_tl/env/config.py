@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 from uav_tl.ranges import bounded
 
-OBS_MODES = ("paper", "relative", "patch")
+OBS_MODES = ("paper", "relative", "patch", "crop")
 REWARDS = ("paper", "shaped")
 
 
@@ -53,9 +53,14 @@ class WorldConfig:
     speed: float = bounded(20.0, gt=0)  # m/s (V_max)
     step_time: float = bounded(1.0, gt=0)  # s per move
     max_steps: int = bounded(100, ge=1)
-    obs_mode: str = bounded("patch", choices=OBS_MODES)  # paper | relative | patch (relative + psi around the UAV)
+    # paper | relative | patch (relative + psi around the UAV) | crop (target offset + a metric psi crop)
+    obs_mode: str = bounded("patch", choices=OBS_MODES)
     patch_size: int = bounded(5, ge=1)
     patch_stride_cells: int = bounded(0, ge=0)  # 0: one step
+    # crop: crop_cells x crop_cells sample points crop_cell_m apart around the UAV (odd: centred on it),
+    # whatever the map's cell size (31 x 10 m: 300 m across, docs/world.md "The crop observation")
+    crop_cells: int = bounded(31, ge=1)
+    crop_cell_m: float = bounded(10.0, gt=0)
     # exploring starts: the share of episodes that launch from a uniformly drawn cell of the whole map
     # instead of the launch area, so that a learner meets the target area early; evaluation flies its
     # own launch/target pairs whatever this is (docs/task.md, "The learner")

@@ -9,6 +9,7 @@ Moves: 0 = north (+y), 1 = south (-y), 2 = east (+x), 3 = west (-x).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -19,6 +20,8 @@ from uav_tl.env.config import OBS_MODES, REWARDS, RewardParams
 MOVES = ((0.0, 1.0), (0.0, -1.0), (1.0, 0.0), (-1.0, 0.0))
 FAR_SCALE_M = 100.0  # tanh(d / 100 m) resolves offsets up to a few hundred metres
 OBS_SCALE_M = 500.0  # positions and offsets in the observation: metres / 500, whatever the map's size
+CROP_SCALARS = 6  # crop: the target offset / 500 m, tanh(offset / 100 m), tanh(offset / step)
+CROP_CHANNELS = 2  # crop: psi, off-map mask
 
 
 @dataclass(frozen=True)
@@ -32,6 +35,11 @@ class Geometry:
     ny: int
     step: float  # metres per move
     altitude: float
+    # a world of several cities (UAVWorld.from_cities) gives x0, y0, cell, nx, ny as per-UAV tensors
+    # and stores its maps stacked in one flat array of rows of ``row`` cells, this map's first
+    # cell at flat index ``base``; one map: row None (= nx), base 0
+    row: object = None
+    base: object = 0
 
     @property
     def width(self) -> float:
@@ -42,30 +50,64 @@ class Geometry:
         return self.ny * self.cell
 
 
-def obs_dim(mode: str, patch_size: int) -> int:
+def obs_layout(mode: str, patch_size: int, crop_cells: int = 31) -> tuple[int, int, int]:
+    """``(scalar features, image channels, image side k)`` of an observation: the scalars come first,
+    then ``channels x k x k`` image features, flattened row-major (rows south to north, columns west
+    to east). ``paper``/``relative``: no image (0 channels, k = 0); ``patch``: 8 scalars and one
+    psi channel of ``patch_size``; ``crop``: 6 scalars and two channels (psi, off-map) of ``crop_cells``."""
     if mode == "paper":
-        return 5
+        return 5, 0, 0
     if mode == "relative":
-        return 8
+        return 8, 0, 0
     if mode == "patch":
-        return 8 + patch_size * patch_size
+        return 8, 1, int(patch_size)
+    if mode == "crop":
+        return CROP_SCALARS, CROP_CHANNELS, int(crop_cells)
     raise ValueError(f"unknown observation mode {mode!r}; choose one of {', '.join(OBS_MODES)}")
+
+
+def obs_dim(mode: str, patch_size: int, crop_cells: int = 31) -> int:
+    scalars, channels, k = obs_layout(mode, patch_size, crop_cells)
+    return scalars + channels * k * k
+
+
+def image_layout(obs_dim: int, k: int) -> tuple[int, int]:
+    """``(scalar features, channels)`` of an observation of ``obs_dim`` features ending in a k x k
+    image: a crop (``CROP_SCALARS`` + 2 k^2, see :func:`obs_layout`) or else one channel (a patch)."""
+    if k >= 1 and obs_dim == CROP_SCALARS + CROP_CHANNELS * k * k:
+        return CROP_SCALARS, CROP_CHANNELS
+    return obs_dim - k * k, 1
 
 
 def _as_int(xp, a):
     return xp.asarray(a, dtype=xp.int64)
 
 
-def cell_xy(xp, geo: Geometry, pos):
-    """Cell column and row ``(ix, iy)`` of positions ``[..., 2]``, clamped to the map."""
-    ix = xp.clip(_as_int(xp, xp.floor((pos[..., 0] - geo.x0) / geo.cell)), 0, geo.nx - 1)
-    iy = xp.clip(_as_int(xp, xp.floor((pos[..., 1] - geo.y0) / geo.cell)), 0, geo.ny - 1)
+def _clip(xp, a, lo, hi):
+    if xp is np or isinstance(hi, (int, np.integer)):
+        return xp.clip(a, lo, hi)
+    return xp.minimum(xp.maximum(a, xp.zeros_like(a) + lo), hi)  # per-UAV bounds (several cities)
+
+
+def raw_cell_xy(xp, geo: Geometry, pos):
+    """Cell column and row ``(ix, iy)`` of positions ``[..., 2]``, not clamped (off the map: < 0 or >= n)."""
+    ix = _as_int(xp, xp.floor((pos[..., 0] - geo.x0) / geo.cell))
+    iy = _as_int(xp, xp.floor((pos[..., 1] - geo.y0) / geo.cell))
     return ix, iy
 
 
+def cell_xy(xp, geo: Geometry, pos):
+    """Cell column and row ``(ix, iy)`` of positions ``[..., 2]``, clamped to the map."""
+    ix, iy = raw_cell_xy(xp, geo, pos)
+    return _clip(xp, ix, 0, geo.nx - 1), _clip(xp, iy, 0, geo.ny - 1)
+
+
 def cell_index(xp, geo: Geometry, pos, pad: int = 0):
-    """Flat cell index ``iy * nx + ix`` (of the grid padded by ``pad`` cells on every side)."""
+    """Flat cell index ``iy * nx + ix`` (of the grid padded by ``pad`` cells on every side); in a
+    world of several cities, ``base + iy * row + ix`` in their stacked maps."""
     ix, iy = cell_xy(xp, geo, pos)
+    if geo.row is not None:
+        return geo.base + iy * geo.row + ix
     return (iy + pad) * (geo.nx + 2 * pad) + ix + pad
 
 
@@ -84,7 +126,9 @@ def move(xp, geo: Geometry, pos, action, moves):
     return pos + moves[action] * geo.step
 
 
-def observe(xp, geo: Geometry, mode: str, pos, target, psi_padded=None, patch_offsets=None, patch_pad: int = 0):
+def observe(
+    xp, geo: Geometry, mode: str, pos, target, psi_padded=None, patch_offsets=None, patch_pad: int = 0, crop=None
+):
     """Observation features, float32 ``[..., obs_dim]``.
 
     paper:    position (x, y, h) and target (x, y), normalised to [-1, 1] by the map's size;
@@ -92,8 +136,21 @@ def observe(xp, geo: Geometry, mode: str, pos, target, psi_padded=None, patch_of
               the map's size (a policy moved to a larger or smaller city reads distances the
               same), and tanh features of the offset at 100 m and at one step, which resolve the
               last few metres;
-    patch:    relative + the k x k psi patch around the UAV (step spacing, psi = 1 off the map).
+    patch:    relative + the k x k psi patch around the UAV (step spacing, psi = 1 off the map);
+    crop:     the target offset features of relative (not the position: nothing ties the policy to
+              one map), then the k x k crop of psi around the UAV at a fixed metric spacing
+              (``crop``, a :class:`Crop`: see :func:`crop_features`) and its off-map mask.
     """
+    if mode == "crop":
+        off = target - pos
+        cat = xp.concatenate if xp is np else xp.cat
+        parts = [
+            off / OBS_SCALE_M,
+            xp.tanh(off / FAR_SCALE_M),
+            xp.tanh(off / geo.step),
+            crop_features(xp, geo, pos, crop),
+        ]
+        return xp.asarray(cat(parts, -1), dtype=xp.float32)
     half = xp.asarray([geo.width / 2, geo.height / 2], dtype=pos.dtype)
     centre = xp.asarray([geo.x0, geo.y0], dtype=pos.dtype) + half
     p = (pos - centre) / half
@@ -120,6 +177,93 @@ def pad_psi(geo: Geometry, psi: np.ndarray, patch_size: int, stride: int) -> tup
     r = (np.arange(patch_size) - patch_size // 2) * stride
     offsets = (r[:, None] * width + r[None, :]).reshape(-1)
     return padded.reshape(-1).astype(np.float32), offsets.astype(np.int64), pad
+
+
+@dataclass(frozen=True)
+class Crop:
+    """What :func:`crop_features` gathers from, for one map or (stacked) several.
+
+    The maps are padded by ``pad`` cells (off the map: psi = 1, mask = 1) and placed in blocks of
+    the largest map's size plus padding, rows of ``row`` cells, first psi then the mask
+    (``channel`` cells each). ``windows[i]`` is the crop's row of k sample points that starts at
+    padded cell ``i``: ``table[i + offsets[j] - offsets[0]]`` with the offsets of that map, so a crop
+    is a gather of 2 k rows. ``base``: the first cell of each UAV's map's block (0: one map);
+    ``offsets``: ``[k]`` (or ``[..., k]`` per UAV) cell offsets of the sample points from the UAV's
+    cell, the same along x and y; ``nx``, ``ny``: the largest map's size in cells; ``margin``: how
+    far off the map (in cells) the UAV's cell is followed exactly (one step: edge=exit observes a
+    UAV one step off the map), beyond which it is clamped."""
+
+    windows: object
+    channel: int
+    offsets: object
+    pad: int
+    row: int
+    nx: int
+    ny: int
+    margin: int
+    base: object = 0
+
+
+def crop_offsets(cell: float, crop_cells: int, crop_cell_m: float) -> np.ndarray:
+    """Cell offsets of the crop's sample points (``crop_cell_m`` apart, centred on the UAV's cell
+    centre) on a map of ``cell`` metre cells: the cell each point lies in (nearest-cell sampling)."""
+    if crop_cells < 1 or crop_cells % 2 == 0:
+        raise ValueError(f"env.crop_cells must be an odd number >= 1, got {crop_cells}")
+    metres = (np.arange(crop_cells) - crop_cells // 2) * float(crop_cell_m)
+    return np.floor(0.5 + metres / float(cell) + 1e-9).astype(np.int64)
+
+
+def crop_tables(geos: list[Geometry], maps: list[np.ndarray], crop_cells: int, crop_cell_m: float) -> Crop:
+    """The :class:`Crop` (numpy) of one or several maps (psi arrays ``[ny, nx]`` and their
+    geometries); ``offsets`` is ``[K, k]``, one row per map, and ``base`` 0 (set per UAV)."""
+    offsets = np.stack([crop_offsets(g.cell, crop_cells, crop_cell_m) for g in geos])
+    margin = max(int(math.ceil(g.step / g.cell)) for g in geos) + 1
+    pad = int(np.abs(offsets).max()) + margin
+    ny, nx = max(m.shape[0] for m in maps), max(m.shape[1] for m in maps)
+    psi = np.ones((len(maps), ny + 2 * pad, nx + 2 * pad), np.float32)
+    off = np.ones_like(psi)
+    for c, m in enumerate(maps):  # construction only
+        h, w = m.shape
+        psi[c, pad : pad + h, pad : pad + w] = m
+        off[c, pad : pad + h, pad : pad + w] = 0.0
+    block = psi[0].size
+    table = np.concatenate([psi.reshape(-1), off.reshape(-1)])
+    cells = np.arange(block)
+    windows = np.empty((table.size, crop_cells), np.float32)
+    for c in range(len(maps)):  # construction only
+        idx = np.minimum(cells[:, None] + (offsets[c] - offsets[c, 0]), block - 1)
+        for ch in (0, 1):
+            first = ch * psi.size + c * block
+            windows[first : first + block] = table[first + idx]
+    return Crop(windows, psi.size, offsets, pad, nx + 2 * pad, nx, ny, margin)
+
+
+def crop_table(geo: Geometry, psi: np.ndarray, crop_cells: int, crop_cell_m: float) -> Crop:
+    """The :class:`Crop` of one map."""
+    crop = crop_tables([geo], [np.asarray(psi, np.float32)], crop_cells, crop_cell_m)
+    return dataclasses.replace(crop, offsets=crop.offsets[0])
+
+
+def crop_features(xp, geo: Geometry, pos, crop: Crop):
+    """``[..., 2 k^2]``: psi at the k x k sample points around the UAV (rows south to north, columns
+    west to east), then the off-map mask (1 where the point is off the map, where psi reads 1).
+
+    The points lie ``crop_cell_m`` apart, centred on the centre of the UAV's cell, and each reads
+    the cell it falls in (nearest cell: a 5 m map sampled every 10 m reads every other cell; a map
+    coarser than the spacing repeats its cells). Both channels are one gather of 2 k precomputed
+    rows (:class:`Crop`) per UAV, with no loop over UAVs."""
+    ix, iy = raw_cell_xy(xp, geo, pos)
+    m, off = crop.margin, crop.offsets
+    ix = _clip(xp, ix, -m, crop.nx - 1 + m)
+    iy = _clip(xp, iy, -m, crop.ny - 1 + m)
+    start = ix + off[..., 0] + crop.pad + crop.base  # [...]: the first sample point's column, in its block
+    rows = (iy[..., None] + off + crop.pad) * crop.row + start[..., None]  # [..., k]
+    rows = xp.stack([rows, rows + crop.channel], -2)  # [..., 2, k]: psi, then the mask
+    if xp is np:
+        out = crop.windows[rows]
+    else:
+        out = xp.index_select(crop.windows, 0, rows.reshape(-1)).reshape(*rows.shape, -1)
+    return out.reshape(*out.shape[:-3], -1)
 
 
 def transition(xp, geo: Geometry, rp: RewardParams, pos, target, action, moves, psi_flat, outage_flat):

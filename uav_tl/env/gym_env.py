@@ -18,7 +18,7 @@ with numpy arrays, so users of other RL libraries fly an identical world::
   ``launch_area`` / ``target_area`` (default: the paper's areas placed on the map,
   ``uav_tl.cities.city.default_areas``); they also override a city's areas.
 * ``cfg``: a :class:`~uav_tl.env.WorldConfig` (default ``WorldConfig()``); any of its fields as a
-  keyword overrides it: ``obs_mode`` (``paper``, ``relative``, ``patch``), ``max_steps``,
+  keyword overrides it: ``obs_mode`` (``paper``, ``relative``, ``patch``, ``crop``), ``max_steps``,
   ``explore_starts``, ``speed``, ... ``reward`` is a scheme name (``"shaped"`` or ``"paper"``:
   ``RewardParams.kind``, the other reward parameters kept), a dict of ``RewardParams`` fields to
   change (``{"w_r": 0.8, "edge": "exit"}``) or a :class:`~uav_tl.env.RewardParams`; ``users`` a
@@ -140,7 +140,10 @@ class RadioMapGymEnv(gym.Env):
         self._psi_padded, self._patch_offsets, self._pad = dyn.pad_psi(
             self.geo, self.radio_map.psi, self.cfg.patch_size, stride
         )
-        d = dyn.obs_dim(self.cfg.obs_mode, self.cfg.patch_size)
+        self._crop = None
+        if self.cfg.obs_mode == "crop":
+            self._crop = dyn.crop_table(self.geo, self.radio_map.psi, self.cfg.crop_cells, self.cfg.crop_cell_m)
+        d = dyn.obs_dim(self.cfg.obs_mode, self.cfg.patch_size, self.cfg.crop_cells)
         # every feature is bounded: positions and offsets normalised by the map, tanh, psi
         self.observation_space = gym.spaces.Box(-3.0, 3.0, (d,), np.float32)
         self.action_space = gym.spaces.Discrete(4)
@@ -157,7 +160,15 @@ class RadioMapGymEnv(gym.Env):
 
     def _obs(self) -> np.ndarray:
         return dyn.observe(
-            np, self.geo, self.cfg.obs_mode, self.pos, self.target, self._psi_padded, self._patch_offsets, self._pad
+            np,
+            self.geo,
+            self.cfg.obs_mode,
+            self.pos,
+            self.target,
+            self._psi_padded,
+            self._patch_offsets,
+            self._pad,
+            self._crop,
         )
 
     def _info(self) -> dict:

@@ -40,3 +40,23 @@ def _reflect(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     span = hi - lo
     y = np.mod(x - lo, 2 * span)
     return lo + np.where(y > span, 2 * span - y, y)
+
+
+class MultiCityUsers:
+    """The users of several cities' target areas at once: one hotspot per (city, slot), so a slot
+    that flies city c again finds the hotspot it left there. ``next_targets(slots, cities)`` advances
+    the hotspot of each slot in its episode's city by one episode, vectorised over slots."""
+
+    def __init__(self, areas: list[Area], model: UserModel, n_slots: int, rng: np.random.Generator):
+        self.model, self.rng = model, rng
+        self.lo = np.stack([a.lo for a in areas])  # [K, 2]
+        self.hi = np.stack([a.hi for a in areas])
+        self.centres = np.stack([a.sample(rng, n_slots) for a in areas])  # [K, N, 2]
+
+    def next_targets(self, slots: np.ndarray, cities: np.ndarray) -> np.ndarray:
+        lo, hi, m = self.lo[cities], self.hi[cities], self.model
+        c = self.centres[cities, slots] + self.rng.normal(0.0, m.drift_m, size=(len(slots), 2))
+        c = _reflect(c, lo, hi)
+        self.centres[cities, slots] = c
+        users = c[:, None, :] + self.rng.normal(0.0, m.spread_m, size=(len(slots), m.n_users, 2))
+        return np.clip(users, lo[:, None], hi[:, None]).mean(axis=1)

@@ -16,6 +16,8 @@ of them (see :mod:`uav_tl.env.dynamics`), with no Python loop over UAVs.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -26,7 +28,7 @@ from uav_tl.cities.catalog import CityConfig, builtin_names
 from uav_tl.cities.city import CityError
 from uav_tl.env import dynamics as dyn
 from uav_tl.env.config import WorldConfig, paper_world  # noqa: F401  (paper_world: re-exported)
-from uav_tl.env.users import Area, MovingUsers
+from uav_tl.env.users import Area, MovingUsers, MultiCityUsers
 from uav_tl.radio import CityMap, RadioConfig, city_map_for
 from uav_tl.radio.radio_map import RadioMap
 from uav_tl.ranges import check_ranges
@@ -52,6 +54,8 @@ def geometry_of(radio_map: RadioMap, cfg: WorldConfig) -> dyn.Geometry:
 def validate_world(radio_map: RadioMap, cfg: WorldConfig, launch: Area, target: Area) -> dyn.Geometry:
     """Checks shared by every backend; returns the map's geometry."""
     check_ranges(cfg, "env.")
+    if cfg.obs_mode == "crop" and cfg.crop_cells % 2 == 0:
+        raise ValueError(f"env.crop_cells must be odd (the crop is centred on the UAV), got {cfg.crop_cells}")
     launch.check_within("launch area", radio_map.extent)
     target.check_within("target area", radio_map.extent)
     return geometry_of(radio_map, cfg)
@@ -122,6 +126,12 @@ class UAVWorld(EnvBase):
         padded, offsets, self._pad = dyn.pad_psi(self.geo, radio_map.psi, cfg.patch_size, stride)
         self._psi_padded = torch.as_tensor(padded, device=dev)
         self._patch_offsets = torch.as_tensor(offsets, device=dev)
+        self._crop = None
+        if cfg.obs_mode == "crop":
+            c = dyn.crop_table(self.geo, radio_map.psi, cfg.crop_cells, cfg.crop_cell_m)
+            self._crop = dataclasses.replace(
+                c, windows=torch.as_tensor(c.windows, device=dev), offsets=torch.as_tensor(c.offsets, device=dev)
+            )
         self._make_specs()
         self._set_seed(seed)
 
@@ -150,8 +160,31 @@ class UAVWorld(EnvBase):
             device=device,
         )
 
+    @classmethod
+    def from_cities(
+        cls,
+        cities,
+        cfg: WorldConfig | None = None,
+        num_envs: int = 1,
+        seed: int = 0,
+        device: str | torch.device = "cpu",
+        radio: RadioConfig | None = None,
+    ) -> "MultiCityWorld":
+        """One batched world over several cities (names or :class:`CityConfig`, as :meth:`from_city`
+        takes): each UAV flies one of them, drawn uniformly per episode, e.g.
+        ``UAVWorld.from_cities(["york", "ottawa"], WorldConfig(obs_mode="crop"), num_envs=1024)``
+        (:class:`MultiCityWorld`)."""
+        maps = [city_world(c, radio) for c in cities]
+        return MultiCityWorld(
+            [(cm.radio_map, cm.launch_area, cm.target_area) for cm in maps],
+            cfg if cfg is not None else WorldConfig(obs_mode="crop"),
+            num_envs=num_envs,
+            seed=seed,
+            device=device,
+        )
+
     def _make_specs(self) -> None:
-        n, d = self.n, dyn.obs_dim(self.cfg.obs_mode, self.cfg.patch_size)
+        n, d = self.n, dyn.obs_dim(self.cfg.obs_mode, self.cfg.patch_size, self.cfg.crop_cells)
         dev = self.device
         col = (n, 1)
         self.observation_spec = Composite(
@@ -212,7 +245,15 @@ class UAVWorld(EnvBase):
     # (``zero_()``, ``update(..., inplace=True)``) and ``_reset`` writes into the state in place.
     def _observe(self, pos: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         return dyn.observe(
-            torch, self.geo, self.cfg.obs_mode, pos, target, self._psi_padded, self._patch_offsets, self._pad
+            torch,
+            self.geo,
+            self.cfg.obs_mode,
+            pos,
+            target,
+            self._psi_padded,
+            self._patch_offsets,
+            self._pad,
+            self._crop,
         )
 
     def _state(self) -> dict:
@@ -283,4 +324,183 @@ class UAVWorld(EnvBase):
             terminated=terminated.unsqueeze(-1),
             truncated=truncated.unsqueeze(-1),
         )
+        return TensorDict(out, batch_size=self.batch_size, device=self.device)
+
+
+class MultiCityWorld(UAVWorld):
+    """``UAVWorld`` over K cities at once: each of its N UAVs flies one city's map, launch and target
+    areas and moving users, the city drawn uniformly (from the world's seeded generator) at every
+    episode's start; ``city_index`` ([N, 1], in every output) says which.
+
+    The maps are stacked into one flat array of the largest map's shape (each map's first cell at
+    ``city * rows * row``): every UAV's geometry (origin, cell size, size) is a tensor gathered by its
+    city, so a step is the same tensor code as one city's, with no loop over UAVs or cities. Only
+    ``env.obs_mode=crop`` observes the same way on maps of different sizes, so it is the one mode a
+    world of several cities takes. A reset tensordict may carry ``city_index`` (with
+    ``init_position``/``init_target``, to evaluate per city)."""
+
+    def __init__(
+        self,
+        cities: list[tuple[RadioMap, Area, Area]],
+        cfg: WorldConfig,
+        num_envs: int = 1,
+        seed: int = 0,
+        device: str | torch.device = "cpu",
+    ):
+        EnvBase.__init__(self, device=device, batch_size=torch.Size([num_envs]))
+        if not cities:
+            raise ValueError("a world of several cities needs at least one (radio_map, launch_area, target_area)")
+        if cfg.obs_mode != "crop":
+            raise ValueError(
+                f"a world of several cities observes with env.obs_mode=crop only (got {cfg.obs_mode!r}, which "
+                "normalises by one map's size)"
+            )
+        self.cfg, self.n, self.k = cfg, num_envs, len(cities)
+        self.radio_maps = [m for m, _, _ in cities]
+        self.launch_areas = [a for _, a, _ in cities]
+        self.target_areas = [t for _, _, t in cities]
+        self.geos = [validate_world(m, cfg, a, t) for m, a, t in cities]
+        self.radio_map = self.launch_area = self.target_area = None  # per city: radio_maps, launch_areas, ...
+        dev = self.device
+        ny = max(g.ny for g in self.geos)
+        nx = max(g.nx for g in self.geos)
+        psi = np.ones((self.k, ny, nx), np.float32)
+        outage = np.zeros((self.k, ny, nx), bool)
+        for c, m in enumerate(self.radio_maps):  # construction only
+            h, w = m.shape
+            psi[c, :h, :w] = m.psi
+            outage[c, :h, :w] = m.outage()
+        self._psi = torch.as_tensor(psi.reshape(-1), device=dev)
+        self._outage = torch.as_tensor(outage.reshape(-1), device=dev)
+        self._moves = torch.tensor(dyn.MOVES, dtype=torch.float32, device=dev)
+        self._row, self._map_cells = nx, ny * nx
+        crop = dyn.crop_tables(self.geos, [m.psi for m in self.radio_maps], cfg.crop_cells, cfg.crop_cell_m)
+        self._crop_block = (crop.ny + 2 * crop.pad) * crop.row  # cells per map in the crop's tables
+        self._crop_offsets = torch.as_tensor(crop.offsets, device=dev)  # [K, k]
+        self._crop_base = dataclasses.replace(crop, windows=torch.as_tensor(crop.windows, device=dev))
+        f32 = lambda v: torch.tensor(v, dtype=torch.float32, device=dev)  # noqa: E731
+        i64 = lambda v: torch.tensor(v, dtype=torch.int64, device=dev)  # noqa: E731
+        self._x0, self._y0 = f32([g.x0 for g in self.geos]), f32([g.y0 for g in self.geos])
+        self._cell, self._alt = f32([g.cell for g in self.geos]), f32([g.altitude for g in self.geos])
+        self._nx, self._ny = i64([g.nx for g in self.geos]), i64([g.ny for g in self.geos])
+        # numpy copies for drawing launches
+        self._np_origin = np.array([[g.x0, g.y0] for g in self.geos])
+        self._np_cell = np.array([g.cell for g in self.geos])
+        self._np_size = np.array([[g.nx, g.ny] for g in self.geos])
+        cell_lo, cell_hi = [], []
+        for g, a in zip(self.geos, self.launch_areas):  # Area.sample_cell_centres's cell range, per city
+            o = np.array([g.x0, g.y0])
+            cell_lo.append(np.ceil((a.lo - o) / g.cell - 0.5))
+            cell_hi.append(np.floor((a.hi - o) / g.cell - 0.5))
+        self._launch_lo, self._launch_hi = np.stack(cell_lo).astype(np.int64), np.stack(cell_hi).astype(np.int64)
+        self._make_specs()
+        self._set_seed(seed)
+
+    def _make_specs(self) -> None:
+        super()._make_specs()
+        self.observation_spec["city_index"] = Categorical(self.k, (self.n, 1), dtype=torch.int64, device=self.device)
+
+    def _set_seed(self, seed: int | None):
+        seed = 0 if seed is None else int(seed)
+        self.rng = np.random.default_rng(seed)
+        self.users = MultiCityUsers(self.target_areas, self.cfg.users, self.n, self.rng)
+        z = lambda dtype: torch.zeros(self.n, dtype=dtype, device=self.device)  # noqa: E731
+        self._pos = torch.zeros(self.n, 2, device=self.device)
+        self._target = torch.zeros(self.n, 2, device=self.device)
+        self._steps, self._outages = z(torch.int64), z(torch.int64)
+        self._psi_sum, self._cost, self._success = z(torch.float32), z(torch.float32), z(torch.bool)
+        self._city = z(torch.int64)
+        self._set_geometry()
+        self._obs = None
+        return seed
+
+    _STATE = UAVWorld._STATE + ("_city",)
+
+    # world_state: UAVWorld's, with the per-UAV city among the tensors and the users' hotspots [K, N, 2]
+
+    def load_world_state(self, state: dict) -> None:
+        super().load_world_state(state)
+        self._set_geometry()
+
+    def _geometry(self, city: torch.Tensor) -> dyn.Geometry:
+        """The per-UAV geometry of UAVs flying ``city`` ([n] city indices)."""
+        return dyn.Geometry(
+            x0=self._x0[city],
+            y0=self._y0[city],
+            cell=self._cell[city],
+            nx=self._nx[city],
+            ny=self._ny[city],
+            step=self.cfg.step_length,
+            altitude=self._alt[city],
+            row=self._row,
+            base=city * self._map_cells,
+        )
+
+    def _set_geometry(self) -> None:
+        """What ``_step`` (inherited) reads: the geometry of every UAV's current city."""
+        self.geo = self._geometry(self._city)
+        self._crop = self._crop_of(self._city)
+
+    def _crop_of(self, city: torch.Tensor) -> dyn.Crop:
+        return dataclasses.replace(self._crop_base, offsets=self._crop_offsets[city], base=city * self._crop_block)
+
+    def _observe(self, pos: torch.Tensor, target: torch.Tensor, city: torch.Tensor | None = None) -> torch.Tensor:
+        geo, crop = (self.geo, self._crop) if city is None else (self._geometry(city), self._crop_of(city))
+        return dyn.observe(torch, geo, self.cfg.obs_mode, pos, target, crop=crop)
+
+    def _state(self) -> dict:
+        out = super()._state()
+        out["city_index"] = self._city.unsqueeze(-1).clone()
+        return out
+
+    def _draw_launches(self, cities: np.ndarray) -> np.ndarray:
+        """Launch cell centres in each slot's city's launch area, or anywhere on its map with
+        probability ``explore_starts`` (as :func:`draw_launches`, vectorised over cities)."""
+        idx = self.rng.integers(self._launch_lo[cities], self._launch_hi[cities] + 1)
+        if self.cfg.explore_starts > 0:
+            anywhere = self.rng.random(len(cities)) < self.cfg.explore_starts
+            idx[anywhere] = self.rng.integers(0, self._np_size[cities[anywhere]])
+        return self._np_origin[cities] + (idx + 0.5) * self._np_cell[cities][:, None]
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        get = (lambda key: None) if tensordict is None else (lambda key: tensordict.get(key, None))
+        mask, given_pos, given_tgt, given_city = (
+            get("_reset"),
+            get("init_position"),
+            get("init_target"),
+            get("city_index"),
+        )
+        if mask is None:
+            slots, idx = slice(None), np.arange(self.n)
+        else:
+            slots = mask.reshape(self.n).nonzero().squeeze(-1)
+            idx = slots.cpu().numpy()
+        if len(idx):
+            if given_city is not None:
+                city = given_city.reshape(self.n).to(self._city)[slots]
+                cities = city.cpu().numpy()
+            else:
+                cities = self.rng.integers(0, self.k, size=len(idx))
+                city = torch.as_tensor(cities, dtype=torch.int64, device=self.device)
+            if given_pos is not None:
+                pos = given_pos.to(self._pos)[slots]
+            else:
+                pos = torch.as_tensor(self._draw_launches(cities), dtype=torch.float32, device=self.device)
+            if given_tgt is not None:
+                tgt = given_tgt.to(self._target)[slots]
+            else:
+                tgt = torch.as_tensor(self.users.next_targets(idx, cities), dtype=torch.float32, device=self.device)
+            self._pos[slots] = pos
+            self._target[slots] = tgt
+            self._city[slots] = city
+            for buf in (self._steps, self._outages, self._psi_sum, self._cost, self._success):
+                buf[slots] = 0
+            self._set_geometry()
+            if self._obs is None or len(idx) == self.n:
+                self._obs = self._observe(self._pos, self._target)
+            else:  # only the reset rows changed
+                self._obs[slots] = self._observe(pos, tgt, city)
+        out = self._state()
+        false = torch.zeros(self.n, 1, dtype=torch.bool, device=self.device)
+        out.update(done=false, terminated=false.clone(), truncated=false.clone())
         return TensorDict(out, batch_size=self.batch_size, device=self.device)
