@@ -13,7 +13,8 @@ batch goes through ``DDQNAgent.store``: the terminal-aware n-step transform (n =
 prioritized buffer (about 20k transitions, 2k with ``--quick``).
 Every contender updates from these same transitions.
 
-Contenders (same network: ``DuelingQNetwork(8, 4, hidden=[128, 128])``, gamma 0.99, lr 1e-3,
+MLP contenders (same network: the default ``mlp``, ``DuelingQNetwork(33, 4, hidden=[128, 128])``
+on the 33 features of ``obs_mode=patch``; the default ``AgentConfig``: gamma 0.995, lr 3e-4,
 L2 loss, gradient-norm clip 10, soft target update tau 0.01):
 
 * ``torchrl``: ``DDQNAgent.update()`` as the library ships it (default ``AgentConfig`` apart
@@ -35,18 +36,33 @@ L2 loss, gradient-norm clip 10, soft target update tau 0.01):
   replay, so it does less work than the library: the ratio is what TorchRL's path costs
   against the cheapest honest way to do the same gradient step.
 
+``torchrl_compiled``: the default agent with ``agent.compile_loss=BACKEND`` (``--compile``,
+default "inductor"; "none" leaves the compiled contenders out): ``DQNLoss`` and the network
+inside one ``torch.compile`` region fed the batch's plain tensors (see ``DDQNAgent.update``).
+
+**CNN** (batch 32): the same comparison for ``agent.network=cnn`` (``PatchCnnQNetwork``,
+channels [16, 32], hidden [128, 128]) on the default ``obs_mode=patch`` (5 x 5 patch), and, where
+the environment has ``obs_mode=crop``, on the 31 x 31 two-channel crop (its own rollouts):
+``cnn`` (the library's eager update, ``compile_loss=none``), ``cnn_plain`` (``PlainDDQN`` on a
+network built from the agent's signature: the same module class and sizes) and
+``cnn_compiled`` (``compile_loss=BACKEND``), interleaved in one run. The plain update is
+eager PyTorch, without prioritized replay and without the agent's policy-average lerp
+(``policy_average``): the library path does strictly more work per step.
+
 Reported: ``{name}_updates_per_s_b{B}`` and ``ratio_vs_plain_b{B}`` (= torchrl / plain, the
 median of the per-repetition ratios of adjacent measurements), plus
-``ratio_k1_vs_plain_b{B}`` and ``ratio_original_vs_plain_b{B}``. ``--compile BACKEND`` adds
-``torchrl_compiled``: the default agent with ``torch.compile(agent.loss, backend=BACKEND)``
-("eager" compiled in about 5 s here, "inductor" in 20-35 s per batch size on 2 cores), and
-its compile time (first calls, recompiles included).
+``ratio_k1_vs_plain_b{B}``, ``ratio_original_vs_plain_b{B}`` and
+``ratio_compiled_vs_plain_b{B}`` (MLP); ``ratio_vs_plain_cnn_b32`` (the compiled CNN learner
+against plain PyTorch, the issue's target; the eager one if ``--compile none``) and
+``ratio_eager_vs_plain_cnn_b32``, the same with ``cnn_crop`` for the crop; ``compile_s_*``:
+wall seconds of the first ``2 * updates_per_sample`` compiled updates (compiles and
+recompiles; inductor's on-disk cache makes a second run faster).
 
 The figures are printed as one JSON object on the last line of output. Timings on a shared
 machine are noisy: compare ratios measured in the same run rather than absolute rates across
 runs.
 
-    python benchmarks/update_throughput.py [--quick] [--compile eager|aot_eager|inductor]
+    python benchmarks/update_throughput.py [--quick] [--cnn-only] [--compile none|eager|aot_eager|inductor]
 """
 
 from __future__ import annotations
@@ -63,9 +79,10 @@ import torch.nn.functional as F
 from torchrl.collectors import Collector
 
 from uav_tl.agent import AgentConfig, DDQNAgent
-from uav_tl.agent.network import DuelingQNetwork
+from uav_tl.agent.interface import observation_layout
+from uav_tl.agent.network import build_network, describe_signature
 from uav_tl.env import Area, UAVWorld, WorldConfig
-from uav_tl.env.dynamics import obs_dim
+from uav_tl.env.config import OBS_MODES
 from uav_tl.radio import procedural_radio_map
 
 LAUNCH = Area(150.0, 150.0, 200.0, 200.0)
@@ -75,11 +92,12 @@ FRAMES_PER_BATCH = 1024
 
 
 # data ------------------------------------------------------------------------------------
-def collect(frames: int, seed: int = 0):
+def collect(frames: int, seed: int = 0, **world):
     """Rollouts of the agent's (initial, epsilon = 1) policy through TorchRL's collector."""
-    cfg = WorldConfig()
+    cfg = WorldConfig(**world)
     env = UAVWorld(procedural_radio_map(), cfg, LAUNCH, TARGET, num_envs=NUM_ENVS, seed=seed)
-    agent = DDQNAgent(AgentConfig(), obs_dim(cfg.obs_mode, cfg.patch_size), env.action_spec_unbatched)
+    dim, patch = observation_layout(cfg)
+    agent = DDQNAgent(AgentConfig(), dim, env.action_spec_unbatched, patch_size=patch)
     collector = Collector(
         env, agent.policy, frames_per_batch=FRAMES_PER_BATCH, total_frames=-1, auto_register_policy_transforms=False
     )
@@ -89,11 +107,12 @@ def collect(frames: int, seed: int = 0):
         if len(rollouts) * FRAMES_PER_BATCH >= frames:
             break
     collector.shutdown()
-    return rollouts, obs_dim(cfg.obs_mode, cfg.patch_size), env.action_spec_unbatched
+    return rollouts, cfg, env.action_spec_unbatched
 
 
-def make_agent(rollouts, n_obs, action_spec, **overrides) -> DDQNAgent:
-    agent = DDQNAgent(AgentConfig(learning_starts=0, **overrides), n_obs, action_spec)
+def make_agent(rollouts, world: WorldConfig, action_spec, **overrides) -> DDQNAgent:
+    dim, patch = observation_layout(world)
+    agent = DDQNAgent(AgentConfig(learning_starts=0, **overrides), dim, action_spec, patch_size=patch)
     for batch in rollouts:
         agent.store(batch)  # the real path: n-step windows into the prioritized buffer
     return agent
@@ -117,10 +136,11 @@ def transitions_of(agent: DDQNAgent) -> dict:
 
 # contenders ------------------------------------------------------------------------------
 class PlainDDQN:
-    """The same dueling double-DQN gradient step in plain PyTorch, uniform replay."""
+    """The same dueling double-DQN gradient step in plain PyTorch, uniform replay, on a fresh
+    network built from the agent's signature (the same module class and sizes)."""
 
-    def __init__(self, data: dict, cfg: AgentConfig, n_obs: int, n_actions: int, adam_kwargs: dict):
-        self.net = DuelingQNetwork(n_obs, n_actions, cfg.hidden)
+    def __init__(self, data: dict, cfg: AgentConfig, signature: dict, adam_kwargs: dict):
+        self.net = build_network(signature)
         self.target = copy.deepcopy(self.net).requires_grad_(False)
         self.params = list(self.net.parameters())
         self.target_params = list(self.target.parameters())
@@ -196,16 +216,48 @@ def median_ratio(a: list, b: list) -> float:
     return statistics.median(x / y for x, y in zip(a, b))
 
 
+def compiled_agent(rollouts, world, spec, backend: str, results: dict, tag: str, **overrides) -> DDQNAgent:
+    """An agent with ``compile_loss=backend``; its compile time (first calls, recompiles included)."""
+    agent = make_agent(rollouts, world, spec, compile_loss=backend, **overrides)
+    t1 = time.perf_counter()
+    for _ in range(2 * agent.cfg.updates_per_sample):
+        agent.update()
+    results[f"compile_s_{tag}"] = round(time.perf_counter() - t1, 2)
+    return agent
+
+
+def cnn_section(results: dict, rollouts, world, spec, tag: str, backend: str | None, n: int, reps: int, warmup: int):
+    """The ``cnn`` network at batch 32: the library's update (eager and compiled) against plain PyTorch."""
+    b = 32
+    agent = make_agent(rollouts, world, spec, batch_size=b, network="cnn")
+    same_kernel = {k: agent.optimizer.defaults[k] for k in ("fused", "foreach")}
+    plain = PlainDDQN(transitions_of(agent), agent.cfg, agent.signature, same_kernel)
+    contenders = {f"{tag}": agent.update, f"{tag}_plain": plain.update}
+    if backend:
+        agent_c = compiled_agent(rollouts, world, spec, backend, results, f"{tag}_b{b}", batch_size=b, network="cnn")
+        contenders[f"{tag}_compiled"] = agent_c.update
+    r = interleaved(contenders, n, reps, warmup)
+    for k, v in r.items():
+        results[f"{k}_updates_per_s_b{b}"] = round(statistics.median(v), 1)
+    results[f"{tag}_network_b{b}"] = describe_signature(agent.signature)
+    results[f"ratio_eager_vs_plain_{tag}_b{b}"] = round(median_ratio(r[tag], r[f"{tag}_plain"]), 3)
+    best = f"{tag}_compiled" if backend else tag
+    results[f"ratio_vs_plain_{tag}_b{b}"] = round(median_ratio(r[best], r[f"{tag}_plain"]), 3)
+    print(f"{tag} batch {b}: " + ", ".join(f"{k} {statistics.median(v):.0f}/s" for k, v in r.items()))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="a few-second run (smaller buffer, fewer updates)")
     ap.add_argument(
         "--compile",
-        choices=("eager", "aot_eager", "inductor"),
-        default=None,
-        help="also time the default agent with torch.compile(agent.loss, backend=...)",
+        choices=("none", "eager", "aot_eager", "inductor"),
+        default="inductor",
+        help="agent.compile_loss of the compiled contenders (none: leave them out)",
     )
+    ap.add_argument("--cnn-only", action="store_true", help="only the cnn section")
     args = ap.parse_args()
+    backend = None if args.compile == "none" else args.compile
     torch.set_num_threads(1)
     torch.manual_seed(0)
     warnings.filterwarnings("ignore", message=".*batch_size.*")  # the original path samples a smaller batch
@@ -214,30 +266,26 @@ def main() -> None:
     n, reps, warmup = (30, 3, 5) if args.quick else (150, 7, 20)
 
     t0 = time.perf_counter()
-    rollouts, n_obs, spec = collect(frames)
+    rollouts, world, spec = collect(frames)
     print(f"collected {len(rollouts) * FRAMES_PER_BATCH} frames in {time.perf_counter() - t0:.1f} s")
 
-    results: dict = {}
-    for b in (32, 256):
-        agent = make_agent(rollouts, n_obs, spec, batch_size=b)
-        agent_k1 = make_agent(rollouts, n_obs, spec, batch_size=b, updates_per_sample=1)
-        agent_orig = make_agent(rollouts, n_obs, spec, batch_size=b, updates_per_sample=1)
+    results: dict = {"obs_mode": world.obs_mode}
+    for b in () if args.cnn_only else (32, 256):
+        agent = make_agent(rollouts, world, spec, batch_size=b)
+        agent_k1 = make_agent(rollouts, world, spec, batch_size=b, updates_per_sample=1)
+        agent_orig = make_agent(rollouts, world, spec, batch_size=b, updates_per_sample=1)
         same_kernel = {k: agent.optimizer.defaults[k] for k in ("fused", "foreach")}
-        plain = PlainDDQN(transitions_of(agent), agent.cfg, n_obs, spec.space.n, same_kernel)
+        plain = PlainDDQN(transitions_of(agent), agent.cfg, agent.signature, same_kernel)
         contenders = {
             "torchrl": agent.update,
             "plain": plain.update,
             "torchrl_k1": agent_k1.update,
             "torchrl_original": OriginalUpdate(agent_orig).update,
         }
-        if args.compile:
-            agent_c = make_agent(rollouts, n_obs, spec, batch_size=b)
-            agent_c.loss = torch.compile(agent_c.loss, backend=args.compile)  # attributes forward to the loss
-            t1 = time.perf_counter()
-            for _ in range(2 * agent_c.cfg.updates_per_sample):  # first call and any recompile
-                agent_c.update()
-            results[f"compile_s_b{b}"] = round(time.perf_counter() - t1, 2)
-            contenders["torchrl_compiled"] = agent_c.update
+        if backend:
+            contenders["torchrl_compiled"] = compiled_agent(
+                rollouts, world, spec, backend, results, f"b{b}", batch_size=b
+            ).update
         if b == 32:
             results["buffer_transitions"] = len(agent.buffer)
             results["updates_per_sample"] = agent.cfg.updates_per_sample
@@ -250,10 +298,18 @@ def main() -> None:
         results[f"ratio_k1_vs_plain_b{b}"] = round(median_ratio(r["torchrl_k1"], r["plain"]), 3)
         results[f"ratio_original_vs_plain_b{b}"] = round(median_ratio(r["torchrl_original"], r["plain"]), 3)
         results[f"speedup_vs_original_b{b}"] = round(median_ratio(r["torchrl"], r["torchrl_original"]), 3)
-        if args.compile:
+        if backend:
             results[f"ratio_compiled_vs_plain_b{b}"] = round(median_ratio(r["torchrl_compiled"], r["plain"]), 3)
         print(f"batch {b}: " + ", ".join(f"{k} {statistics.median(v):.0f}/s" for k, v in r.items()))
-    results["compile_backend"] = args.compile
+
+    cnn_section(results, rollouts, world, spec, "cnn", backend, n, reps, warmup)
+    if "crop" in OBS_MODES:  # the metric crop of the outage map, where the environment has it
+        try:
+            crop = collect(frames, obs_mode="crop")
+            cnn_section(results, *crop, "cnn_crop", backend, n, reps, warmup)
+        except Exception as e:  # noqa: BLE001 - reported, the other figures stand
+            results["cnn_crop_error"] = f"{type(e).__name__}: {e}"[:300]
+    results["compile_backend"] = backend
     results["reps"], results["updates_per_rep"] = reps, n
     results["wall_s"] = round(time.perf_counter() - t0, 1)
     print(json.dumps(results))

@@ -276,3 +276,36 @@ def test_replay_state_is_plain_tensors_and_restores_the_priorities_exactly(tmp_p
         idx = np.arange(a.capacity)
         assert np.array_equal(a.at(idx), b.at(idx))
         assert a.query(0, a.capacity) == b.query(0, b.capacity)
+
+
+def test_compiled_loss_is_the_eager_update_and_survives_checkpoints():
+    """agent.compile_loss: the same gradient steps, priorities and checkpoints as the eager loss
+    (the "eager" backend here: one compile, no C++ toolchain; the benchmark times "inductor")."""
+    eager, compiled = make_agent(updates_per_sample=4), make_agent(updates_per_sample=4, compile_loss="eager")
+
+    def lockstep(a, b, steps):
+        rng = torch.get_rng_state(), np.random.get_state()
+        la = [a.update() for _ in range(steps)]
+        torch.set_rng_state(rng[0])
+        np.random.set_state(rng[1])
+        assert [b.update() for _ in range(steps)] == la
+        for p, q in zip(a.net.parameters(), b.net.parameters()):
+            assert torch.equal(p, q)
+        idx = np.arange(a.buffer._sampler._sum_tree.capacity)
+        assert np.array_equal(a.buffer._sampler._sum_tree.at(idx), b.buffer._sampler._sum_tree.at(idx))
+
+    lockstep(eager, compiled, 5)  # a group and one batch of the next: td_errors written back by both
+    buf = io.BytesIO()
+    torch.save(compiled.state_dict(), buf)
+    state = lambda: torch.load(io.BytesIO(buf.getvalue()), weights_only=True)  # noqa: E731
+    resumed = make_agent(updates_per_sample=4)
+    resumed.load_state_dict(state())
+    rng = torch.get_rng_state(), np.random.get_state()
+    lockstep(resumed, compiled, 6)  # a compiled run resumes exactly, here without compiling
+    torch.set_rng_state(rng[0])
+    np.random.set_state(rng[1])
+    compiled.load_state_dict(state())  # and an agent that has compiled loads a checkpoint
+    again = make_agent(updates_per_sample=4)
+    again.load_state_dict(state())
+    lockstep(again, compiled, 6)
+    assert compiled._compiled_loss is not None and resumed._compiled_loss is None

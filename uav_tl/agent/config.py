@@ -66,3 +66,10 @@ class AgentConfig:
     # removes the evaluation-to-evaluation flips of a greedy policy whose action values are
     # near ties (benchmarks/converge.py, variant "no_average").
     policy_average: float = bounded(0.003, ge=0, lt=1)
+    # torch.compile the loss (forward and, through AOTAutograd, backward) with this backend: the
+    # batch goes in as plain tensors, DQNLoss runs inside the compiled region, so the per-call
+    # tensordict and TorchRL bookkeeping is traced away. "none": DQNLoss on the batch eagerly.
+    # The same maths; compiled kernels may round differently from eager ones. Compiling costs
+    # about 15-60 s on the first update (2 CPU cores) and again when trainable parameters change
+    # (fine-tuning's trunk freeze): benchmarks/update_throughput.py measures both.
+    compile_loss: str = bounded("none", choices=("none", "eager", "aot_eager", "inductor"))

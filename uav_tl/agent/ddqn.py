@@ -12,6 +12,10 @@ group of gradient steps or per tensor list instead of per call: the prioritized 
 sampled for ``updates_per_sample`` batches at once (and their priorities written back in
 one call), the soft target update is one ``torch._foreach_lerp_`` over the pairs
 ``SoftUpdate`` would update, and Adam uses its fused (or foreach) kernel.
+With ``agent.compile_loss`` (off by default: compiling costs 15-60 s on 2 cores) the loss
+runs as one ``torch.compile`` region fed the batch's plain tensors, which removes the rest of
+that bookkeeping (the same DQNLoss inside; the CNN learner then runs at about a plain eager
+PyTorch update's rate: 0.9-1.06x, docs/measurements.md).
 ``benchmarks/update_throughput.py`` measures the result against plain PyTorch.
 """
 
@@ -96,6 +100,7 @@ class DDQNAgent:
             self.loss.tensor_keys.priority_weight,  # PER importance weights
         )
         self._soft_pairs = None  # (targets, sources, weight), built on first use
+        self._compiled_loss = None  # agent.compile_loss: (batch keys, compiled function), built on first use
         self._group = None  # the current sample of K batches (holds "index" and "td_error")
         self._batches: list = []  # its batches not used yet, next one last
         self._used = 0  # batches of the group used so far
@@ -157,7 +162,10 @@ class DDQNAgent:
         td_errors of the group go back to the buffer after its last step.
         """
         batch = self._next_batch()
-        loss = self.loss(batch)["loss"]  # writes td_error into the group (see _next_batch)
+        if self.cfg.compile_loss == "none":
+            loss = self.loss(batch)["loss"]  # writes td_error into the group (see _next_batch)
+        else:
+            loss = self._loss_compiled(batch)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         if self.cfg.grad_clip > 0:
@@ -171,6 +179,30 @@ class DDQNAgent:
             avg, online = self._average_pairs
             torch._foreach_lerp_(avg, online, self.cfg.policy_average)
         return float(loss.detach())
+
+    def _loss_compiled(self, batch: TensorDictBase) -> torch.Tensor:
+        """``self.loss(batch)["loss"]`` through ``torch.compile`` (``agent.compile_loss``).
+
+        The compiled function takes the batch's tensors, not the tensordict: dynamo's guards on
+        a tensordict argument cost about a millisecond a call, on plain tensors microseconds. It
+        builds the tensordict and runs ``DQNLoss`` inside the compiled region and returns the
+        loss and the td_error, which is written into the group's rows as the eager loss does.
+        """
+        if self._compiled_loss is None:
+            keys = tuple(k for k in batch.keys(True, True) if k != "td_error")
+            loss_module = self.loss
+
+            def loss_of(*tensors):
+                td = TensorDict({}, batch_size=tensors[0].shape[:1], device=tensors[0].device)
+                for key, value in zip(keys, tensors):
+                    td.set(key, value)
+                return loss_module(td)["loss"], td.get("td_error")
+
+            self._compiled_loss = (keys, torch.compile(loss_of, backend=self.cfg.compile_loss, dynamic=False))
+        keys, fn = self._compiled_loss
+        loss, td_error = fn(*(batch.get(k) for k in keys))
+        batch.get("td_error").copy_(td_error)
+        return loss
 
     def _next_batch(self) -> TensorDictBase:
         if not self._batches:

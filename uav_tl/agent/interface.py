@@ -62,7 +62,7 @@ def observation_layout(env_cfg) -> tuple[int, int]:
     patch's side (``obs_mode=patch``) or the crop's (``obs_mode=crop``); the scalar features and the
     image's channels follow from these two (:func:`uav_tl.env.dynamics.obs_layout`, ``image_layout``)."""
     _, channels, side = obs_layout(env_cfg.obs_mode, env_cfg.patch_size, getattr(env_cfg, "crop_cells", 31))
-    return obs_dim(env_cfg.obs_mode, env_cfg.patch_size, getattr(env_cfg, "crop_cells", 31)), side if channels else 0
+    return obs_dim(env_cfg.obs_mode, env_cfg.patch_size, env_cfg.crop_cells), side if channels else 0
 
 
 def network_signature_for(agent_cfg, env_cfg) -> dict:

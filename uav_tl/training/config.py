@@ -109,5 +109,5 @@ def memory_estimate_bytes(cfg: RunConfig) -> int:
     """Bytes of one collected batch (the collector's, the n-step copy and the stored one) plus
     the full replay buffer: float32 observations and next observations and ~100 bytes of
     actions, rewards, flags and episode statistics per frame."""
-    per_frame = 2 * 4 * obs_dim(cfg.env.obs_mode, cfg.env.patch_size) + 100
+    per_frame = 2 * 4 * obs_dim(cfg.env.obs_mode, cfg.env.patch_size, cfg.env.crop_cells) + 100
     return per_frame * (3 * cfg.train.num_envs * cfg.train.frames_per_env + cfg.agent.buffer_size)

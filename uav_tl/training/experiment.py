@@ -374,7 +374,7 @@ class Experiment:
         cfg = self.cfg
         network = network_signature_for(cfg.agent, cfg.env)  # what the agent will build
         state = load_checkpoint(self.checkpoint_path, expect_network=network)
-        changed = _config_changes(state["config"], asdict(self.cfg))
+        changed = _config_changes(state["config"], asdict(self.cfg), asdict(type(self.cfg)()))
         if changed:
             raise CheckpointError(
                 f"checkpoint {self.checkpoint_path} was made with another config "
@@ -432,19 +432,25 @@ RESUMABLE_CHANGES = {
     "train.checkpoint_every_s",
     "train.progress",
     "train.progress_every_s",
+    "agent.compile_loss",  # the same maths, compiled or not
     "logger",
 }
 
 
-def _config_changes(old: dict, new: dict, prefix: str = "") -> list[str]:
-    out = []
+def _config_changes(old: dict, new: dict, defaults: dict | None = None, prefix: str = "") -> list[str]:
+    """The settings that differ between a checkpoint's config and this run's. A setting the
+    checkpoint predates (absent from ``old``) counts as unchanged while this run keeps its default."""
+    out, defaults = [], defaults or {}
     for key in sorted(set(old) | set(new)):
         path = f"{prefix}{key}"
         if path in RESUMABLE_CHANGES:
             continue
         a, b = old.get(key), new.get(key)
+        if key not in old and key in defaults and b == defaults[key]:
+            continue
         if isinstance(a, dict) and isinstance(b, dict):
-            out += _config_changes(a, b, path + ".")
+            d = defaults.get(key)
+            out += _config_changes(a, b, d if isinstance(d, dict) else {}, path + ".")
         elif a != b:
             out.append(f"{path}: {a!r} -> {b!r}")
     return out
