@@ -26,7 +26,7 @@ from pathlib import Path
 
 from uav_tl import CONF_DIR
 from uav_tl.cities.catalog import LIBRARY_CITIES
-from uav_tl.cities.osm import osm_city_name
+from uav_tl.cities.osm import is_osm_file, osm_city_name
 from uav_tl.cli.version import version_line
 from uav_tl.library import open_library
 
@@ -53,7 +53,7 @@ def city_args(cities: list[str]) -> list[CityArg]:
     """The cities named on the command line; an unknown name or a missing file stops in one line."""
     available, out, unknown = known_cities(), [], []
     for c in cities:
-        if c.lower().endswith((".osm", ".osm.bz2")):
+        if is_osm_file(c):
             if not Path(c).is_file():
                 sys.exit(f"uav-tl: no such OSM file: {c}")
             out.append(CityArg(osm_city_name(c), str(Path(c).resolve())))
@@ -165,10 +165,10 @@ def main(argv=None) -> None:
     )
     for cities_seeds, register in ((todo, "city"), (mg_todo, "fallback")):
         for seed in sorted({s for _, s in cities_seeds}):
-            names = [c for c, s in cities_seeds if s == seed]
-            named = [by_name.get(c, CityArg(c)) for c in names if not by_name.get(c, CityArg(c)).osm_file]
-            files = [by_name[c] for c in names if by_name.get(c, CityArg(c)).osm_file]
-            for group in ([named] if named else []) + [[f] for f in files]:
+            these = [by_name.get(c, CityArg(c)) for c, s in cities_seeds if s == seed]  # M_G's city: a name
+            named = [c for c in these if not c.osm_file]
+            files = [[c] for c in these if c.osm_file]  # each file its own sweep (its own overrides)
+            for group in ([named] if named else []) + files:
                 sweep(group, [seed], register, root, args.jobs, args.progress_every, extra)
     library = open_library(args.library)
     failed = 0

@@ -315,6 +315,25 @@ def _with_areas(city: City, cfg: CityConfig) -> City:
     return dataclasses.replace(city, launch_area=launch, target_area=target)
 
 
+DEFAULT_CITY = CityConfig().name  # "synthetic_a", the shadowing map conf/city/synthetic_a.yaml describes
+
+
+def city_config_of(city: "str | CityConfig | None") -> CityConfig:
+    """The :class:`CityConfig` a city argument stands for: a config as it is; a built-in city's name
+    (:func:`builtin_names`); ``None`` or ``"synthetic_a"``: the default city, ``CityConfig()`` (a
+    960 m x 630 m shadowing map without geometry, the command line's default). An unknown name
+    raises :class:`CityError` listing the known ones."""
+    if isinstance(city, CityConfig):
+        return city
+    if city is None or city == DEFAULT_CITY:
+        return CityConfig()
+    if not isinstance(city, str):
+        raise TypeError(f"city must be a built-in city's name or a CityConfig, got {type(city).__name__}")
+    if city not in builtin_names():
+        raise CityError(f"unknown city {city!r}; built-in cities: {', '.join([DEFAULT_CITY, *builtin_names()])}")
+    return CityConfig(name=city, source="builtin")
+
+
 def _osm_name(osm_file) -> str:
     """``${osm_name:${.osm_file}}`` in ``conf/city/osm.yaml``: the city's name from its file."""
     if osm_file in (None, "", "???"):

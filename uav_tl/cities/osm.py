@@ -60,6 +60,7 @@ class OsmBuildings:
     n_from_levels: int = 0
     n_default_height: int = 0
     n_bad_height_tag: int = 0  # unparsable height tags; those buildings fell back to levels/default
+    default_height_m: float = 9.0  # the height of a building without height or levels tags
     skipped: dict[str, int] = field(default_factory=dict)  # reason -> number of footprints
 
     @property
@@ -73,8 +74,14 @@ class OsmBuildings:
             "n_from_levels": self.n_from_levels,
             "n_default_height": self.n_default_height,
             "n_bad_height_tag": self.n_bad_height_tag,
+            "default_height_m": self.default_height_m,
             "skipped": dict(self.skipped),
         }
+
+
+def is_osm_file(path) -> bool:
+    """Whether a path names an OpenStreetMap file (``.osm`` or ``.osm.bz2``) by its name."""
+    return str(path).lower().endswith((".osm", ".osm.bz2"))
 
 
 def osm_city_name(path) -> str:
@@ -262,6 +269,7 @@ def read_osm(
         origin,
         (float(x_lo), float(x_hi), float(y_lo), float(y_hi)),
         bounds_from="<bounds>" if root.find("bounds") is not None else "nodes",
+        default_height_m=default_levels * level_height,
         skipped=skipped,
     )
     for osm_id, refs, tags in rings:
@@ -361,7 +369,7 @@ def import_warnings(meta: dict) -> list[str]:
     if n and meta.get("n_default_height", 0) / n > 0.5:
         out.append(
             f"{meta['n_default_height']} of {n} buildings have neither height nor building:levels and are "
-            f"{meta.get('default_height_m', 9.0):g} m tall by default"
+            f"{meta['default_height_m']:g} m tall by default"
         )
     return out
 
@@ -408,7 +416,6 @@ def osm_city(
         "origin_latlon": list(osm.origin_latlon),
         "bounds_from": osm.bounds_from,
         **osm.counts(),
-        "default_height_m": read_kwargs.get("default_levels", 3) * read_kwargs.get("level_height", 3.0),
         **clipped_footprints(osm.buildings, window),
         "derived": derived,
     }

@@ -29,8 +29,16 @@ from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from uav_tl.cities import City, CityError
-from uav_tl.cities.catalog import SIONNA_CITIES, CityConfig, build_city, builtin_names, data_path, shipped_city_path
-from uav_tl.cities.osm import import_warnings, osm_city_name
+from uav_tl.cities.catalog import (
+    SIONNA_CITIES,
+    CityConfig,
+    build_city,
+    builtin_names,
+    city_config_of,
+    data_path,
+    shipped_city_path,
+)
+from uav_tl.cities.osm import import_warnings, is_osm_file, osm_city_name
 from uav_tl.cli.config_errors import load_plugins_or_exit
 from uav_tl.cli.version import version_line
 from uav_tl.radio import RadioConfig, RadioMapError, city_radio_map, gain_map_for
@@ -61,11 +69,7 @@ def _city(name: str) -> City:
     return build_city(CityConfig(name=name, source="builtin"))
 
 
-def is_osm_file(arg: str) -> bool:
-    return arg.lower().endswith((".osm", ".osm.bz2"))
-
-
-def city_config_of(arg: str, altitude: float | None = None, n_stations: int | None = None) -> CityConfig:
+def city_arg_config(arg: str, altitude: float | None = None, n_stations: int | None = None) -> CityConfig:
     """The :class:`CityConfig` a command-line city argument stands for: an OSM file, a city YAML
     or a built-in name (see the module's docstring)."""
     if is_osm_file(arg) or arg.lower().endswith((".yaml", ".yml")):
@@ -85,7 +89,7 @@ def city_config_of(arg: str, altitude: float | None = None, n_stations: int | No
                 f"unknown city {arg!r}: give a built-in city ({', '.join(builtin_names())}), "
                 "an OpenStreetMap file (.osm, .osm.bz2) or a city YAML"
             )
-        cfg = CityConfig(name=arg, source="builtin")
+        cfg = city_config_of(arg)
     if altitude is not None:
         cfg.altitude = altitude
     if n_stations is not None:
@@ -94,7 +98,7 @@ def city_config_of(arg: str, altitude: float | None = None, n_stations: int | No
 
 
 def city_of(arg: str, args=None) -> City:
-    return build_city(city_config_of(arg, getattr(args, "altitude", None), getattr(args, "stations", None)))
+    return build_city(city_arg_config(arg, getattr(args, "altitude", None), getattr(args, "stations", None)))
 
 
 def import_summary(city: City) -> dict:

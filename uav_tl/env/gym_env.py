@@ -44,7 +44,7 @@ import dataclasses
 import gymnasium as gym
 import numpy as np
 
-from uav_tl.cities.catalog import CityConfig
+from uav_tl.cities.catalog import CityConfig, city_config_of
 from uav_tl.cities.city import default_areas
 from uav_tl.cities.geometry import Window
 from uav_tl.env import dynamics as dyn
@@ -52,7 +52,7 @@ from uav_tl.env import render as draw
 from uav_tl.env.config import RewardParams, UserModel, WorldConfig
 from uav_tl.env.registration import GYM_ENV_ID, register_gym_env
 from uav_tl.env.users import Area, MovingUsers
-from uav_tl.env.world import city_config_of, city_world, draw_launches, validate_world
+from uav_tl.env.world import city_world, draw_launches, validate_world
 from uav_tl.radio import RadioConfig
 from uav_tl.radio.radio_map import RadioMap
 

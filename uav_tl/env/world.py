@@ -24,8 +24,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from uav_tl.cities.catalog import CityConfig, builtin_names
-from uav_tl.cities.city import CityError
+from uav_tl.cities.catalog import CityConfig, city_config_of
 from uav_tl.env import dynamics as dyn
 from uav_tl.env.config import WorldConfig, paper_world  # noqa: F401  (paper_world: re-exported)
 from uav_tl.env.users import Area, MovingUsers, MultiCityUsers
@@ -73,25 +72,6 @@ def draw_launches(
         cells = rng.integers(0, (geo.nx, geo.ny), size=(int(anywhere.sum()), 2))
         launch[anywhere] = np.asarray(origin) + (cells + 0.5) * geo.cell
     return launch
-
-
-DEFAULT_CITY = CityConfig().name  # "synthetic_a", the shadowing map conf/city/synthetic_a.yaml describes
-
-
-def city_config_of(city: str | CityConfig | None) -> CityConfig:
-    """The :class:`CityConfig` a city argument stands for: a config as it is; a built-in city's name
-    (:func:`~uav_tl.cities.catalog.builtin_names`); ``None`` or ``"synthetic_a"``: the default city,
-    ``CityConfig()`` (a 960 m x 630 m shadowing map without geometry, the command line's default).
-    An unknown name raises :class:`CityError` listing the known ones."""
-    if isinstance(city, CityConfig):
-        return city
-    if city is None or city == DEFAULT_CITY:
-        return CityConfig()
-    if not isinstance(city, str):
-        raise TypeError(f"city must be a built-in city's name or a CityConfig, got {type(city).__name__}")
-    if city not in builtin_names():
-        raise CityError(f"unknown city {city!r}; built-in cities: {', '.join([DEFAULT_CITY, *builtin_names()])}")
-    return CityConfig(name=city, source="builtin")
 
 
 def city_world(city: str | CityConfig | None, radio: RadioConfig | None = None) -> CityMap:

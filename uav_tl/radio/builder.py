@@ -385,8 +385,8 @@ def city_map_for(city_cfg, radio: Optional[RadioConfig] = None) -> CityMap:
     :data:`~uav_tl.cities.catalog.MAP_SOURCES` (no geometry)."""
     radio = radio or RadioConfig()
     radio.validate()
-    check_city_config(city_cfg)
-    if city_cfg.source in MAP_SOURCES:
+    if city_cfg.source in MAP_SOURCES:  # (build_city checks the config of a city with geometry)
+        check_city_config(city_cfg)
         rm = MAP_SOURCES.get(city_cfg.source)(city_cfg, radio)
         x0, x1, y0, y1 = rm.extent
         launch, target = default_areas(Window(x0, y0, x1 - x0, y1 - y0, rm.cell_size))
