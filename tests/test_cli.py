@@ -143,7 +143,7 @@ def test_version_is_uav_tl_s(monkeypatch, capsys):
 def test_help_without_a_strategy_prints_the_composed_config(monkeypatch, capsys):
     assert exit_message(monkeypatch, uav_tl.train.main, "--help") == "0"
     out = capsys.readouterr().out
-    assert "strategy: mg, naive, scratch, selection, transfer" in out  # the groups
+    assert "strategy: generalist, mg, naive, scratch, selection, transfer" in out  # the groups
     assert "  gamma: 0.995" in out and "every_episodes: 50" in out  # YAML and schema defaults alike
 
 
@@ -170,7 +170,7 @@ def test_hydra_lists_groups_without_copying_the_config_store():
     "argv, expected",
     [
         (["--version"], f"uav-tl {uav_tl.__version__} (Hydra "),
-        (["--help"], "strategy: mg, naive, scratch, selection, transfer"),
+        (["--help"], "strategy: generalist, mg, naive, scratch, selection, transfer"),
         (["--hydra-help"], "Hydra (1."),
         (["--cfg", "job"], "every_episodes: 50"),
         (["--info", "defaults"], "uav_tl_schema"),

@@ -22,7 +22,20 @@ from uav_tl.transfer import ExperimentConfig
 
 # each group's default option in conf/config.yaml, and the field of ExperimentConfig it fills
 DEFAULT_OPTIONS = {"agent": "ddqn", "env": "task", "radio": "auto", "logger": "csv", "finetune": "guarded"}
-STRATEGY_BUDGETS = {"scratch": 20_000, "naive": 6_000, "selection": 6_000, "mg": 6_000, "transfer": 6_000}
+STRATEGY_BUDGETS = {
+    "scratch": 20_000,
+    "naive": 6_000,
+    "selection": 6_000,
+    "mg": 6_000,
+    "transfer": 6_000,
+    "generalist": 6_000,
+}
+
+
+def generalist_world_and_agent(cfg: ExperimentConfig) -> None:
+    """What ``env=crop`` and ``agent=cnn`` change (the generalist's strategy and training select them)."""
+    cfg.env.obs_mode, cfg.env.crop_cells, cfg.env.crop_cell_m = "crop", 15, 20.0
+    cfg.agent.network, cfg.agent.channels, cfg.agent.hidden = "cnn", [16, 32], [128]
 
 
 def options(group: str) -> list[str]:
@@ -51,6 +64,8 @@ def test_a_command_line_is_the_python_config_with_its_strategy(strategy):
     python = ExperimentConfig()
     python.city, python.strategy = composed.city, composed.strategy
     python.train.max_episodes = STRATEGY_BUDGETS[strategy]
+    if strategy == "generalist":
+        generalist_world_and_agent(python)
     assert asdict(composed) == asdict(python)
     assert composed.strategy.name == strategy
 
@@ -64,3 +79,17 @@ def test_the_continual_default_is_the_python_default():
     assert asdict(paper) == asdict(CLConfig())
     changed = {k for k, v in asdict(quick).items() if asdict(CLConfig())[k] != v}
     assert changed == {"rounds", "eval_every"}
+
+
+def test_the_generalist_training_is_the_python_config_with_what_it_says():
+    composed = compose_experiment(["+strategy=scratch", "+experiment=generalist"])
+    python = ExperimentConfig()
+    python.city, python.strategy = composed.city, composed.strategy  # the default city, as the file gives it
+    python.agent.eps_init = 1.0
+    generalist_world_and_agent(python)
+    python.cities = ["birmingham", "manchester", "london", "rosslyn"]
+    python.library.register = "generalist"
+    python.agent.eps_decay = 0.9995
+    python.train.max_episodes, python.train.progress_every_s = 40_000, 30.0
+    python.eval.every_episodes, python.eval.window_episodes, python.eval.n_pairs = 500, 1000, 128
+    assert asdict(composed) == asdict(python)

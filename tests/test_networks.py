@@ -145,17 +145,21 @@ def test_the_library_never_hands_weights_to_another_architecture(tmp_path):
         resolve_start(cfg, PAPER_CITIES["york"], lib)
 
 
-def test_federated_averaging_of_cnn_clients():
+@pytest.mark.parametrize("observation", ["patch", "crop"])
+def test_federated_averaging_of_cnn_clients(observation):
+    """FedAvg over a CNN's parameters: the patch CNN and the generalist's crop CNN."""
+    world = PATCH if observation == "patch" else WorldConfig(obs_mode="crop", crop_cells=7, crop_cell_m=20.0)
     mg_city = city_map_for(CityConfig(name="rosslyn", source="builtin"))
     new_city = city_map_for(CityConfig(name="beijing", source="builtin"))
     torch.manual_seed(0)
-    mg = make_agent(CNN, PATCH, Categorical(4)).network_weights()
+    mg = make_agent(CNN, world, Categorical(4)).network_weights()
     cl = CLConfig(rounds=1, local_episodes=1, eval_every=1, num_envs=4, learning_starts=32, frames_per_env=8)
     learner = ContinualLearner(
-        cl, mg_city, new_city, 0.5, mg, env_cfg=PATCH, agent_cfg=CNN, eval_cfg=EvalConfig(n_pairs=4)
+        cl, mg_city, new_city, 0.5, mg, env_cfg=world, agent_cfg=CNN, eval_cfg=EvalConfig(n_pairs=4)
     )
     out = learner.run()
     assert set(out["weights"]) == set(mg) and learner.mg.agent.network_signature()["kind"] == "cnn"
+    assert learner.mg.agent.network_signature().get("in_channels") == (2 if observation == "crop" else None)
     assert any(not torch.equal(out["weights"][k], mg[k]) for k in mg)
 
 

@@ -172,3 +172,120 @@ def test_decided_sources_run_only_what_selection_and_naive_picked(tmp_path):
     rc.preset.sources = "every"
     with pytest.raises(Exception, match="preset.sources='every' is not one of all, decided"):
         Protocol(rc)
+
+
+def _protocol(tmp_path, *overrides):
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from uav_tl.reproduce.config import register
+    from uav_tl.reproduce.protocol import CONF_DIR, Protocol
+
+    register()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose(config_name="reproduce", overrides=["preset=smoke", f"out={tmp_path}", "tracker=csv", *overrides])
+    return Protocol(OmegaConf.to_object(cfg))
+
+
+def test_the_generalist_is_planned_beside_the_other_runs(tmp_path):
+    """generalist: true adds one generalist per library seed to the library stage (the library and
+    every other run unchanged) and, once it is registered, one run from it per seed and new city."""
+    from uav_tl.reproduce.protocol import ExperimentRun, StagePlan
+
+    off_p = _protocol(tmp_path)
+    on_p = _protocol(tmp_path, "preset.experiments.real.generalist=true")
+    off = ExperimentRun(off_p, "real", off_p.preset.experiments["real"])
+    on = ExperimentRun(on_p, "real", on_p.preset.experiments["real"])
+    assert on.library_path == off.library_path  # turning it on adds to the library there is
+    assert [s.run_id for s in on.lib_specs] == [s.run_id for s in off.lib_specs]
+    assert off.generalist_specs == [] and "generalist" not in off.planned()
+    (gen,) = on.generalist_specs
+    cfg = gen.config
+    assert gen.label == "generalist" and gen.cities == ["munich", "etoile"]
+    assert cfg["cities"] == ["munich", "etoile"] and cfg["library"]["register"] == "generalist"
+    assert cfg["env"]["obs_mode"] == "crop" and cfg["agent"]["network"] == "cnn"
+    assert cfg["train"]["max_episodes"] == on_p.preset.generalist_episodes == 60
+    assert cfg["library"]["path"] == str(on.library_path)
+    assert on_p.planned_total() == off_p.planned_total() + 1 + 2  # the generalist, and one run per seed
+
+    plan = StagePlan(
+        city="florence",
+        sources=[{"city": c, "id": f"id-{c}", "converged": True} for c in ("munich", "etoile")],
+        mg_id="id-mg",
+        decision={"chosen": "munich", "chosen_id": "id-munich", "fallback": False},
+        naive={"0": "etoile", "1": "munich"},
+    )
+    # not registered yet: nothing to start from
+    assert [s.run_id for s in on.stage_specs(plan)] == [s.run_id for s in off.stage_specs(plan)]
+    run_dir = on.runs_dir / gen.run_id
+    run_dir.mkdir(parents=True)
+    (run_dir / "results.json").write_text(json.dumps({"library_entry": {"id": "id-gen", "kind": "generalist"}}))
+    specs = on.stage_specs(plan)
+    others = [s for s in specs if s.label != "generalist"]
+    assert [s.run_id for s in others] == [s.run_id for s in off.stage_specs(plan)]
+    runs = [s for s in specs if s.label == "generalist"]
+    assert [(s.seed, s.strategy, s.source_id, s.register) for s in runs] == [
+        (0, "generalist", "id-gen", "none"),
+        (1, "generalist", "id-gen", "none"),
+    ]
+    c = runs[0].config
+    assert c["city"]["name"] == "florence" and c["source_id"] == "id-gen" and c["cities"] == []
+    assert c["env"]["obs_mode"] == "crop" and c["library"]["history"] is False
+    assert c["train"]["max_episodes"] == on_p.preset.transfer_episodes
+
+
+def test_the_generalist_row_is_left_out_when_it_did_not_run():
+    from uav_tl.reproduce import tables as T
+
+    run = {"seed": 0, "label": "scratch", "t_adapt": 10, "converged": True, "budget": 60, "episodes": 10, "final": {}}
+    stage = {"library": ["munich"], "decision": {"chosen": "munich"}, "naive": {}, "runs": [run]}
+    exp = {"stages": {"florence": stage}, "generalist": None}
+    assert not T.has_generalist(exp) and "generalist" not in T.strategy_runs(stage)
+    assert "generalist" not in T.convergence_table(stage)
+    # on, but its runs are not there (yet): the row says so
+    exp = {"stages": {"florence": {**stage, "generalist": {"train_cities": ["munich"], "planned_runs": 2}}}}
+    assert T.has_generalist(exp) and "not run (0 of 2 runs)" in T.generalist_table(exp)
+    gen = [dict(run, label="generalist", t_adapt=5, zero_shot_success=0.5, zero_shot_gain_share=0.1)]
+    groups = T.strategy_runs({**stage, "runs": [run, *gen]})
+    assert list(groups)[-1] == "generalist" and groups["generalist"] == gen
+
+
+@pytest.mark.slow
+def test_smoke_with_the_generalist_has_its_row(tmp_path):
+    """The smallest protocol with the generalist on (the real experiment of the smoke preset,
+    decided sources): it trains over the library cities, starts each seed's run in florence (held
+    out) from it, and the report has its row with zero-shot success, G and T_adapt with CIs."""
+    out = tmp_path / "smoke-generalist"
+    args = (
+        "preset=smoke",
+        f"out={out}",
+        "tracker=csv",
+        "only=[real]",
+        "preset.sources=decided",
+        "preset.experiments.real.generalist=true",
+    )
+    r = reproduce(*args, timeout=900)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    real = summary["experiments"]["real"]
+    (trained,) = real["generalist"]["runs"]
+    assert trained["cities"] == ["munich", "etoile"] and trained["library_entry"]["kind"] == "generalist"
+    stage = real["stages"]["florence"]
+    assert len(stage["runs"]) == stage["planned_runs"]
+    runs = [r for r in stage["runs"] if r["label"] == "generalist"]
+    assert sorted(r["seed"] for r in runs) == [0, 1]
+    assert {r["source_id"] for r in runs} == {trained["library_entry"]["id"]}
+    assert all(r["zero_shot_success"] is not None and r["zero_shot_gain_share"] is not None for r in runs)
+    assert stage["generalist"]["held_out"] is True
+    assert any(s["stage"] == "generalist" and s["runs"] == 1 for s in summary["cost"]["stages"])
+    text = (out / "report.md").read_text()
+    assert "### The generalist" in text and "generalist 60 episodes" in text
+    (row,) = [row for t in tables(text) for row in t if row[0] == "florence (held out)"]
+    assert row[1] == "munich, etoile" and row[2] == "2"
+    for cell in row[2:]:  # seeds, zero-shot success and G, T_adapt, the two reductions: numbers
+        assert re.search(r"\d", cell) and "not run" not in cell, row
+    assert any(row[0].startswith("generalist (fine-tuned") for t in tables(text) for row in t)
+    assert any(row[0] == "florence: generalist" for t in tables(text) for row in t)
+    # the same command again runs nothing
+    r = reproduce(*args, timeout=900)
+    assert r.returncode == 0 and " run(s) in " not in r.stderr, r.stderr[-2000:]

@@ -241,3 +241,13 @@ def test_missing_data_is_skipped(summary, tmp_path):
         for p in paths:
             _check_png(p)
     assert F.make_figures({}, tmp_path / "none", strict=True) == {k: [] for k in F.SECTIONS}
+
+
+def test_the_generalist_has_a_colour_of_its_own(summary):
+    stage = copy.deepcopy(next(iter(next(iter(summary["experiments"].values()))["stages"].values())))
+    stage["runs"].append(dict(stage["runs"][0], label="generalist", source="generalist"))
+    groups = F.strategy_runs(stage)
+    assert list(groups)[-1] == "generalist"
+    colours = F._colours(groups)
+    assert colours["generalist"] == F._FIXED_COLOURS["generalist"]
+    assert list(colours.values()).count(colours["generalist"]) == 1

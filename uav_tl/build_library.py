@@ -4,6 +4,7 @@
     python -m uav_tl.build_library york ottawa --seeds 0,1 --jobs 2
     python -m uav_tl.build_library york district.osm --no-mg     # your own OpenStreetMap file too
     python -m uav_tl.build_library --no-mg --library /data/lib -- train.max_wall_s=60
+    python -m uav_tl.build_library --generalist                  # one map-aware model over the cities
 
 Each city (a ``conf/city`` name, or an ``.osm``/``.osm.bz2`` file, run as ``city=osm
 city.osm_file=<file>``) is trained from scratch (``+strategy=scratch``) and registered as a city
@@ -13,6 +14,10 @@ a progress line every ``--progress-every`` seconds; at the end every run is repo
 T_adapt, or failed with its log), and the command exits non-zero if any run failed. It is
 resumable: a (city, seed) already in the library is skipped, and a run killed midway resumes from
 its checkpoint. Extra Hydra overrides follow ``--``.
+
+``--generalist`` trains, instead, one generalist per seed: a map-aware policy (``env=crop``,
+``agent=cnn``) over all the given cities at once (``+experiment=generalist cities=[...]``),
+registered as kind "generalist" (``+strategy=generalist`` starts from it; docs/generalist.md).
 """
 
 from __future__ import annotations
@@ -132,6 +137,65 @@ def run_report(root: str, register: str, city: str, seed: int, registered: bool)
     return False, f"{city} seed {seed}: FAILED, the run did not finish ({where})"
 
 
+def generalist_run(cities: list[CityArg], seed: int, root: str, progress_s: float, extra: list[str]) -> int:
+    """One generalist training run over ``cities`` (resumed if its folder holds a checkpoint)."""
+    names = [c.osm_file or c.name for c in cities]
+    cmd = [
+        sys.executable,
+        "-m",
+        "uav_tl.train",
+        "+strategy=scratch",
+        "+experiment=generalist",
+        f"cities=[{','.join(names)}]",
+        f"seed={seed}",
+        f"library.path={root}",
+        "resume=true",
+        f"train.progress_every_s={progress_s}",
+        f"hydra.run.dir={generalist_dir(root, seed)}",
+        *extra,
+    ]
+    print("[build_library] " + " ".join(cmd), flush=True)
+    return subprocess.call(cmd)
+
+
+def generalist_dir(root: str, seed: int) -> Path:
+    return Path(root) / "runs" / "generalist" / f"seed{seed}"
+
+
+def build_generalists(library, cities: list[CityArg], seeds: list[int], progress_s: float, extra: list[str]) -> int:
+    """Train the generalists of ``seeds`` over ``cities`` not in the library yet; the number that failed."""
+    names = [c.name for c in cities]
+    done = {e.seed for e in library.list(kind="generalist") if e.extra.get("train_cities") == names}
+    todo = [s for s in seeds if s not in done]
+    root = str(library.root)
+    print(
+        f"[build_library] library {root}: {len(todo)} generalist run(s) over {', '.join(names)} to train; "
+        f"{len(seeds) - len(todo)} already there",
+        flush=True,
+    )
+    for seed in todo:
+        generalist_run(cities, seed, root, progress_s, extra)
+    library = open_library(root)
+    done = {e.seed: e for e in library.list(kind="generalist") if e.extra.get("train_cities") == names}
+    failed = 0
+    for seed in todo:
+        results = generalist_dir(root, seed) / "results.json"
+        if seed in done and results.is_file():
+            r = json.loads(results.read_text())
+            t = r.get("t_adapt_episodes")
+            how = (
+                f"converged in every city, T_adapt = {t} episodes"
+                if t is not None
+                else "did NOT converge in every city"
+            )
+            print(f"[build_library] generalist seed {seed}: registered; {how} ({r['counters']['episodes']} episodes)")
+        else:
+            failed += 1
+            print(f"[build_library] generalist seed {seed}: FAILED (run folder {generalist_dir(root, seed)})")
+    print(f"[build_library] now {len(library.list(kind='generalist'))} generalist(s)", flush=True)
+    return failed
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(prog="python -m uav_tl.build_library", description=__doc__.split("\n\n")[0])
     ap.add_argument("--version", action="version", version=version_line())
@@ -147,6 +211,11 @@ def main(argv=None) -> None:
         "--library", default=None, help="library folder (default: $UAV_TL_LIBRARY or ~/.local/share/uav-tl/library)"
     )
     ap.add_argument("--no-mg", action="store_true", help="do not train the fallback model M_G")
+    ap.add_argument(
+        "--generalist",
+        action="store_true",
+        help="instead: one map-aware generalist per seed over all the cities (+experiment=generalist)",
+    )
     ap.add_argument("--progress-every", type=float, default=30.0, help="seconds between a run's progress lines")
     argv = list(sys.argv[1:] if argv is None else argv)
     extra = argv[argv.index("--") + 1 :] if "--" in argv else []  # Hydra overrides for every run
@@ -155,6 +224,8 @@ def main(argv=None) -> None:
     cities = city_args(args.cities)  # before the library folder is made
     by_name = {c.name: c for c in cities}
     library = open_library(args.library)
+    if args.generalist:
+        sys.exit(1 if build_generalists(library, cities, seeds, args.progress_every, extra) else 0)
     root = str(library.root)
     todo = pending(library, list(by_name), seeds, "city")
     mg_todo = [] if args.no_mg else pending(library, [MG_CITY], seeds, "fallback")

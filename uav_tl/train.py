@@ -2,7 +2,9 @@
 
 ``strategy=<name>`` (without the ``+``) works too. Multirun:
 ``python -m uav_tl.train -m +strategy=scratch city=synthetic_a,synthetic_b seed=0,1,2``
-(add ``hydra/launcher=joblib hydra.launcher.n_jobs=2`` to run two at a time).
+(add ``hydra/launcher=joblib hydra.launcher.n_jobs=2`` to run two at a time). Several cities in
+one run (a generalist, docs/generalist.md):
+``python -m uav_tl.train +strategy=scratch +experiment=generalist city=[york,ottawa]`` (``cities=[...]``).
 
 Installed, the same command is ``uav-tl-train``. Hydra's flags that print instead of running
 (``--help``, ``--hydra-help``, ``--cfg``, ``--info``, ``--shell-completion``) need no strategy;
@@ -34,8 +36,10 @@ def strategies() -> list[str]:
 
 def normalise_argv(argv: list[str]) -> list[str]:
     """``strategy=x`` -> ``+strategy=x``: ``strategy`` is not in conf/config.yaml's defaults list (with it there,
-    ``+strategy=`` fails with "Multiple values for strategy"), so Hydra accepts it only as an addition."""
-    return ["+" + a if a.startswith("strategy=") else a for a in argv]
+    ``+strategy=`` fails with "Multiple values for strategy"), so Hydra accepts it only as an addition.
+    ``city=[a,b,...]`` -> ``cities=[a,b,...]``: a list of cities is a run over several (Hydra would
+    otherwise merge the options of the ``city`` group into one city, the last one winning)."""
+    return ["+" + a if a.startswith("strategy=") else "cities=" + a[5:] if a.startswith("city=[") else a for a in argv]
 
 
 def has_strategy(argv: list[str]) -> bool:

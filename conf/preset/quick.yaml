@@ -4,7 +4,8 @@
 # --matrix). To fit, each new city is fine-tuned only from the models selection and naive
 # transfer pick and from M_G (sources: decided; the full source x target matrix is the transfer
 # benchmark), with 3 seeds, and CL folds with 30 rounds. The real-geometry experiment is
-# preset=real.
+# preset=real. The generalist (tens of minutes of training) does not fit: it is off here, on in
+# preset=real and preset=paper (or add preset.experiments.paper.generalist=true).
 name: quick
 library_seeds: [0]
 scratch_episodes: 20000
@@ -23,3 +24,4 @@ experiments:
     new_cities: [york, ottawa, beijing]
     seeds: [0, 1, 2]
     continual: true
+    generalist: false

@@ -1,10 +1,13 @@
 # The protocol on real geometry (Sionna RT's scenes): a library of munich, etoile and
 # san_francisco, M_G in real_average, florence held out; the quick preset's budgets and
-# sources, 3 seeds (about 20 minutes on 2 CPU cores).
+# sources, 3 seeds (about 20 minutes on 2 CPU cores), plus the generalist: one map-aware policy
+# over the three library scenes (tens of minutes more), fine-tuned on florence over the seeds.
 name: real
 library_seeds: [0]
 scratch_episodes: 20000
 transfer_episodes: 6000
+generalist_episodes: 40000
+generalist_wall_s: 0
 sources: decided
 run_overrides: []
 cl:
@@ -19,3 +22,4 @@ experiments:
     new_cities: [florence]
     seeds: [0, 1, 2]
     continual: false
+    generalist: true

@@ -1,10 +1,13 @@
 # Tiny budgets, for CI: every stage, table and figure of the protocol in a few minutes, on the
 # smallest plan that still has each of them (two library cities, two new cities of which the first
 # is folded into M_G, two seeds). The numbers mean nothing (nothing trains long enough to converge).
+# The generalist is off; preset.experiments.real.generalist=true adds it with a tiny budget
+# (tests/test_reproduce.py).
 name: smoke
 library_seeds: [0]
 scratch_episodes: 60
 transfer_episodes: 60
+generalist_episodes: 60
 run_overrides:
   - train.num_envs=32
   - agent.learning_starts=300

@@ -27,12 +27,13 @@ from pathlib import Path
 from typing import Optional
 
 from omegaconf import OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
 from uav_tl.cities import procedural
 from uav_tl.cities.city import City, CityError, place_stations, seeded_areas
 from uav_tl.cities.features import CityFeatures
 from uav_tl.cities.geometry import Area
-from uav_tl.cities.osm import osm_city, osm_city_name
+from uav_tl.cities.osm import is_osm_file, osm_city, osm_city_name
 from uav_tl.cities.sionna_scenes import sionna_city
 from uav_tl.ranges import bounded
 from uav_tl.registry import Registry
@@ -332,6 +333,36 @@ def city_config_of(city: "str | CityConfig | None") -> CityConfig:
     if city not in builtin_names():
         raise CityError(f"unknown city {city!r}; built-in cities: {', '.join([DEFAULT_CITY, *builtin_names()])}")
     return CityConfig(name=city, source="builtin")
+
+
+def city_arg_config(arg: str, altitude: float | None = None, n_stations: int | None = None) -> CityConfig:
+    """The :class:`CityConfig` a city argument of a command line or of ``cities=[...]`` stands for:
+    an OpenStreetMap file (``.osm``/``.osm.bz2``: named after the file, its altitude and stations
+    derived from the map unless given), a city YAML (the fields of ``conf/city/*.yaml``) or a
+    built-in name. A missing file, a bad YAML or an unknown name raises :class:`CityError`."""
+    if is_osm_file(arg) or arg.lower().endswith((".yaml", ".yml")):
+        if not Path(arg).is_file():
+            raise CityError(f"no such file: {arg}")
+    if is_osm_file(arg):
+        cfg = CityConfig(name=osm_city_name(arg), source="osm", osm_file=str(Path(arg).resolve()))
+    elif arg.lower().endswith((".yaml", ".yml")):
+        try:
+            node = OmegaConf.merge(OmegaConf.structured(CityConfig), OmegaConf.load(arg))
+            cfg = OmegaConf.to_object(node)
+        except (OmegaConfBaseException, ValueError) as err:
+            raise CityError(f"city file {arg}: {str(err).splitlines()[0]}") from None
+    else:
+        if arg not in builtin_names() and arg != DEFAULT_CITY:
+            raise CityError(
+                f"unknown city {arg!r}: give a built-in city ({', '.join(builtin_names())}), "
+                "an OpenStreetMap file (.osm, .osm.bz2) or a city YAML"
+            )
+        cfg = city_config_of(arg)
+    if altitude is not None:
+        cfg.altitude = altitude
+    if n_stations is not None:
+        cfg.n_stations = n_stations
+    return cfg
 
 
 def _osm_name(osm_file) -> str:

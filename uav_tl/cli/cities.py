@@ -22,11 +22,8 @@ import json
 import logging
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
-from omegaconf import OmegaConf
-from omegaconf.errors import OmegaConfBaseException
 
 from uav_tl.cities import City, CityError
 from uav_tl.cities.catalog import (
@@ -34,11 +31,11 @@ from uav_tl.cities.catalog import (
     CityConfig,
     build_city,
     builtin_names,
-    city_config_of,
+    city_arg_config,
     data_path,
     shipped_city_path,
 )
-from uav_tl.cities.osm import import_warnings, is_osm_file, osm_city_name
+from uav_tl.cities.osm import import_warnings
 from uav_tl.cli.config_errors import load_plugins_or_exit
 from uav_tl.cli.version import version_line
 from uav_tl.radio import RadioConfig, RadioMapError, city_radio_map, gain_map_for
@@ -67,34 +64,6 @@ TASK_COLUMNS = [
 
 def _city(name: str) -> City:
     return build_city(CityConfig(name=name, source="builtin"))
-
-
-def city_arg_config(arg: str, altitude: float | None = None, n_stations: int | None = None) -> CityConfig:
-    """The :class:`CityConfig` a command-line city argument stands for: an OSM file, a city YAML
-    or a built-in name (see the module's docstring)."""
-    if is_osm_file(arg) or arg.lower().endswith((".yaml", ".yml")):
-        if not Path(arg).is_file():
-            raise CityError(f"no such file: {arg}")
-    if is_osm_file(arg):
-        cfg = CityConfig(name=osm_city_name(arg), source="osm", osm_file=str(Path(arg).resolve()))
-    elif arg.lower().endswith((".yaml", ".yml")):
-        try:
-            node = OmegaConf.merge(OmegaConf.structured(CityConfig), OmegaConf.load(arg))
-            cfg = OmegaConf.to_object(node)
-        except (OmegaConfBaseException, ValueError) as err:
-            raise CityError(f"city file {arg}: {str(err).splitlines()[0]}") from None
-    else:
-        if arg not in builtin_names():
-            raise CityError(
-                f"unknown city {arg!r}: give a built-in city ({', '.join(builtin_names())}), "
-                "an OpenStreetMap file (.osm, .osm.bz2) or a city YAML"
-            )
-        cfg = city_config_of(arg)
-    if altitude is not None:
-        cfg.altitude = altitude
-    if n_stations is not None:
-        cfg.n_stations = n_stations
-    return cfg
 
 
 def city_of(arg: str, args=None) -> City:

@@ -4,6 +4,8 @@ the transfer history, kept on disk for transfer runs, model selection, continual
 from uav_tl.library.sqlite import SQLiteLibrary, open_library
 from uav_tl.library.store import (
     BUILD_HINT,
+    GENERALIST_CITY,
+    KINDS,
     HistoryRecord,
     LibraryError,
     LibraryMissing,
@@ -17,6 +19,8 @@ from uav_tl.library.store import (
 
 __all__ = [
     "BUILD_HINT",
+    "GENERALIST_CITY",
+    "KINDS",
     "HistoryRecord",
     "LibraryError",
     "LibraryMissing",

@@ -18,7 +18,10 @@ import torch
 from uav_tl.agent.network import SignatureError, build_network, canonical_signature
 from uav_tl.cities.features import FEATURE_NAMES
 
-KINDS = ("city", "fallback")  # "fallback" is M_G, trained in the synthetic average city
+# "fallback" is M_G, trained in the synthetic average city; "generalist" a map-aware model trained
+# over several cities at once (its cities in ``extra["train_cities"]``, city ``GENERALIST_CITY``)
+KINDS = ("city", "fallback", "generalist")
+GENERALIST_CITY = "generalist"
 
 
 BUILD_HINT = "python -m uav_tl.build_library"  # how a user fills a library (named in LibraryMissing's messages)
@@ -50,9 +53,9 @@ class ModelEntry:
 
     id: str = ""  # uuid4 hex
     city: str
-    kind: str  # "city" or "fallback"
+    kind: str  # "city", "fallback" or "generalist"
     version: int = 0  # 1, 2, ... per (city, kind)
-    features: dict  # CityFeatures.as_dict() of the city it was trained in
+    features: dict  # CityFeatures.as_dict() of the city it was trained in (a generalist: their mean)
     config: dict = field(default_factory=dict)  # the training config
     seed: int = 0
     strategy: str = "scratch"  # how it was trained: scratch, a transfer strategy, federated, ...
@@ -288,6 +291,14 @@ class ModelStore(abc.ABC):
             by_city.setdefault(entry.city, []).append(entry)
         best = (best_of(entries) for entries in by_city.values())
         return [e for e in best if e is not None]
+
+    def generalist(self, network: Optional[dict] = None, held_out: Optional[str] = None) -> Optional[ModelEntry]:
+        """The newest generalist (kind "generalist") of ``network``; with ``held_out``, the newest
+        of those whose training cities leave that city out (None if there is none)."""
+        entries = of_network(self.list(kind="generalist"), network)
+        if held_out is not None:
+            entries = [e for e in entries if held_out not in e.extra.get("train_cities", [])]
+        return entries[-1] if entries else None
 
     def fallback(self, network: Optional[dict] = None) -> Optional[ModelEntry]:
         """The newest M_G (kind "fallback") of ``network`` (None: of any network), or None."""

@@ -350,7 +350,8 @@ def create_app(oran=None, config: Optional[ORANConfig] = None) -> FastAPI:
         summary="Library entries, oldest first",
     )
     def models(
-        kind: Optional[str] = Query(None, pattern="^(city|fallback)$"), city: Optional[str] = Query(None, max_length=64)
+        kind: Optional[str] = Query(None, pattern="^(city|fallback|generalist)$"),
+        city: Optional[str] = Query(None, max_length=64),
     ):
         return oran.models(kind=kind, city=city)
 

@@ -16,6 +16,7 @@ __getattr__, __dir__, __all__ = lazy_exports(
             "FallbackWarning",
             "GainMapCache",
             "city_map_for",
+            "city_maps_for",
             "city_radio_map",
             "gain_map_for",
             "radio_map_from_gain",

@@ -23,7 +23,16 @@ from typing import Optional
 import numpy as np
 
 from uav_tl.cities import Area, City, Window, default_areas
-from uav_tl.cities.catalog import MAP_SOURCES, as_area, build_city, check_areas, check_city_config, data_path
+from uav_tl.cities.catalog import (
+    MAP_SOURCES,
+    CityConfig,
+    as_area,
+    build_city,
+    check_areas,
+    check_city_config,
+    city_arg_config,
+    data_path,
+)
 from uav_tl.radio.analytic import CHANNEL_MODEL, analytic_path_gain
 from uav_tl.radio.antenna import AntennaPlan
 from uav_tl.radio.config import CHANNELS, AntennaConfig, RadioConfig  # noqa: F401  (defined there, re-exported)
@@ -400,3 +409,15 @@ def city_map_for(city_cfg, radio: Optional[RadioConfig] = None) -> CityMap:
     cm.radio_map.extra["summary"] = radio_summary(cm.radio_map)
     log.info(format_radio_summary(cm.radio_map.extra["summary"]))
     return cm
+
+
+def city_maps_for(cities: list, radio: Optional[RadioConfig] = None) -> dict[str, CityMap]:
+    """``{name: CityMap}`` of several city arguments (built-in names, ``.osm`` files, city YAMLs or
+    :class:`~uav_tl.cities.catalog.CityConfig`), as a run over several cities trains in. The same
+    city twice is refused: it would weigh that city double without saying so."""
+    cfgs = [c if isinstance(c, CityConfig) else city_arg_config(c) for c in cities]
+    names = [c.name for c in cfgs]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise ValueError(f"cities=[...] names {', '.join(twice)} more than once")
+    return {c.name: city_map_for(c, radio) for c in cfgs}

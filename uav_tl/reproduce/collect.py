@@ -48,9 +48,11 @@ def run_record(spec: RunSpec, run_dir: Path) -> Optional[dict]:
         "curve": r["curve"],
         "final": r.get("final") or {},
         "zero_shot_success": dip.get("zero_shot_success"),
+        "zero_shot_gain_share": dip.get("zero_shot_gain_share"),
         "dip": dip.get("dip"),
         "radio_map": r.get("radio_map"),
         "run_dir": str(run_dir),
+        **({"cities": list(spec.cities), "library_entry": r.get("library_entry")} if spec.cities else {}),
     }
 
 
@@ -99,6 +101,12 @@ def collect_experiment(er: ExperimentRun) -> dict:
             "runs": runs[city],
             "planned_runs": len(planned[city]),
         }
+        if exp.generalist:
+            stages[city]["generalist"] = {
+                "train_cities": list(exp.library),
+                "held_out": city not in exp.library,
+                "planned_runs": sum(s.label == "generalist" for s in planned[city]),
+            }
         selected[city] = plan.decision["chosen"]
         weights, tau = plan.decision.get("weights"), plan.decision.get("tau")
     weights = weights or asdict(SimilarityWeights())
@@ -123,6 +131,15 @@ def collect_experiment(er: ExperimentRun) -> dict:
         "library_planned": len(planned["library"]),
         "stages": stages,
         "cl": None,
+        # the generalist's training runs (one per library seed) when the experiment has one
+        "generalist": {
+            "train_cities": list(exp.library),
+            "runs": runs["generalist"],
+            "planned_runs": len(planned["generalist"]),
+            "ids": {str(k): v for k, v in er.generalist_ids().items()},
+        }
+        if exp.generalist
+        else None,
     }
     if "continual" in planned or (exp.continual and er.library_path.exists() and len(er.cl_versions()) > 1):
         versions = er.cl_versions()
@@ -181,7 +198,10 @@ def versions() -> dict:
 def cost(protocol: Protocol, experiments: dict[str, dict]) -> dict:
     stages = []
     for name, e in experiments.items():
-        groups = {"library": e["library_runs"], **{c: s["runs"] for c, s in e["stages"].items()}}
+        groups = {"library": e["library_runs"]}
+        if e.get("generalist"):
+            groups["generalist"] = e["generalist"]["runs"]  # its training, over the library cities
+        groups.update({c: s["runs"] for c, s in e["stages"].items()})
         if e.get("cl"):
             groups["continual"] = [r for r in e["cl"]["runs"] if r["label"] != "M_G"]
         for stage, runs in groups.items():

@@ -48,6 +48,10 @@ class ProtocolExperiment:
     new_cities: List[str] = field(default_factory=list)  # deployed in order; each joins the library
     seeds: List[int] = bounded(factory=lambda: [0, 1, 2, 3, 4], ge=0)  # per strategy and new city
     continual: bool = False  # fold the new cities (all but the last) into M_G, judge on the last
+    # also train a generalist (one map-aware policy, env=crop + agent=cnn, over all the library cities
+    # at once) per library seed in the library stage, and fine-tune it in each new city over the seeds:
+    # the report's "generalist" row (docs/reproduction.md, "The generalist")
+    generalist: bool = False
 
 
 @dataclass
@@ -58,6 +62,11 @@ class PresetConfig:
         5000, ge=1
     )  # the paper's budgets; the shipped presets set the new task's (docs/task.md, 7)
     transfer_episodes: int = bounded(2000, ge=1)
+    # the generalist's training run (experiments with generalist: true): its budget in episodes
+    # (conf/experiment/generalist.yaml's 40 000) and wall-clock limit (0: none); its fine-tuning in
+    # each new city has transfer_episodes, like every other transfer
+    generalist_episodes: int = bounded(40000, ge=1)
+    generalist_wall_s: float = bounded(0.0, ge=0)
     run_overrides: List[str] = field(default_factory=list)  # Hydra overrides of every training run
     # which library models each new city is fine-tuned from: "all" (every one, so the report can
     # rank them) or "decided" (only what selection and naive transfer picked, plus M_G)

@@ -85,6 +85,7 @@ _FIXED_COLOURS = {
     "naive": "#8c510a",
     "M_G^1": "#1b9e77",
     "M_G^2": "#e66101",
+    "generalist": "#08306b",  # navy: the runs from the generalist (a model of several cities)
 }
 # no greys, purples, reds or browns: those are the fixed strategies' colours
 _PALETTE = [

@@ -11,6 +11,12 @@ For each experiment of the preset:
 3. ``continual`` (optional): M_G folded with every new city but the last (the CL rApp's
    ``update_fallback``), each version fine-tuned on the last city over the seeds.
 
+With ``generalist: true`` in an experiment, its library stage also trains one generalist per
+library seed (``+strategy=scratch +experiment=generalist cities=[<library>]``: one map-aware policy
+over all the library cities at once, registered as kind "generalist"), and each new city's stage
+fine-tunes it over the seeds (``+strategy=generalist source_id=<its id>``; a new city is never a
+library city, so it is held out): the report's "generalist" row.
+
 Selection and naive transfer are decisions, not runs of their own: a run's training depends
 only on its start model, city, seed and config, so "selection, seed s" *is* the run from the
 selected model with seed s. Every run is keyed by a hash of its resolved config and of the
@@ -46,7 +52,7 @@ from uav_tl import CONF_DIR
 from uav_tl.atomic import write_text
 from uav_tl.cities.catalog import CityConfig, build_city, builtin_names
 from uav_tl.config import register_configs
-from uav_tl.library import SQLiteLibrary
+from uav_tl.library import GENERALIST_CITY, SQLiteLibrary
 from uav_tl.ranges import range_errors
 from uav_tl.reproduce.config import SLURM_SETTINGS, SUBMITIT_SETTINGS, ProtocolExperiment, ReproduceConfig
 from uav_tl.transfer.strategies import resolve_start
@@ -134,29 +140,38 @@ class RunSpec:
     experiment: str
     stage: str
     city: str
-    label: str  # "scratch", a source city, "M_G", "M_G^1", ...
-    strategy: str  # scratch | transfer | mg
+    label: str  # "scratch", a source city, "M_G", "M_G^1", "generalist", ...
+    strategy: str  # scratch | transfer | mg | generalist
     seed: int
     budget: int
     register: str = "none"
     source: Optional[str] = None  # the source model's city
     source_id: Optional[str] = None
+    # a run over several cities at once (the generalist's training: +experiment=generalist cities=[...]);
+    # empty: a run in ``city``
+    cities: list[str] = field(default_factory=list)
+    history: bool = True  # append the run to the library's transfer history
+    extra: list[str] = field(default_factory=list)  # this run's own overrides, after the preset's
     key: str = ""
     run_id: str = ""
     config: dict = field(default_factory=dict)
 
     def overrides(self, library: Path, logger: list[str], extra: list[str]) -> list[str]:
+        where = (
+            ["+experiment=generalist", f"cities=[{','.join(self.cities)}]"] if self.cities else [f"city={self.city}"]
+        )
         o = [
             f"+strategy={self.strategy}",
-            f"city={self.city}",
+            *where,
             f"seed={self.seed}",
             f"train.max_episodes={self.budget}",
             f"library.path={library}",
             f"library.register={self.register}",
-            "library.history=true",
+            f"library.history={str(self.history).lower()}",
             "train.progress=false",
             *logger,
             *extra,
+            *self.extra,
         ]
         return o + ([f"source_id={self.source_id}"] if self.source_id else [])
 
@@ -384,7 +399,7 @@ class Protocol:
         n = 0
         for exp in self.experiments().values():
             seeds, lib_seeds = len(exp.seeds), len(self.preset.library_seeds)
-            n += len(exp.library) * lib_seeds + 1
+            n += len(exp.library) * lib_seeds + 1 + (lib_seeds if exp.generalist else 0)
             n += sum(self.stage_runs_at_most(exp, i) for i in range(len(exp.new_cities)))
             if exp.continual and len(exp.new_cities) > 1:
                 n += (len(exp.new_cities) - 1) * (1 + seeds)
@@ -392,9 +407,11 @@ class Protocol:
 
     def stage_runs_at_most(self, exp: ProtocolExperiment, i: int) -> int:
         """Runs of the i-th new city's stage: per seed scratch, M_G and the library's sources (all
-        of them, or with sources=decided at most selection's pick and the seed's naive draw)."""
+        of them, or with sources=decided at most selection's pick and the seed's naive draw), and
+        the generalist when the experiment has one."""
         sources = len(exp.library) + i
-        return len(exp.seeds) * ((sources if self.preset.sources == "all" else min(2, sources)) + 2)
+        per_seed = (sources if self.preset.sources == "all" else min(2, sources)) + 2 + int(exp.generalist)
+        return len(exp.seeds) * per_seed
 
     # ---------------------------------------------------------------- running
     def run(self) -> None:
@@ -572,9 +589,12 @@ class ExperimentRun:
         self.root = protocol.out / name
         self.runs_dir = self.root / "runs"
         self.lib_specs = self.library_specs()
+        self.generalist_specs = self.generalist_training_specs() if exp.generalist else []
         lib_hash = hashlib.sha256(",".join(sorted(s.key for s in self.lib_specs)).encode()).hexdigest()[:10]
-        self.library_path = self.root / f"library-{lib_hash}"  # another library config, another library
-        for s in self.lib_specs:
+        # another library config, another library; the generalist is not in the hash: turning it
+        # on adds it to the library there is (no city model or decision depends on it)
+        self.library_path = self.root / f"library-{lib_hash}"
+        for s in self.lib_specs + self.generalist_specs:
             s.config["library"]["path"] = str(self.library_path)
 
     def spec(self, **kw) -> RunSpec:
@@ -614,16 +634,66 @@ class ExperimentRun:
         )
         return specs
 
+    def generalist_training_specs(self) -> list[RunSpec]:
+        """One generalist per library seed, over every library city at once (conf/experiment/
+        generalist.yaml's command: ``+strategy=scratch +experiment=generalist cities=[...]``)."""
+        pre = self.p.preset
+        wall = [f"train.max_wall_s={pre.generalist_wall_s}"] if pre.generalist_wall_s else []
+        return [
+            self.spec(
+                stage="library",
+                city=GENERALIST_CITY,
+                label="generalist",
+                strategy="scratch",
+                seed=s,
+                budget=pre.generalist_episodes,
+                register="generalist",
+                cities=list(self.exp.library),
+                extra=wall,
+            )
+            for s in pre.library_seeds
+        ]
+
+    def generalist_ids(self) -> dict[int, str]:
+        """Library seed -> the library id of the generalist its run registered (the seeds whose
+        run has finished and registered one)."""
+        out = {}
+        for s in self.generalist_specs:
+            path = self.runs_dir / s.run_id / "results.json"
+            if path.exists():
+                entry = json.loads(path.read_text()).get("library_entry") or {}
+                if entry.get("id"):
+                    out[s.seed] = entry["id"]
+        return out
+
+    def generalist_for(self, seed: int) -> Optional[tuple[int, str]]:
+        """(library seed, id) of the generalist a new city's run with ``seed`` starts from, None
+        while there is none: the i-th seed takes the generalist of library seed i mod n (with one
+        library seed, every seed starts from the same generalist, as every transfer run starts from
+        the same library model)."""
+        ids, lib_seeds = self.generalist_ids(), list(self.p.preset.library_seeds)
+        lib_seed = lib_seeds[self.exp.seeds.index(seed) % len(lib_seeds)]
+        return (lib_seed, ids[lib_seed]) if lib_seed in ids else None
+
     def library(self):
         return SQLiteLibrary(self.library_path)
 
     def run(self) -> None:
         self.root.mkdir(parents=True, exist_ok=True)
-        self.p.launch(self.name, "library", self.lib_specs, self.runs_dir)
+        # the generalists first: the longest runs of the stage start first
+        self.p.launch(self.name, "library", self.generalist_specs + self.lib_specs, self.runs_dir)
         self.stop_if_failed("library")
         lib = self.library()
         if lib.fallback() is None or not lib.similarity_entries():
             raise ProtocolError(f"{self.name}: the library stage left no M_G or no city model in {self.library_path}")
+        missing = [s for s in self.generalist_specs if s.seed not in self.generalist_ids()]
+        if missing:
+            run_dir = self.runs_dir / missing[0].run_id
+            entry = json.loads((run_dir / "results.json").read_text()).get("library_entry") or {}
+            raise ProtocolError(
+                f"{self.name}: the generalist of library seed {missing[0].seed} finished but was not registered "
+                f"({entry.get('refused', 'no library entry in its results')}); remove {run_dir} to train it again"
+            )
         for i, city in enumerate(self.exp.new_cities):
             plan = self.plan_stage(city)
             specs = self.stage_specs(plan)
@@ -729,11 +799,28 @@ class ExperimentRun:
                     register="city" if plan.mg_id == chosen else "none",
                 )
             )
+            start = self.generalist_for(seed) if self.exp.generalist else None
+            if start is not None:  # a new city is never a library city: the generalist never saw it
+                specs.append(
+                    self.spec(
+                        stage=plan.city,
+                        city=plan.city,
+                        label="generalist",
+                        strategy="generalist",
+                        seed=seed,
+                        budget=pre.transfer_episodes,
+                        source=GENERALIST_CITY,
+                        source_id=start[1],
+                        history=False,  # not a transfer between two cities (learned weights fit those)
+                    )
+                )
         return specs
 
     def planned(self) -> dict[str, list[RunSpec]]:
         """The specs of every stage planned so far (the report's view of this experiment)."""
         out = {"library": self.lib_specs}
+        if self.generalist_specs:
+            out["generalist"] = self.generalist_specs
         for city in self.exp.new_cities:
             if self.stage_file(city).exists():
                 out[city] = self.stage_specs(self.plan_stage(city))

@@ -46,6 +46,28 @@ def _embed(paths: list[Path], root: Path, prefix: str | None = None) -> str:
     return "\n\n".join(f"![{Path(p).stem}]({Path(p).relative_to(root).as_posix()})" for p in chosen)
 
 
+def _generalist_section(e: dict, pre: dict) -> list[str]:
+    gen = e.get("generalist") or {}
+    cities = ", ".join(gen.get("train_cities") or e["library_cities"])
+    return [
+        "### The generalist",
+        "",
+        f"One map-aware policy (observation `env=crop`, network `agent=cnn`) trained over every library "
+        f"city at once ({cities}; `+strategy=scratch +experiment=generalist`, at most "
+        f"{pre.get('generalist_episodes', 'nan')} episodes, one per library seed), then started in each new "
+        "city, which it never trained in: **zero-shot** is its greedy evaluation there before any "
+        f"fine-tuning, then it is fine-tuned with the transfer budget ({pre['transfer_episodes']} episodes; "
+        "`+strategy=generalist source_id=<its id>`). Its network is not the library models' (crop and CNN "
+        "against the 5 x 5 patch), so this compares strategies, not weights; it is never one of the "
+        "sources selection and naive transfer pick from, nor of the selection regret's.",
+        "",
+        T.generalist_training_table(e),
+        "",
+        T.generalist_table(e),
+        "",
+    ]
+
+
 def render(summary: dict, figures: dict[str, list[Path]], out: Path) -> str:
     pre, code, cost = summary["preset"], summary["code"], summary["cost"]
     seeds = {name: e["seeds"] for name, e in summary["experiments"].items()}
@@ -64,7 +86,12 @@ def render(summary: dict, figures: dict[str, list[Path]], out: Path) -> str:
                 (
                     "preset",
                     f"{pre['name']} (budgets: scratch {pre['scratch_episodes']}, transfer {pre['transfer_episodes']} "
-                    f"episodes; CL {pre['cl']['rounds']} rounds; sources: {pre.get('sources', 'all')})",
+                    + (
+                        f"episodes, generalist {pre.get('generalist_episodes')} "
+                        if any(T.has_generalist(e) for e in summary["experiments"].values())
+                        else ""
+                    )
+                    + f"episodes; CL {pre['cl']['rounds']} rounds; sources: {pre.get('sources', 'all')})",
                 ),
                 (
                     "seeds",
@@ -133,6 +160,7 @@ def render(summary: dict, figures: dict[str, list[Path]], out: Path) -> str:
                 "",
                 T.improvement_table(e),
                 "",
+                *(_generalist_section(e, pre) if T.has_generalist(e) else []),
                 "### Outage and regret of the final models",
                 "",
                 T.quality_table(e),

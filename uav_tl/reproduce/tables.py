@@ -19,6 +19,9 @@ PAPER_SCRATCH = {"york": 1380, "ottawa": 1340, "beijing": 1090}
 PAPER_BEST_TRANSFER = {"york": 880, "ottawa": 750, "beijing": 590}
 PAPER_REDUCTION = "44-56 %"
 DERIVED = ("selection", "naive")  # strategies that are decisions over the runs, not runs of their own
+# the runs from the generalist (a model of several cities, not a library city model): a strategy of
+# its own, never one of the sources that selection, naive transfer and the selection regret rank
+GENERALIST = "generalist"
 
 
 # ------------------------------------------------------------------ statistics
@@ -66,9 +69,10 @@ def strategy_runs(stage: dict) -> dict[str, list[dict]]:
 
     Labels: ``scratch``, each library source (in the order of ``stage["library"]``), any other
     label found (``M_G^1`` ...), ``M_G``, then the derived ``selection`` (the runs whose label
-    is ``decision["chosen"]``, or ``M_G`` when ``decision["fallback"]``) and ``naive`` (for
-    seed s, the run labelled ``stage["naive"][str(s)]`` with seed s). A label with no run is
-    left out. Runs that already carry the label ``selection`` or ``naive`` are kept as they are.
+    is ``decision["chosen"]``, or ``M_G`` when ``decision["fallback"]``), ``naive`` (for
+    seed s, the run labelled ``stage["naive"][str(s)]`` with seed s) and last ``generalist`` (the
+    runs from the generalist). A label with no run is left out. Runs that already carry the label
+    ``selection`` or ``naive`` are kept as they are.
     """
     stage = stage or {}
     runs = [r for r in (stage.get("runs") or []) if isinstance(r, dict)]
@@ -76,7 +80,7 @@ def strategy_runs(stage: dict) -> dict[str, list[dict]]:
     for r in runs:
         by.setdefault(str(r.get("label") or r.get("strategy") or "?"), []).append(r)
     order = ["scratch", *[str(c) for c in (stage.get("library") or [])]]
-    rest = sorted(k for k in by if k not in order and k not in ("M_G", *DERIVED))
+    rest = sorted(k for k in by if k not in order and k not in ("M_G", *DERIVED, GENERALIST))
     out = {k: by[k] for k in [*order, *rest, "M_G"] if k in by}
     decision = stage.get("decision") or {}
     chosen = "M_G" if decision.get("fallback") else decision.get("chosen")
@@ -91,6 +95,8 @@ def strategy_runs(stage: dict) -> dict[str, list[dict]]:
         naive = [r for r in runs if str(r.get("seed")) in picks and str(r.get("label")) == picks[str(r.get("seed"))]]
         if naive:
             out["naive"] = naive
+    if GENERALIST in by:
+        out[GENERALIST] = by[GENERALIST]
     return out
 
 
@@ -194,8 +200,12 @@ def convergence_table(stage: dict) -> str:
         if not runs:
             continue
         d = describe([t_adapt(r) for r in runs])
-        name = {"selection": f"selection (→ {chosen})", "naive": "naive (random library model)"}.get(label, label)
-        if label not in ("scratch", "selection", "naive", "M_G"):
+        name = {
+            "selection": f"selection (→ {chosen})",
+            "naive": "naive (random library model)",
+            GENERALIST: "generalist (fine-tuned; never trained here)",
+        }.get(label, label)
+        if label not in ("scratch", "selection", "naive", "M_G", GENERALIST):
             name = f"transfer from {label}"
         final = [r["final"].get("success_rate") for r in runs if r["final"].get("success_rate") is not None]
         rows.append(
@@ -246,12 +256,106 @@ def improvement_table(exp: dict) -> str:
     )
 
 
+def _mean_ci(values: list[float], digits: int = 3) -> str:
+    """A mean with its 95 % Student-t CI over seeds, or "nan" without values."""
+    if not values:
+        return "nan"
+    d = describe(values)
+    ci = f" [{fmt(d['lo'], digits)}, {fmt(d['hi'], digits)}]" if d["n"] > 1 else " (1 seed)"
+    return fmt(d["mean"], digits) + ci
+
+
+def has_generalist(exp: dict) -> bool:
+    """Whether the experiment ran the generalist (``generalist: true`` in its preset)."""
+    return bool(exp.get("generalist")) or any(
+        st.get("generalist") or any(r.get("label") == GENERALIST for r in st.get("runs") or [])
+        for st in (exp.get("stages") or {}).values()
+    )
+
+
+def generalist_table(exp: dict) -> str:
+    """Per new city, the runs from the generalist (a map-aware model trained over every library city
+    at once, never in this one): its zero-shot success and G (the evaluation before any fine-tuning),
+    its T_adapt when fine-tuned, and T_adapt against scratch and selection (seed-paired)."""
+    rows = []
+    for city, st in exp["stages"].items():
+        g = {"scratch": [], "selection": [], GENERALIST: [], **strategy_runs(st)}
+        runs, info = g[GENERALIST], st.get("generalist") or {}
+        trained = ", ".join(info.get("train_cities") or []) or "the library cities"
+        held = "held out" if info.get("held_out", True) else "NOT held out"
+        if not runs:
+            planned = info.get("planned_runs", 0)
+            rows.append([f"{city} ({held})", trained, f"not run (0 of {planned} runs)", *["not run (0)"] * 5])
+            continue
+        d = describe([t_adapt(r) for r in runs])
+        zs = [r["zero_shot_success"] for r in runs if r.get("zero_shot_success") is not None]
+        zg = [r["zero_shot_gain_share"] for r in runs if r.get("zero_shot_gain_share") is not None]
+        rows.append(
+            [
+                f"{city} ({held})",
+                trained,
+                f"{len(runs)}",
+                _mean_ci(zs),
+                _mean_ci(zg),
+                f"{fmt(d['mean'])} ± {fmt(d['ci95'])} ({len(runs) - not_converged(runs)}/{len(runs)} converged)",
+                reduction(paired_reduction(runs, g["scratch"])),
+                reduction(paired_reduction(runs, g["selection"])),
+            ]
+        )
+    return markdown_table(
+        [
+            "new city",
+            "generalist trained over",
+            "seeds",
+            "zero-shot success [95 % CI]",
+            "zero-shot G [95 % CI]",
+            "T_adapt fine-tuned (mean ± 95 % CI)",
+            "generalist vs scratch: reduction [95 % CI]",
+            "generalist vs selection: reduction [95 % CI]",
+        ],
+        rows,
+    )
+
+
+def generalist_training_table(exp: dict) -> str:
+    """The generalist's training runs (one per library seed): convergence over all its cities at
+    once, episodes flown, and its final success and G in each city."""
+    gen = exp.get("generalist") or {}
+    rows = []
+    for r in sorted(gen.get("runs") or [], key=lambda r: r["seed"]):
+        cities = (r.get("final") or {}).get("cities") or {}
+        per_city = ", ".join(
+            f"{c} {fmt(m.get('success_rate'), 2)} / {fmt(m.get('gain_share'), 2)}" for c, m in cities.items()
+        )
+        rows.append(
+            [
+                f"seed {r['seed']}",
+                f"yes, at {fmt(r['t_adapt'])} episodes" if r["converged"] else f"no (budget {fmt(r['budget'])})",
+                fmt(r["episodes"]),
+                fmt(r["wall_s"] / 60, 1),
+                per_city or "nan",
+            ]
+        )
+    if not rows:
+        rows.append([f"not run (0 of {gen.get('planned_runs', 0)} runs)", "nan", "nan", "nan", "nan"])
+    return markdown_table(
+        [
+            "library seed",
+            "converged in every city",
+            "episodes flown",
+            "wall (min)",
+            "final success / G per training city",
+        ],
+        rows,
+    )
+
+
 def quality_table(exp: dict) -> str:
     """Final greedy evaluation of the models each strategy ends with (the best models)."""
     rows = []
     for city, st in exp["stages"].items():
         for label, runs in strategy_runs(st).items():
-            if label not in ("scratch", "selection", "naive", "M_G") or not runs:
+            if label not in ("scratch", "selection", "naive", "M_G", GENERALIST) or not runs:
                 continue
             fin = [r["final"] for r in runs if r["final"]]
             succ = [f["success_rate"] for f in fin]
@@ -290,7 +394,7 @@ def selection_regret_table(exp: dict) -> str:
     rows = []
     for city, st in exp["stages"].items():
         g = {"selection": [], **strategy_runs(st)}
-        sources = {k: v for k, v in g.items() if k not in ("scratch", *DERIVED) and v}
+        sources = {k: v for k, v in g.items() if k not in ("scratch", *DERIVED, GENERALIST) and v}
         means = {k: describe([t_adapt(r) for r in v])["mean"] for k, v in sources.items()}
         best = min(means, key=means.get)
         chosen = st["decision"]["chosen"]
@@ -383,7 +487,7 @@ def paper_claims_table(summary: dict, experiment: str = "paper") -> str:
     fewer = [c for c in stages if mean[c]["selection"] < mean[c]["scratch"]]
     red = {c: paired_reduction(g[c]["selection"], g[c]["scratch"]) for c in stages}
     red_n = {c: paired_reduction(g[c]["selection"], g[c]["naive"]) for c in stages}
-    sources = {c: {k: v for k, v in g[c].items() if k not in ("scratch", *DERIVED) and v} for c in stages}
+    sources = {c: {k: v for k, v in g[c].items() if k not in ("scratch", *DERIVED, GENERALIST) and v} for c in stages}
     worse = [(c, k) for c in stages for k in sources[c] if mean[c][k] > mean[c]["scratch"]]
     # a source that never converged within a budget below scratch's T_adapt: its T_adapt is unknown
     undecided = [
@@ -395,6 +499,7 @@ def paper_claims_table(summary: dict, experiment: str = "paper") -> str:
     all_sources = (summary.get("preset") or {}).get("sources", "all") == "all"  # else claim 4 is not measured
     censored = censored_note([r for c in stages for r in g[c]["selection"]])
     claim4 = ["4. a dissimilar source can be worse than scratch", "1 case named (Rosslyn)"]
+    n_pairs = sum(len(v) - 3 - (GENERALIST in v) for v in mean.values())  # scratch, selection, naive
     rows = [
         [
             "1. selection needs fewer episodes than scratch in every new city",
@@ -428,7 +533,7 @@ def paper_claims_table(summary: dict, experiment: str = "paper") -> str:
         else [
             *claim4,
             "; ".join(f"{k} in {c} ({fmt(mean[c][k])} vs {fmt(mean[c]['scratch'])})" for c, k in worse)
-            or f"no source slower than scratch (0 of {sum(len(v) - 3 for v in mean.values())} source-city pairs)",
+            or f"no source slower than scratch (0 of {n_pairs} source-city pairs)",
             f"{'holds' if worse else 'not seen'}: {len(worse)} source-city pair(s)"
             + (
                 f"; {len(undecided)} undecided ({', '.join(f'{k} in {c}' for c, k in undecided)}: "

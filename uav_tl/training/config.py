@@ -10,10 +10,13 @@ Nothing here imports torch or TorchRL: the command line reads the schema without
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import List, Optional
 
 from uav_tl.agent.config import AgentConfig
-from uav_tl.cities.catalog import CityConfig
+from uav_tl.cities.catalog import CityConfig, city_arg_config, city_config_errors
+from uav_tl.cities.city import CityError
+from uav_tl.cities.osm import is_osm_file, osm_city_name
 from uav_tl.env.config import WorldConfig
 from uav_tl.env.dynamics import obs_dim
 from uav_tl.radio.config import RadioConfig
@@ -81,6 +84,9 @@ class RunConfig:
     device: str = "cpu"
     resume: bool = False
     city: CityConfig = field(default_factory=CityConfig)
+    # train in several cities at once (built-in names, .osm files or city YAMLs): one batched world
+    # over all of them (env.obs_mode=crop), evaluated in each; empty: the one city of ``city``
+    cities: List[str] = field(default_factory=list)
     radio: RadioConfig = field(default_factory=RadioConfig)
     env: WorldConfig = field(default_factory=WorldConfig)
     agent: AgentConfig = field(default_factory=AgentConfig)
@@ -88,18 +94,57 @@ class RunConfig:
     eval: EvalConfig = field(default_factory=EvalConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
 
+    @property
+    def run_city(self) -> str:
+        """The name the run goes by: its city's, or for a run over several cities ``cities_label``."""
+        return cities_label(self.cities) if self.cities else self.city.name
+
     def range_errors(self) -> list[str]:
         """What fits the ranges setting by setting but not the machine: the memory one collection
         and the replay buffer take (an estimate; refused above half of the available memory)."""
+        errors = self.cities_errors()
         need = memory_estimate_bytes(self)
         available = available_memory_bytes()
         if available is None or need <= MEMORY_SHARE * available:
-            return []
-        return [
+            return errors
+        return errors + [
             f"train.num_envs={self.train.num_envs} x train.frames_per_env={self.train.frames_per_env} frames per "
             f"collection and agent.buffer_size={self.agent.buffer_size} need about {gib(need)}, more than half of "
             f"the {gib(available)} this machine has available"
         ]
+
+    def cities_errors(self) -> list[str]:
+        """What is wrong with ``cities=[...]``: an unknown city or missing file, a city twice, or an
+        observation that reads one map's size (a world of several cities observes with the crop)."""
+        if not self.cities:
+            return []
+        errors, names = [], []
+        for arg in self.cities:
+            try:
+                cfg = city_arg_config(arg)
+            except CityError as err:
+                errors.append(f"cities: {err}")
+                continue
+            names.append(cfg.name)
+            errors += [f"cities: {e}" for e in city_config_errors(cfg)]
+        twice = sorted({n for n in names if names.count(n) > 1})
+        if twice:
+            errors.append(f"cities: {', '.join(twice)} given more than once")
+        if self.env.obs_mode != "crop":
+            errors.append(
+                f"cities=[...] trains one world over several maps, which observes with env.obs_mode=crop only "
+                f"(got {self.env.obs_mode!r}, which reads one map's size): add env=crop"
+            )
+        return errors
+
+
+def cities_label(cities: List[str]) -> str:
+    """The name of a run over several cities (its run folder, its logs): the cities joined by ``+``,
+    or their number and the first two when there are more than three."""
+    names = [osm_city_name(c) if is_osm_file(c) else Path(c).name.split(".")[0] for c in cities]
+    if len(names) <= 3:
+        return "+".join(names)
+    return f"{len(names)}cities-{names[0]}+{names[1]}+more"
 
 
 MEMORY_SHARE = 0.5  # of the available memory one run may plan to use

@@ -162,3 +162,50 @@ def task_report(
     out["best_blind_gain_share"] = max(v["gain_share"] for v in blind)
     out["blind_policies_passing"] = sum(v["passes"] for v in blind)
     return out
+
+
+class CitiesEvaluator:
+    """The evaluation of a run over several cities: each city's own :class:`Evaluator` (its fixed
+    pairs, optimum and map-blind reference), the same greedy policy flown in every one.
+
+    ``evaluate`` returns the mean success and G over the cities (``success_rate``, ``gain_share``,
+    ...) and each city's metrics under ``cities``; the criterion holds when it holds in **every**
+    city, so a policy that has learnt one map and not the others has not converged."""
+
+    def __init__(self, evaluators: dict[str, Evaluator]):
+        if not evaluators:
+            raise ValueError("a several-city evaluation needs at least one city")
+        self.evaluators = evaluators
+        self.cfg = next(iter(evaluators.values())).cfg
+
+    @property
+    def optimal_cost(self) -> np.ndarray:
+        return np.concatenate([e.optimal_cost for e in self.evaluators.values()])
+
+    @property
+    def blind_cost(self) -> np.ndarray:
+        return np.concatenate([e.blind_cost for e in self.evaluators.values()])
+
+    @property
+    def map_gap(self) -> float:
+        """The mean over the cities of each one's map gap."""
+        return float(np.mean([e.map_gap for e in self.evaluators.values()]))
+
+    def evaluate(self, actor: Callable) -> dict:
+        per_city = {name: e.evaluate(actor) for name, e in self.evaluators.items()}
+        out = {}
+        for key in next(iter(per_city.values())):
+            values = [m[key] for m in per_city.values() if m[key] is not None and np.isfinite(m[key])]
+            out[key] = float(np.mean(values)) if values else None
+        out["min_success_rate"] = min(m["success_rate"] for m in per_city.values())
+        gains = [m["gain_share"] for m in per_city.values()]
+        out["min_gain_share"] = float(min(gains)) if all(np.isfinite(g) for g in gains) else float("nan")
+        out["cities_passing"] = sum(self.evaluators[c].meets_criterion(m) for c, m in per_city.items())
+        out["cities"] = per_city
+        return out
+
+    def meets_criterion(self, metrics: dict) -> bool:
+        per_city = metrics.get("cities")
+        if per_city is None:  # one city's metrics
+            return next(iter(self.evaluators.values())).meets_criterion(metrics)
+        return all(self.evaluators[c].meets_criterion(m) for c, m in per_city.items())

@@ -3,6 +3,10 @@
 Read top to bottom, one run is:
   city -> radio map -> batched world (+ a fixed evaluation set scored by the planner)
   -> agent (uav_tl.agent.make_agent) -> collector -> [collect, store, update, evaluate, checkpoint]* -> results.json
+
+A run over several cities (``cities=[york,ottawa,...]``) is the same loop: one batched world over
+all their maps (:class:`~uav_tl.env.MultiCityWorld`), each city evaluated on its own pairs, and
+convergence when the criterion holds in every city (:class:`~uav_tl.training.evaluation.CitiesEvaluator`).
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ from tqdm.auto import tqdm
 from uav_tl.agent import network_signature_for
 from uav_tl.atomic import STORAGE_ERRNOS, StorageError, write_text
 from uav_tl.lock import FolderLock
-from uav_tl.radio import CityMap, city_map_for
+from uav_tl.radio import CityMap, city_map_for, city_maps_for
 from uav_tl.ranges import check_ranges
 from uav_tl.training.callbacks import Callback
 from uav_tl.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
@@ -49,18 +53,19 @@ class Experiment:
         callbacks: Iterable[Callback] = (),
         init_weights: Optional[dict] = None,
         init_label: str = "the given weights",
-        city_map: Optional[CityMap] = None,
+        city_map: CityMap | dict[str, CityMap] | None = None,
         run_name: Optional[str] = None,
     ):
         """``init_weights``: a Q-network state dict to start from instead of random weights
         (``init_label`` names it in errors); ``city_map``: the city's map if the caller has built it
-        already (else built from ``cfg.city``); ``run_name``: the loggers' name for the run.
+        already (else built from ``cfg.city``; for a run over ``cfg.cities``, ``{name: CityMap}``);
+        ``run_name``: the loggers' name for the run.
         How a transferred model is fine-tuned is a callback's business
         (:class:`uav_tl.transfer.FineTune`), through :attr:`eps_init` and :attr:`learning_paused`."""
         self.cfg, self.run_dir = cfg, Path(run_dir)
         self._given_city_map = city_map
         self.init_weights, self.init_label = init_weights, init_label
-        self.run_name = run_name or f"{cfg.city.name}-s{cfg.seed}"
+        self.run_name = run_name or f"{cfg.run_city}-s{cfg.seed}"
         # exploration: epsilon = max(eps_min, eps_init * decay ** episodes); None: agent.eps_init
         self.eps_init: Optional[float] = None
         # set by a callback's on_collected to store a batch without gradient steps
@@ -102,15 +107,20 @@ class Experiment:
         saved = self._read_checkpoint() if cfg.resume and self.checkpoint_path.exists() else None
         torch.set_num_threads(cfg.num_threads)
         self._seed_everything(cfg.seed)
-        self.city_map = self._given_city_map or city_map_for(cfg.city, cfg.radio)
-        self.radio_map = self.city_map.radio_map
-        if self.radio_map.provenance.channel_model != "sionna-rt":
-            print(
-                f"[uav-tl] city {cfg.city.name!r}: radio map from {self.radio_map.provenance.channel_model!r}, "
-                f"not ray-traced {self.radio_map.provenance.notes}".rstrip()
-            )
+        given = self._given_city_map
+        if cfg.cities:
+            self.city_maps = given if isinstance(given, dict) else city_maps_for(cfg.cities, cfg.radio)
+            self.city_map = None  # several: city_maps
+        else:
+            self.city_map = given or city_map_for(cfg.city, cfg.radio)
+            self.city_maps = {cfg.city.name: self.city_map}
+        self.radio_map = next(iter(self.city_maps.values())).radio_map  # the (first) city's
+        for name, cm in self.city_maps.items():
+            p = cm.radio_map.provenance
+            if p.channel_model != "sionna-rt":
+                print(f"[uav-tl] city {name!r}: radio map from {p.channel_model!r}, not ray-traced {p.notes}".rstrip())
         parts = make_run(
-            self.city_map,
+            self.city_map or self.city_maps,
             cfg.env,
             cfg.agent,
             cfg.eval,
@@ -241,8 +251,10 @@ class Experiment:
             if last
             else ""
         )
+        if last and "cities" in last:
+            evaluated += f", {last['cities_passing']}/{len(last['cities'])} cities passing"
         print(
-            f"[{self.cfg.city.name} seed {self.cfg.seed}] {c['episodes']}/{self.cfg.train.max_episodes} episodes, "
+            f"[{self.cfg.run_city} seed {self.cfg.seed}] {c['episodes']}/{self.cfg.train.max_episodes} episodes, "
             f"train success {success:.2f}, eps {eps:.3f}{evaluated}, {c['wall_s']:.0f} s",
             flush=True,
         )
@@ -301,15 +313,18 @@ class Experiment:
                 )
         else:
             conv["streak"], conv["streak_start"] = 0, None
-        self.logger.log({f"eval/{k}": v for k, v in metrics.items()}, step=c["episodes"])
+        scalars = {f"eval/{k}": v for k, v in metrics.items() if k != "cities"}
+        for city, m in metrics.get("cities", {}).items():  # a run over several cities: each one's too
+            scalars.update({f"eval/{city}/{k}": v for k, v in m.items()})
+        self.logger.log(scalars, step=c["episodes"])
         for cb in self.callbacks:
             cb.on_evaluation(self, metrics)
         return metrics
 
     def results(self) -> dict:
         cfg = self.cfg
-        return {
-            "city": cfg.city.name,
+        out = {
+            "city": cfg.run_city,
             "seed": cfg.seed,
             "converged": self.convergence["t_adapt_episodes"] is not None,
             "t_adapt_episodes": self.convergence["t_adapt_episodes"],
@@ -322,21 +337,33 @@ class Experiment:
                 "window_episodes": cfg.eval.window_episodes,
                 "every_episodes": cfg.eval.every_episodes,
                 "eval_pairs": cfg.eval.n_pairs,
+                **({"in_every_city": True} if cfg.cities else {}),
             },
             "counters": dict(self.counters),
             "final": self.curve[-1] if self.curve else None,
             "curve": self.curve,
-            "radio_map": asdict(self.radio_map.provenance),
-            "radio_summary": self.radio_map.extra.get("summary"),  # channel, tracing time, rays, no-ray, outage share
-            "city_features": self.city_map.city.features().as_dict() if self.city_map.city else None,
-            # what an imported city's import did (buildings used / skipped, height sources, clipped area)
-            "city_import": self.city_map.city.meta
-            if self.city_map.city and self.city_map.city.source == "osm"
-            else None,
             "optimal_cost_mean": float(self.evaluator.optimal_cost.mean()),
             "blind_cost_mean": float(self.evaluator.blind_cost.mean()),
             "map_gap": self.evaluator.map_gap,
-            "areas": {"launch": asdict(self.city_map.launch_area), "target": asdict(self.city_map.target_area)},
+        }
+        per_city = {name: self._city_results(name, cm) for name, cm in self.city_maps.items()}
+        if cfg.cities:  # each city's own radio map, summary, features, map gap and areas
+            out["cities"] = per_city
+        else:
+            out.update(per_city[cfg.city.name])
+        return out
+
+    def _city_results(self, name: str, cm: CityMap) -> dict:
+        city = cm.city
+        ev = self.evaluator.evaluators[name] if self.cfg.cities else self.evaluator
+        return {
+            "radio_map": asdict(cm.radio_map.provenance),
+            "radio_summary": cm.radio_map.extra.get("summary"),  # channel, tracing time, rays, no-ray, outage share
+            "city_features": city.features().as_dict() if city else None,
+            # what an imported city's import did (buildings used / skipped, height sources, clipped area)
+            "city_import": city.meta if city and city.source == "osm" else None,
+            "map_gap": ev.map_gap,
+            "areas": {"launch": asdict(cm.launch_area), "target": asdict(cm.target_area)},
         }
 
     # checkpoints ------------------------------------------------------------------------

@@ -1,6 +1,6 @@
-"""One factory for what every training caller builds: the batched world of a city, the agent,
-the evaluator on the city's fixed launch/target pairs, and the collector that flies the agent's
-policy in the world. :class:`~uav_tl.training.Experiment` and the federated clients of continual
+"""One factory for what every training caller builds: the batched world of a city (or of several),
+the agent, the evaluator on each city's fixed launch/target pairs, and the collector that flies the
+agent's policy in the world. :class:`~uav_tl.training.Experiment` and the federated clients of continual
 learning both start here."""
 
 from __future__ import annotations
@@ -11,16 +11,16 @@ import torch
 from torchrl.collectors import Collector
 
 from uav_tl.agent import Agent, make_agent
-from uav_tl.env import UAVWorld, WorldConfig
+from uav_tl.env import MultiCityWorld, UAVWorld, WorldConfig
 from uav_tl.radio import CityMap
-from uav_tl.training.evaluation import EvalConfig, Evaluator
+from uav_tl.training.evaluation import CitiesEvaluator, EvalConfig, Evaluator
 
 
 @dataclass
 class RunParts:
     env: UAVWorld
     agent: Agent
-    evaluator: Evaluator
+    evaluator: Evaluator | CitiesEvaluator
     collector: Collector
 
     def close(self) -> None:
@@ -28,7 +28,7 @@ class RunParts:
 
 
 def make_run(
-    city_map: CityMap,
+    city_map: CityMap | dict[str, CityMap],
     env_cfg: WorldConfig,
     agent_cfg,
     eval_cfg: EvalConfig,
@@ -39,10 +39,27 @@ def make_run(
     device: str | torch.device = "cpu",
 ) -> RunParts:
     """World (``num_envs`` UAVs), agent (``agent.algorithm`` with ``agent.network``), evaluator and a
-    collector of ``num_envs * frames_per_env`` frames per batch, for ``city_map``."""
-    launch, target = city_map.launch_area, city_map.target_area
-    env = UAVWorld(city_map.radio_map, env_cfg, launch, target, num_envs=num_envs, seed=seed, device=device)
-    evaluator = Evaluator(city_map.radio_map, env_cfg, launch, target, eval_cfg)
+    collector of ``num_envs * frames_per_env`` frames per batch, for ``city_map``; for several cities
+    (``{name: CityMap}``) one :class:`~uav_tl.env.MultiCityWorld` and a :class:`CitiesEvaluator`."""
+    if isinstance(city_map, dict):
+        maps = list(city_map.values())
+        env = MultiCityWorld(
+            [(m.radio_map, m.launch_area, m.target_area) for m in maps],
+            env_cfg,
+            num_envs=num_envs,
+            seed=seed,
+            device=device,
+        )
+        evaluator = CitiesEvaluator(
+            {
+                name: Evaluator(m.radio_map, env_cfg, m.launch_area, m.target_area, eval_cfg)
+                for name, m in city_map.items()
+            }
+        )
+    else:
+        launch, target = city_map.launch_area, city_map.target_area
+        env = UAVWorld(city_map.radio_map, env_cfg, launch, target, num_envs=num_envs, seed=seed, device=device)
+        evaluator = Evaluator(city_map.radio_map, env_cfg, launch, target, eval_cfg)
     agent = make_agent(agent_cfg, env_cfg, env.action_spec_unbatched, device=device)
     collector = Collector(
         env,

@@ -1,5 +1,6 @@
 """Transfer learning between cities (docs/method.md §4): the command line's config, similarity of
-cities, the strategies that pick a source model, fine-tuning, and a run recorded in the library.
+cities, the strategies that pick a source model, fine-tuning, a run recorded in the library, and a
+model's zero-shot evaluation in a city.
 
 Names load on first use (:mod:`uav_tl.lazy`): the command line's schema
 (:mod:`uav_tl.transfer.config`) is read without torch."""
@@ -30,5 +31,6 @@ __getattr__, __dir__, __all__ = lazy_exports(
             "similarity",
         ],
         "uav_tl.transfer.strategies": ["StartRequest", "StartingPoint", "resolve_start", "run_experiment"],
+        "uav_tl.transfer.zero_shot": ["entry_run_config", "evaluate_zero_shot"],
     },
 )

@@ -21,6 +21,7 @@ STRATEGIES = Registry(
         "selection": "uav_tl.transfer.strategies:model_selection",
         "mg": "uav_tl.transfer.strategies:fallback_model",
         "transfer": "uav_tl.transfer.strategies:given_source",
+        "generalist": "uav_tl.transfer.strategies:generalist_model",
     },
 )
 
@@ -31,7 +32,7 @@ class StrategyConfig:
 
     name: str = bounded(
         "scratch", choices=STRATEGIES
-    )  # scratch | naive | selection | mg | transfer (from source= or source_id=)
+    )  # scratch | naive | selection | mg | transfer (from source= or source_id=) | generalist
     selectable: str = bounded(
         "converged", choices=("converged", "all")
     )  # library models naive/selection may pick: "converged" (met the
@@ -45,14 +46,17 @@ class StrategyConfig:
     w_map_size: float = bounded(0.2, ge=0)
     w_stations: float = bounded(0.2, ge=0)
     learned_weights: bool = False  # selection: weights fitted on the library's transfer history
+    # generalist: only a generalist trained without the run's city ("held_out"), or the newest one
+    # even if it trained there ("any": not a test of generalisation, and the results say so)
+    generalist_pick: str = bounded("held_out", choices=("held_out", "any"))
 
 
 @dataclass
 class LibraryConfig:
     path: Optional[str] = None  # None: $UAV_TL_LIBRARY or ~/.local/share/uav-tl/library
     register: str = bounded(
-        "city", choices=("city", "fallback", "none")
-    )  # what the trained model becomes: "city", "fallback" (M_G) or "none"
+        "city", choices=("city", "fallback", "generalist", "none")
+    )  # what the trained model becomes: "city", "fallback" (M_G), "generalist" (a run over cities=[...]) or "none"
     history: bool = True  # append every run (scratch baselines too) to the transfer history
 
 
@@ -86,3 +90,22 @@ class ExperimentConfig(RunConfig):
     source_id: Optional[str] = None  # transfer from this library entry (e.g. one version of M_G); wins over source
     finetune: FineTuneConfig = field(default_factory=FineTuneConfig)
     library: LibraryConfig = field(default_factory=LibraryConfig)
+
+    def range_errors(self) -> list[str]:
+        """The run's own (memory, ``cities``) plus what does not fit together with where it starts
+        and what it registers: a model of several cities is a generalist, and a generalist needs them."""
+        errors = super().range_errors()
+        register, several = self.library.register, bool(self.cities)
+        if several and register in ("city", "fallback"):
+            errors.append(
+                f"library.register={register} files the model under one city, and this run trains over "
+                "cities=[...]: use library.register=generalist (or none)"
+            )
+        if register == "generalist" and not several:
+            errors.append("library.register=generalist is for a run over several cities: give cities=[...]")
+        if several and self.strategy.name in ("naive", "selection"):
+            errors.append(
+                f"strategy {self.strategy.name!r} picks a model by the run's one city; a run over cities=[...] "
+                "starts from scratch, a given source (strategy=transfer) or a generalist"
+            )
+        return errors

@@ -21,8 +21,10 @@ import numpy as np
 
 from uav_tl.agent import describe_signature, network_signature_for
 from uav_tl.cities import CityFeatures
+from uav_tl.cities.features import FEATURE_NAMES
 from uav_tl.library import (
     BUILD_HINT,
+    GENERALIST_CITY,
     HistoryRecord,
     LibraryError,
     LibraryMissing,
@@ -33,7 +35,7 @@ from uav_tl.library import (
     open_library,
     same_network,
 )
-from uav_tl.radio import city_map_for
+from uav_tl.radio import city_map_for, city_maps_for
 from uav_tl.training import Callback, Experiment
 from uav_tl.transfer.config import STRATEGIES, ExperimentConfig
 from uav_tl.transfer.finetune import FineTune
@@ -116,7 +118,9 @@ class StartRequest:
         mine = {e.id for e in of_network(entries, self.network)}
         others = [describe_signature(e.network) for e in entries if e.id not in mine]
         if not others:
-            return f"(train it with `{BUILD_HINT}`)" if kind == "fallback" else ""
+            if kind == "fallback":
+                return f"(train it with `{BUILD_HINT}`)"
+            return f"(train one with `{BUILD_HINT} --generalist`)" if kind == "generalist" else ""
         return (
             f"for this run's network {describe_signature(self.network)} (it holds models of "
             f"{', '.join(sorted(set(others)))}: a library never hands weights to another architecture)"
@@ -152,6 +156,43 @@ def naive_transfer(req: StartRequest) -> tuple[ModelEntry, dict]:
     else:  # random
         entry = pool[int(np.random.default_rng(s.naive_seed + req.cfg.seed).integers(len(pool)))]
     return entry, {"naive_pick": s.naive_pick}
+
+
+def generalist_model(req: StartRequest) -> tuple[ModelEntry, dict]:
+    """The library's newest generalist (a map-aware model trained over several cities) of this run's
+    network that never trained in the run's city; with ``strategy.generalist_pick=any``, the newest
+    one even if it did (``decision["held_out"]`` says which)."""
+    cfg, library = req.cfg, req.need_library()
+    city = cfg.city.name
+    entry = library.generalist(req.network, held_out=city)
+    if entry is None and cfg.strategy.generalist_pick == "any":
+        entry = library.generalist(req.network)
+    if entry is None:
+        trained_here = library.generalist(req.network)
+        why = (
+            f"the library's generalists of this network all trained in {city} (pass "
+            "strategy.generalist_pick=any to start from one anyway: not a test of generalisation)"
+            if trained_here is not None
+            else f"the library has no generalist {req.other_networks('generalist')}".rstrip()
+        )
+        raise LibraryMissing(
+            f"strategy 'generalist' needs a generalist model that never saw {city}: {why}; train one with "
+            f"`{BUILD_HINT} --generalist` (or python -m uav_tl.train +strategy=scratch +experiment=generalist)"
+        )
+    decision = generalist_decision(entry, city)
+    if not decision["held_out"]:
+        print(
+            f"[uav-tl] WARNING: the generalist {entry.id[:8]} trained in {city}: this run is not held out", flush=True
+        )
+    return entry, decision
+
+
+def generalist_decision(entry: ModelEntry, city: str) -> dict:
+    """A generalist's cities and whether ``city`` is held out from them (empty for other kinds)."""
+    if entry.kind != "generalist":
+        return {}
+    train_cities = list(entry.extra.get("train_cities", []))
+    return {"train_cities": train_cities, "held_out": city not in train_cities}
 
 
 def model_selection(req: StartRequest) -> tuple[ModelEntry, dict]:
@@ -248,7 +289,7 @@ def resolve_start(
                 f"source_id={cfg.source_id}: that model is a {describe_signature(entry.network)} network, this run "
                 f"builds {describe_signature(req.network)}"
             )
-        decision = {"forced_source_id": cfg.source_id}
+        decision = {"forced_source_id": cfg.source_id, **generalist_decision(entry, cfg.city.name)}
     elif cfg.source is not None:
         entry = req.need_library().best_for_city(cfg.source, req.network)
         if entry is None:
@@ -290,6 +331,7 @@ class LibraryRecorder(Callback):
         parent = self.start.entry
         entry = None
         weights = exp.agent.network_weights() if cfg.library.register != "none" else {}
+        several = bool(cfg.cities)
         if weights:
             try:
                 check_weights(exp.agent.network_signature(), weights)  # also when there is no city to store it under
@@ -299,8 +341,8 @@ class LibraryRecorder(Callback):
                     else self.library.add(
                         ModelEntry(
                             id="",
-                            city=cfg.city.name,
-                            kind="fallback" if cfg.library.register == "fallback" else "city",
+                            city=GENERALIST_CITY if several else cfg.city.name,
+                            kind="fallback" if cfg.library.register == "fallback" else cfg.library.register,
                             version=0,
                             features=self.features.as_dict(),
                             config=asdict(cfg),
@@ -314,7 +356,7 @@ class LibraryRecorder(Callback):
                             network=exp.agent.network_signature(),
                             created_at=0.0,
                             weights_sha256="",
-                            extra={"run_dir": str(exp.run_dir)},
+                            extra={"run_dir": str(exp.run_dir), **self._cities_extra(exp, results)},
                         ),
                         weights,
                     )
@@ -330,7 +372,7 @@ class LibraryRecorder(Callback):
                         "kind": entry.kind,
                         "version": entry.version,
                     }
-        if not cfg.library.history:
+        if not cfg.library.history or several:  # the history is of runs in one (target) city
             return
         self.library.add_history(
             HistoryRecord(
@@ -358,14 +400,39 @@ class LibraryRecorder(Callback):
             )
         )
 
+    @staticmethod
+    def _cities_extra(exp: Experiment, results: dict) -> dict:
+        """A generalist's record: the cities it trained in, and the last evaluation in each."""
+        if not exp.cfg.cities:
+            return {}
+        final = (results.get("final") or {}).get("cities", {})
+        return {
+            "train_cities": list(exp.city_maps),
+            "train_city_final": {
+                c: {k: m.get(k) for k in ("success_rate", "gain_share", "regret_ratio")} for c, m in final.items()
+            },
+        }
+
+
+def mean_features(features: list[CityFeatures]) -> Optional[CityFeatures]:
+    """The mean of several cities' features (a generalist's record), None if none has geometry."""
+    if not features:
+        return None
+    v = np.mean([f.as_vector() for f in features], axis=0)
+    return CityFeatures.from_dict({**dict(zip(FEATURE_NAMES, v)), "n_stations": int(round(v[4]))})
+
 
 def run_experiment(
     cfg: ExperimentConfig, run_dir: str | Path, callbacks=(), start: Optional[StartingPoint] = None
 ) -> dict:
     """One training run of any strategy, recorded in the library. ``start``: a starting point
     decided elsewhere (e.g. by the Near-RT RIC), instead of :func:`resolve_start`."""
-    city_map = city_map_for(cfg.city, cfg.radio)  # built once, for the features and the run
-    features = city_map.city.features() if city_map.city is not None else None
+    if cfg.cities:  # a run over several cities: a generalist (from scratch or from a given model)
+        city_map = city_maps_for(cfg.cities, cfg.radio)
+        features = mean_features([cm.city.features() for cm in city_map.values() if cm.city is not None])
+    else:
+        city_map = city_map_for(cfg.city, cfg.radio)  # built once, for the features and the run
+        features = city_map.city.features() if city_map.city is not None else None
     needs_library = (
         cfg.strategy.name != "scratch"
         or cfg.source is not None
@@ -384,6 +451,6 @@ def run_experiment(
         init_weights=start.weights,
         init_label=(start.source_info() or {}).get("label", "the source model"),
         city_map=city_map,
-        run_name=f"{cfg.city.name}-{cfg.strategy.name}-s{cfg.seed}",
+        run_name=f"{cfg.run_city}-{cfg.strategy.name}-s{cfg.seed}",
     )
     return exp.run()

@@ -1,0 +1,303 @@
+"""The map-aware generalist on cities it never trained in, against model selection and scratch.
+
+Compares, on each held-out city and for each seed:
+* **generalist, zero-shot**: the generalist of that seed (the crop observation and the CNN, trained
+  over ``--train-cities`` at once in one batched world: ``+strategy=scratch +experiment=generalist``)
+  flown greedily with no fine-tuning on the city's fixed evaluation pairs: success, G, and whether it
+  meets the convergence criterion (T_adapt = 0: a frozen greedy policy on fixed pairs scores the same
+  at every evaluation of the window);
+* **generalist, fine-tuned** (``+strategy=generalist``): T_adapt when training goes on from it;
+* **selection** (``+strategy=selection``): the paper's method, the most similar library city's model
+  (scratch models of the same training cities, seed 0, plus M_G) fine-tuned: its zero-shot and T_adapt;
+* **scratch** (``+strategy=scratch``): T_adapt from random weights;
+* **scratch_crop** (optional, ``--arms ...,scratch_crop``): scratch with the generalist's
+  observation and network (``env=crop agent=cnn``), what fine-tuning the generalist saves.
+For context each city's best map-blind policy's G is given (the criterion must reject it: it does on
+every held-out city of the default set). Means come with 95 % Student-t intervals over the seeds; a
+run that never converged counts as its budget in the T_adapt means and is counted apart.
+
+Every run is a ``python -m uav_tl.train`` command (printed), its config saved in its folder under
+``--out``; finished runs are skipped when the command is run again (a killed benchmark resumes, a
+killed run resumes from its checkpoint). ``--arms zero_shot`` measures only the generalist's
+zero-shot, the cheap part. The training cost of the generalists (wall time, episodes) is reported
+next to the cost of the per-city library that selection needs.
+
+    python benchmarks/generalist.py --out /tmp/generalist                      # 5 seeds, all arms
+    python benchmarks/generalist.py --out /tmp/generalist --seeds 0,1 --arms zero_shot
+    python benchmarks/generalist.py --quick --out /tmp/generalist-quick         # minutes: a smoke run
+
+The last line is one JSON object: ``heldout_zero_shot_converged`` (held-out cities where the
+generalist meets the criterion zero-shot for at least half of the seeds), ``heldout_cities``,
+``median_heldout_G`` (median over the held-out cities of the mean zero-shot G over seeds), and
+``cities``: per held-out city, per arm, success, G and T_adapt with their intervals.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+from uav_tl.cities.osm import is_osm_file, osm_city_name
+from uav_tl.library import open_library
+from uav_tl.reproduce.tables import describe
+
+TRAIN_CITIES = (  # the paper's library and new cities' twins but york, and the real scenes but florence
+    "birmingham",
+    "manchester",
+    "london",
+    "rosslyn",
+    "ottawa",
+    "beijing",
+    "munich",
+    "etoile",
+    "san_francisco",
+)
+OSM_CITY = str(Path(__file__).resolve().parents[1] / "uav_tl" / "data" / "osm" / "munich-small.osm")
+HELDOUT = ("florence", "york", OSM_CITY)  # real geometry, a paper city's twin, an OpenStreetMap import
+ARMS = ("zero_shot", "generalist", "selection", "scratch", "scratch_crop")
+DEFAULT_ARMS = ARMS[:4]
+BUDGETS = {"generalist": 6000, "selection": 6000, "scratch": 20000, "scratch_crop": 20000}  # conf/strategy's
+STRATEGY = {"scratch_crop": ["+strategy=scratch", "env=crop", "agent=cnn"]}  # an arm's strategy, if not its name
+
+
+def city_name(arg: str) -> str:
+    return osm_city_name(arg) if is_osm_file(arg) else arg
+
+
+def city_overrides(arg: str) -> list[str]:
+    return ["city=osm", f"city.osm_file={arg}"] if is_osm_file(arg) else [f"city={arg}"]
+
+
+def train(overrides: list[str], run_dir: Path, log: Path) -> int:
+    """One ``python -m uav_tl.train`` run (resumed if its folder holds a checkpoint), its output in ``log``."""
+    if (run_dir / "results.json").is_file():
+        return 0
+    cmd = [sys.executable, "-m", "uav_tl.train", *overrides, "resume=true", f"hydra.run.dir={run_dir}"]
+    print("[generalist] " + " ".join(cmd), flush=True)
+    log.parent.mkdir(parents=True, exist_ok=True)
+    with open(log, "a") as fh:
+        return subprocess.call(cmd, stdout=fh, stderr=subprocess.STDOUT)
+
+
+def build(cmd: list[str]) -> None:
+    print("[generalist] " + " ".join(cmd), flush=True)
+    rc = subprocess.call(cmd)
+    if rc:
+        sys.exit(f"[generalist] failed ({rc}): {' '.join(cmd)}")
+
+
+def generalists(library, train_cities: list[str], seeds: list[int]) -> dict[int, object]:
+    names = [city_name(c) for c in train_cities]
+    return {
+        e.seed: e for e in library.list(kind="generalist") if e.extra.get("train_cities") == names and e.seed in seeds
+    }
+
+
+def run_results(path: Path) -> dict | None:
+    f = path / "results.json"
+    return json.loads(f.read_text()) if f.is_file() else None
+
+
+def summarise(values: list[float]) -> dict:
+    d = describe(values) if values else {"n": 0, "mean": math.nan, "ci95": math.nan}
+    return {"mean": d["mean"], "ci95": d["ci95"], "n": d["n"]}
+
+
+def t_adapt_summary(runs: list[dict], budget: int) -> dict:
+    """T_adapt over the seeds: converged count, median and mean (a run that never converged counts
+    as its budget) with its 95 % interval, and the per-seed values (None: not converged)."""
+    per_seed = {r["seed"]: r["t_adapt_episodes"] for r in runs}
+    as_budget = [budget if t is None else t for t in per_seed.values()]
+    return {
+        "converged": sum(t is not None for t in per_seed.values()),
+        "runs": len(per_seed),
+        "median": statistics.median(as_budget) if as_budget else None,
+        **{k: v for k, v in summarise(as_budget).items() if k != "n"},
+        "per_seed": per_seed,
+        "budget": budget,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", default="generalist-benchmark", help="runs, library and results go here")
+    ap.add_argument("--train-cities", nargs="+", default=list(TRAIN_CITIES))
+    ap.add_argument("--heldout", nargs="+", default=list(HELDOUT), help="names, .osm files or city YAMLs")
+    ap.add_argument("--seeds", default="0,1,2,3,4")
+    ap.add_argument("--arms", default=",".join(DEFAULT_ARMS), help=f"a subset of {','.join(ARMS)}")
+    ap.add_argument("--generalist-wall-s", type=float, default=0.0, help="wall-clock budget per generalist (0: none)")
+    ap.add_argument("--generalist-episodes", type=int, default=40000)
+    ap.add_argument("--jobs", type=int, default=2, help="training runs at a time")
+    ap.add_argument("--quick", action="store_true", help="tiny budgets and two seeds: checks the pipeline only")
+    ap.add_argument("overrides", nargs="*", help="Hydra overrides for every run (after --)")
+    args = ap.parse_args()
+    seeds = [int(s) for s in args.seeds.split(",")]
+    arms = [a for a in args.arms.split(",") if a]
+    unknown = sorted(set(arms) - set(ARMS))
+    if unknown:
+        sys.exit(f"unknown arm(s) {', '.join(unknown)}; choose from {', '.join(ARMS)}")
+    budgets = dict(BUDGETS)
+    extra = list(args.overrides)
+    gen_budget = [f"train.max_wall_s={args.generalist_wall_s}", f"train.max_episodes={args.generalist_episodes}"]
+    if args.quick:
+        seeds = seeds[:2]
+        budgets = {arm: 200 for arm in BUDGETS}
+        extra += ["agent.learning_starts=500", "eval.every_episodes=100"]
+        gen_budget = ["train.max_episodes=300"]
+    out = Path(args.out).resolve()
+    lib_path = out / "library"
+    started = time.perf_counter()
+
+    # 1. the generalists, one per seed, over the training cities
+    build(
+        [sys.executable, "-m", "uav_tl.build_library", *args.train_cities, "--generalist", "--library", str(lib_path)]
+        + ["--seeds", ",".join(map(str, seeds)), "--", *gen_budget, *extra]
+    )
+    library = open_library(lib_path)
+    gens = generalists(library, args.train_cities, seeds)
+    # 2. selection's library: a scratch model of each training city (seed 0) and M_G
+    if "selection" in arms:
+        budget = ["train.max_episodes=200"] if args.quick else []
+        build(
+            [sys.executable, "-m", "uav_tl.build_library", *args.train_cities, "--library", str(lib_path)]
+            + ["--seeds", "0", "--", *budget, *extra]
+        )
+        library = open_library(lib_path)
+
+    # 3. zero-shot, in this process: each seed's generalist frozen in each held-out city
+    from uav_tl.cities.catalog import city_arg_config
+    from uav_tl.env import WorldConfig
+    from uav_tl.radio import city_map_for
+    from uav_tl.training.config import EvalConfig
+    from uav_tl.training.evaluation import task_report
+    from uav_tl.transfer import evaluate_zero_shot
+
+    zero: dict[str, dict[int, dict]] = {}
+    blind: dict[str, dict] = {}
+    for arg in args.heldout:
+        name = city_name(arg)
+        cm = city_map_for(city_arg_config(arg))
+        report = task_report(cm.radio_map, WorldConfig(), cm.launch_area, cm.target_area, EvalConfig())
+        blind[name] = {
+            "map_gap": report["map_gap"],
+            "best_blind_G": report["best_blind_gain_share"],
+            "blind_policies_passing": report["blind_policies_passing"],
+            "optimum_passes": report["policies"]["optimum"]["passes"],
+        }
+        zero[name] = {}
+        for seed, entry in sorted(gens.items()):
+            m = evaluate_zero_shot(entry, library.load_weights(entry.id), cm)
+            zero[name][seed] = m
+            print(
+                f"[generalist] zero-shot {name} seed {seed}: success {m['success_rate']:.2f}, "
+                f"G {m['gain_share']:+.2f}, {'MEETS' if m['passes'] else 'misses'} the criterion",
+                flush=True,
+            )
+
+    # 4. the training arms, --jobs at a time
+    jobs = []
+    for arm in [a for a in arms if a != "zero_shot"]:
+        for arg in args.heldout:
+            for seed in seeds:
+                if arm == "generalist" and seed not in gens:
+                    continue
+                run_dir = out / "runs" / arm / f"{city_name(arg)}-seed{seed}"
+                strategy = STRATEGY.get(arm, [f"+strategy={arm}"])
+                ov = [*strategy, *city_overrides(arg), f"seed={seed}", f"library.path={lib_path}"]
+                ov += ["library.register=none", f"train.max_episodes={budgets[arm]}", "train.progress=false"]
+                if arm == "generalist":
+                    ov.append(f"source_id={gens[seed].id}")
+                jobs.append((ov + extra, run_dir, out / "logs" / arm / f"{city_name(arg)}-seed{seed}.log"))
+    with ThreadPoolExecutor(max(1, args.jobs)) as pool:
+        codes = list(pool.map(lambda j: train(*j), jobs))
+    failed = [str(j[1]) for j, rc in zip(jobs, codes) if rc]
+
+    # 5. the summary
+    cities = {}
+    for arg in args.heldout:
+        name = city_name(arg)
+        z = zero[name]
+        row = {
+            "task": blind[name],
+            "generalist_zero_shot": {
+                "success": summarise([m["success_rate"] for m in z.values()]),
+                "G": summarise([m["gain_share"] for m in z.values()]),
+                "meets_criterion_seeds": sum(m["passes"] for m in z.values()),
+                "seeds": len(z),
+                "per_seed": {s: {k: m[k] for k in ("success_rate", "gain_share", "passes")} for s, m in z.items()},
+            },
+        }
+        for arm in [a for a in arms if a != "zero_shot"]:
+            runs = [r for s in seeds if (r := run_results(out / "runs" / arm / f"{name}-seed{s}")) is not None]
+            dips = [r.get("finetune_dip") or {} for r in runs]
+            finals = [r["final"] for r in runs if r.get("final")]
+            row[arm] = {
+                "t_adapt": t_adapt_summary(runs, budgets[arm]),
+                "final_success": summarise([f["success_rate"] for f in finals]),
+                "final_G": summarise([f["gain_share"] for f in finals]),
+                "zero_shot_G": summarise(
+                    [d["zero_shot_gain_share"] for d in dips if d.get("zero_shot_gain_share") is not None]
+                ),
+                "wall_s": summarise([r["counters"]["wall_s"] for r in runs]),
+                "sources": sorted({(r.get("source") or {}).get("city") or "scratch" for r in runs}),
+            }
+        cities[name] = row
+
+    def cost(*kinds: str) -> dict:
+        runs = []
+        for e in [e for k in kinds for e in library.list(kind=k)]:
+            r = run_results(Path(e.extra.get("run_dir", "")))
+            if r is not None:
+                runs.append(r)
+        return {
+            "models": len(runs),
+            "wall_s_total": sum(r["counters"]["wall_s"] for r in runs),
+            "episodes_total": sum(r["counters"]["episodes"] for r in runs),
+        }
+
+    gen_cost = cost("generalist")
+    mean_g = [cities[n]["generalist_zero_shot"]["G"]["mean"] for n in cities]
+    passing = [n for n in cities if 2 * cities[n]["generalist_zero_shot"]["meets_criterion_seeds"] >= max(1, len(gens))]
+    summary = {
+        "heldout_zero_shot_converged": len(passing) if gens else 0,
+        "heldout_cities": len(cities),
+        "heldout_city_names": list(cities),
+        "median_heldout_G": statistics.median(mean_g) if gens and mean_g else None,
+        "generalist_seeds": sorted(gens),
+        "train_cities": [city_name(c) for c in args.train_cities],
+        "generalist_training": {
+            **gen_cost,
+            "converged_in_every_city": sum(e.converged for e in gens.values()),
+            "train_city_final": {s: e.extra.get("train_city_final") for s, e in gens.items()},
+        },
+        "library_training": cost("city", "fallback") if "selection" in arms else None,  # city models + M_G
+        "cities": cities,
+        "failed_runs": failed,
+        "quick": args.quick,
+        "wall_s": round(time.perf_counter() - started, 1),
+    }
+    summary = plain(summary)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    print(json.dumps(summary))
+
+
+def plain(value):
+    """JSON without NaN (a statistic of fewer than two seeds has no interval: null)."""
+    if isinstance(value, dict):
+        return {str(k): plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [plain(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+if __name__ == "__main__":
+    main()

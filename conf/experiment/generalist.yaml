@@ -1,0 +1,27 @@
+# @package _global_
+# Train a generalist: one map-aware policy (the crop observation, the CNN) over several cities in one
+# batched world, each UAV's city drawn per episode, evaluated in every city; converged when the
+# criterion holds in all of them. Registered in the library as kind "generalist".
+#   python -m uav_tl.train +strategy=scratch +experiment=generalist                  # the paper's library
+#   python -m uav_tl.train +strategy=scratch +experiment=generalist 'cities=[munich,etoile,san_francisco]'
+defaults:
+  - override /env: crop
+  - override /agent: cnn
+cities: [birmingham, manchester, london, rosslyn]
+library:
+  register: generalist
+agent:
+  eps_init: 1.0
+  eps_decay: 0.9995  # per finished episode: several cities take more episodes than one
+train:
+  max_episodes: 40000
+  progress_every_s: 30
+eval:
+  every_episodes: 500
+  window_episodes: 1000
+  n_pairs: 128
+hydra:
+  run:
+    dir: outputs/generalist/${strategy.name}/seed${seed}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    subdir: generalist-${strategy.name}-seed${seed}
