@@ -93,10 +93,16 @@ def build(cmd: list[str]) -> None:
         sys.exit(f"[generalist] failed ({rc}): {' '.join(cmd)}")
 
 
-def generalists(library, train_cities: list[str], seeds: list[int]) -> dict[int, object]:
+def generalists(library, train_cities: list[str], seeds: list[int], episodes: int) -> dict[int, object]:
+    """The newest generalist of each seed over exactly ``train_cities``, trained with a budget of
+    ``episodes`` (a generalist resumed with a larger budget is another one)."""
     names = [city_name(c) for c in train_cities]
     return {
-        e.seed: e for e in library.list(kind="generalist") if e.extra.get("train_cities") == names and e.seed in seeds
+        e.seed: e
+        for e in library.list(kind="generalist")
+        if e.extra.get("train_cities") == names
+        and e.seed in seeds
+        and e.config.get("train", {}).get("max_episodes") == episodes
     }
 
 
@@ -145,23 +151,36 @@ def main() -> None:
         sys.exit(f"unknown arm(s) {', '.join(unknown)}; choose from {', '.join(ARMS)}")
     budgets = dict(BUDGETS)
     extra = list(args.overrides)
-    gen_budget = [f"train.max_wall_s={args.generalist_wall_s}", f"train.max_episodes={args.generalist_episodes}"]
     if args.quick:
         seeds = seeds[:2]
         budgets = {arm: 200 for arm in BUDGETS}
         extra += ["agent.learning_starts=500", "eval.every_episodes=100"]
-        gen_budget = ["train.max_episodes=300"]
     out = Path(args.out).resolve()
     lib_path = out / "library"
     started = time.perf_counter()
 
-    # 1. the generalists, one per seed, over the training cities
-    build(
-        [sys.executable, "-m", "uav_tl.build_library", *args.train_cities, "--generalist", "--library", str(lib_path)]
-        + ["--seeds", ",".join(map(str, seeds)), "--", *gen_budget, *extra]
-    )
+    # 1. the generalists, one per seed, over the training cities (each a resumable training run)
+    episodes = 300 if args.quick else args.generalist_episodes
+    gen_arm = f"generalist-ep{episodes}"  # the fine-tuning runs of the generalists of this budget
+    todo = [s for s in seeds if s not in generalists(open_library(lib_path), args.train_cities, seeds, episodes)]
+    gen_runs = [
+        (
+            ["+strategy=scratch", "+experiment=generalist", f"cities=[{','.join(args.train_cities)}]", f"seed={seed}"]
+            + [
+                f"library.path={lib_path}",
+                f"train.max_episodes={episodes}",
+                f"train.max_wall_s={args.generalist_wall_s}",
+            ]
+            + ["train.progress_every_s=60", *extra],
+            out / "runs" / "generalist_train" / f"ep{episodes}-seed{seed}",
+            out / "logs" / "generalist_train" / f"ep{episodes}-seed{seed}.log",
+        )
+        for seed in todo
+    ]
+    with ThreadPoolExecutor(max(1, args.jobs)) as pool:
+        list(pool.map(lambda j: train(*j), gen_runs))
     library = open_library(lib_path)
-    gens = generalists(library, args.train_cities, seeds)
+    gens = generalists(library, args.train_cities, seeds, episodes)
     # 2. selection's library: a scratch model of each training city (seed 0) and M_G
     if "selection" in arms:
         budget = ["train.max_episodes=200"] if args.quick else []
@@ -208,7 +227,7 @@ def main() -> None:
             for seed in seeds:
                 if arm == "generalist" and seed not in gens:
                     continue
-                run_dir = out / "runs" / arm / f"{city_name(arg)}-seed{seed}"
+                run_dir = out / "runs" / (gen_arm if arm == "generalist" else arm) / f"{city_name(arg)}-seed{seed}"
                 strategy = STRATEGY.get(arm, [f"+strategy={arm}"])
                 ov = [*strategy, *city_overrides(arg), f"seed={seed}", f"library.path={lib_path}"]
                 ov += ["library.register=none", f"train.max_episodes={budgets[arm]}", "train.progress=false"]
@@ -235,7 +254,8 @@ def main() -> None:
             },
         }
         for arm in [a for a in arms if a != "zero_shot"]:
-            runs = [r for s in seeds if (r := run_results(out / "runs" / arm / f"{name}-seed{s}")) is not None]
+            folder = out / "runs" / (gen_arm if arm == "generalist" else arm)
+            runs = [r for s in seeds if (r := run_results(folder / f"{name}-seed{s}")) is not None]
             dips = [r.get("finetune_dip") or {} for r in runs]
             finals = [r["final"] for r in runs if r.get("final")]
             row[arm] = {
@@ -250,9 +270,10 @@ def main() -> None:
             }
         cities[name] = row
 
-    def cost(*kinds: str) -> dict:
+    def cost(entries) -> dict:
+        """What training these library models took (from their runs' results)."""
         runs = []
-        for e in [e for k in kinds for e in library.list(kind=k)]:
+        for e in entries:
             r = run_results(Path(e.extra.get("run_dir", "")))
             if r is not None:
                 runs.append(r)
@@ -262,7 +283,7 @@ def main() -> None:
             "episodes_total": sum(r["counters"]["episodes"] for r in runs),
         }
 
-    gen_cost = cost("generalist")
+    gen_cost = cost(gens.values())
     mean_g = [cities[n]["generalist_zero_shot"]["G"]["mean"] for n in cities]
     passing = [n for n in cities if 2 * cities[n]["generalist_zero_shot"]["meets_criterion_seeds"] >= max(1, len(gens))]
     summary = {
@@ -271,13 +292,17 @@ def main() -> None:
         "heldout_city_names": list(cities),
         "median_heldout_G": statistics.median(mean_g) if gens and mean_g else None,
         "generalist_seeds": sorted(gens),
+        "generalist_episodes": episodes,
+        "generalist_ids": {s: e.id for s, e in gens.items()},
         "train_cities": [city_name(c) for c in args.train_cities],
         "generalist_training": {
             **gen_cost,
             "converged_in_every_city": sum(e.converged for e in gens.values()),
             "train_city_final": {s: e.extra.get("train_city_final") for s, e in gens.items()},
         },
-        "library_training": cost("city", "fallback") if "selection" in arms else None,  # city models + M_G
+        "library_training": cost(library.list(kind="city") + library.list(kind="fallback"))
+        if "selection" in arms
+        else None,  # city models + M_G
         "cities": cities,
         "failed_runs": failed,
         "quick": args.quick,
