@@ -13,7 +13,6 @@ from __future__ import annotations
 import importlib.util
 import json
 import os
-import re
 import signal
 import subprocess
 import sys
@@ -180,13 +179,16 @@ def test_the_reproduction_through_submitit_local_stops_when_killed_and_resumes(t
     assert left == [], f"runs outlived the killed reproduction: {left}"
     assert len(submitit_jobs(runs)) >= 1  # the stage went through submitit
     assert not list(runs.glob("beijing-*"))  # the second stage never started
+    # the library runs the kill stopped (a loaded machine may let a short one finish in the grace period)
+    stopped = 2 - len(list(runs.glob("library-*/results.json")))
     t_kill = time.time() - t0
 
     # 2. the same command again: the library stage resumes, the protocol finishes
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env())
     assert r.returncode == 0, r.stderr[-3000:]
     # the library runs the kill stopped run again (from their checkpoints), then the second stage
-    assert re.search(r"paper/library: [12] run\(s\) in", r.stderr), r.stderr[-2000:]
+    if stopped:
+        assert f"paper/library: {stopped} run(s) in" in r.stderr, r.stderr[-2000:]
     assert "paper/beijing: 3 run(s) in" in r.stderr, r.stderr[-2000:]
     results = sorted(runs.glob("*/results.json"))
     assert len(results) == 5, results  # rosslyn, M_G; beijing: scratch, from rosslyn, from M_G
