@@ -162,11 +162,16 @@ def generalist_dir(root: str, seed: int) -> Path:
     return Path(root) / "runs" / "generalist" / f"seed{seed}"
 
 
+def generalists_over(library, names: list[str]) -> dict[int, object]:
+    """The library's generalists trained over exactly the cities ``names`` (in that order), the
+    newest of each seed."""
+    return {e.seed: e for e in library.list(kind="generalist") if e.extra.get("train_cities") == names}
+
+
 def build_generalists(library, cities: list[CityArg], seeds: list[int], progress_s: float, extra: list[str]) -> int:
     """Train the generalists of ``seeds`` over ``cities`` not in the library yet; the number that failed."""
     names = [c.name for c in cities]
-    done = {e.seed for e in library.list(kind="generalist") if e.extra.get("train_cities") == names}
-    todo = [s for s in seeds if s not in done]
+    todo = [s for s in seeds if s not in generalists_over(library, names)]
     root = str(library.root)
     print(
         f"[build_library] library {root}: {len(todo)} generalist run(s) over {', '.join(names)} to train; "
@@ -176,7 +181,7 @@ def build_generalists(library, cities: list[CityArg], seeds: list[int], progress
     for seed in todo:
         generalist_run(cities, seed, root, progress_s, extra)
     library = open_library(root)
-    done = {e.seed: e for e in library.list(kind="generalist") if e.extra.get("train_cities") == names}
+    done = generalists_over(library, names)
     failed = 0
     for seed in todo:
         results = generalist_dir(root, seed) / "results.json"

@@ -165,14 +165,14 @@ def generalist_model(req: StartRequest) -> tuple[ModelEntry, dict]:
     cfg, library = req.cfg, req.need_library()
     city = cfg.city.name
     entry = library.generalist(req.network, held_out=city)
+    newest = library.generalist(req.network) if entry is None else None  # only when none is held out
     if entry is None and cfg.strategy.generalist_pick == "any":
-        entry = library.generalist(req.network)
+        entry = newest
     if entry is None:
-        trained_here = library.generalist(req.network)
         why = (
             f"the library's generalists of this network all trained in {city} (pass "
             "strategy.generalist_pick=any to start from one anyway: not a test of generalisation)"
-            if trained_here is not None
+            if newest is not None
             else f"the library has no generalist {req.other_networks('generalist')}".rstrip()
         )
         raise LibraryMissing(
@@ -418,8 +418,8 @@ def mean_features(features: list[CityFeatures]) -> Optional[CityFeatures]:
     """The mean of several cities' features (a generalist's record), None if none has geometry."""
     if not features:
         return None
-    v = np.mean([f.as_vector() for f in features], axis=0)
-    return CityFeatures.from_dict({**dict(zip(FEATURE_NAMES, v)), "n_stations": int(round(v[4]))})
+    mean = dict(zip(FEATURE_NAMES, np.mean([f.as_vector() for f in features], axis=0)))
+    return CityFeatures.from_dict({**mean, "n_stations": round(mean["n_stations"])})
 
 
 def run_experiment(
