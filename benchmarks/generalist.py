@@ -35,6 +35,7 @@ generalist meets the criterion zero-shot for at least half of the seeds), ``held
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import statistics
@@ -93,17 +94,31 @@ def build(cmd: list[str]) -> None:
         sys.exit(f"[generalist] failed ({rc}): {' '.join(cmd)}")
 
 
-def generalists(library, train_cities: list[str], seeds: list[int], episodes: int) -> dict[int, object]:
-    """The newest generalist of each seed over exactly ``train_cities``, trained with a budget of
-    ``episodes`` (a generalist resumed with a larger budget is another one)."""
+def generalists(library, train_cities: list[str], seeds: list[int], episodes: int, network: dict) -> dict[int, object]:
+    """The newest generalist of each seed over exactly ``train_cities``, of the ``network`` the
+    generalist's config builds now (another observation, e.g. without the coarse view, is another
+    model), trained with a budget of ``episodes`` (a generalist resumed with a larger budget is
+    another one)."""
+    from uav_tl.library import of_network
+
     names = [city_name(c) for c in train_cities]
     return {
         e.seed: e
-        for e in library.list(kind="generalist")
+        for e in of_network(library.list(kind="generalist"), network)
         if e.extra.get("train_cities") == names
         and e.seed in seeds
         and e.config.get("train", {}).get("max_episodes") == episodes
     }
+
+
+def generalist_network(train_cities: list[str], extra: list[str]) -> dict:
+    """The network signature of the generalist that step 1 trains (its config, composed as the run's)."""
+    from uav_tl.agent.interface import network_signature_for
+    from uav_tl.agent.network import canonical_signature
+    from uav_tl.config import compose_experiment
+
+    cfg = compose_experiment(["+strategy=scratch", "+experiment=generalist", *extra])
+    return canonical_signature(network_signature_for(cfg.agent, cfg.env))
 
 
 def run_results(path: Path) -> dict | None:
@@ -161,8 +176,13 @@ def main() -> None:
 
     # 1. the generalists, one per seed, over the training cities (each a resumable training run)
     episodes = 300 if args.quick else args.generalist_episodes
-    gen_arm = f"generalist-ep{episodes}"  # the fine-tuning runs of the generalists of this budget
-    todo = [s for s in seeds if s not in generalists(open_library(lib_path), args.train_cities, seeds, episodes)]
+    # the generalists of this budget and network, and their fine-tuning runs, in folders of their own
+    network = generalist_network(args.train_cities, extra)
+    net_tag = hashlib.sha1(json.dumps(network, sort_keys=True).encode()).hexdigest()[:8]
+    folders = {"generalist": f"generalist-ep{episodes}-{net_tag}", "scratch_crop": f"scratch_crop-{net_tag}"}
+    todo = [
+        s for s in seeds if s not in generalists(open_library(lib_path), args.train_cities, seeds, episodes, network)
+    ]
     gen_runs = [
         (
             ["+strategy=scratch", "+experiment=generalist", f"cities=[{','.join(args.train_cities)}]", f"seed={seed}"]
@@ -172,15 +192,15 @@ def main() -> None:
                 f"train.max_wall_s={args.generalist_wall_s}",
             ]
             + ["train.progress_every_s=60", *extra],
-            out / "runs" / "generalist_train" / f"ep{episodes}-seed{seed}",
-            out / "logs" / "generalist_train" / f"ep{episodes}-seed{seed}.log",
+            out / "runs" / "generalist_train" / f"ep{episodes}-{net_tag}-seed{seed}",
+            out / "logs" / "generalist_train" / f"ep{episodes}-{net_tag}-seed{seed}.log",
         )
         for seed in todo
     ]
     with ThreadPoolExecutor(max(1, args.jobs)) as pool:
         list(pool.map(lambda j: train(*j), gen_runs))
     library = open_library(lib_path)
-    gens = generalists(library, args.train_cities, seeds, episodes)
+    gens = generalists(library, args.train_cities, seeds, episodes, network)
     # 2. selection's library: a scratch model of each training city (seed 0) and M_G
     if "selection" in arms:
         budget = ["train.max_episodes=200"] if args.quick else []
@@ -227,7 +247,7 @@ def main() -> None:
             for seed in seeds:
                 if arm == "generalist" and seed not in gens:
                     continue
-                run_dir = out / "runs" / (gen_arm if arm == "generalist" else arm) / f"{city_name(arg)}-seed{seed}"
+                run_dir = out / "runs" / folders.get(arm, arm) / f"{city_name(arg)}-seed{seed}"
                 strategy = STRATEGY.get(arm, [f"+strategy={arm}"])
                 ov = [*strategy, *city_overrides(arg), f"seed={seed}", f"library.path={lib_path}"]
                 ov += ["library.register=none", f"train.max_episodes={budgets[arm]}", "train.progress=false"]
@@ -254,7 +274,7 @@ def main() -> None:
             },
         }
         for arm in [a for a in arms if a != "zero_shot"]:
-            folder = out / "runs" / (gen_arm if arm == "generalist" else arm)
+            folder = out / "runs" / folders.get(arm, arm)
             runs = [r for s in seeds if (r := run_results(folder / f"{name}-seed{s}")) is not None]
             dips = [r.get("finetune_dip") or {} for r in runs]
             finals = [r["final"] for r in runs if r.get("final")]

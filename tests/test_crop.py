@@ -136,3 +136,79 @@ def test_the_last_observation_of_a_uav_that_left_the_map_is_exact():
     gym_env.reset(seed=0, options={"launch": [2.5, 102.5], "target": [100.0, 100.0]})
     obs, *_ = gym_env.step(3)
     np.testing.assert_allclose(obs, out["observation"][0].numpy(), rtol=1e-6, atol=1e-7)
+
+
+# -- the coarse view (env.crop_coarse_m) -------------------------------------------------------------
+
+
+def coarse_of(obs: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(mean psi, mean off-map share, target point) of the coarse view, each k x k."""
+    img = np.asarray(obs)[S:].reshape(5, k, k)
+    return img[2], img[3], img[4]
+
+
+def test_the_coarse_view_adds_three_channels():
+    assert dyn.obs_layout("crop", 5, 15, 80.0) == (6, 5, 15)
+    assert dyn.obs_dim_of(WorldConfig(obs_mode="crop", crop_cells=15, crop_coarse_m=80.0)) == 6 + 5 * 225
+    assert dyn.obs_dim_of(WorldConfig(obs_mode="patch", crop_coarse_m=80.0)) == 33  # a crop option only
+    assert dyn.image_layout(6 + 5 * 9, 3) == (6, 5)
+
+
+def test_a_known_coarse_view_on_a_hand_made_map():
+    psi = (np.arange(1600, dtype=np.float64).reshape(40, 40) / 1600).astype(np.float32)
+    m = make_map(psi)
+    # UAV in cell (1, 20), by the southern edge; coarse points 20 m = 4 cells apart, each the mean of the
+    # 5 x 5 cells (25 m) around it
+    obs = observe(m, [[102.5, 7.5]], [[145.0, -33.0]], crop_cells=5, crop_cell_m=10.0, crop_coarse_m=20.0)[0]
+    mean, share, target = coarse_of(obs, 5)
+    padded = np.pad(psi, 12, constant_values=1.0)  # off the map reads psi 1
+    offmap = np.pad(np.zeros_like(psi), 12, constant_values=1.0)
+    for r, iy in enumerate(1 + 4 * np.arange(-2, 3)):
+        for c, ix in enumerate(20 + 4 * np.arange(-2, 3)):
+            square = np.s_[iy + 10 : iy + 15, ix + 10 : ix + 15]
+            np.testing.assert_allclose(mean[r, c], padded[square].mean(), rtol=1e-5)
+            np.testing.assert_allclose(share[r, c], offmap[square].mean(), rtol=1e-5)
+    np.testing.assert_allclose(share[:, 0], [1.0, 1.0, 0.2, 0.0, 0.0])  # rows run south to north
+    # the target is 42.5 m east and 40.5 m south: 2 points east, 2 south (the view's south-east corner)
+    expect = np.zeros((5, 5))
+    expect[0, 4] = 1
+    np.testing.assert_array_equal(target, expect)
+
+
+def test_a_target_beyond_the_coarse_view_is_marked_on_its_edge():
+    m = make_map(np.zeros((40, 40)))
+    far = [[102.5 + 5000.0, 102.5 + 2500.0], [102.5 + 5000.0, 102.5 + 30.0], [102.5 - 600.0, 102.5 - 1000.0]]
+    obs = observe(m, [[102.5, 102.5]] * 3, far, crop_cells=5, crop_coarse_m=20.0)
+    views = [coarse_of(o, 5)[2] for o in obs]
+    assert all(v.sum() == 1 for v in views)
+    # drawn in along the bearing: east-north-east to the east edge one point north, due east to the
+    # east edge's middle, south-south-west to the south edge one point west
+    assert views[0][3, 4] == 1 and views[1][2, 4] == 1 and views[2][0, 1] == 1
+
+
+def test_the_coarse_view_is_the_same_in_every_world():
+    from uav_tl.env import MultiCityWorld
+
+    psi = np.random.default_rng(2).random((40, 40)).astype(np.float32)
+    m = make_map(psi)
+    cfg = dict(obs_mode="crop", crop_cells=7, crop_cell_m=10.0, crop_coarse_m=30.0)
+    positions = [[2.5, 2.5], [102.5, 52.5], [197.5, 117.5]]
+    targets = [[152.5, 152.5], [60.0, 70.0], [10.0, 190.0]]
+    world = observe(m, positions, targets, **{k: v for k, v in cfg.items() if k != "obs_mode"})
+    env = RadioMapGymEnv(m, WorldConfig(**cfg), LAUNCH, TARGET)
+    for i, (p, t) in enumerate(zip(positions, targets)):
+        obs, _ = env.reset(seed=0, options={"launch": p, "target": t})
+        assert env.observation_space.contains(obs)
+        np.testing.assert_allclose(obs, world[i], rtol=1e-6, atol=1e-6)
+    other = make_map(np.ones((30, 20), np.float32), cell=10.0)
+    multi = MultiCityWorld([(other, LAUNCH, TARGET), (m, LAUNCH, TARGET)], WorldConfig(**cfg), num_envs=3)
+    td = multi.reset(
+        TensorDict(
+            init_position=torch.tensor(positions),
+            init_target=torch.tensor(targets),
+            city_index=torch.ones(3, 1, dtype=torch.int64),
+            batch_size=[3],
+        )
+    )
+    np.testing.assert_allclose(td["observation"].numpy(), world, rtol=1e-6, atol=1e-6)
+    check_env_specs(multi)

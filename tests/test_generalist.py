@@ -23,7 +23,7 @@ from uav_tl.training.evaluation import CitiesEvaluator
 from uav_tl.transfer import evaluate_zero_shot
 from uav_tl.transfer.strategies import mean_features, resolve_start, run_experiment
 
-CROP = WorldConfig(obs_mode="crop", crop_cells=7, crop_cell_m=20.0)
+CROP = WorldConfig(obs_mode="crop", crop_cells=7, crop_cell_m=20.0, crop_coarse_m=60.0)  # with the coarse view
 CNN = AgentConfig(network="cnn", channels=[4, 8], hidden=[32])
 
 
@@ -83,7 +83,7 @@ def test_a_run_over_two_cities_evaluates_each_and_registers_a_generalist(tmp_pat
     lib = open_library(cfg.library.path)
     (entry,) = lib.list(kind="generalist")
     assert entry.city == "generalist" and entry.extra["train_cities"] == ["town_a", "town_b"]
-    assert entry.network["kind"] == "cnn" and entry.network["in_channels"] == 2
+    assert entry.network["kind"] == "cnn" and entry.network["in_channels"] == 5
     assert lib.history() == []  # the transfer history is of runs in one city
     logged = [str(p) for p in (tmp_path / "run" / "logs").rglob("*.csv")]
     assert any("town_b" in p and "gain_share" in p for p in logged), logged  # each city's evaluation is logged
@@ -215,7 +215,7 @@ def test_hydra_composes_the_generalist_strategy_and_its_training():
         train = compose("config", ["+strategy=scratch", "+experiment=generalist"])
     for cfg in (use, train):
         assert cfg.env.obs_mode == "crop" and cfg.agent.network == "cnn"
-        assert (cfg.env.crop_cells, cfg.env.crop_cell_m) == (15, 20.0)
+        assert (cfg.env.crop_cells, cfg.env.crop_cell_m, cfg.env.crop_coarse_m) == (15, 20.0, 80.0)
     assert use.strategy.name == "generalist" and list(use.cities) == []
     assert list(train.cities) == ["birmingham", "manchester", "london", "rosslyn"]
     assert train.library.register == "generalist"

@@ -26,6 +26,7 @@ SECTIONS = [
     "### Selection regret",
     "### Trajectories",
     "### Continual learning of M_G",
+    "### The generalist",
     "## Against the paper",
     "## Cost",
 ]
@@ -71,6 +72,8 @@ def test_smoke_report_has_every_section_with_numbers(smoke):
         assert table, "an empty table"
         for row in table:
             for cell in row[1:] if len(row) > 1 else row:
+                if cell == "munich, etoile":  # the generalist's training cities
+                    continue
                 assert re.search(r"\d", cell), f"a table cell without a number: {cell!r} in {row}"
     # the setup names the preset, the seeds, the versions and the commit
     assert "smoke" in text and "torch 2.14.1" in text and "git commit" in text
@@ -192,8 +195,8 @@ def test_the_generalist_is_planned_beside_the_other_runs(tmp_path):
     every other run unchanged) and, once it is registered, one run from it per seed and new city."""
     from uav_tl.reproduce.protocol import ExperimentRun, StagePlan
 
-    off_p = _protocol(tmp_path)
-    on_p = _protocol(tmp_path, "preset.experiments.real.generalist=true")
+    off_p = _protocol(tmp_path, "preset.experiments.real.generalist=false")
+    on_p = _protocol(tmp_path)  # the smoke preset's real experiment has it on
     off = ExperimentRun(off_p, "real", off_p.preset.experiments["real"])
     on = ExperimentRun(on_p, "real", on_p.preset.experiments["real"])
     assert on.library_path == off.library_path  # turning it on adds to the library there is
@@ -251,21 +254,11 @@ def test_the_generalist_row_is_left_out_when_it_did_not_run():
 
 
 @pytest.mark.slow
-def test_smoke_with_the_generalist_has_its_row(tmp_path):
-    """The smallest protocol with the generalist on (the real experiment of the smoke preset,
-    decided sources): it trains over the library cities, starts each seed's run in florence (held
-    out) from it, and the report has its row with zero-shot success, G and T_adapt with CIs."""
-    out = tmp_path / "smoke-generalist"
-    args = (
-        "preset=smoke",
-        f"out={out}",
-        "tracker=csv",
-        "only=[real]",
-        "preset.sources=decided",
-        "preset.experiments.real.generalist=true",
-    )
-    r = reproduce(*args, timeout=900)
-    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+def test_smoke_with_the_generalist_has_its_row(smoke):
+    """The smoke preset's real experiment has the generalist on: it trains over the library cities,
+    starts each seed's run in florence (held out) from it, and the report has its row with zero-shot
+    success, G and T_adapt with CIs (resuming it is test_rerun_skips_finished_runs's)."""
+    out, _ = smoke
     summary = json.loads((out / "summary.json").read_text())
     real = summary["experiments"]["real"]
     (trained,) = real["generalist"]["runs"]
@@ -278,6 +271,7 @@ def test_smoke_with_the_generalist_has_its_row(tmp_path):
     assert all(r["zero_shot_success"] is not None and r["zero_shot_gain_share"] is not None for r in runs)
     assert stage["generalist"]["held_out"] is True
     assert any(s["stage"] == "generalist" and s["runs"] == 1 for s in summary["cost"]["stages"])
+    assert "generalist" not in summary["experiments"]["paper"] or not summary["experiments"]["paper"]["generalist"]
     text = (out / "report.md").read_text()
     assert "### The generalist" in text and "generalist 60 episodes" in text
     (row,) = [row for t in tables(text) for row in t if row[0] == "florence (held out)"]
@@ -286,6 +280,3 @@ def test_smoke_with_the_generalist_has_its_row(tmp_path):
         assert re.search(r"\d", cell) and "not run" not in cell, row
     assert any(row[0].startswith("generalist (fine-tuned") for t in tables(text) for row in t)
     assert any(row[0] == "florence: generalist" for t in tables(text) for row in t)
-    # the same command again runs nothing
-    r = reproduce(*args, timeout=900)
-    assert r.returncode == 0 and " run(s) in " not in r.stderr, r.stderr[-2000:]

@@ -1,8 +1,8 @@
 # Tiny budgets, for CI: every stage, table and figure of the protocol in a few minutes, on the
 # smallest plan that still has each of them (two library cities, two new cities of which the first
 # is folded into M_G, two seeds). The numbers mean nothing (nothing trains long enough to converge).
-# The generalist is off; preset.experiments.real.generalist=true adds it with a tiny budget
-# (tests/test_reproduce.py).
+# The real experiment trains the generalist too (a tiny budget; paper: off), so the generalist's
+# stage, row and tables are in the smoke report as well.
 name: smoke
 library_seeds: [0]
 scratch_episodes: 60
@@ -38,3 +38,4 @@ experiments:
     new_cities: [florence]
     seeds: [0, 1]
     continual: false
+    generalist: true

@@ -19,7 +19,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.data import TensorSpec
 
 from uav_tl.agent.config import AGENTS, NETWORKS
-from uav_tl.env.dynamics import MOVES, obs_dim, obs_layout
+from uav_tl.env.dynamics import MOVES, obs_dim_of, obs_layout
 
 
 @runtime_checkable
@@ -61,8 +61,8 @@ def observation_layout(env_cfg) -> tuple[int, int]:
     """(features per observation, side of the map image at its end or 0) of a world config: the
     patch's side (``obs_mode=patch``) or the crop's (``obs_mode=crop``); the scalar features and the
     image's channels follow from these two (:func:`uav_tl.env.dynamics.obs_layout`, ``image_layout``)."""
-    _, channels, side = obs_layout(env_cfg.obs_mode, env_cfg.patch_size, getattr(env_cfg, "crop_cells", 31))
-    return obs_dim(env_cfg.obs_mode, env_cfg.patch_size, env_cfg.crop_cells), side if channels else 0
+    _, channels, side = obs_layout(env_cfg.obs_mode, env_cfg.patch_size, env_cfg.crop_cells, env_cfg.crop_coarse_m)
+    return obs_dim_of(env_cfg), side if channels else 0
 
 
 def network_signature_for(agent_cfg, env_cfg) -> dict:

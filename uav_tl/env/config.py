@@ -61,6 +61,10 @@ class WorldConfig:
     # whatever the map's cell size (31 x 10 m: 300 m across, docs/world.md "The crop observation")
     crop_cells: int = bounded(31, ge=1)
     crop_cell_m: float = bounded(10.0, gt=0)
+    # crop: a coarse view as well (0: none): crop_cells x crop_cells points this far apart, each the
+    # mean psi and off-map share of the square of that side around it, and the target's point in it
+    # (docs/world.md "The coarse view")
+    crop_coarse_m: float = bounded(0.0, ge=0)
     # exploring starts: the share of episodes that launch from a uniformly drawn cell of the whole map
     # instead of the launch area, so that a learner meets the target area early; evaluation flies its
     # own launch/target pairs whatever this is (docs/task.md, "The learner")

@@ -22,6 +22,7 @@ FAR_SCALE_M = 100.0  # tanh(d / 100 m) resolves offsets up to a few hundred metr
 OBS_SCALE_M = 500.0  # positions and offsets in the observation: metres / 500, whatever the map's size
 CROP_SCALARS = 6  # crop: the target offset / 500 m, tanh(offset / 100 m), tanh(offset / step)
 CROP_CHANNELS = 2  # crop: psi, off-map mask
+COARSE_CHANNELS = 3  # crop with a coarse view: its mean psi, mean off-map share, and the target's point
 
 
 @dataclass(frozen=True)
@@ -50,11 +51,17 @@ class Geometry:
         return self.ny * self.cell
 
 
-def obs_layout(mode: str, patch_size: int, crop_cells: int = 31) -> tuple[int, int, int]:
+def crop_channels(coarse: bool) -> int:
+    """Image channels of a crop: psi and the off-map mask, then (``coarse``) the coarse view's three."""
+    return CROP_CHANNELS + (COARSE_CHANNELS if coarse else 0)
+
+
+def obs_layout(mode: str, patch_size: int, crop_cells: int = 31, crop_coarse_m: float = 0.0) -> tuple[int, int, int]:
     """``(scalar features, image channels, image side k)`` of an observation: the scalars come first,
     then ``channels x k x k`` image features, flattened row-major (rows south to north, columns west
     to east). ``paper``/``relative``: no image (0 channels, k = 0); ``patch``: 8 scalars and one
-    psi channel of ``patch_size``; ``crop``: 6 scalars and two channels (psi, off-map) of ``crop_cells``."""
+    psi channel of ``patch_size``; ``crop``: 6 scalars and two channels (psi, off-map) of
+    ``crop_cells``, five with a coarse view (``crop_coarse_m`` > 0: :func:`observe`)."""
     if mode == "paper":
         return 5, 0, 0
     if mode == "relative":
@@ -62,20 +69,28 @@ def obs_layout(mode: str, patch_size: int, crop_cells: int = 31) -> tuple[int, i
     if mode == "patch":
         return 8, 1, int(patch_size)
     if mode == "crop":
-        return CROP_SCALARS, CROP_CHANNELS, int(crop_cells)
+        return CROP_SCALARS, crop_channels(crop_coarse_m > 0), int(crop_cells)
     raise ValueError(f"unknown observation mode {mode!r}; choose one of {', '.join(OBS_MODES)}")
 
 
-def obs_dim(mode: str, patch_size: int, crop_cells: int = 31) -> int:
-    scalars, channels, k = obs_layout(mode, patch_size, crop_cells)
+def obs_dim(mode: str, patch_size: int, crop_cells: int = 31, crop_coarse_m: float = 0.0) -> int:
+    scalars, channels, k = obs_layout(mode, patch_size, crop_cells, crop_coarse_m)
     return scalars + channels * k * k
+
+
+def obs_dim_of(cfg) -> int:
+    """Features per observation of a :class:`~uav_tl.env.config.WorldConfig`."""
+    return obs_dim(cfg.obs_mode, cfg.patch_size, cfg.crop_cells, cfg.crop_coarse_m)
 
 
 def image_layout(obs_dim: int, k: int) -> tuple[int, int]:
     """``(scalar features, channels)`` of an observation of ``obs_dim`` features ending in a k x k
-    image: a crop (``CROP_SCALARS`` + 2 k^2, see :func:`obs_layout`) or else one channel (a patch)."""
-    if k >= 1 and obs_dim == CROP_SCALARS + CROP_CHANNELS * k * k:
-        return CROP_SCALARS, CROP_CHANNELS
+    image: a crop (``CROP_SCALARS`` + 2 k^2, or + 5 k^2 with the coarse view: see :func:`obs_layout`)
+    or else one channel (a patch)."""
+    for coarse in (False, True):
+        c = crop_channels(coarse)
+        if k >= 1 and obs_dim == CROP_SCALARS + c * k * k:
+            return CROP_SCALARS, c
     return obs_dim - k * k, 1
 
 
@@ -127,7 +142,16 @@ def move(xp, geo: Geometry, pos, action, moves):
 
 
 def observe(
-    xp, geo: Geometry, mode: str, pos, target, psi_padded=None, patch_offsets=None, patch_pad: int = 0, crop=None
+    xp,
+    geo: Geometry,
+    mode: str,
+    pos,
+    target,
+    psi_padded=None,
+    patch_offsets=None,
+    patch_pad: int = 0,
+    crop=None,
+    coarse=None,
 ):
     """Observation features, float32 ``[..., obs_dim]``.
 
@@ -139,7 +163,10 @@ def observe(
     patch:    relative + the k x k psi patch around the UAV (step spacing, psi = 1 off the map);
     crop:     the target offset features of relative (not the position: nothing ties the policy to
               one map), then the k x k crop of psi around the UAV at a fixed metric spacing
-              (``crop``, a :class:`Crop`: see :func:`crop_features`) and its off-map mask.
+              (``crop``, a :class:`Crop`: see :func:`crop_features`) and its off-map mask; with a
+              coarse view (``coarse``, a :class:`Crop` of a wider spacing over the box-averaged
+              maps), its k x k mean psi and mean off-map share, and a channel that is 1 at the
+              coarse point nearest the target (clamped to the view's edge: the target's bearing).
     """
     if mode == "crop":
         off = target - pos
@@ -150,6 +177,8 @@ def observe(
             xp.tanh(off / geo.step),
             crop_features(xp, geo, pos, crop),
         ]
+        if coarse is not None:
+            parts += [crop_features(xp, geo, pos, coarse), target_point(xp, off, len_of(coarse), coarse.spacing_m)]
         return xp.asarray(cat(parts, -1), dtype=xp.float32)
     half = xp.asarray([geo.width / 2, geo.height / 2], dtype=pos.dtype)
     centre = xp.asarray([geo.x0, geo.y0], dtype=pos.dtype) + half
@@ -191,7 +220,8 @@ class Crop:
     ``offsets``: ``[k]`` (or ``[..., k]`` per UAV) cell offsets of the sample points from the UAV's
     cell, the same along x and y; ``nx``, ``ny``: the largest map's size in cells; ``margin``: how
     far off the map (in cells) the UAV's cell is followed exactly (one step: edge=exit observes a
-    UAV one step off the map), beyond which it is clamped."""
+    UAV one step off the map), beyond which it is clamped. A coarse view's maps are box-averaged
+    before they are tabled (:func:`crop_tables`, ``mean_m``)."""
 
     windows: object
     channel: int
@@ -202,6 +232,7 @@ class Crop:
     ny: int
     margin: int
     base: object = 0
+    spacing_m: float = 0.0  # metres between sample points (crop_cell_m, or the coarse view's)
 
 
 def crop_offsets(cell: float, crop_cells: int, crop_cell_m: float) -> np.ndarray:
@@ -213,9 +244,23 @@ def crop_offsets(cell: float, crop_cells: int, crop_cell_m: float) -> np.ndarray
     return np.floor(0.5 + metres / float(cell) + 1e-9).astype(np.int64)
 
 
-def crop_tables(geos: list[Geometry], maps: list[np.ndarray], crop_cells: int, crop_cell_m: float) -> Crop:
+def box_mean(a: np.ndarray, w: int) -> np.ndarray:
+    """The mean of ``a`` ([ny, nx]) over the w x w square (w odd) centred on each cell, the cells
+    beyond its edge reading 1 (off the map: psi 1, mask 1); an integral image, construction only."""
+    h = w // 2
+    p = np.pad(np.asarray(a, np.float64), h, constant_values=1.0)
+    s = np.pad(p.cumsum(0).cumsum(1), ((1, 0), (1, 0)))
+    return ((s[w:, w:] - s[:-w, w:] - s[w:, :-w] + s[:-w, :-w]) / (w * w)).astype(np.float32)
+
+
+def crop_tables(
+    geos: list[Geometry], maps: list[np.ndarray], crop_cells: int, crop_cell_m: float, mean_m: float = 0.0
+) -> Crop:
     """The :class:`Crop` (numpy) of one or several maps (psi arrays ``[ny, nx]`` and their
-    geometries); ``offsets`` is ``[K, k]``, one row per map, and ``base`` 0 (set per UAV)."""
+    geometries); ``offsets`` is ``[K, k]``, one row per map, and ``base`` 0 (set per UAV).
+
+    ``mean_m`` > 0 (a coarse view): each point reads the mean of psi and of the off-map mask over
+    the square of about that side (an odd number of the map's cells) around it, not one cell."""
     offsets = np.stack([crop_offsets(g.cell, crop_cells, crop_cell_m) for g in geos])
     margin = max(int(math.ceil(g.step / g.cell)) for g in geos) + 1
     pad = int(np.abs(offsets).max()) + margin
@@ -226,6 +271,9 @@ def crop_tables(geos: list[Geometry], maps: list[np.ndarray], crop_cells: int, c
         h, w = m.shape
         psi[c, pad : pad + h, pad : pad + w] = m
         off[c, pad : pad + h, pad : pad + w] = 0.0
+        if mean_m > 0:
+            width = int(round(mean_m / geos[c].cell)) | 1
+            psi[c], off[c] = box_mean(psi[c], width), box_mean(off[c], width)
     block = psi[0].size
     table = np.concatenate([psi.reshape(-1), off.reshape(-1)])
     cells = np.arange(block)
@@ -235,12 +283,36 @@ def crop_tables(geos: list[Geometry], maps: list[np.ndarray], crop_cells: int, c
         for ch in (0, 1):
             first = ch * psi.size + c * block
             windows[first : first + block] = table[first + idx]
-    return Crop(windows, psi.size, offsets, pad, nx + 2 * pad, nx, ny, margin)
+    return Crop(windows, psi.size, offsets, pad, nx + 2 * pad, nx, ny, margin, spacing_m=float(crop_cell_m))
 
 
-def crop_table(geo: Geometry, psi: np.ndarray, crop_cells: int, crop_cell_m: float) -> Crop:
+def len_of(crop: Crop) -> int:
+    """The side k of a crop (its sample points per row)."""
+    return int(crop.windows.shape[-1])
+
+
+def target_point(xp, off, k: int, spacing_m: float):
+    """``[..., k^2]``: 1 at the point of a k x k view (``spacing_m`` apart, centred on the UAV) nearest
+    the target offset ``off`` ``[..., 2]``, 0 elsewhere (rows south to north, columns west to east).
+    A target beyond the view is drawn in to its edge along its bearing (the offset scaled down until
+    its larger component reaches the edge)."""
+    h = k // 2
+    u = off / spacing_m
+    reach = xp.abs(u).max(-1, keepdims=True) if xp is np else u.abs().amax(-1, keepdim=True)
+    u = u * (h / xp.maximum(reach, h + 0 * reach))  # unchanged inside the view
+    j = xp.floor(u + 0.5) + h
+    j = _as_int(xp, xp.clip(j, 0, k - 1) if xp is np else j.clamp(0, k - 1))
+    idx = j[..., 1] * k + j[..., 0]
+    if xp is np:
+        out = np.zeros((*idx.shape, k * k), np.float32)
+        np.put_along_axis(out, idx[..., None], 1.0, -1)
+        return out
+    return xp.zeros((*idx.shape, k * k), dtype=xp.float32, device=idx.device).scatter_(-1, idx.unsqueeze(-1), 1.0)
+
+
+def crop_table(geo: Geometry, psi: np.ndarray, crop_cells: int, crop_cell_m: float, mean_m: float = 0.0) -> Crop:
     """The :class:`Crop` of one map."""
-    crop = crop_tables([geo], [np.asarray(psi, np.float32)], crop_cells, crop_cell_m)
+    crop = crop_tables([geo], [np.asarray(psi, np.float32)], crop_cells, crop_cell_m, mean_m)
     return dataclasses.replace(crop, offsets=crop.offsets[0])
 
 

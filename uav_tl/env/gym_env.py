@@ -140,10 +140,13 @@ class RadioMapGymEnv(gym.Env):
         self._psi_padded, self._patch_offsets, self._pad = dyn.pad_psi(
             self.geo, self.radio_map.psi, self.cfg.patch_size, stride
         )
-        self._crop = None
+        self._crop = self._coarse = None
         if self.cfg.obs_mode == "crop":
             self._crop = dyn.crop_table(self.geo, self.radio_map.psi, self.cfg.crop_cells, self.cfg.crop_cell_m)
-        d = dyn.obs_dim(self.cfg.obs_mode, self.cfg.patch_size, self.cfg.crop_cells)
+            if self.cfg.crop_coarse_m > 0:
+                m = self.cfg.crop_coarse_m
+                self._coarse = dyn.crop_table(self.geo, self.radio_map.psi, self.cfg.crop_cells, m, mean_m=m)
+        d = dyn.obs_dim_of(self.cfg)
         # every feature is bounded: positions and offsets normalised by the map, tanh, psi
         self.observation_space = gym.spaces.Box(-3.0, 3.0, (d,), np.float32)
         self.action_space = gym.spaces.Discrete(4)
@@ -169,6 +172,7 @@ class RadioMapGymEnv(gym.Env):
             self._patch_offsets,
             self._pad,
             self._crop,
+            self._coarse,
         )
 
     def _info(self) -> dict:

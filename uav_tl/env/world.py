@@ -106,12 +106,15 @@ class UAVWorld(EnvBase):
         padded, offsets, self._pad = dyn.pad_psi(self.geo, radio_map.psi, cfg.patch_size, stride)
         self._psi_padded = torch.as_tensor(padded, device=dev)
         self._patch_offsets = torch.as_tensor(offsets, device=dev)
-        self._crop = None
+        self._crop = self._coarse = None
         if cfg.obs_mode == "crop":
-            c = dyn.crop_table(self.geo, radio_map.psi, cfg.crop_cells, cfg.crop_cell_m)
-            self._crop = dataclasses.replace(
+            as_torch = lambda c: dataclasses.replace(  # noqa: E731
                 c, windows=torch.as_tensor(c.windows, device=dev), offsets=torch.as_tensor(c.offsets, device=dev)
             )
+            self._crop = as_torch(dyn.crop_table(self.geo, radio_map.psi, cfg.crop_cells, cfg.crop_cell_m))
+            if cfg.crop_coarse_m > 0:
+                m = cfg.crop_coarse_m
+                self._coarse = as_torch(dyn.crop_table(self.geo, radio_map.psi, cfg.crop_cells, m, mean_m=m))
         self._make_specs()
         self._set_seed(seed)
 
@@ -164,7 +167,7 @@ class UAVWorld(EnvBase):
         )
 
     def _make_specs(self) -> None:
-        n, d = self.n, dyn.obs_dim(self.cfg.obs_mode, self.cfg.patch_size, self.cfg.crop_cells)
+        n, d = self.n, dyn.obs_dim_of(self.cfg)
         dev = self.device
         col = (n, 1)
         self.observation_spec = Composite(
@@ -234,6 +237,7 @@ class UAVWorld(EnvBase):
             self._patch_offsets,
             self._pad,
             self._crop,
+            self._coarse,
         )
 
     def _state(self) -> dict:
@@ -354,10 +358,19 @@ class MultiCityWorld(UAVWorld):
         self._outage = torch.as_tensor(outage.reshape(-1), device=dev)
         self._moves = torch.tensor(dyn.MOVES, dtype=torch.float32, device=dev)
         self._row, self._map_cells = nx, ny * nx
-        crop = dyn.crop_tables(self.geos, [m.psi for m in self.radio_maps], cfg.crop_cells, cfg.crop_cell_m)
-        self._crop_block = (crop.ny + 2 * crop.pad) * crop.row  # cells per map in the crop's tables
-        self._crop_offsets = torch.as_tensor(crop.offsets, device=dev)  # [K, k]
-        self._crop_base = dataclasses.replace(crop, windows=torch.as_tensor(crop.windows, device=dev))
+        # the crop's tables and (env.crop_coarse_m > 0) the coarse view's: (tables, [K, k] offsets, cells per map)
+        psis = [m.psi for m in self.radio_maps]
+        spacings = [(cfg.crop_cell_m, 0.0)] + ([(cfg.crop_coarse_m,) * 2] if cfg.crop_coarse_m > 0 else [])
+        self._views = []
+        for spacing, mean_m in spacings:
+            crop = dyn.crop_tables(self.geos, psis, cfg.crop_cells, spacing, mean_m)
+            self._views.append(
+                (
+                    dataclasses.replace(crop, windows=torch.as_tensor(crop.windows, device=dev)),
+                    torch.as_tensor(crop.offsets, device=dev),
+                    (crop.ny + 2 * crop.pad) * crop.row,
+                )
+            )
         f32 = lambda v: torch.tensor(v, dtype=torch.float32, device=dev)  # noqa: E731
         i64 = lambda v: torch.tensor(v, dtype=torch.int64, device=dev)  # noqa: E731
         self._x0, self._y0 = f32([g.x0 for g in self.geos]), f32([g.y0 for g in self.geos])
@@ -419,14 +432,19 @@ class MultiCityWorld(UAVWorld):
     def _set_geometry(self) -> None:
         """What ``_step`` (inherited) reads: the geometry of every UAV's current city."""
         self.geo = self._geometry(self._city)
-        self._crop = self._crop_of(self._city)
+        self._crop, self._coarse = self._views_of(self._city)
 
-    def _crop_of(self, city: torch.Tensor) -> dyn.Crop:
-        return dataclasses.replace(self._crop_base, offsets=self._crop_offsets[city], base=city * self._crop_block)
+    def _views_of(self, city: torch.Tensor) -> tuple[dyn.Crop, dyn.Crop | None]:
+        """The crop and the coarse view (or None) of UAVs flying ``city``."""
+        views = [dataclasses.replace(c, offsets=off[city], base=city * block) for c, off, block in self._views]
+        return views[0], (views[1] if len(views) > 1 else None)
 
     def _observe(self, pos: torch.Tensor, target: torch.Tensor, city: torch.Tensor | None = None) -> torch.Tensor:
-        geo, crop = (self.geo, self._crop) if city is None else (self._geometry(city), self._crop_of(city))
-        return dyn.observe(torch, geo, self.cfg.obs_mode, pos, target, crop=crop)
+        if city is None:
+            geo, (crop, coarse) = self.geo, (self._crop, self._coarse)
+        else:
+            geo, (crop, coarse) = self._geometry(city), self._views_of(city)
+        return dyn.observe(torch, geo, self.cfg.obs_mode, pos, target, crop=crop, coarse=coarse)
 
     def _state(self) -> dict:
         out = super()._state()

@@ -18,7 +18,7 @@ from uav_tl.cities.catalog import CityConfig, city_arg_config, city_config_error
 from uav_tl.cities.city import CityError
 from uav_tl.cities.osm import is_osm_file, osm_city_name
 from uav_tl.env.config import WorldConfig
-from uav_tl.env.dynamics import obs_dim
+from uav_tl.env.dynamics import obs_dim_of
 from uav_tl.radio.config import RadioConfig
 from uav_tl.ranges import available_memory_bytes, bounded, gib
 from uav_tl.registry import Registry
@@ -154,5 +154,5 @@ def memory_estimate_bytes(cfg: RunConfig) -> int:
     """Bytes of one collected batch (the collector's, the n-step copy and the stored one) plus
     the full replay buffer: float32 observations and next observations and ~100 bytes of
     actions, rewards, flags and episode statistics per frame."""
-    per_frame = 2 * 4 * obs_dim(cfg.env.obs_mode, cfg.env.patch_size, cfg.env.crop_cells) + 100
+    per_frame = 2 * 4 * obs_dim_of(cfg.env) + 100
     return per_frame * (3 * cfg.train.num_envs * cfg.train.frames_per_env + cfg.agent.buffer_size)
