@@ -419,6 +419,46 @@ def test_library_uploads_are_checked_and_size_limited(library):
     assert len(library) == 6
 
 
+def test_a_generalist_upload_is_filed_with_its_cities(library):
+    """A crop CNN (with the coarse view) uploaded as a generalist: filed under the name "generalist"
+    with its training cities, listed by kind, never a selection candidate; without its cities, or
+    under a city's name, it is refused in one line and nothing is stored."""
+    from torchrl.data import Categorical
+
+    from uav_tl.agent import AgentConfig, make_agent
+    from uav_tl.env import WorldConfig
+
+    crop = WorldConfig(obs_mode="crop", crop_cells=7, crop_cell_m=20.0, crop_coarse_m=60.0)
+    cnn = make_agent(AgentConfig(network="cnn", channels=[4, 8], hidden=[32]), crop, Categorical(4))
+    net = cnn.network_signature()
+    b64 = base64.b64encode(safetensors.torch.save(cnn.network_weights())).decode()
+    gen = dict(kind="generalist", network=net, weights_safetensors_b64=b64)
+    with ORAN(config(library)) as oran, TestClient(create_app(oran)) as client:
+        before = len(library)
+        for body, message in (
+            (_upload(**gen, city="generalist"), "train_cities is given with kind generalist"),
+            (_upload(**gen, city="beijing", train_cities=["york", "ottawa"]), "filed under the name 'generalist'"),
+            (_upload(**gen, city="generalist", train_cities=["york", "york"]), "names a city twice"),
+            (_upload(train_cities=["york"]), "and only with it"),
+        ):
+            r = client.post("/non-rt/library/models", json=body, headers=AUTH)
+            assert r.status_code == 422 and message in r.json()["detail"], r.text
+            assert "\n" not in r.json()["detail"]
+        assert len(library) == before
+        r = client.post(
+            "/non-rt/library/models",
+            json=_upload(**gen, city="generalist", train_cities=["york", "ottawa"]),
+            headers=AUTH,
+        )
+        assert r.status_code == 201, r.text
+        (listed,) = client.get("/near-rt/models", params={"kind": "generalist"}).json()
+        assert listed["id"] == r.json()["id"] and listed["city"] == "generalist"
+        entry = library.get(listed["id"])
+        assert entry.extra["train_cities"] == ["york", "ottawa"] and entry.network["in_channels"] == 5
+        assert library.generalist(net, held_out="florence").id == entry.id and library.generalist(net, "york") is None
+        assert decide(client, "ottawa", PAPER_CITIES["ottawa"].as_dict())["n_candidates"] == 4  # not a candidate
+
+
 # Non-RT RIC jobs ----------------------------------------------------------------------------------
 def test_job_store_recovery_after_a_restart(tmp_path):
     store = JobStore(tmp_path / "jobs.sqlite")

@@ -203,6 +203,19 @@ def checked_entry(entry: ModelEntry) -> ModelEntry:
         raise LibraryError(f"model kind must be one of {', '.join(KINDS)}, not {entry.kind!r}")
     if not isinstance(entry.city, str) or not entry.city:
         raise LibraryError(f"model city must be a non-empty name, not {entry.city!r}")
+    if entry.kind == "generalist":
+        cities = (entry.extra or {}).get("train_cities")
+        if entry.city != GENERALIST_CITY:
+            raise LibraryError(f"a generalist is filed under the name {GENERALIST_CITY!r}, not {entry.city!r}")
+        if (
+            not isinstance(cities, list)
+            or not cities
+            or not all(isinstance(c, str) and c for c in cities)
+            or len(set(cities)) != len(cities)
+        ):
+            raise LibraryError(
+                f"a generalist needs extra['train_cities'], its distinct training cities, not {cities!r}"
+            )
     features = entry.features.as_dict() if hasattr(entry.features, "as_dict") else entry.features
     missing = [k for k in FEATURE_NAMES if not isinstance(features, dict) or k not in features]
     if missing:

@@ -408,13 +408,19 @@ class NetworkSignature(Strict):
     n_actions: Int(ge=1, le=1024)
     patch_size: Optional[Int(ge=1, le=64)] = Field(None, description="cnn: side of the map patch")
     channels: Optional[list[Int(ge=1, le=1024)]] = Field(None, min_length=1, max_length=8, description="cnn")
+    in_channels: Optional[Int(ge=1, le=64)] = Field(
+        None, description="cnn over the crop: its image channels (2, or 5 with the coarse view)"
+    )
 
 
 class ModelUpload(Strict):
     """A model trained elsewhere, to be added to the library: metadata plus safetensors weights (base64)."""
 
     city: CityName
-    kind: Literal["city", "fallback"] = "city"
+    kind: Literal["city", "fallback", "generalist"] = "city"
+    train_cities: Optional[list[CityName]] = Field(
+        None, min_length=1, max_length=64, description="generalist (and only it): the cities it trained over"
+    )
     features: CityFeaturesIn
     network: NetworkSignature
     weights_safetensors_b64: str = Field(min_length=1, description="the Q-network's state_dict as safetensors, base64")
@@ -424,6 +430,14 @@ class ModelUpload(Strict):
     t_adapt_episodes: Optional[Int(ge=0, le=10**9)] = Field(None)
     final_success: Optional[Unit] = None
     final_regret: Optional[Number(ge=0, le=1e6)] = Field(None)
+
+    @model_validator(mode="after")
+    def _generalist_has_its_cities(self) -> "ModelUpload":
+        if (self.kind == "generalist") != (self.train_cities is not None):
+            raise ValueError("train_cities is given with kind generalist, and only with it")
+        if self.train_cities is not None and len(set(self.train_cities)) != len(self.train_cities):
+            raise ValueError("train_cities names a city twice")
+        return self
 
 
 # service -------------------------------------------------------------------------------

@@ -208,7 +208,7 @@ class ORAN:
                     t_adapt_episodes=upload.t_adapt_episodes,
                     final_success=upload.final_success,
                     final_regret=upload.final_regret,
-                    extra={"uploaded": True},
+                    extra={"uploaded": True, **({"train_cities": upload.train_cities} if upload.train_cities else {})},
                 ),
                 tensors,
             )
