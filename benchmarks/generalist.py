@@ -45,6 +45,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from uav_tl.agent.network import describe_signature
 from uav_tl.cities.osm import is_osm_file, osm_city_name
 from uav_tl.library import open_library
 from uav_tl.reproduce.tables import describe
@@ -314,6 +315,7 @@ def main() -> None:
         "generalist_seeds": sorted(gens),
         "generalist_episodes": episodes,
         "generalist_ids": {s: e.id for s, e in gens.items()},
+        "generalist_network": describe_signature(network),
         "train_cities": [city_name(c) for c in args.train_cities],
         "generalist_training": {
             **gen_cost,
