@@ -25,6 +25,7 @@ next to the cost of the per-city library that selection needs.
     python benchmarks/generalist.py --out /tmp/generalist                      # 5 seeds, all arms
     python benchmarks/generalist.py --out /tmp/generalist --seeds 0,1 --arms zero_shot
     python benchmarks/generalist.py --quick --out /tmp/generalist-quick         # minutes: a smoke run
+    python benchmarks/generalist.py --out /tmp/generalist --report-only          # what has run so far
 
 The last line is one JSON object: ``heldout_zero_shot_converged`` (held-out cities where the
 generalist meets the criterion zero-shot for at least half of the seeds), ``heldout_cities``,
@@ -158,6 +159,11 @@ def main() -> None:
     ap.add_argument("--generalist-episodes", type=int, default=40000)
     ap.add_argument("--jobs", type=int, default=2, help="training runs at a time")
     ap.add_argument("--quick", action="store_true", help="tiny budgets and two seeds: checks the pipeline only")
+    ap.add_argument(
+        "--report-only",
+        action="store_true",
+        help="train nothing: evaluate the generalists there are zero-shot and report every arm's finished runs",
+    )
     ap.add_argument("overrides", nargs="*", help="Hydra overrides for every run (after --)")
     args = ap.parse_args()
     seeds = [int(s) for s in args.seeds.split(",")]
@@ -198,12 +204,14 @@ def main() -> None:
         )
         for seed in todo
     ]
+    if args.report_only:
+        gen_runs = []
     with ThreadPoolExecutor(max(1, args.jobs)) as pool:
         list(pool.map(lambda j: train(*j), gen_runs))
     library = open_library(lib_path)
     gens = generalists(library, args.train_cities, seeds, episodes, network)
     # 2. selection's library: a scratch model of each training city (seed 0) and M_G
-    if "selection" in arms:
+    if "selection" in arms and not args.report_only:
         budget = ["train.max_episodes=200"] if args.quick else []
         build(
             [sys.executable, "-m", "uav_tl.build_library", *args.train_cities, "--library", str(lib_path)]
@@ -255,6 +263,8 @@ def main() -> None:
                 if arm == "generalist":
                     ov.append(f"source_id={gens[seed].id}")
                 jobs.append((ov + extra, run_dir, out / "logs" / arm / f"{city_name(arg)}-seed{seed}.log"))
+    if args.report_only:  # what has finished, each arm's seeds counted in its "n"
+        jobs = []
     with ThreadPoolExecutor(max(1, args.jobs)) as pool:
         codes = list(pool.map(lambda j: train(*j), jobs))
     failed = [str(j[1]) for j, rc in zip(jobs, codes) if rc]
@@ -328,6 +338,7 @@ def main() -> None:
         "cities": cities,
         "failed_runs": failed,
         "quick": args.quick,
+        "report_only": args.report_only,
         "wall_s": round(time.perf_counter() - started, 1),
     }
     summary = plain(summary)
