@@ -166,7 +166,8 @@ def observe(
               (``crop``, a :class:`Crop`: see :func:`crop_features`) and its off-map mask; with a
               coarse view (``coarse``, a :class:`Crop` of a wider spacing over the box-averaged
               maps), its k x k mean psi and mean off-map share, and a channel that is 1 at the
-              coarse point nearest the target (clamped to the view's edge: the target's bearing).
+              coarse point nearest the target (beyond the view: on its edge, along the target's
+              bearing; :func:`target_point`).
     """
     if mode == "crop":
         off = target - pos
