@@ -311,6 +311,13 @@ def target_point(xp, off, k: int, spacing_m: float):
     return xp.zeros((*idx.shape, k * k), dtype=xp.float32, device=idx.device).scatter_(-1, idx.unsqueeze(-1), 1.0)
 
 
+def view_spacings(cfg) -> list[tuple[float, float]]:
+    """``(spacing_m, mean_m)`` of each view a crop observation gathers, in order (a
+    :class:`~uav_tl.env.config.WorldConfig`): the crop, then the coarse view if ``crop_coarse_m`` > 0."""
+    coarse = [(cfg.crop_coarse_m, cfg.crop_coarse_m)] if cfg.crop_coarse_m > 0 else []
+    return [(cfg.crop_cell_m, 0.0), *coarse]
+
+
 def crop_table(geo: Geometry, psi: np.ndarray, crop_cells: int, crop_cell_m: float, mean_m: float = 0.0) -> Crop:
     """The :class:`Crop` of one map."""
     crop = crop_tables([geo], [np.asarray(psi, np.float32)], crop_cells, crop_cell_m, mean_m)

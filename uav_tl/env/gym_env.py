@@ -142,10 +142,11 @@ class RadioMapGymEnv(gym.Env):
         )
         self._crop = self._coarse = None
         if self.cfg.obs_mode == "crop":
-            self._crop = dyn.crop_table(self.geo, self.radio_map.psi, self.cfg.crop_cells, self.cfg.crop_cell_m)
-            if self.cfg.crop_coarse_m > 0:
-                m = self.cfg.crop_coarse_m
-                self._coarse = dyn.crop_table(self.geo, self.radio_map.psi, self.cfg.crop_cells, m, mean_m=m)
+            views = [
+                dyn.crop_table(self.geo, self.radio_map.psi, self.cfg.crop_cells, spacing, mean_m)
+                for spacing, mean_m in dyn.view_spacings(self.cfg)
+            ]
+            self._crop, self._coarse = views[0], (views[1] if len(views) > 1 else None)
         d = dyn.obs_dim_of(self.cfg)
         # every feature is bounded: positions and offsets normalised by the map, tanh, psi
         self.observation_space = gym.spaces.Box(-3.0, 3.0, (d,), np.float32)

@@ -111,10 +111,11 @@ class UAVWorld(EnvBase):
             as_torch = lambda c: dataclasses.replace(  # noqa: E731
                 c, windows=torch.as_tensor(c.windows, device=dev), offsets=torch.as_tensor(c.offsets, device=dev)
             )
-            self._crop = as_torch(dyn.crop_table(self.geo, radio_map.psi, cfg.crop_cells, cfg.crop_cell_m))
-            if cfg.crop_coarse_m > 0:
-                m = cfg.crop_coarse_m
-                self._coarse = as_torch(dyn.crop_table(self.geo, radio_map.psi, cfg.crop_cells, m, mean_m=m))
+            views = [
+                as_torch(dyn.crop_table(self.geo, radio_map.psi, cfg.crop_cells, spacing, mean_m))
+                for spacing, mean_m in dyn.view_spacings(cfg)
+            ]
+            self._crop, self._coarse = views[0], (views[1] if len(views) > 1 else None)
         self._make_specs()
         self._set_seed(seed)
 
@@ -360,9 +361,8 @@ class MultiCityWorld(UAVWorld):
         self._row, self._map_cells = nx, ny * nx
         # the crop's tables and (env.crop_coarse_m > 0) the coarse view's: (tables, [K, k] offsets, cells per map)
         psis = [m.psi for m in self.radio_maps]
-        spacings = [(cfg.crop_cell_m, 0.0)] + ([(cfg.crop_coarse_m,) * 2] if cfg.crop_coarse_m > 0 else [])
         self._views = []
-        for spacing, mean_m in spacings:
+        for spacing, mean_m in dyn.view_spacings(cfg):
             crop = dyn.crop_tables(self.geos, psis, cfg.crop_cells, spacing, mean_m)
             self._views.append(
                 (
