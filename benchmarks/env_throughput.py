@@ -31,17 +31,23 @@ Measured:
   M run.
 * Several cities in one world: ``native_multicity_crop_steps_per_s_n8192`` is
   ``UAVWorld.from_cities(MULTICITY)`` (K = 4 cities of different sizes, each UAV's city drawn per
-  episode) with ``obs_mode=crop`` (31 x 31 metric crop, 1928 features), N = 8192, driven as
-  ``native_steps_per_s_n*``; ``gym_sync_vector_multicity_crop_steps_per_s_n{M}`` a SyncVectorEnv of
-  M = 64 (``--quick``: 16) ``RadioMapGymEnv`` of the same cities (M / 4 envs each, ``obs_mode=crop``);
-  ``speedup_vs_gym_multicity_n8192`` their ratio (the target: >= 50). ``--no-multicity`` skips it.
+  episode) with the generalist's observation (``env=crop``, composed from ``conf/``: a 15 x 15
+  crop 20 m apart, 456 features), N = 8192, driven as ``native_steps_per_s_n*``;
+  ``gym_sync_vector_multicity_crop_steps_per_s_n{M}`` a SyncVectorEnv of M = 64 (``--quick``: 16)
+  ``RadioMapGymEnv`` of the same cities (M / 4 envs each, the same observation);
+  ``speedup_vs_gym_multicity_n8192`` their ratio (the target: >= 50). The same three figures with
+  ``_crop31`` are for the default ``obs_mode=crop`` of ``WorldConfig`` (31 x 31 points 10 m apart,
+  1928 features: 63 MB of observation per step at N = 8192). ``--no-multicity`` skips both.
 
 The figures are printed as one JSON object on the last line of output. Timings on a shared
 machine are noisy: compare ratios measured in the same run rather than absolute rates across runs;
 ``--cpu-time`` times with the process's CPU time (everything here runs on one thread), which other
 processes on the machine disturb less than wall-clock time.
 
-``--malloc-keep`` asks glibc (``mallopt``) to keep freed memory for reuse instead of handing
+Large fresh tensors cost their page faults at every allocation: ``THP_MEM_ALLOC_ENABLE=1`` in the
+environment (read by PyTorch's CPU allocator, so it has to be set before the benchmark starts;
+reported as ``thp_alloc``) backs tensors of 2 MB and more with transparent huge pages, 512 times
+fewer faults. ``--malloc-keep`` asks glibc (``mallopt``) to keep freed memory for reuse instead of handing
 blocks over 32 MB back to the OS: the crop world's tensors at N = 8192 (8192 x 1928 float32, 63 MB)
 are otherwise page-faulted in afresh at every allocation, which costs more than the step itself
 (about 4x the step time on the 2-core machine the figures in docs/world.md came from).
@@ -55,6 +61,7 @@ import argparse
 import ctypes
 import ctypes.util
 import json
+import os
 import statistics
 import time
 
@@ -64,7 +71,9 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import step_mdp
 
+from uav_tl.config import compose_experiment
 from uav_tl.env import Area, UAVWorld, WorldConfig
+from uav_tl.env.dynamics import obs_dim_of
 from uav_tl.env.gym_env import RadioMapGymEnv
 from uav_tl.env.world import city_world
 from uav_tl.radio import procedural_radio_map
@@ -214,10 +223,13 @@ def main() -> None:
     for n in gym_n:
         benches[f"gym_sync_vector_steps_per_s_n{n}"] = GymSyncVector(radio_map, cfg, n)
     multi_m = 16 if args.quick else 64
+    crops = {}
     if not args.no_multicity:
-        crop = WorldConfig(obs_mode="crop")
-        benches["native_multicity_crop_steps_per_s_n8192"] = NativeMultiCity(MULTICITY, crop, 8192)
-        benches[f"gym_sync_vector_multicity_crop_steps_per_s_n{multi_m}"] = GymMultiCity(MULTICITY, crop, multi_m)
+        # the generalist's observation (conf/env/crop.yaml), and WorldConfig's default crop
+        crops = {"crop": compose_experiment(["env=crop"]).env, "crop31": WorldConfig(obs_mode="crop")}
+    for tag, crop in crops.items():
+        benches[f"native_multicity_{tag}_steps_per_s_n8192"] = NativeMultiCity(MULTICITY, crop, 8192)
+        benches[f"gym_sync_vector_multicity_{tag}_steps_per_s_n{multi_m}"] = GymMultiCity(MULTICITY, crop, multi_m)
 
     # warm up past the first, synchronised episodes (max_steps = 100) so that resets are spread
     # out as in a long collection, then size each measurement to about target_s seconds
@@ -256,12 +268,15 @@ def main() -> None:
     gym_m = res[f"gym_sync_vector_steps_per_s_n{m}"]
     for n in (1024, 8192):
         out[f"speedup_vs_gym_n{n}_gym_at_n{m}"] = res[f"native_steps_per_s_n{n}"] / gym_m
-    if not args.no_multicity:
-        native_multi = res["native_multicity_crop_steps_per_s_n8192"]
-        gym_multi = res[f"gym_sync_vector_multicity_crop_steps_per_s_n{multi_m}"]
-        out["native_multicity_crop_steps_per_s_n8192"] = native_multi
-        out[f"gym_sync_vector_multicity_crop_steps_per_s_n{multi_m}"] = gym_multi
-        out["speedup_vs_gym_multicity_n8192"] = native_multi / gym_multi
+    for tag, crop in crops.items():
+        native_multi = res[f"native_multicity_{tag}_steps_per_s_n8192"]
+        gym_multi = res[f"gym_sync_vector_multicity_{tag}_steps_per_s_n{multi_m}"]
+        out[f"native_multicity_{tag}_steps_per_s_n8192"] = native_multi
+        out[f"gym_sync_vector_multicity_{tag}_steps_per_s_n{multi_m}"] = gym_multi
+        suffix = "" if tag == "crop" else f"_{tag}"
+        out[f"speedup_vs_gym_multicity{suffix}_n8192"] = native_multi / gym_multi
+        out[f"multicity_{tag}_obs_features"] = obs_dim_of(crop)
+    if crops:
         out["multicity_cities"] = len(MULTICITY)
     out["native_done_fraction_per_step_n8192"] = done_frac
     out["repetitions"] = reps
@@ -269,6 +284,7 @@ def main() -> None:
     out["quick"] = bool(args.quick)
     out["clock"] = "cpu" if args.cpu_time else "wall"
     out["malloc_keep"] = bool(args.malloc_keep)
+    out["thp_alloc"] = os.environ.get("THP_MEM_ALLOC_ENABLE", "0") not in ("", "0")
     out["wall_s"] = time.perf_counter() - t_start
 
     width = max(map(len, out))

@@ -41,8 +41,9 @@ default "inductor"; "none" leaves the compiled contenders out): ``DQNLoss`` and 
 inside one ``torch.compile`` region fed the batch's plain tensors (see ``DDQNAgent.update``).
 
 **CNN** (batch 32): the same comparison for ``agent.network=cnn`` (``PatchCnnQNetwork``,
-channels [16, 32], hidden [128, 128]) on the default ``obs_mode=patch`` (5 x 5 patch), and, where
-the environment has ``obs_mode=crop``, on the 31 x 31 two-channel crop (its own rollouts):
+channels [16, 32], hidden [128, 128]) on the default ``obs_mode=patch`` (5 x 5 patch), and, as
+``cnn_crop``, on the generalist's observation (``env=crop`` composed from ``conf/``: the 15 x 15
+two-channel crop 20 m apart, its own rollouts):
 ``cnn`` (the library's eager update, ``compile_loss=none``), ``cnn_plain`` (``PlainDDQN`` on a
 network built from the agent's signature: the same module class and sizes) and
 ``cnn_compiled`` (``compile_loss=BACKEND``), interleaved in one run. The plain update is
@@ -81,6 +82,7 @@ from torchrl.collectors import Collector
 from uav_tl.agent import AgentConfig, DDQNAgent
 from uav_tl.agent.interface import observation_layout
 from uav_tl.agent.network import build_network, describe_signature
+from uav_tl.config import compose_experiment
 from uav_tl.env import Area, UAVWorld, WorldConfig
 from uav_tl.env.config import OBS_MODES
 from uav_tl.radio import procedural_radio_map
@@ -303,9 +305,10 @@ def main() -> None:
         print(f"batch {b}: " + ", ".join(f"{k} {statistics.median(v):.0f}/s" for k, v in r.items()))
 
     cnn_section(results, rollouts, world, spec, "cnn", backend, n, reps, warmup)
-    if "crop" in OBS_MODES:  # the metric crop of the outage map, where the environment has it
+    if "crop" in OBS_MODES:  # the generalist's observation (conf/env/crop.yaml), where the environment has it
         try:
-            crop = collect(frames, obs_mode="crop")
+            world = compose_experiment(["env=crop"]).env
+            crop = collect(frames, **{k: getattr(world, k) for k in ("obs_mode", "crop_cells", "crop_cell_m")})
             cnn_section(results, *crop, "cnn_crop", backend, n, reps, warmup)
         except Exception as e:  # noqa: BLE001 - reported, the other figures stand
             results["cnn_crop_error"] = f"{type(e).__name__}: {e}"[:300]

@@ -206,3 +206,26 @@ def test_from_city_and_torchrl_transforms_keep_the_specs():
     assert td["next", "step_count"].shape == (3, 5, 1) and "episode_steps" in td["next"].keys()
     with pytest.raises(Exception, match="unknown city 'atlantis'"):
         UAVWorld.from_city("atlantis")
+
+
+@pytest.mark.parametrize("obs_mode", ["patch", "crop"])
+def test_partial_resets_observe_every_row_afresh(obs_mode):
+    """A step hands out its observation without keeping it and a partial reset gathers only its
+    rows: after every ``step_and_maybe_reset`` each row's observation is still the one of its
+    position and target, the reset rows' and the others', and the step's own stays the pre-reset one."""
+    cfg = WorldConfig(obs_mode=obs_mode, crop_cells=7, max_steps=7)
+    env = UAVWorld(procedural_radio_map(), cfg, Area(150, 150, 200, 200), Area(700, 380, 400, 400), num_envs=16)
+    gen = torch.Generator().manual_seed(0)
+    td, resets, held = env.reset(), 0, []
+    for _ in range(30):
+        td["action"] = torch.randint(0, 4, (16,), generator=gen)
+        data, td = env.step_and_maybe_reset(td)
+        held.append((data["next", "observation"], data["next", "observation"].clone()))
+        done = data["next", "done"].reshape(-1)
+        resets += int(done.sum())
+        nxt = data["next"]
+        torch.testing.assert_close(td["observation"], env._observe(td["position"], td["target"]))
+        torch.testing.assert_close(nxt["observation"], env._observe(nxt["position"], nxt["target"]))
+        assert torch.equal(td["observation"][~done], nxt["observation"][~done])
+    assert resets > 16  # partial resets did happen (episodes of at most 7 steps)
+    assert all(torch.equal(a, b) for a, b in held)  # what was handed out is not written again

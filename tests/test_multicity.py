@@ -122,3 +122,18 @@ def test_other_observation_modes_are_refused_in_one_line():
     with pytest.raises(ValueError, match="obs_mode=crop only") as err:
         clear_and_outage(4, cfg=WorldConfig(obs_mode="patch"))
     assert "\n" not in str(err.value)
+
+
+def test_partial_resets_observe_every_row_in_its_own_city():
+    """As in one city's world (test_env.py): after each partial reset every row observes its own
+    position and target on its own city's map, whether it was reset (perhaps into another city) or not."""
+    env = clear_and_outage(16, cfg=WorldConfig(obs_mode="crop", crop_cells=5, max_steps=6))
+    gen = torch.Generator().manual_seed(0)
+    td, switched = env.reset(), 0
+    for _ in range(25):
+        city = td["city_index"].clone()
+        td["action"] = torch.randint(0, 4, (16,), generator=gen)
+        data, td = env.step_and_maybe_reset(td)
+        switched += int((td["city_index"] != city).sum())
+        torch.testing.assert_close(td["observation"], env._observe(td["position"], td["target"]))
+    assert switched > 0

@@ -187,6 +187,12 @@ class DDQNAgent:
         a tensordict argument cost about a millisecond a call, on plain tensors microseconds. It
         builds the tensordict and runs ``DQNLoss`` inside the compiled region and returns the
         loss and the td_error, which is written into the group's rows as the eager loss does.
+
+        Its guards are those of the tensors (the batch's and the parameters': shapes, dtypes,
+        strides) and the global state (grad mode and the like) only, not the Python attributes of
+        the loss module it closes over (``keep_portable_guards_unsafe``): the module is fixed once
+        the agent is built, and checking its attributes cost 0.5-0.7 ms a call against 0.2 ms for
+        what is kept, on a 5 ms CNN update (``benchmarks/update_throughput.py``).
         """
         if self._compiled_loss is None:
             keys = tuple(k for k in batch.keys(True, True) if k != "td_error")
@@ -198,7 +204,9 @@ class DDQNAgent:
                     td.set(key, value)
                 return loss_module(td)["loss"], td.get("td_error")
 
-            self._compiled_loss = (keys, torch.compile(loss_of, backend=self.cfg.compile_loss, dynamic=False))
+            guards = {"guard_filter_fn": torch.compiler.keep_portable_guards_unsafe}
+            compiled = torch.compile(loss_of, backend=self.cfg.compile_loss, dynamic=False, options=guards)
+            self._compiled_loss = (keys, compiled)
         keys, fn = self._compiled_loss
         loss, td_error = fn(*(batch.get(k) for k in keys))
         batch.get("td_error").copy_(td_error)

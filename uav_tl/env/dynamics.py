@@ -152,6 +152,7 @@ def observe(
     patch_pad: int = 0,
     crop=None,
     coarse=None,
+    scratch: dict | None = None,
 ):
     """Observation features, float32 ``[..., obs_dim]``.
 
@@ -168,6 +169,9 @@ def observe(
               maps), its k x k mean psi and mean off-map share, and a channel that is 1 at the
               coarse point nearest the target (beyond the view: on its edge, along the target's
               bearing; :func:`target_point`).
+
+    ``scratch`` (torch): a dict the caller keeps between calls, for the crop's gathers to write
+    into (:func:`crop_features`), so that the observation is the one fresh tensor of a call.
     """
     if mode == "crop":
         off = target - pos
@@ -176,10 +180,13 @@ def observe(
             off / OBS_SCALE_M,
             xp.tanh(off / FAR_SCALE_M),
             xp.tanh(off / geo.step),
-            crop_features(xp, geo, pos, crop),
+            crop_features(xp, geo, pos, crop, scratch, "crop"),
         ]
         if coarse is not None:
-            parts += [crop_features(xp, geo, pos, coarse), target_point(xp, off, len_of(coarse), coarse.spacing_m)]
+            parts += [
+                crop_features(xp, geo, pos, coarse, scratch, "coarse"),
+                target_point(xp, off, len_of(coarse), coarse.spacing_m),
+            ]
         return xp.asarray(cat(parts, -1), dtype=xp.float32)
     half = xp.asarray([geo.width / 2, geo.height / 2], dtype=pos.dtype)
     centre = xp.asarray([geo.x0, geo.y0], dtype=pos.dtype) + half
@@ -324,14 +331,19 @@ def crop_table(geo: Geometry, psi: np.ndarray, crop_cells: int, crop_cell_m: flo
     return dataclasses.replace(crop, offsets=crop.offsets[0])
 
 
-def crop_features(xp, geo: Geometry, pos, crop: Crop):
+def crop_features(xp, geo: Geometry, pos, crop: Crop, scratch: dict | None = None, key: str = "crop"):
     """``[..., 2 k^2]``: psi at the k x k sample points around the UAV (rows south to north, columns
     west to east), then the off-map mask (1 where the point is off the map, where psi reads 1).
 
     The points lie ``crop_cell_m`` apart, centred on the centre of the UAV's cell, and each reads
     the cell it falls in (nearest cell: a 5 m map sampled every 10 m reads every other cell; a map
     coarser than the spacing repeats its cells). Both channels are one gather of 2 k precomputed
-    rows (:class:`Crop`) per UAV, with no loop over UAVs."""
+    rows (:class:`Crop`) per UAV, with no loop over UAVs.
+
+    ``scratch`` (torch): the gather writes into ``scratch[key]`` (made, or remade for another batch
+    size, as needed) instead of a fresh tensor, and the result is a view of it, valid until the
+    next call with the same buffer: for a caller that copies it at once (:func:`observe`'s
+    concatenation). A fresh tensor of tens of MB costs its page faults on every allocation."""
     ix, iy = raw_cell_xy(xp, geo, pos)
     m, off = crop.margin, crop.offsets
     ix = _clip(xp, ix, -m, crop.nx - 1 + m)
@@ -342,7 +354,11 @@ def crop_features(xp, geo: Geometry, pos, crop: Crop):
     if xp is np:
         out = crop.windows[rows]
     else:
-        out = xp.index_select(crop.windows, 0, rows.reshape(-1)).reshape(*rows.shape, -1)
+        idx = rows.reshape(-1)
+        buf = None if scratch is None else scratch.get(key)
+        if scratch is not None and (buf is None or buf.shape[0] != idx.shape[0]):
+            buf = scratch[key] = xp.empty(idx.shape[0], len_of(crop), device=idx.device)
+        out = xp.index_select(crop.windows, 0, idx, out=buf).reshape(*rows.shape, -1)
     return out.reshape(*out.shape[:-3], -1)
 
 

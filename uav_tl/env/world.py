@@ -107,6 +107,7 @@ class UAVWorld(EnvBase):
         self._psi_padded = torch.as_tensor(padded, device=dev)
         self._patch_offsets = torch.as_tensor(offsets, device=dev)
         self._crop = self._coarse = None
+        self._scratch: dict = {}  # the crop's gather buffers (dyn.crop_features)
         if cfg.obs_mode == "crop":
             as_torch = lambda c: dataclasses.replace(  # noqa: E731
                 c, windows=torch.as_tensor(c.windows, device=dev), offsets=torch.as_tensor(c.offsets, device=dev)
@@ -202,7 +203,6 @@ class UAVWorld(EnvBase):
         self._target = torch.zeros(self.n, 2, device=self.device)
         self._steps, self._outages = z(torch.int64), z(torch.int64)
         self._psi_sum, self._cost, self._success = z(torch.float32), z(torch.float32), z(torch.bool)
-        self._obs = None  # observation of (_pos, _target), kept so a partial reset recomputes only its rows
         return seed
 
     _STATE = ("_pos", "_target", "_steps", "_outages", "_psi_sum", "_cost", "_success")
@@ -221,7 +221,6 @@ class UAVWorld(EnvBase):
             getattr(self, k).copy_(state["tensors"][k.lstrip("_")])
         self.users.centres[:] = state["users"].numpy()
         self.rng.bit_generator.state = state["rng"]
-        self._obs = None  # recomputed from the state
 
     # dynamics ---------------------------------------------------------------------------
     # The state tensors above are private: every tensor handed out is a copy (or freshly computed and
@@ -239,14 +238,33 @@ class UAVWorld(EnvBase):
             self._pad,
             self._crop,
             self._coarse,
+            self._scratch_for(pos),
         )
 
-    def _state(self) -> dict:
-        """Copies of the current state (the observation included), keyed as in the specs."""
-        if self._obs is None:
-            self._obs = self._observe(self._pos, self._target)
+    def _scratch_for(self, pos: torch.Tensor) -> dict | None:
+        """The crop's gather buffers, kept for a whole batch's observation (a partial reset's few
+        rows gather into fresh tensors, so as not to resize them)."""
+        return self._scratch if pos.shape[0] == self.n else None
+
+    def _reset_observation(self, slots, idx: np.ndarray, obs_of_rows) -> torch.Tensor:
+        """The observation a reset returns: every row's after a full reset; after a partial one
+        (``slots``), the reset rows' (``obs_of_rows()``) and the other rows left unset, because
+        TorchRL's ``reset`` keeps the caller's rows that were not reset (or pads them with 0 when the
+        caller has none) and never reads them. So a partial reset gathers only its own rows, and
+        neither it nor a step copies or fills a whole observation (at N = 8192 with a 31 x 31 crop,
+        63 MB a step)."""
+        if len(idx) == self.n:
+            return self._observe(self._pos, self._target)
+        obs = torch.empty(self.n, self.observation_spec["observation"].shape[-1], device=self.device)
+        if len(idx):
+            obs[slots] = obs_of_rows()
+        return obs
+
+    def _state(self, observation: torch.Tensor) -> dict:
+        """The current state keyed as in the specs: copies, and ``observation`` (computed afresh and
+        not kept) as it is."""
         return {
-            "observation": self._obs.clone(),
+            "observation": observation,
             "position": self._pos.clone(),
             "target": self._target.clone(),
             "episode_steps": self._steps.unsqueeze(-1).clone(),
@@ -279,11 +297,7 @@ class UAVWorld(EnvBase):
             self._target[slots] = tgt
             for buf in (self._steps, self._outages, self._psi_sum, self._cost, self._success):
                 buf[slots] = 0
-            if self._obs is None or len(idx) == self.n:
-                self._obs = self._observe(self._pos, self._target)
-            else:  # only the reset rows changed
-                self._obs[slots] = self._observe(pos, tgt)
-        out = self._state()
+        out = self._state(self._reset_observation(slots, idx, lambda: self._observe(pos, tgt)))
         false = torch.zeros(self.n, 1, dtype=torch.bool, device=self.device)
         out.update(done=false, terminated=false.clone(), truncated=false.clone())
         return TensorDict(out, batch_size=self.batch_size, device=self.device)
@@ -299,10 +313,9 @@ class UAVWorld(EnvBase):
         self._psi_sum += psi
         self._cost += cost
         self._success = reached
-        self._obs = self._observe(pos, self._target)
         terminated = reached | left
         truncated = (self._steps >= self.cfg.max_steps) & ~terminated
-        out = self._state()
+        out = self._state(self._observe(pos, self._target))
         out.update(
             reward=reward.unsqueeze(-1).to(torch.float32),
             done=(terminated | truncated).unsqueeze(-1),
@@ -359,6 +372,7 @@ class MultiCityWorld(UAVWorld):
         self._outage = torch.as_tensor(outage.reshape(-1), device=dev)
         self._moves = torch.tensor(dyn.MOVES, dtype=torch.float32, device=dev)
         self._row, self._map_cells = nx, ny * nx
+        self._scratch: dict = {}  # the crop's gather buffers (dyn.crop_features)
         # the crop's tables and (env.crop_coarse_m > 0) the coarse view's: (tables, [K, k] offsets, cells per map)
         psis = [m.psi for m in self.radio_maps]
         self._views = []
@@ -404,7 +418,6 @@ class MultiCityWorld(UAVWorld):
         self._psi_sum, self._cost, self._success = z(torch.float32), z(torch.float32), z(torch.bool)
         self._city = z(torch.int64)
         self._set_geometry()
-        self._obs = None
         return seed
 
     _STATE = UAVWorld._STATE + ("_city",)
@@ -444,10 +457,12 @@ class MultiCityWorld(UAVWorld):
             geo, (crop, coarse) = self.geo, (self._crop, self._coarse)
         else:
             geo, (crop, coarse) = self._geometry(city), self._views_of(city)
-        return dyn.observe(torch, geo, self.cfg.obs_mode, pos, target, crop=crop, coarse=coarse)
+        return dyn.observe(
+            torch, geo, self.cfg.obs_mode, pos, target, crop=crop, coarse=coarse, scratch=self._scratch_for(pos)
+        )
 
-    def _state(self) -> dict:
-        out = super()._state()
+    def _state(self, observation: torch.Tensor) -> dict:
+        out = super()._state(observation)
         out["city_index"] = self._city.unsqueeze(-1).clone()
         return out
 
@@ -494,11 +509,7 @@ class MultiCityWorld(UAVWorld):
             for buf in (self._steps, self._outages, self._psi_sum, self._cost, self._success):
                 buf[slots] = 0
             self._set_geometry()
-            if self._obs is None or len(idx) == self.n:
-                self._obs = self._observe(self._pos, self._target)
-            else:  # only the reset rows changed
-                self._obs[slots] = self._observe(pos, tgt, city)
-        out = self._state()
+        out = self._state(self._reset_observation(slots, idx, lambda: self._observe(pos, tgt, city)))
         false = torch.zeros(self.n, 1, dtype=torch.bool, device=self.device)
         out.update(done=false, terminated=false.clone(), truncated=false.clone())
         return TensorDict(out, batch_size=self.batch_size, device=self.device)
