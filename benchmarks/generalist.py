@@ -78,6 +78,50 @@ def city_overrides(arg: str) -> list[str]:
     return ["city=osm", f"city.osm_file={arg}"] if is_osm_file(arg) else [f"city={arg}"]
 
 
+def by_content(cfg: dict) -> dict:
+    """``cfg`` with every ``*_file`` setting that names an existing file replaced by its content's
+    digest: the same OpenStreetMap extract read from another checkout is the same city."""
+
+    def norm(key, value):
+        if isinstance(value, dict):
+            return {k: norm(k, v) for k, v in value.items()}
+        if str(key).endswith("_file") and isinstance(value, str) and Path(value).is_file():
+            return "sha256:" + hashlib.sha256(Path(value).read_bytes()).hexdigest()
+        return value
+
+    return norm("", cfg)
+
+
+def finished_elsewise(jobs: list[tuple[list[str], Path, Path]]) -> str | None:
+    """The first finished run among ``jobs`` (folders with results) whose saved config is not the
+    one its overrides compose now, as one line; None if there is none. A finished run is skipped,
+    not rerun, so an ``--out`` holding runs of other settings (``-- agent.lr=...``) must not be
+    reported as if they were of these (the settings a resumed run may change, e.g. compiling, do
+    not count; the budget does)."""
+    from dataclasses import asdict
+
+    from uav_tl.config import compose_experiment
+    from uav_tl.training.experiment import CONFIG_FILE, config_changes
+
+    for overrides, run_dir, _ in jobs:
+        if not (run_dir / "results.json").is_file():
+            continue
+        saved = by_content(json.loads((run_dir / CONFIG_FILE).read_text()))
+        cfg = compose_experiment(overrides)
+        want = by_content(asdict(cfg))
+        changed = config_changes(saved, want, asdict(type(cfg)()))
+        if "crop" not in (saved["env"]["obs_mode"], want["env"]["obs_mode"]):
+            # the crop's settings act only on a crop observation (-- env.crop_coarse_m=80 leaves
+            # selection's and scratch's patch runs as they are)
+            changed = [c for c in changed if not c.startswith("env.crop_")]
+        old_budget, budget = saved["train"]["max_episodes"], want["train"]["max_episodes"]
+        if old_budget != budget:
+            changed.append(f"train.max_episodes: {old_budget} -> {budget}")
+        if changed:
+            return f"{run_dir} holds a finished run of other settings ({'; '.join(changed)}): use another --out"
+    return None
+
+
 def train(overrides: list[str], run_dir: Path, log: Path) -> int:
     """One ``python -m uav_tl.train`` run (resumed if its folder holds a checkpoint), its output in ``log``."""
     if (run_dir / "results.json").is_file():
@@ -96,12 +140,25 @@ def build(cmd: list[str]) -> None:
         sys.exit(f"[generalist] failed ({rc}): {' '.join(cmd)}")
 
 
-def generalists(library, train_cities: list[str], seeds: list[int], episodes: int, network: dict) -> dict[int, object]:
+def generalists(
+    library, train_cities: list[str], seeds: list[int], episodes: int, network: dict, overrides=None
+) -> dict[int, object]:
     """The newest generalist of each seed over exactly ``train_cities``, of the ``network`` the
     generalist's config builds now (another observation, e.g. without the coarse view, is another
     model), trained with a budget of ``episodes`` (a generalist resumed with a larger budget is
-    another one)."""
+    another one) and, given ``overrides(seed)`` (step 1's command), with the config they compose
+    (``-- train.frames_per_update=8`` trains another generalist of the same network)."""
+    from dataclasses import asdict
+
+    from uav_tl.config import compose_experiment
     from uav_tl.library import of_network
+    from uav_tl.training.experiment import config_changes
+
+    def same_config(e) -> bool:
+        if overrides is None:
+            return True
+        cfg = compose_experiment(overrides(e.seed))
+        return not config_changes(e.config, asdict(cfg), asdict(type(cfg)()))
 
     names = [city_name(c) for c in train_cities]
     return {
@@ -110,6 +167,7 @@ def generalists(library, train_cities: list[str], seeds: list[int], episodes: in
         if e.extra.get("train_cities") == names
         and e.seed in seeds
         and e.config.get("train", {}).get("max_episodes") == episodes
+        and same_config(e)
     }
 
 
@@ -187,29 +245,36 @@ def main() -> None:
     network = generalist_network(args.train_cities, extra)
     net_tag = hashlib.sha1(json.dumps(network, sort_keys=True).encode()).hexdigest()[:8]
     folders = {"generalist": f"generalist-ep{episodes}-{net_tag}", "scratch_crop": f"scratch_crop-{net_tag}"}
-    todo = [
-        s for s in seeds if s not in generalists(open_library(lib_path), args.train_cities, seeds, episodes, network)
-    ]
-    gen_runs = [
-        (
+
+    def gen_overrides(seed: int) -> list[str]:
+        return (
             ["+strategy=scratch", "+experiment=generalist", f"cities=[{','.join(args.train_cities)}]", f"seed={seed}"]
             + [
                 f"library.path={lib_path}",
                 f"train.max_episodes={episodes}",
                 f"train.max_wall_s={args.generalist_wall_s}",
             ]
-            + ["train.progress_every_s=60", *extra],
+            + ["train.progress_every_s=60", *extra]
+        )
+
+    have = generalists(open_library(lib_path), args.train_cities, seeds, episodes, network, gen_overrides)
+    gen_runs = [
+        (
+            gen_overrides(seed),
             out / "runs" / "generalist_train" / f"ep{episodes}-{net_tag}-seed{seed}",
             out / "logs" / "generalist_train" / f"ep{episodes}-{net_tag}-seed{seed}.log",
         )
-        for seed in todo
+        for seed in seeds
+        if seed not in have
     ]
+    if clash := finished_elsewise(gen_runs):
+        sys.exit(f"[generalist] {clash}")
     if args.report_only:
         gen_runs = []
     with ThreadPoolExecutor(max(1, args.jobs)) as pool:
         list(pool.map(lambda j: train(*j), gen_runs))
     library = open_library(lib_path)
-    gens = generalists(library, args.train_cities, seeds, episodes, network)
+    gens = generalists(library, args.train_cities, seeds, episodes, network, gen_overrides)
     # 2. selection's library: a scratch model of each training city (seed 0) and M_G
     if "selection" in arms and not args.report_only:
         budget = ["train.max_episodes=200"] if args.quick else []
@@ -263,6 +328,8 @@ def main() -> None:
                 if arm == "generalist":
                     ov.append(f"source_id={gens[seed].id}")
                 jobs.append((ov + extra, run_dir, out / "logs" / arm / f"{city_name(arg)}-seed{seed}.log"))
+    if clash := finished_elsewise(jobs):
+        sys.exit(f"[generalist] {clash}")
     if args.report_only:  # what has finished, each arm's seeds counted in its "n"
         jobs = []
     with ThreadPoolExecutor(max(1, args.jobs)) as pool:

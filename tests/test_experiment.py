@@ -195,14 +195,14 @@ def test_resume_refuses_another_config(tmp_path):
 
 def test_a_setting_added_since_the_checkpoint_does_not_block_resume():
     """A checkpoint from before a setting existed resumes while the run keeps that setting's default."""
-    from uav_tl.training.experiment import _config_changes
+    from uav_tl.training.experiment import config_changes
 
     old = {"train": {"max_episodes": 5}, "env": {"obs_mode": "patch"}}
     defaults = {"train": {"max_episodes": 5000}, "env": {"obs_mode": "patch", "crop_cells": 31}}
     same = {"train": {"max_episodes": 5}, "env": {"obs_mode": "patch", "crop_cells": 31}}
-    assert _config_changes(old, same, defaults) == []
+    assert config_changes(old, same, defaults) == []
     other = {"train": {"max_episodes": 5}, "env": {"obs_mode": "patch", "crop_cells": 21}}
-    assert _config_changes(old, other, defaults) == ["env.crop_cells: None -> 21"]
-    assert _config_changes({"env": {"obs_mode": "patch"}}, {"env": {"obs_mode": "crop"}}, defaults) == [
+    assert config_changes(old, other, defaults) == ["env.crop_cells: None -> 21"]
+    assert config_changes({"env": {"obs_mode": "patch"}}, {"env": {"obs_mode": "crop"}}, defaults) == [
         "env.obs_mode: 'patch' -> 'crop'"
     ]

@@ -401,7 +401,7 @@ class Experiment:
         cfg = self.cfg
         network = network_signature_for(cfg.agent, cfg.env)  # what the agent will build
         state = load_checkpoint(self.checkpoint_path, expect_network=network)
-        changed = _config_changes(state["config"], asdict(self.cfg), asdict(type(self.cfg)()))
+        changed = config_changes(state["config"], asdict(self.cfg), asdict(type(self.cfg)()))
         if changed:
             raise CheckpointError(
                 f"checkpoint {self.checkpoint_path} was made with another config "
@@ -464,7 +464,7 @@ RESUMABLE_CHANGES = {
 }
 
 
-def _config_changes(old: dict, new: dict, defaults: dict | None = None, prefix: str = "") -> list[str]:
+def config_changes(old: dict, new: dict, defaults: dict | None = None, prefix: str = "") -> list[str]:
     """The settings that differ between a checkpoint's config and this run's. A setting the
     checkpoint predates (absent from ``old``) counts as unchanged while this run keeps its default."""
     out, defaults = [], defaults or {}
@@ -477,7 +477,7 @@ def _config_changes(old: dict, new: dict, defaults: dict | None = None, prefix: 
             continue
         if isinstance(a, dict) and isinstance(b, dict):
             d = defaults.get(key)
-            out += _config_changes(a, b, d if isinstance(d, dict) else {}, path + ".")
+            out += config_changes(a, b, d if isinstance(d, dict) else {}, path + ".")
         elif a != b:
             out.append(f"{path}: {a!r} -> {b!r}")
     return out
