@@ -253,6 +253,32 @@ def test_the_generalist_row_is_left_out_when_it_did_not_run():
     assert list(groups)[-1] == "generalist" and groups["generalist"] == gen
 
 
+def test_the_generalist_zero_shot_interval_is_over_generalists_not_seeds():
+    """Every seed that starts from the same generalist flies the same frozen policy on the same
+    pairs before fine-tuning: one value, not a zero-width interval over the seeds."""
+    from uav_tl.reproduce import tables as T
+
+    def run(seed, source_id, g):
+        return {"seed": seed, "label": "generalist", "source_id": source_id, "t_adapt": 5, "converged": True}, {
+            "budget": 60,
+            "episodes": 5,
+            "final": {},
+            "zero_shot_success": 0.9,
+            "zero_shot_gain_share": g,
+        }
+
+    def row(runs):
+        stage = {"library": ["munich"], "decision": {"chosen": "munich"}, "naive": {}, "runs": runs}
+        stage["generalist"] = {"train_cities": ["munich"], "planned_runs": len(runs)}
+        (line,) = [t for t in T.generalist_table({"stages": {"florence": stage}}).splitlines() if "florence" in t]
+        return [c.strip() for c in line.strip("|").split("|")]
+
+    same = row([{**a, **b} for a, b in (run(0, "g0", 0.2), run(1, "g0", 0.2), run(2, "g0", 0.2))])
+    assert same[2] == "3 (1 generalist)" and same[4] == "0.200 (1 generalist)"
+    two = row([{**a, **b} for a, b in (run(0, "g0", 0.1), run(1, "g1", 0.3), run(2, "g0", 0.1))])
+    assert two[2] == "3 (2 generalists)" and two[4].startswith("0.200 [")
+
+
 @pytest.mark.slow
 def test_smoke_with_the_generalist_has_its_row(smoke):
     """The smoke preset's real experiment has the generalist on: it trains over the library cities,
@@ -275,7 +301,7 @@ def test_smoke_with_the_generalist_has_its_row(smoke):
     text = (out / "report.md").read_text()
     assert "### The generalist" in text and "generalist 60 episodes" in text
     (row,) = [row for t in tables(text) for row in t if row[0] == "florence (held out)"]
-    assert row[1] == "munich, etoile" and row[2] == "2"
+    assert row[1] == "munich, etoile" and row[2] == "2 (1 generalist)"
     for cell in row[2:]:  # seeds, zero-shot success and G, T_adapt, the two reductions: numbers
         assert re.search(r"\d", cell) and "not run" not in cell, row
     assert any(row[0].startswith("generalist (fine-tuned") for t in tables(text) for row in t)

@@ -256,12 +256,12 @@ def improvement_table(exp: dict) -> str:
     )
 
 
-def _mean_ci(values: list[float], digits: int = 3) -> str:
-    """A mean with its 95 % Student-t CI over seeds, or "nan" without values."""
+def _mean_ci(values: list[float], digits: int = 3, unit: str = "seed") -> str:
+    """A mean with its 95 % Student-t CI over ``unit``s (seeds), or "nan" without values."""
     if not values:
         return "nan"
     d = describe(values)
-    ci = f" [{fmt(d['lo'], digits)}, {fmt(d['hi'], digits)}]" if d["n"] > 1 else " (1 seed)"
+    ci = f" [{fmt(d['lo'], digits)}, {fmt(d['hi'], digits)}]" if d["n"] > 1 else f" (1 {unit})"
     return fmt(d["mean"], digits) + ci
 
 
@@ -288,15 +288,21 @@ def generalist_table(exp: dict) -> str:
             rows.append([f"{city} ({held})", trained, f"not run (0 of {planned} runs)", *["not run (0)"] * 5])
             continue
         d = describe([t_adapt(r) for r in runs])
-        zs = [r["zero_shot_success"] for r in runs if r.get("zero_shot_success") is not None]
-        zg = [r["zero_shot_gain_share"] for r in runs if r.get("zero_shot_gain_share") is not None]
+        # the zero-shot is the frozen generalist on fixed pairs: the same for every run that starts
+        # from the same generalist, so its interval is over the generalists, not the seeds
+        first = {}
+        for r in runs:
+            if r.get("zero_shot_gain_share") is not None:
+                first.setdefault(r.get("source_id") or r["seed"], r)
+        zs = [r["zero_shot_success"] for r in first.values()]
+        zg = [r["zero_shot_gain_share"] for r in first.values()]
         rows.append(
             [
                 f"{city} ({held})",
                 trained,
-                f"{len(runs)}",
-                _mean_ci(zs),
-                _mean_ci(zg),
+                f"{len(runs)} ({len(first)} generalist{'s' if len(first) != 1 else ''})",
+                _mean_ci(zs, unit="generalist"),
+                _mean_ci(zg, unit="generalist"),
                 f"{fmt(d['mean'])} ± {fmt(d['ci95'])} ({len(runs) - not_converged(runs)}/{len(runs)} converged)",
                 reduction(paired_reduction(runs, g["scratch"])),
                 reduction(paired_reduction(runs, g["selection"])),
