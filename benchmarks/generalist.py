@@ -92,31 +92,40 @@ def by_content(cfg: dict) -> dict:
     return norm("", cfg)
 
 
-def finished_elsewise(jobs: list[tuple[list[str], Path, Path]]) -> str | None:
-    """The first finished run among ``jobs`` (folders with results) whose saved config is not the
-    one its overrides compose now, as one line; None if there is none. A finished run is skipped,
-    not rerun, so an ``--out`` holding runs of other settings (``-- agent.lr=...``) must not be
-    reported as if they were of these (the settings a resumed run may change, e.g. compiling, do
-    not count; the budget does)."""
+def settings_changed(saved: dict, overrides: list[str]) -> list[str]:
+    """What differs between a run's saved config (``config.json``, or a library entry's) and the one
+    ``overrides`` compose now, compared as a resumed run's is (the settings a resumed run may change,
+    e.g. compiling, do not count; the budget does), an OSM file by its content, and the crop's
+    settings only where a crop is observed."""
     from dataclasses import asdict
 
     from uav_tl.config import compose_experiment
-    from uav_tl.training.experiment import CONFIG_FILE, config_changes
+    from uav_tl.training.experiment import config_changes
+
+    cfg = compose_experiment(overrides)
+    saved, want = by_content(saved), by_content(asdict(cfg))
+    changed = config_changes(saved, want, asdict(type(cfg)()))
+    if "crop" not in (saved["env"]["obs_mode"], want["env"]["obs_mode"]):
+        # the crop's settings act only on a crop observation (-- env.crop_coarse_m=80 leaves
+        # selection's and scratch's patch runs as they are)
+        changed = [c for c in changed if not c.startswith("env.crop_")]
+    old_budget, budget = saved["train"]["max_episodes"], want["train"]["max_episodes"]
+    if old_budget != budget:
+        changed.append(f"train.max_episodes: {old_budget} -> {budget}")
+    return changed
+
+
+def finished_elsewise(jobs: list[tuple[list[str], Path, Path]]) -> str | None:
+    """The first finished run among ``jobs`` (folders with results) whose saved config is not the
+    one its overrides compose now (:func:`settings_changed`), as one line; None if there is none. A
+    finished run is skipped, not rerun, so an ``--out`` holding runs of other settings (``--
+    agent.lr=...``) must not be reported as if they were of these."""
+    from uav_tl.training.experiment import CONFIG_FILE
 
     for overrides, run_dir, _ in jobs:
         if not (run_dir / "results.json").is_file():
             continue
-        saved = by_content(json.loads((run_dir / CONFIG_FILE).read_text()))
-        cfg = compose_experiment(overrides)
-        want = by_content(asdict(cfg))
-        changed = config_changes(saved, want, asdict(type(cfg)()))
-        if "crop" not in (saved["env"]["obs_mode"], want["env"]["obs_mode"]):
-            # the crop's settings act only on a crop observation (-- env.crop_coarse_m=80 leaves
-            # selection's and scratch's patch runs as they are)
-            changed = [c for c in changed if not c.startswith("env.crop_")]
-        old_budget, budget = saved["train"]["max_episodes"], want["train"]["max_episodes"]
-        if old_budget != budget:
-            changed.append(f"train.max_episodes: {old_budget} -> {budget}")
+        changed = settings_changed(json.loads((run_dir / CONFIG_FILE).read_text()), overrides)
         if changed:
             return f"{run_dir} holds a finished run of other settings ({'; '.join(changed)}): use another --out"
     return None
@@ -148,17 +157,10 @@ def generalists(
     model), trained with a budget of ``episodes`` (a generalist resumed with a larger budget is
     another one) and, given ``overrides(seed)`` (step 1's command), with the config they compose
     (``-- train.frames_per_update=8`` trains another generalist of the same network)."""
-    from dataclasses import asdict
-
-    from uav_tl.config import compose_experiment
     from uav_tl.library import of_network
-    from uav_tl.training.experiment import config_changes
 
     def same_config(e) -> bool:
-        if overrides is None:
-            return True
-        cfg = compose_experiment(overrides(e.seed))
-        return not config_changes(e.config, asdict(cfg), asdict(type(cfg)()))
+        return overrides is None or not settings_changed(e.config, overrides(e.seed))
 
     names = [city_name(c) for c in train_cities]
     return {
