@@ -1,8 +1,9 @@
 """The map-aware generalist on cities it never trained in, against model selection and scratch.
 
 Compares, on each held-out city and for each seed:
-* **generalist, zero-shot**: the generalist of that seed (the crop observation and the CNN, trained
-  over ``--train-cities`` at once in one batched world: ``+strategy=scratch +experiment=generalist``)
+* **generalist, zero-shot**: the generalist of that seed (the crop observation and the planning
+  Q-network ``agent=vin``, trained over ``--train-cities`` at once in one batched world:
+  ``+strategy=scratch +experiment=generalist``; ``-- agent=cnn`` for the convolutional network)
   flown greedily with no fine-tuning on the city's fixed evaluation pairs: success, G, and whether it
   meets the convergence criterion (T_adapt = 0: a frozen greedy policy on fixed pairs scores the same
   at every evaluation of the window);
@@ -11,9 +12,11 @@ Compares, on each held-out city and for each seed:
   (scratch models of the same training cities, seed 0, plus M_G) fine-tuned: its zero-shot and T_adapt;
 * **scratch** (``+strategy=scratch``): T_adapt from random weights;
 * **scratch_crop** (optional, ``--arms ...,scratch_crop``): scratch with the generalist's
-  observation and network (``env=crop agent=cnn``), what fine-tuning the generalist saves.
+  observation and network (``env=crop agent=vin``), what starting from the generalist saves.
 For context each city's best map-blind policy's G is given (the criterion must reject it: it does on
-every held-out city of the default set). Means come with 95 % Student-t intervals over the seeds; a
+every held-out city of the default set), and the **crop planner**'s (``uav_tl.agent.crop_planner``):
+the world's own costs planned over what the crop shows, with no learning, the reference of what a
+policy of the generalist's observation can reach. Means come with 95 % Student-t intervals over the seeds; a
 run that never converged counts as its budget in the T_adapt means and is counted apart.
 
 Every run is a ``python -m uav_tl.train`` command (printed), its config saved in its folder under
@@ -67,7 +70,7 @@ HELDOUT = ("florence", "york", OSM_CITY)  # real geometry, a paper city's twin, 
 ARMS = ("zero_shot", "generalist", "selection", "scratch", "scratch_crop")
 DEFAULT_ARMS = ARMS[:4]
 BUDGETS = {"generalist": 6000, "selection": 6000, "scratch": 20000, "scratch_crop": 20000}  # conf/strategy's
-STRATEGY = {"scratch_crop": ["+strategy=scratch", "env=crop", "agent=cnn"]}  # an arm's strategy, if not its name
+STRATEGY = {"scratch_crop": ["+strategy=scratch", "env=crop", "agent=vin"]}  # an arm's strategy, if not its name
 
 
 def city_name(arg: str) -> str:
@@ -181,6 +184,31 @@ def generalist_network(train_cities: list[str], extra: list[str]) -> dict:
 
     cfg = compose_experiment(["+strategy=scratch", "+experiment=generalist", *extra])
     return canonical_signature(network_signature_for(cfg.agent, cfg.env))
+
+
+def crop_planner_reference(cm, extra: list[str]) -> dict | None:
+    """Success, G and the criterion of the crop planner on a city (``cm``), for the crop the generalist
+    observes (its config, composed as the run's; without its coarse view). None where it cannot plan
+    (a crop whose points are not one move apart)."""
+    from dataclasses import replace
+
+    from torchrl.data import Categorical
+    from torchrl.modules import QValueActor
+
+    from uav_tl.agent.network import SignatureError, crop_planner
+    from uav_tl.config import compose_experiment
+    from uav_tl.training.config import EvalConfig
+    from uav_tl.training.evaluation import Evaluator
+
+    env = compose_experiment(["+strategy=scratch", "+experiment=generalist", *extra]).env
+    env = replace(env, crop_coarse_m=0.0)
+    try:
+        actor = QValueActor(crop_planner(env), in_keys=["observation"], spec=Categorical(4))
+    except SignatureError:
+        return None
+    ev = Evaluator(cm.radio_map, env, cm.launch_area, cm.target_area, EvalConfig())
+    m = ev.evaluate(actor)
+    return {"success": m["success_rate"], "G": m["gain_share"], "passes": ev.meets_criterion(m)}
 
 
 def run_results(path: Path) -> dict | None:
@@ -305,6 +333,7 @@ def main() -> None:
             "best_blind_G": report["best_blind_gain_share"],
             "blind_policies_passing": report["blind_policies_passing"],
             "optimum_passes": report["policies"]["optimum"]["passes"],
+            "crop_planner": crop_planner_reference(cm, extra),
         }
         zero[name] = {}
         for seed, entry in sorted(gens.items()):

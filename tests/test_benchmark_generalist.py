@@ -59,3 +59,16 @@ def test_the_same_osm_extract_from_another_checkout_is_the_same_city(bench, tmp_
     assert bench.finished_elsewise([(there, run, tmp_path / "log")]) is None
     moved.write_text(moved.read_text().replace("building", "buildinq", 1))
     assert "city.osm_file" in bench.finished_elsewise([(there, run, tmp_path / "log")])
+
+
+def test_the_crop_planner_reference_plans_on_the_generalists_crop(bench):
+    """The benchmark's map-aware reference: the crop planner on the crop the generalist observes
+    (without its coarse view), none where the crop's points are not one move apart."""
+    from uav_tl.cities.catalog import CityConfig
+    from uav_tl.radio import city_map_for
+
+    cm = city_map_for(CityConfig(name="york", source="builtin"))
+    ref = bench.crop_planner_reference(cm, [])
+    assert set(ref) == {"success", "G", "passes"} and ref["passes"] and ref["G"] > 0.5
+    assert bench.crop_planner_reference(cm, ["agent=cnn", "env.crop_coarse_m=80"]) == ref
+    assert bench.crop_planner_reference(cm, ["agent=cnn", "env.crop_cell_m=10", "env.crop_cells=31"]) is None

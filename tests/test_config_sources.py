@@ -33,9 +33,9 @@ STRATEGY_BUDGETS = {
 
 
 def generalist_world_and_agent(cfg: ExperimentConfig) -> None:
-    """What ``env=crop`` and ``agent=cnn`` change (the generalist's strategy and training select them)."""
+    """What ``env=crop`` and ``agent=vin`` change (the generalist's strategy and training select them)."""
     cfg.env.obs_mode, cfg.env.crop_cells, cfg.env.crop_cell_m = "crop", 15, 20.0
-    cfg.agent.network, cfg.agent.channels, cfg.agent.hidden = "cnn", [16, 32], [128]
+    cfg.agent.network, cfg.agent.channels, cfg.agent.hidden = "vin", [16, 16], [64, 64]
 
 
 def options(group: str) -> list[str]:

@@ -214,7 +214,7 @@ def test_hydra_composes_the_generalist_strategy_and_its_training():
         use = compose("config", ["+strategy=generalist", "city=florence"])
         train = compose("config", ["+strategy=scratch", "+experiment=generalist"])
     for cfg in (use, train):
-        assert cfg.env.obs_mode == "crop" and cfg.agent.network == "cnn"
+        assert cfg.env.obs_mode == "crop" and cfg.agent.network == "vin"
         assert (cfg.env.crop_cells, cfg.env.crop_cell_m, cfg.env.crop_coarse_m) == (15, 20.0, 0.0)
     assert use.strategy.name == "generalist" and list(use.cities) == []
     assert list(train.cities) == ["birmingham", "manchester", "london", "rosslyn"]

@@ -723,6 +723,39 @@ def test_serve_stays_on_loopback_unless_told(library, monkeypatch, capsys):
     assert served[-1][1]["host"] == "0.0.0.0" and "WARNING: listening on 0.0.0.0:8710, BEYOND LOOPBACK" in err
 
 
+def test_a_tl_job_from_a_given_model_takes_the_recipe_of_its_kind(ric, library):
+    """A job naming its source model fine-tunes it as one transfer; a generalist, with its own crop
+    observation and planning network (the recipe of +strategy=generalist), so that its weights fit."""
+    from torchrl.data import Categorical
+
+    from uav_tl.agent import AgentConfig, make_agent
+    from uav_tl.config import compose_experiment
+    from uav_tl.oran.rapps import tl_config
+
+    city_model = library.list(kind="city")[0]
+    p = ric.submit_tl(city="ottawa", source_id=city_model.id, episodes=10)["params"]
+    assert p["strategy"] == "transfer" and p["decision"] == {"forced_source_id": city_model.id}
+    assert tl_config(p).strategy.name == "transfer"
+
+    env = compose_experiment(["+strategy=generalist", "city=ottawa"]).env
+    vin = make_agent(AgentConfig(network="vin", channels=[4], hidden=[8]), env, Categorical(4))
+    f = PAPER_CITIES["york"].as_dict()
+    gen = library.add(
+        ModelEntry(
+            city="generalist",
+            kind="generalist",
+            features=f,
+            network=vin.network_signature(),
+            extra={"train_cities": ["york", "london"]},
+        ),
+        vin.network_weights(),
+    )
+    p = ric.submit_tl(city="ottawa", source_id=gen.id, episodes=10)["params"]
+    assert p["strategy"] == "generalist" and p["source_id"] == gen.id
+    cfg = tl_config(p)
+    assert cfg.strategy.name == "generalist" and cfg.agent.network == "vin" and cfg.env.obs_mode == "crop"
+
+
 def test_job_params_are_stored_resolved(ric):
     from uav_tl.cities.catalog import CityConfig, build_city
 

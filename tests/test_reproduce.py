@@ -206,7 +206,7 @@ def test_the_generalist_is_planned_beside_the_other_runs(tmp_path):
     cfg = gen.config
     assert gen.label == "generalist" and gen.cities == ["munich", "etoile"]
     assert cfg["cities"] == ["munich", "etoile"] and cfg["library"]["register"] == "generalist"
-    assert cfg["env"]["obs_mode"] == "crop" and cfg["agent"]["network"] == "cnn"
+    assert cfg["env"]["obs_mode"] == "crop" and cfg["agent"]["network"] == "vin"
     assert cfg["train"]["max_episodes"] == on_p.preset.generalist_episodes == 60
     assert cfg["library"]["path"] == str(on.library_path)
     assert on_p.planned_total() == off_p.planned_total() + 1 + 2  # the generalist, and one run per seed

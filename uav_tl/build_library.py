@@ -16,7 +16,7 @@ resumable: a (city, seed) already in the library is skipped, and a run killed mi
 its checkpoint. Extra Hydra overrides follow ``--``.
 
 ``--generalist`` trains, instead, one generalist per seed: a map-aware policy (``env=crop``,
-``agent=cnn``) over all the given cities at once (``+experiment=generalist cities=[...]``),
+``agent=vin``) over all the given cities at once (``+experiment=generalist cities=[...]``),
 registered as kind "generalist" (``+strategy=generalist`` starts from it; docs/generalist.md).
 """
 

@@ -1,12 +1,13 @@
 # @package _global_
-# Train a generalist: one map-aware policy (the crop observation, the CNN) over several cities in one
-# batched world, each UAV's city drawn per episode, evaluated in every city; converged when the
-# criterion holds in all of them. Registered in the library as kind "generalist".
+# Train a generalist: one map-aware policy (the crop observation and the planning Q-network, agent=vin)
+# over several cities in one batched world, each UAV's city drawn per episode, evaluated in every city;
+# converged when the criterion holds in all of them. Registered in the library as kind "generalist".
+# agent=cnn trains the convolutional network instead (it did not converge: docs/generalist.md).
 #   python -m uav_tl.train +strategy=scratch +experiment=generalist                  # the paper's library
 #   python -m uav_tl.train +strategy=scratch +experiment=generalist 'cities=[munich,etoile,san_francisco]'
 defaults:
   - override /env: crop
-  - override /agent: cnn
+  - override /agent: vin
 cities: [birmingham, manchester, london, rosslyn]
 library:
   register: generalist

@@ -22,16 +22,23 @@ AGENTS: Registry = Registry("agent algorithm", {"ddqn": "uav_tl.agent.ddqn:DDQNA
 # agent.network -> a DuelingQ subclass (uav_tl.agent.network)
 NETWORKS: Registry[type[DuelingQ]] = Registry(
     "network",
-    {"mlp": "uav_tl.agent.network:DuelingQNetwork", "cnn": "uav_tl.agent.network:PatchCnnQNetwork"},
+    {
+        "mlp": "uav_tl.agent.network:DuelingQNetwork",
+        "cnn": "uav_tl.agent.network:PatchCnnQNetwork",
+        "vin": "uav_tl.agent.network:ValueIterationQNetwork",
+    },
 )
 
 
 @dataclass
 class AgentConfig:
     algorithm: str = bounded("ddqn", choices=AGENTS)  # the learner (uav_tl.agent.AGENTS)
-    network: str = bounded("mlp", choices=NETWORKS)  # its Q-network: mlp | cnn (obs_mode=patch)
+    network: str = bounded("mlp", choices=NETWORKS)  # its Q-network: mlp | cnn (obs_mode=patch or crop) | vin (crop)
     hidden: List[int] = bounded(factory=lambda: [128, 128], ge=1)  # fully connected layers (cnn: after the convs)
     channels: List[int] = bounded(factory=lambda: [16, 32], ge=1)  # cnn: 3 x 3 convolutions over the map patch
+    # vin: Bellman updates over the crop per forward pass (a route of up to this many moves is planned
+    # exactly; 2 x the crop's side covers any route inside it)
+    plan_iterations: int = bounded(30, ge=1)
     lr: float = bounded(3e-4, gt=0)  # the paper: 1e-3 (docs/task.md, "The learner")
     gamma: float = bounded(
         0.995, gt=0, le=1

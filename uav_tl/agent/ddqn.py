@@ -29,9 +29,9 @@ from torchrl.data import LazyTensorStorage, TensorDictPrioritizedReplayBuffer, T
 from torchrl.modules import EGreedyModule, QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
 
-from uav_tl.agent.config import NETWORKS, AgentConfig
+from uav_tl.agent.config import AgentConfig
 from uav_tl.agent.multistep import TerminalAwareMultiStep
-from uav_tl.agent.network import build_network, describe_signature
+from uav_tl.agent.network import build_network, describe_signature, signature_for
 from uav_tl.ranges import check_ranges
 
 # what a transition in the replay buffer keeps
@@ -56,12 +56,14 @@ class DDQNAgent:
         action_spec: TensorSpec,
         device: str | torch.device = "cpu",
         patch_size: int = 0,
+        env_cfg=None,
     ):
         """``obs_dim``: features per observation; ``patch_size``: side of the map patch at its end
-        (``obs_mode=patch``; 0: none), read by networks that see the patch as an image."""
+        (``obs_mode=patch``; 0: none), read by networks that see the patch as an image; ``env_cfg``:
+        the world's config, for networks that need more of it (``vin``: the crop's spacing)."""
         check_ranges(cfg, "agent.")
         self.cfg, self.device = cfg, torch.device(device)
-        self.signature = NETWORKS.get(cfg.network).signature_for(cfg, obs_dim, patch_size, action_spec.space.n)
+        self.signature = signature_for(cfg.network, cfg, obs_dim, patch_size, action_spec.space.n, env=env_cfg)
         self.net = build_network(self.signature).to(self.device)
         self.actor = QValueActor(self.net, in_keys=["observation"], spec=action_spec)
         # the greedy policy (evaluated, stored, served): the online network or its running average

@@ -18,7 +18,8 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.data import TensorSpec
 
-from uav_tl.agent.config import AGENTS, NETWORKS
+from uav_tl.agent.config import AGENTS
+from uav_tl.agent.network import signature_for
 from uav_tl.env.dynamics import MOVES, obs_dim_of, obs_layout
 
 
@@ -68,10 +69,12 @@ def observation_layout(env_cfg) -> tuple[int, int]:
 def network_signature_for(agent_cfg, env_cfg) -> dict:
     """The signature of the network a run with these settings builds (checked before it is built)."""
     dim, patch = observation_layout(env_cfg)
-    return NETWORKS.get(agent_cfg.network).signature_for(agent_cfg, dim, patch, len(MOVES))
+    return signature_for(agent_cfg.network, agent_cfg, dim, patch, len(MOVES), env=env_cfg)
 
 
 def make_agent(agent_cfg, env_cfg, action_spec: TensorSpec, device: str | torch.device = "cpu") -> Agent:
     """The agent ``agent.algorithm`` names, with the network ``agent.network`` names, for this observation."""
     dim, patch = observation_layout(env_cfg)
-    return AGENTS.get(agent_cfg.algorithm)(agent_cfg, dim, action_spec, device=device, patch_size=patch)
+    return AGENTS.get(agent_cfg.algorithm)(
+        agent_cfg, dim, action_spec, device=device, patch_size=patch, env_cfg=env_cfg
+    )

@@ -141,7 +141,10 @@ class NonRTRIC:
         _builtin_city(req.city)
         if req.source_id is not None:
             source = self.near_rt.dispatch.model(req.source_id)  # NotFound: 404
-            decision, strategy, source_id = {"forced_source_id": source["id"]}, "forced", source["id"]
+            # a given model is fine-tuned with the recipe of its kind: a generalist with its own
+            # observation and network (+strategy=generalist), any other as one transfer
+            strategy = "generalist" if source["kind"] == "generalist" else "transfer"
+            decision, source_id = {"forced_source_id": source["id"]}, source["id"]
         else:
             if req.decision_id is not None:
                 d = self.near_rt.decision(req.decision_id)  # NotFound: 404

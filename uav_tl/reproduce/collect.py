@@ -137,6 +137,7 @@ def collect_experiment(er: ExperimentRun) -> dict:
             "runs": runs["generalist"],
             "planned_runs": len(planned["generalist"]),
             "ids": {str(k): v for k, v in er.generalist_ids().items()},
+            "network": er.generalist_network(),
         }
         if exp.generalist
         else None,

@@ -666,6 +666,14 @@ class ExperimentRun:
                     out[s.seed] = entry["id"]
         return out
 
+    def generalist_network(self) -> Optional[str]:
+        """``agent.network`` of the generalists' runs (from the first one that saved its config)."""
+        for s in self.generalist_specs:
+            path = self.runs_dir / s.run_id / "config.json"
+            if path.exists():
+                return json.loads(path.read_text()).get("agent", {}).get("network")
+        return None
+
     def generalist_for(self, seed: int) -> Optional[tuple[int, str]]:
         """(library seed, id) of the generalist a new city's run with ``seed`` starts from, None
         while there is none: the i-th seed takes the generalist of library seed i mod n (with one

@@ -49,17 +49,18 @@ def _embed(paths: list[Path], root: Path, prefix: str | None = None) -> str:
 def _generalist_section(e: dict, pre: dict) -> list[str]:
     gen = e.get("generalist") or {}
     cities = ", ".join(gen.get("train_cities") or e["library_cities"])
+    network = gen.get("network") or "vin"
     return [
         "### The generalist",
         "",
-        f"One map-aware policy (observation `env=crop`, network `agent=cnn`) trained over every library "
+        f"One map-aware policy (observation `env=crop`, network `agent={network}`) trained over every library "
         f"city at once ({cities}; `+strategy=scratch +experiment=generalist`, at most "
         f"{pre.get('generalist_episodes', 'nan')} episodes, one per library seed), then started in each new "
         "city, which it never trained in: **zero-shot** is its greedy evaluation there before any "
         f"fine-tuning, then it is fine-tuned with the transfer budget ({pre['transfer_episodes']} episodes; "
-        "`+strategy=generalist source_id=<its id>`). Its network is not the library models' (crop and CNN "
-        "against the 5 x 5 patch), so this compares strategies, not weights; it is never one of the "
-        "sources selection and naive transfer pick from, nor of the selection regret's.",
+        "`+strategy=generalist source_id=<its id>`). Its network is not the library models' (the crop and "
+        f"`{network}` against the 5 x 5 patch and the MLP), so this compares strategies, not weights; it is "
+        "never one of the sources selection and naive transfer pick from, nor of the selection regret's.",
         "",
         T.generalist_training_table(e),
         "",
