@@ -800,3 +800,45 @@ def test_a_tl_job_trains_what_the_command_line_trains(strategy):
         assert job[group] == cli[group], group
     assert job["train"] == {**cli["train"], "progress": False}  # the job logs its own progress
     assert job["train"]["max_episodes"] == {"selection": 6000, "scratch": 20000}[strategy]
+
+
+def test_the_generalist_fallback_rule_serves_a_generalist_that_never_saw_the_city(library):
+    """Below tau, ``fallback: generalist`` serves the newest generalist (of the network a TL job
+    from it builds) whose training cities leave the new city out, and its TL job fine-tunes it with
+    the generalist's recipe; where every generalist trained in the city, M_G as under ``mg``."""
+    from torchrl.data import Categorical
+
+    from uav_tl.agent import AgentConfig, make_agent
+    from uav_tl.config import compose_experiment
+    from uav_tl.oran.rapps import tl_config
+
+    cfg = compose_experiment(["+strategy=generalist"])
+    vin = make_agent(cfg.agent, cfg.env, Categorical(4))
+    cnn = make_agent(AgentConfig(network="cnn", channels=[4], hidden=[8]), cfg.env, Categorical(4))
+    f = PAPER_CITIES["york"].as_dict()
+
+    def generalist(agent, cities):
+        entry = ModelEntry(
+            city="generalist",
+            kind="generalist",
+            features=f,
+            network=agent.network_signature(),
+            extra={"train_cities": cities},
+        )
+        return library.add(entry, agent.network_weights())
+
+    held_out = generalist(vin, ["london", "beijing"])
+    newer = generalist(vin, ["york", "london"])  # newer, but it trained in york
+    generalist(cnn, ["london"])  # newest, but not the network a generalist TL job builds
+    body = {"tau": 1.0, "weights": {"height": 1, "coverage": 1, "uav_altitude": 1, "map_size": 1, "stations": 1}}
+    with ORAN(config(library)) as ric:
+        ric.put_policy(SEL, "gen", {**body, "fallback": "generalist"})
+        d = ric.decide("york", PAPER_CITIES["york"])
+        assert d["outcome"] == "generalist" and d["fallback"] and d["model"]["id"] == held_out.id
+        p = ric.submit_tl(city="york", decision_id=d["decision_id"], episodes=10)["params"]
+        assert p["strategy"] == "generalist" and p["source_id"] == held_out.id
+        assert tl_config(p).agent.network == "vin"
+        assert ric.decide("ottawa", PAPER_CITIES["ottawa"])["model"]["id"] == newer.id  # the newest held out
+        assert ric.decide("london", PAPER_CITIES["london"])["outcome"] == "fallback"  # both trained there: M_G
+        ric.put_policy(SEL, "gen", {**body, "fallback": "mg"})
+        assert ric.decide("york", PAPER_CITIES["york"])["model"]["kind"] == "fallback"

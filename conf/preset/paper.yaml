@@ -3,7 +3,8 @@
 # short for this task (scratch needs up to 15 000, transfers up to 6 000), so runs get the quick
 # preset's 20 000 and 6 000; they stop at convergence. Each experiment also trains the generalist
 # (one map-aware policy over all its library cities; conf/experiment/generalist.yaml's 40 000
-# episodes, tens of minutes) and fine-tunes it in every new city: the report's "generalist" row.
+# episodes at most, it stops at convergence: minutes) and fine-tunes it in every new city: the
+# report's "generalist" row.
 # Hours on 2 CPU cores.
 name: paper
 library_seeds: [0]

@@ -4,7 +4,7 @@
 # --matrix). To fit, each new city is fine-tuned only from the models selection and naive
 # transfer pick and from M_G (sources: decided; the full source x target matrix is the transfer
 # benchmark), with 3 seeds, and CL folds with 30 rounds. The real-geometry experiment is
-# preset=real. The generalist (tens of minutes of training) does not fit: it is off here, on in
+# preset=real. The generalist (minutes to train, plus its fine-tuning runs) is off here, on in
 # preset=real and preset=paper (or add preset.experiments.paper.generalist=true).
 name: quick
 library_seeds: [0]

@@ -1,7 +1,7 @@
 # The protocol on real geometry (Sionna RT's scenes): a library of munich, etoile and
 # san_francisco, M_G in real_average, florence held out; the quick preset's budgets and
 # sources, 3 seeds (about 20 minutes on 2 CPU cores), plus the generalist: one map-aware policy
-# over the three library scenes (tens of minutes more), fine-tuned on florence over the seeds.
+# over the three library scenes (minutes more), fine-tuned on florence over the seeds.
 name: real
 library_seeds: [0]
 scratch_episodes: 20000

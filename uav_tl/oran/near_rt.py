@@ -9,6 +9,8 @@
   over every library city plus the new one) and :class:`SelectionXApp` applies the A1 policy in
   effect: tau, weights, which models are selectable and the fallback rule. Together they make
   the same decision as the ``selection`` strategy (:func:`uav_tl.transfer.strategies.resolve_start`).
+  Below tau the rule ``generalist`` serves the newest generalist that never trained in the city
+  (M_G where there is none), for a TL job to fine-tune with the generalist's recipe.
 * :class:`Dispatch` serves a model's stored safetensors bytes and metadata, checked by sha256
   (a damaged file is a 409, a missing one a 503).
 
@@ -31,7 +33,7 @@ from typing import Callable, Optional, Protocol
 import numpy as np
 
 from uav_tl.cities.features import FEATURE_NAMES
-from uav_tl.library import BUILD_HINT, LibraryError
+from uav_tl.library import BUILD_HINT, LibraryError, of_network
 from uav_tl.library.store import DamagedWeights, MissingWeights
 from uav_tl.oran.a1 import MODEL_SELECTION_TYPE_ID, PolicyInstance, PolicyStatus
 from uav_tl.oran.errors import Conflict, NotFound, Unavailable
@@ -72,6 +74,9 @@ class Candidates:
     converged: np.ndarray  # [n] bool: met the convergence criterion in its own city
     fallback: Optional[dict] = None  # M_G's summary
     size: int = 0  # entries in the library (all kinds and versions)
+    # the generalists a TL job can fine-tune (of the network +strategy=generalist builds), oldest
+    # first: (summary, the cities each trained in)
+    generalists: tuple = ()
     cities: list[str] = field(init=False)
     row_of_city: dict = field(init=False)
     _extremes: tuple = field(init=False)
@@ -91,6 +96,10 @@ class Candidates:
 
     def __len__(self) -> int:
         return len(self.models)
+
+    def generalist_for(self, city: str) -> Optional[dict]:
+        """The newest generalist that never trained in ``city`` (its summary), None if none."""
+        return next((m for m, cities in reversed(self.generalists) if city not in cities), None)
 
     def feature_range(self, without: Optional[int] = None) -> Optional[tuple[np.ndarray, np.ndarray]]:
         """Per-column (min, max) over the candidates, leaving out row ``without``; None if none remain."""
@@ -133,10 +142,13 @@ class CandidateSource(Protocol):
 
 
 class LibraryCandidates:
-    """Candidates from a :class:`~uav_tl.library.SQLiteLibrary`, rebuilt when its index changes."""
+    """Candidates from a :class:`~uav_tl.library.SQLiteLibrary`, rebuilt when its index changes.
+    ``generalist_network``: the signature the generalists must have to be candidates of the
+    ``generalist`` fallback rule (the network a TL job from a generalist builds; None: any)."""
 
-    def __init__(self, library):
+    def __init__(self, library, generalist_network: Optional[dict] = None):
         self.library = library
+        self.generalist_network = generalist_network
         self._files = (library.index_path, library.index_path.with_name(library.index_path.name + "-wal"))
         self._snap: Optional[Candidates] = None
         self._sig = None
@@ -163,6 +175,7 @@ class LibraryCandidates:
                 return self._snap, False
             entries = self.library.similarity_entries()
             fallback = self.library.fallback()
+            generalists = of_network(self.library.list(kind="generalist"), self.generalist_network)
             matrix = np.array([[e.features[k] for k in FEATURE_NAMES] for e in entries], dtype=np.float64)
             self._snap = Candidates(
                 [model_summary(e) for e in entries],
@@ -170,6 +183,7 @@ class LibraryCandidates:
                 np.array([e.converged for e in entries], dtype=bool),
                 model_summary(fallback) if fallback else None,
                 size=len(self.library),
+                generalists=tuple((model_summary(g), tuple(g.extra.get("train_cities", []))) for g in generalists),
             )
             self._sig = sig  # taken before reading: a write meanwhile triggers one more rebuild
             self.refreshes += 1
@@ -217,7 +231,7 @@ class SelectionPolicy:
     tau: float = 0.6
     weights: SimilarityWeights = SimilarityWeights()
     weights_mode: str = "hand"  # hand | learned
-    fallback: str = "mg"  # mg | best_match | scratch
+    fallback: str = "mg"  # mg | best_match | scratch | generalist
     selectable: str = "converged"  # converged | all
     instance_id: Optional[str] = None  # the A1 instance; None: the defaults
     detail: str = "no policy instance: the defaults (tau 0.6, equal weights, fallback M_G)"
@@ -457,6 +471,8 @@ class NearRTRIC:
             model, outcome = None, "scratch"
         elif policy.fallback == "best_match" and best_row is not None:
             model, outcome = cands.models[best_row], "best_match"
+        elif policy.fallback == "generalist" and (held_out := cands.generalist_for(req.city)) is not None:
+            model, outcome = held_out, "generalist"  # none that never saw the city: M_G, as below
         else:
             model, outcome = cands.fallback, "fallback"
             if model is None:

@@ -155,7 +155,7 @@ class NonRTRIC:
                 d = self.near_rt.decide(DecisionRequest(city=req.city, features=CityFeaturesIn.of(features)))
             decision = decision_summary(d)
             source_id = d["model"]["id"] if d["model"] else None
-            strategy = "selection" if source_id else "scratch"
+            strategy = "scratch" if not source_id else "generalist" if d["outcome"] == "generalist" else "selection"
         params = {
             "city": req.city,
             "source_id": source_id,

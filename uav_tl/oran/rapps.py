@@ -20,6 +20,7 @@ from typing import Callable, Optional
 from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from uav_tl.agent import canonical_signature, network_signature_for
 from uav_tl.config import compose_experiment
 from uav_tl.continual.fedavg import CLConfig
 from uav_tl.continual.rapp import update_fallback
@@ -99,6 +100,13 @@ def tl_config(params: dict, library_root: Optional[str] = None):
     cfg.train.progress = False
     _in_range(cfg, "TL job")
     return cfg
+
+
+def generalist_network() -> dict:
+    """The network a TL job from a generalist builds (``+strategy=generalist``'s observation and
+    agent): the generalists the Near-RT RIC may serve under the ``generalist`` fallback rule."""
+    cfg = compose_experiment(["+strategy=generalist"])
+    return canonical_signature(network_signature_for(cfg.agent, cfg.env))
 
 
 def cl_config(params: dict):

@@ -126,7 +126,7 @@ class DecisionOut(BaseModel):
     city: str
     created_at: float
     model: Optional[ModelOut]
-    outcome: Literal["selected", "fallback", "best_match", "scratch"]
+    outcome: Literal["selected", "fallback", "best_match", "scratch", "generalist"]
     fallback: bool = Field(description="the best score was below tau, so the policy's fallback rule applied")
     best_score: Optional[float] = Field(description="the most similar candidate's score (None: no candidates)")
     tau: float
@@ -182,10 +182,11 @@ class ModelSelectionPolicy(Strict):
         default_factory=HandWeights,
         description='hand-set weights, or "learned": fitted on the library\'s transfer history',
     )
-    fallback: Literal["mg", "best_match", "scratch"] = Field(
+    fallback: Literal["mg", "best_match", "scratch", "generalist"] = Field(
         "mg",
         description="below tau: mg = the fallback model M_G (the paper), best_match = the most similar "
-        "model anyway, scratch = no model (train from scratch)",
+        "model anyway, scratch = no model (train from scratch), generalist = the newest generalist that "
+        "never trained in the city (M_G if there is none)",
     )
     selectable: Literal["converged", "all"] = Field(
         "converged", description="which library models may be chosen: converged ones, or all"

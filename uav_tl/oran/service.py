@@ -29,6 +29,7 @@ from uav_tl.oran.errors import Conflict, Invalid, NotFound
 from uav_tl.oran.jobs import JobStore
 from uav_tl.oran.near_rt import CandidateSource, DispatchedModel, LibraryCandidates, NearRTRIC, model_summary
 from uav_tl.oran.non_rt import NonRTRIC
+from uav_tl.oran.rapps import generalist_network
 from uav_tl.oran.schemas import CLJobRequest, DecisionRequest, ModelUpload, TLJobRequest, parse
 
 log = logging.getLogger("uav_tl.oran")
@@ -45,7 +46,7 @@ class ORAN:
         self.state_dir = config.resolved_state_dir(self.library.root)
         self.state_dir.mkdir(parents=True, exist_ok=True)
         self.near_rt = NearRTRIC(
-            candidates or LibraryCandidates(self.library),
+            candidates or LibraryCandidates(self.library, generalist_network=generalist_network()),
             self.library,
             budget_ms=config.decision_budget_ms,
             decision_log_size=config.decision_log_size,
