@@ -175,3 +175,23 @@ def test_the_generalist_experiment_plans():
     cfg = compose_experiment(["+strategy=scratch", "+experiment=generalist"])
     assert cfg.agent.network == "vin" and cfg.env.obs_mode == "crop"
     assert isinstance(build_network(network_signature_for(cfg.agent, cfg.env)), ValueIterationQNetwork)
+
+
+def test_a_vin_run_checkpoints_and_resumes(tmp_path):
+    """The loss's parameter snapshot (TorchRL's from_module) holds every tensor of the network: a
+    resumed run loads them all back (the network keeps no tensors outside its state dict)."""
+    from conftest import small_config
+
+    from uav_tl.reproduce.figures import load_policy
+    from uav_tl.training import Experiment
+
+    cfg = small_config(max_episodes=30)
+    cfg.env, cfg.agent.network, cfg.agent.channels, cfg.agent.hidden = CROP, "vin", [4], [8]
+    run = tmp_path / "run"
+    r = Experiment(cfg, run).run()
+    assert r["counters"]["updates"] > 0
+    assert torch.load(run / "checkpoint.pt", weights_only=True)["agent"]["network"]["kind"] == "vin"
+    cfg.train.max_episodes, cfg.resume = 60, True
+    r2 = Experiment(cfg, run).run()
+    assert r2["counters"]["episodes"] > r["counters"]["episodes"]
+    assert load_policy(run)[0].agent.network == "vin"

@@ -304,8 +304,10 @@ class ValueIterationQNetwork(DuelingQ):
         gy, gx = torch.meshgrid(grid, grid, indexing="ij")  # rows south to north, columns west to east
         edge = torch.ones(k, k, dtype=torch.bool)
         edge[1:-1, 1:-1] = False
-        self.register_buffer("point_x", gx, persistent=False)
-        self.register_buffer("point_y", gy, persistent=False)
+        # contiguous copies: meshgrid's are expanded views, which TorchRL's parameter snapshots of the
+        # loss (from_module, every buffer included) cannot be loaded back into on resume
+        self.register_buffer("point_x", gx.contiguous(), persistent=False)
+        self.register_buffer("point_y", gy.contiguous(), persistent=False)
         self.register_buffer("edge", edge, persistent=False)
 
     def plan(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
