@@ -16,8 +16,10 @@ Compares, on each held-out city and for each seed:
 For context each city's best map-blind policy's G is given (the criterion must reject it: it does on
 every held-out city of the default set), and the **crop planner**'s (``uav_tl.agent.crop_planner``):
 the world's own costs planned over what the crop shows, with no learning, the reference of what a
-policy of the generalist's observation can reach. Means come with 95 % Student-t intervals over the seeds; a
-run that never converged counts as its budget in the T_adapt means and is counted apart.
+policy of the generalist's observation can reach; and the generalist's network with its initial
+weights (``untrained_network``: the architecture before any learning, which must fail). Means come
+with 95 % Student-t intervals over the seeds; a run that never converged counts as its budget in
+the T_adapt means and is counted apart.
 
 Every run is a ``python -m uav_tl.train`` command (printed), its config saved in its folder under
 ``--out``; finished runs are skipped when the command is run again (a killed benchmark resumes, a
@@ -211,6 +213,26 @@ def crop_planner_reference(cm, extra: list[str]) -> dict | None:
     return {"success": m["success_rate"], "G": m["gain_share"], "passes": ev.meets_criterion(m)}
 
 
+def untrained_reference(cm, extra: list[str]) -> dict:
+    """Success, G and the criterion on a city (``cm``) of the generalist's network with its initial
+    weights (seed 0): what the architecture does before it learns anything (the planning network's
+    initial costs are all equal, so it flies a shortest path, blind to the map)."""
+    import torch
+    from torchrl.data import Categorical
+
+    from uav_tl.agent import make_agent
+    from uav_tl.config import compose_experiment
+    from uav_tl.training.config import EvalConfig
+    from uav_tl.training.evaluation import Evaluator
+
+    cfg = compose_experiment(["+strategy=scratch", "+experiment=generalist", *extra])
+    torch.manual_seed(0)
+    agent = make_agent(cfg.agent, cfg.env, Categorical(4))
+    ev = Evaluator(cm.radio_map, cfg.env, cm.launch_area, cm.target_area, EvalConfig())
+    m = ev.evaluate(agent.greedy_actor)
+    return {"success": m["success_rate"], "G": m["gain_share"], "passes": ev.meets_criterion(m)}
+
+
 def run_results(path: Path) -> dict | None:
     f = path / "results.json"
     return json.loads(f.read_text()) if f.is_file() else None
@@ -334,6 +356,7 @@ def main() -> None:
             "blind_policies_passing": report["blind_policies_passing"],
             "optimum_passes": report["policies"]["optimum"]["passes"],
             "crop_planner": crop_planner_reference(cm, extra),
+            "untrained_network": untrained_reference(cm, extra),
         }
         zero[name] = {}
         for seed, entry in sorted(gens.items()):

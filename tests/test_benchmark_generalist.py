@@ -72,3 +72,13 @@ def test_the_crop_planner_reference_plans_on_the_generalists_crop(bench):
     assert set(ref) == {"success", "G", "passes"} and ref["passes"] and ref["G"] > 0.5
     assert bench.crop_planner_reference(cm, ["agent=cnn", "env.crop_coarse_m=80"]) == ref
     assert bench.crop_planner_reference(cm, ["agent=cnn", "env.crop_cell_m=10", "env.crop_cells=31"]) is None
+
+
+def test_the_untrained_network_is_a_baseline_the_criterion_rejects(bench):
+    """The planning network before any learning costs every point the same: a shortest path, blind."""
+    from uav_tl.cities.catalog import CityConfig
+    from uav_tl.radio import city_map_for
+
+    cm = city_map_for(CityConfig(name="york", source="builtin"))
+    ref = bench.untrained_reference(cm, [])
+    assert ref["success"] == 1.0 and not ref["passes"] and ref["G"] < 0.2
