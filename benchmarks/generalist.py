@@ -3,7 +3,8 @@
 Compares, on each held-out city and for each seed:
 * **generalist, zero-shot**: the generalist of that seed (the crop observation and the planning
   Q-network ``agent=vin``, trained over ``--train-cities`` at once in one batched world:
-  ``+strategy=scratch +experiment=generalist``; ``-- agent=cnn`` for the convolutional network)
+  ``+strategy=scratch +experiment=generalist``; ``--generalist-agent cnn`` for the convolutional
+  network, which changes the generalist's arms only)
   flown greedily with no fine-tuning on the city's fixed evaluation pairs: success, G, and whether it
   meets the convergence criterion (T_adapt = 0: a frozen greedy policy on fixed pairs scores the same
   at every evaluation of the window);
@@ -12,7 +13,8 @@ Compares, on each held-out city and for each seed:
   (scratch models of the same training cities, seed 0, plus M_G) fine-tuned: its zero-shot and T_adapt;
 * **scratch** (``+strategy=scratch``): T_adapt from random weights;
 * **scratch_crop** (optional, ``--arms ...,scratch_crop``): scratch with the generalist's
-  observation and network (``env=crop agent=vin``), what starting from the generalist saves.
+  observation and network (``env=crop agent=<--generalist-agent>``), what starting from the
+  generalist saves.
 For context each city's best map-blind policy's G is given (the criterion must reject it: it does on
 every held-out city of the default set), and the **crop planner**'s (``uav_tl.agent.crop_planner``):
 the world's own costs planned over what the crop shows, with no learning, the reference of what a
@@ -72,7 +74,7 @@ HELDOUT = ("florence", "york", OSM_CITY)  # real geometry, a paper city's twin, 
 ARMS = ("zero_shot", "generalist", "selection", "scratch", "scratch_crop")
 DEFAULT_ARMS = ARMS[:4]
 BUDGETS = {"generalist": 6000, "selection": 6000, "scratch": 20000, "scratch_crop": 20000}  # conf/strategy's
-STRATEGY = {"scratch_crop": ["+strategy=scratch", "env=crop", "agent=vin"]}  # an arm's strategy, if not its name
+STRATEGY = {"scratch_crop": ["+strategy=scratch", "env=crop"]}  # an arm's strategy, if not its name (+ its agent)
 
 
 def city_name(arg: str) -> str:
@@ -267,6 +269,12 @@ def main() -> None:
     ap.add_argument("--arms", default=",".join(DEFAULT_ARMS), help=f"a subset of {','.join(ARMS)}")
     ap.add_argument("--generalist-wall-s", type=float, default=0.0, help="wall-clock budget per generalist (0: none)")
     ap.add_argument("--generalist-episodes", type=int, default=40000)
+    ap.add_argument(
+        "--generalist-agent",
+        default="vin",
+        help="the generalist's agent option (vin | cnn): its training, zero-shot, fine-tuning and scratch_crop "
+        "runs; selection and scratch keep theirs",
+    )
     ap.add_argument("--jobs", type=int, default=2, help="training runs at a time")
     ap.add_argument("--quick", action="store_true", help="tiny budgets and two seeds: checks the pipeline only")
     ap.add_argument(
@@ -283,6 +291,7 @@ def main() -> None:
         sys.exit(f"unknown arm(s) {', '.join(unknown)}; choose from {', '.join(ARMS)}")
     budgets = dict(BUDGETS)
     extra = list(args.overrides)
+    own = [f"agent={args.generalist_agent}"]  # the generalist's arms only (before extra: -- agent=... wins)
     if args.quick:
         seeds = seeds[:2]
         budgets = {arm: 200 for arm in BUDGETS}
@@ -294,7 +303,7 @@ def main() -> None:
     # 1. the generalists, one per seed, over the training cities (each a resumable training run)
     episodes = 300 if args.quick else args.generalist_episodes
     # the generalists of this budget and network, and their fine-tuning runs, in folders of their own
-    network = generalist_network(args.train_cities, extra)
+    network = generalist_network(args.train_cities, own + extra)
     net_tag = hashlib.sha1(json.dumps(network, sort_keys=True).encode()).hexdigest()[:8]
     folders = {"generalist": f"generalist-ep{episodes}-{net_tag}", "scratch_crop": f"scratch_crop-{net_tag}"}
 
@@ -306,7 +315,7 @@ def main() -> None:
                 f"train.max_episodes={episodes}",
                 f"train.max_wall_s={args.generalist_wall_s}",
             ]
-            + ["train.progress_every_s=60", *extra]
+            + ["train.progress_every_s=60", *own, *extra]
         )
 
     have = generalists(open_library(lib_path), args.train_cities, seeds, episodes, network, gen_overrides)
@@ -355,8 +364,8 @@ def main() -> None:
             "best_blind_G": report["best_blind_gain_share"],
             "blind_policies_passing": report["blind_policies_passing"],
             "optimum_passes": report["policies"]["optimum"]["passes"],
-            "crop_planner": crop_planner_reference(cm, extra),
-            "untrained_network": untrained_reference(cm, extra),
+            "crop_planner": crop_planner_reference(cm, own + extra),
+            "untrained_network": untrained_reference(cm, own + extra),
         }
         zero[name] = {}
         for seed, entry in sorted(gens.items()):
@@ -381,6 +390,8 @@ def main() -> None:
                 ov += ["library.register=none", f"train.max_episodes={budgets[arm]}", "train.progress=false"]
                 if arm == "generalist":
                     ov.append(f"source_id={gens[seed].id}")
+                if arm in ("generalist", "scratch_crop"):
+                    ov += own
                 jobs.append((ov + extra, run_dir, out / "logs" / arm / f"{city_name(arg)}-seed{seed}.log"))
     if clash := finished_elsewise(jobs):
         sys.exit(f"[generalist] {clash}")
