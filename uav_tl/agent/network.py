@@ -1,13 +1,17 @@
-"""Q-networks: a shared trunk and dueling heads, Q(s, a) = V(s) + A(s, a) - mean_a A(s, a).
+"""Q-networks: a shared trunk and dueling heads, Q(s, a) = V(s) + A(s, a) - mean_a A(s, a), and
+one that plans.
 
-Two trunks are registered in :data:`NETWORKS` (``agent.network``):
+Three networks are registered in :data:`NETWORKS` (``agent.network``):
 
 * ``mlp`` (:class:`DuelingQNetwork`, the default): fully connected layers over the whole
   observation, whatever the observation mode;
 * ``cnn`` (:class:`PatchCnnQNetwork`): for ``env.obs_mode=patch``, TorchRL's ``ConvNet`` reads
   the k x k patch of the map around the UAV as an image and TorchRL's ``MLP`` joins its
   features with the position and target features; for ``env.obs_mode=crop`` it reads the
-  two-channel metric crop (psi, off-map mask) with strided convolutions.
+  two-channel metric crop (psi, off-map mask) with strided convolutions;
+* ``vin`` (:class:`ValueIterationQNetwork`): for ``env.obs_mode=crop`` with one point per move,
+  value iteration over the crop with a learned cost per point; Q is the state value minus the
+  planned cost of each move. :func:`crop_planner` is the same with the world's own costs.
 
 A network is described by its **signature** (a small dict of numbers and strings): what a
 checkpoint, a library entry or a dispatched model must match to be loaded, and all that is
