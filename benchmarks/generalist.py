@@ -190,49 +190,52 @@ def generalist_network(train_cities: list[str], extra: list[str]) -> dict:
     return canonical_signature(network_signature_for(cfg.agent, cfg.env))
 
 
-def crop_planner_reference(cm, extra: list[str]) -> dict | None:
-    """Success, G and the criterion of the crop planner on a city (``cm``), for the crop the generalist
-    observes (its config, composed as the run's; without its coarse view). None where it cannot plan
-    (a crop whose points are not one move apart)."""
+def references(cm, extra: list[str]) -> dict:
+    """Two references on a city (``cm``), each its success, G and the criterion, for the generalist's
+    config (composed as the run's):
+
+    * ``crop_planner``: the crop planner on the crop the generalist observes (without its coarse
+      view); None where it cannot plan (a crop whose points are not one move apart);
+    * ``untrained_network``: the generalist's network with its initial weights (seed 0), what the
+      architecture does before it learns anything (the planning network's initial costs are all
+      equal, so it flies a shortest path, blind to the map).
+
+    Both fly the same evaluation pairs; one :class:`Evaluator` (its optimum and map-blind costs)
+    serves both where their world configs are the same."""
     from dataclasses import replace
 
+    import torch
     from torchrl.data import Categorical
     from torchrl.modules import QValueActor
 
-    from uav_tl.agent.network import SignatureError, crop_planner
-    from uav_tl.config import compose_experiment
-    from uav_tl.training.config import EvalConfig
-    from uav_tl.training.evaluation import Evaluator
-
-    env = compose_experiment(["+strategy=scratch", "+experiment=generalist", *extra]).env
-    env = replace(env, crop_coarse_m=0.0)
-    try:
-        actor = QValueActor(crop_planner(env), in_keys=["observation"], spec=Categorical(4))
-    except SignatureError:
-        return None
-    ev = Evaluator(cm.radio_map, env, cm.launch_area, cm.target_area, EvalConfig())
-    m = ev.evaluate(actor)
-    return {"success": m["success_rate"], "G": m["gain_share"], "passes": ev.meets_criterion(m)}
-
-
-def untrained_reference(cm, extra: list[str]) -> dict:
-    """Success, G and the criterion on a city (``cm``) of the generalist's network with its initial
-    weights (seed 0): what the architecture does before it learns anything (the planning network's
-    initial costs are all equal, so it flies a shortest path, blind to the map)."""
-    import torch
-    from torchrl.data import Categorical
-
     from uav_tl.agent import make_agent
+    from uav_tl.agent.network import SignatureError, crop_planner
     from uav_tl.config import compose_experiment
     from uav_tl.training.config import EvalConfig
     from uav_tl.training.evaluation import Evaluator
 
     cfg = compose_experiment(["+strategy=scratch", "+experiment=generalist", *extra])
     torch.manual_seed(0)
-    agent = make_agent(cfg.agent, cfg.env, Categorical(4))
-    ev = Evaluator(cm.radio_map, cfg.env, cm.launch_area, cm.target_area, EvalConfig())
-    m = ev.evaluate(agent.greedy_actor)
-    return {"success": m["success_rate"], "G": m["gain_share"], "passes": ev.meets_criterion(m)}
+    untrained = make_agent(cfg.agent, cfg.env, Categorical(4)).greedy_actor
+    plan_env = replace(cfg.env, crop_coarse_m=0.0)
+    try:
+        planner = QValueActor(crop_planner(plan_env), in_keys=["observation"], spec=Categorical(4))
+    except SignatureError:
+        planner = None
+    evaluators: list = []
+
+    def score(env, actor) -> dict:
+        ev = next((e for e in evaluators if e.world == env), None)
+        if ev is None:
+            ev = Evaluator(cm.radio_map, env, cm.launch_area, cm.target_area, EvalConfig())
+            evaluators.append(ev)
+        m = ev.evaluate(actor)
+        return {"success": m["success_rate"], "G": m["gain_share"], "passes": ev.meets_criterion(m)}
+
+    return {
+        "crop_planner": None if planner is None else score(plan_env, planner),
+        "untrained_network": score(cfg.env, untrained),
+    }
 
 
 def run_results(path: Path) -> dict | None:
@@ -364,8 +367,7 @@ def main() -> None:
             "best_blind_G": report["best_blind_gain_share"],
             "blind_policies_passing": report["blind_policies_passing"],
             "optimum_passes": report["policies"]["optimum"]["passes"],
-            "crop_planner": crop_planner_reference(cm, own + extra),
-            "untrained_network": untrained_reference(cm, own + extra),
+            **references(cm, own + extra),
         }
         zero[name] = {}
         for seed, entry in sorted(gens.items()):

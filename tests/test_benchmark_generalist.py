@@ -68,10 +68,10 @@ def test_the_crop_planner_reference_plans_on_the_generalists_crop(bench):
     from uav_tl.radio import city_map_for
 
     cm = city_map_for(CityConfig(name="york", source="builtin"))
-    ref = bench.crop_planner_reference(cm, [])
+    ref = bench.references(cm, [])["crop_planner"]
     assert set(ref) == {"success", "G", "passes"} and ref["passes"] and ref["G"] > 0.5
-    assert bench.crop_planner_reference(cm, ["agent=cnn", "env.crop_coarse_m=80"]) == ref
-    assert bench.crop_planner_reference(cm, ["agent=cnn", "env.crop_cell_m=10", "env.crop_cells=31"]) is None
+    assert bench.references(cm, ["agent=cnn", "env.crop_coarse_m=80"])["crop_planner"] == ref
+    assert bench.references(cm, ["agent=cnn", "env.crop_cell_m=10", "env.crop_cells=31"])["crop_planner"] is None
 
 
 def test_the_untrained_network_is_a_baseline_the_criterion_rejects(bench):
@@ -80,5 +80,5 @@ def test_the_untrained_network_is_a_baseline_the_criterion_rejects(bench):
     from uav_tl.radio import city_map_for
 
     cm = city_map_for(CityConfig(name="york", source="builtin"))
-    ref = bench.untrained_reference(cm, [])
+    ref = bench.references(cm, [])["untrained_network"]
     assert ref["success"] == 1.0 and not ref["passes"] and ref["G"] < 0.2
