@@ -122,7 +122,7 @@ def test_bad_make_arguments_fail_in_one_line():
         gym.make(ENV_ID, reward={"wr": 1.0})
     with pytest.raises(ValueError, match="render_mode='human_eye' is not supported; render modes: rgb_array"):
         RadioMapGymEnv(render_mode="human_eye")
-    with pytest.raises(ValueError, match="either radio_map or city"):
+    with pytest.raises(ValueError, match="either radio_map \\(and prior_map\\) or city"):
         RadioMapGymEnv(procedural_radio_map(), city="york")
 
 

@@ -31,7 +31,16 @@ from torch import nn
 from torchrl.modules import MLP, ConvNet
 
 from uav_tl.agent.config import NETWORKS, AgentConfig
-from uav_tl.env.dynamics import CROP_CHANNELS, CROP_SCALARS, MOVES, OBS_SCALE_M, image_layout, obs_dim_of
+from uav_tl.env.dynamics import (
+    CROP_CHANNELS,
+    CROP_SCALARS,
+    MOVES,
+    OBS_SCALE_M,
+    image_layout,
+    obs_dim_of,
+    obs_layout,
+    position_encoding,
+)
 
 
 class SignatureError(ValueError):
@@ -287,17 +296,28 @@ class ValueIterationQNetwork(DuelingQ):
         hidden: Sequence[int] = (64, 64),
         iterations: int = 30,
         cell_m: float = 20.0,
+        scalars: int = CROP_SCALARS,
+        position_features: int = 0,
     ):
         nn.Module.__init__(self)
         self.obs_dim, self.n_actions, self.patch_size = int(obs_dim), int(n_actions), int(patch_size)
         self.channels, self.hidden = tuple(int(c) for c in channels), tuple(int(h) for h in hidden)
         self.iterations, self.cell_m = int(iterations), float(cell_m)
-        n_scalars, in_channels = image_layout(self.obs_dim, self.patch_size)
-        if in_channels != CROP_CHANNELS or n_scalars != CROP_SCALARS or n_actions != len(MOVES):
+        self.scalars, self.position_features = int(scalars), int(position_features)
+        n_scalars, in_channels = self.scalars, CROP_CHANNELS
+        if (
+            self.obs_dim != n_scalars + CROP_CHANNELS * self.patch_size**2
+            or n_scalars < CROP_SCALARS + (2 if self.position_features else 0)
+            or n_actions != len(MOVES)
+        ):
             raise SignatureError(
                 f"the vin network plans over the crop: it needs env.obs_mode=crop without a coarse view "
-                f"(observation of {obs_dim} features, crop side {patch_size}) and the {len(MOVES)} moves"
+                f"(observation of {obs_dim} features, {n_scalars} scalars, crop side {patch_size}) and the "
+                f"{len(MOVES)} moves"
             )
+        # a per-city learner's cost map may also read where each point lies (env.position_features):
+        # sin and cos of its position at that many wavelengths, so it can remember one city's truth
+        in_channels += 4 * self.position_features
         self.trunk = nn.ModuleDict({"cost": CostMap(in_channels, self.channels), "remainder": nn.Linear(1, 1)})
         nn.init.constant_(self.trunk["remainder"].weight, math.log(math.e - 1.0))  # a = 1
         nn.init.constant_(self.trunk["remainder"].bias, -4.0)  # b ~ 0
@@ -320,9 +340,15 @@ class ValueIterationQNetwork(DuelingQ):
         edge, BIG elsewhere) and the planned cost from it, without gradient."""
         k = self.patch_size
         off = obs[:, :2] * OBS_SCALE_M  # the target's offset in metres
-        image = obs[:, CROP_SCALARS:].reshape(-1, CROP_CHANNELS, k, k)
+        image = obs[:, self.scalars :].reshape(-1, CROP_CHANNELS, k, k)
         off_map = image[:, 1] > 0.5
-        cost = self.trunk["cost"](image).masked_fill(off_map, BIG)
+        features = image
+        if self.position_features:  # where each point lies: the UAV's position plus the point's offset
+            pos = obs[:, CROP_SCALARS : CROP_SCALARS + 2] * OBS_SCALE_M
+            points = torch.stack([pos[:, 0, None, None] + self.point_x, pos[:, 1, None, None] + self.point_y], -1)
+            enc = position_encoding(torch, points, self.position_features)  # [B, k, k, 4F]
+            features = torch.cat([image, enc.permute(0, 3, 1, 2)], 1)
+        cost = self.trunk["cost"](features).masked_fill(off_map, BIG)
         dx = off[:, 0, None, None] - self.point_x
         dy = off[:, 1, None, None] - self.point_y
         goal = (dx * dx + dy * dy <= (self.cell_m + 1e-3) ** 2) & ~off_map
@@ -365,7 +391,7 @@ class ValueIterationQNetwork(DuelingQ):
             route = self.route_cost(flat_cost, exit_cost.reshape(len(obs), -1), v.reshape(len(obs), -1), to)
         else:
             route = (flat_cost + v.reshape(len(obs), -1)).gather(1, to)
-        q = self.value(obs[:, :CROP_SCALARS]) - self.log_kappa.exp() * route.clamp(max=BIG)
+        q = self.value(obs[:, : self.scalars]) - self.log_kappa.exp() * route.clamp(max=BIG)
         return q.reshape(*lead, self.n_actions)
 
     def route_cost(self, cost: torch.Tensor, exit_cost: torch.Tensor, v: torch.Tensor, start: torch.Tensor):
@@ -395,7 +421,7 @@ class ValueIterationQNetwork(DuelingQ):
         return along + exit_cost[b[0], points[-1]]
 
     def signature(self) -> dict:
-        return {
+        sig = {
             "kind": self.kind,
             "obs_dim": self.obs_dim,
             "patch_size": self.patch_size,
@@ -405,6 +431,7 @@ class ValueIterationQNetwork(DuelingQ):
             "cell_m": self.cell_m,
             "n_actions": self.n_actions,
         }
+        return {**sig, **_vin_layout(self.scalars, self.position_features)}
 
     @classmethod
     def signature_for(cls, agent_cfg, obs_dim: int, patch_size: int, n_actions: int, env=None) -> dict:
@@ -417,6 +444,9 @@ class ValueIterationQNetwork(DuelingQ):
                 f"agent.network=vin plans one move per crop point: env.crop_cell_m ({env.crop_cell_m:g} m) must "
                 f"equal the step length, env.speed x env.step_time ({env.step_length:g} m)"
             )
+        scalars, _, _ = obs_layout(
+            "crop", 0, env.crop_cells, 0.0, env.measurements, getattr(env, "position_features", 0)
+        )
         return {
             "kind": cls.kind,
             "obs_dim": int(obs_dim),
@@ -426,6 +456,7 @@ class ValueIterationQNetwork(DuelingQ):
             "iterations": int(agent_cfg.plan_iterations),
             "cell_m": float(env.crop_cell_m),
             "n_actions": int(n_actions),
+            **_vin_layout(scalars, getattr(env, "position_features", 0)),
         }
 
     @classmethod
@@ -433,9 +464,10 @@ class ValueIterationQNetwork(DuelingQ):
         cell = sig.get("cell_m")
         if not isinstance(cell, numbers.Real) or isinstance(cell, bool) or not cell > 0:
             raise SignatureError(f"the vin network signature {sig}: cell_m must be a positive number of metres")
+        optional = tuple(k for k in ("scalars", "position_features") if k in sig)
         _check(
             {k: v for k, v in sig.items() if k != "cell_m"},
-            ("obs_dim", "patch_size", "iterations", "n_actions"),
+            ("obs_dim", "patch_size", "iterations", "n_actions", *optional),
             ("channels", "hidden"),
             "vin",
         )
@@ -447,7 +479,16 @@ class ValueIterationQNetwork(DuelingQ):
             sig["hidden"],
             sig["iterations"],
             float(cell),
+            sig.get("scalars", CROP_SCALARS),
+            sig.get("position_features", 0),
         )
+
+
+def _vin_layout(scalars: int, position_features: int) -> dict:
+    """The vin signature's keys for an observation other than the plain crop's (written only then, so
+    a crop network's signature is what it was before measurements and positions existed)."""
+    out = {"scalars": int(scalars)} if int(scalars) != CROP_SCALARS else {}
+    return {**out, **({"position_features": int(position_features)} if position_features else {})}
 
 
 class WorldCost(nn.Module):

@@ -60,6 +60,13 @@ TASK_COLUMNS = [
     ("blind_passing", 15),
     ("optimum_passes", 16),
 ]
+PRIOR_COLUMNS = [  # the twin task's: the prior the policy is shown (--prior), and planning on it
+    ("corr_prior", 12),
+    ("outage_prior", 14),
+    ("prior_gap", 11),
+    ("best_prior_planner_G", 22),
+    ("prior_passing", 15),
+]
 
 
 def _city(name: str) -> City:
@@ -130,8 +137,8 @@ def cmd_show(args) -> None:
     summary = import_summary(city)
     if args.task:  # the radio map, and whether the map decides the path here
         radio = RadioConfig(channel=args.channel)
-        task = _task_columns(city, radio, _shipped(city, radio) if args.channel != "analytic" else None)
-        summary["task"] = {k: v for k, v in task.items() if k != "task"}
+        task = _task_columns(city, radio, _shipped(city, radio) if args.channel != "analytic" else None, args.prior)
+        summary["task"] = {k: v for k, v in task.items() if k not in ("task", "twin")}
     if args.json:
         print(json.dumps(summary, indent=2))
         return
@@ -148,6 +155,18 @@ def cmd_show(args) -> None:
                 "warning: a map-blind policy meets the criterion here, so a run's T_adapt does not show that "
                 "the radio map was learned (docs/task.md)"
             )
+        if "prior" in t:
+            lines.append(
+                f"  twin task (prior {t['prior']}): corr(prior, truth) {t['corr_prior']:+.2f}, outage share of the "
+                f"prior {t['outage_prior']:.2f}, prior/truth gap {t['prior_gap']:.3f}, best planner on the prior "
+                f"{t['best_prior_planner']} (G {t['best_prior_planner_G']:+.2f}), {t['prior_passing']} planners "
+                "on the prior meet the criterion"
+            )
+            if t["prior_passing"] or t["prior_gap"] < 1.05:
+                lines.append(
+                    "warning: planning on the prior, with no learning, meets the criterion here (or leaves under "
+                    "5 % of the cost to win back): learning is not what a run's T_adapt measures (docs/task.md)"
+                )
     print("\n".join(lines))
 
 
@@ -158,18 +177,20 @@ def _shipped(city: City, radio: RadioConfig):
     return shipped_gain_map(city, map_key(city, RAYTRACE_MODEL, radio, with_versions=False))
 
 
-def _task_columns(city: City, radio: RadioConfig, shipped) -> dict:
+def _task_columns(city: City, radio: RadioConfig, shipped, prior: str = "truth") -> dict:
     """How much the map matters in this city's task (uav_tl.training.evaluation.task_report), on its
-    shipped gain map when there is one (else the map is made as a run would make it)."""
+    shipped gain map when there is one (else the map is made as a run would make it); with ``prior``
+    (an ``env.prior`` other than ``truth``) also how far that prior is from the map and whether
+    planning on it, with no learning, meets the criterion (``prior_planner_report``)."""
     from uav_tl.env import WorldConfig
-    from uav_tl.radio.builder import radio_map_from_gain
-    from uav_tl.training.evaluation import EvalConfig, task_report
+    from uav_tl.radio.builder import prior_map, radio_map_from_gain
+    from uav_tl.training.evaluation import EvalConfig, prior_planner_report, task_report
 
     rm = radio_map_from_gain(shipped, city, radio) if shipped is not None else city_radio_map(city, radio)
     rep = task_report(rm, WorldConfig(), city.launch_area, city.target_area, EvalConfig())
     blind = {k: v for k, v in rep["policies"].items() if k != "optimum"}
     best = max(blind, key=lambda k: blind[k]["gain_share"])
-    return {
+    out = {
         "outage_share": rep["outage_share"],
         "map_gap": rep["map_gap"],
         "best_blind_policy": best,
@@ -177,6 +198,21 @@ def _task_columns(city: City, radio: RadioConfig, shipped) -> dict:
         "blind_passing": rep["blind_policies_passing"],
         "optimum_passes": rep["policies"]["optimum"]["passes"],
         "task": rep,
+    }
+    if prior == "truth":
+        return out
+    pm = prior_map(prior, CityConfig(name=city.name), city, rm, radio)
+    twin = prior_planner_report(rm, pm, WorldConfig(), city.launch_area, city.target_area, EvalConfig())
+    return {
+        **out,
+        "prior": prior,
+        "corr_prior": twin["corr_prior_truth"],
+        "outage_prior": twin["outage_share_prior"],
+        "prior_gap": twin["prior_truth_gap"],
+        "best_prior_planner": twin["best_prior_planner"],
+        "best_prior_planner_G": twin["best_prior_planner_gain_share"],
+        "prior_passing": twin["prior_planners_passing"],
+        "twin": twin,
     }
 
 
@@ -193,12 +229,14 @@ def cmd_list(args) -> None:
             if name in NOT_TASK_CITIES:
                 row["not_a_task_city"] = NOT_TASK_CITIES[name]
             else:
-                row.update(_task_columns(city, radio, shipped))
+                row.update(_task_columns(city, radio, shipped, args.prior))
+                print(f"[uav-tl] {name}: task columns done", file=sys.stderr, flush=True)
         rows.append(row)
     if args.json:
         print(json.dumps(rows, indent=2))
         return
-    cols = COLUMNS if args.features_only else COLUMNS + TASK_COLUMNS
+    twin = not args.features_only and args.prior != "truth"
+    cols = COLUMNS if args.features_only else COLUMNS + TASK_COLUMNS + (PRIOR_COLUMNS if twin else [])
     print("".join(f"{c:>{w}}" if i else f"{c:<{w}}" for i, (c, w) in enumerate(cols)))
     for r in rows:
         cells = []
@@ -210,9 +248,9 @@ def cmd_list(args) -> None:
                 else f"{v:.0f}"
                 if c == "area_m2"
                 else f"{v:.3f}"
-                if c in ("coverage", "map_gap")
+                if c in ("coverage", "map_gap", "prior_gap")
                 else f"{v:+.2f}"
-                if c == "best_blind_G"
+                if c in ("best_blind_G", "best_prior_planner_G", "corr_prior")
                 else f"{v:.2f}"
                 if isinstance(v, float)
                 else ("yes" if v is True else "no" if v is False else str(v))
@@ -229,6 +267,14 @@ def cmd_list(args) -> None:
             "evaluation pairs; best_blind_G = the best G of the four map-blind policies (axis-greedy, x-then-y, "
             "y-then-x, random staircase); blind_passing = how many of them meet the convergence criterion "
             "(must be 0); optimum_passes must be yes"
+        )
+    if twin:
+        print(
+            f"twin task (prior {args.prior}): corr_prior = corr(psi prior, psi truth); outage_prior = the prior's "
+            "outage share; prior_gap = mean truth cost of Dijkstra's route on the prior / the optimum (>= 1.05: "
+            "learning has that much to win back); best_prior_planner_G = the best G of the planners over the "
+            "prior (Dijkstra, 1..6-step lookahead, the crop planner, replanning with the measurements); "
+            "prior_passing = how many of them meet the criterion (must be 0)"
         )
         for name, why in NOT_TASK_CITIES.items():
             print(f"{name} is not a task city: {why}")
@@ -331,6 +377,7 @@ def main(argv=None) -> None:
     p = sub.add_parser("list", help="the built-in cities, their measured features and how much the map matters")
     p.add_argument("--json", action="store_true")
     p.add_argument("--features-only", action="store_true", help="skip the task columns (no radio maps needed)")
+    p.add_argument("--prior", default="analytic", help="the twin task's prior (env.prior; truth: no twin columns)")
     p.set_defaults(func=cmd_list)
     p = sub.add_parser("maps", help="the shipped ray-traced maps: rays, no-ray fraction, outage")
     p.add_argument("--json", action="store_true")
@@ -346,6 +393,7 @@ def main(argv=None) -> None:
     p.add_argument("--json", action="store_true")
     p.add_argument("--task", action="store_true", help="also make its radio map and check how much the map matters")
     p.add_argument("--channel", default="auto", choices=("auto", "raytrace", "analytic"))
+    p.add_argument("--prior", default="analytic", help="with --task: the twin task's prior (env.prior; truth: none)")
     own_settings(p)
     p.set_defaults(func=cmd_show)
     p = sub.add_parser("render", help="PNG figures of a city's heights, SINR and outage maps")

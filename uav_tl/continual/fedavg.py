@@ -166,7 +166,7 @@ class ContinualLearner:
         self.mg.agent.load_network(mg_weights, source="M_G")
         self.new.agent.load_network(new_weights if new_weights is not None else mg_weights, source="M_new")
         self.extra = {
-            name: Evaluator(cm.radio_map, env_cfg, cm.launch_area, cm.target_area, eval_cfg)
+            name: Evaluator(cm.radio_map, env_cfg, cm.launch_area, cm.target_area, eval_cfg, prior_map=cm.prior)
             for name, cm in (extra_cities or {}).items()
         }
         self.round = 0

@@ -74,11 +74,11 @@ def update_fallback(
     env_cfg, agent_cfg = training_setup_of(mg)
     own = library.best_for_city(new_city, mg.network)  # only a model of M_G's network can be averaged with it
     folded = list(mg.extra.get("folded", []))
-    earlier = {c: city_map_for(CityConfig(name=c, source="builtin"), radio) for c in folded}
+    earlier = {c: city_map_for(CityConfig(name=c, source="builtin"), radio, env_cfg.prior) for c in folded}
     learner = ContinualLearner(
         cl,
-        city_map_for(mg_cfg, radio),
-        city_map_for(new_cfg, radio),
+        city_map_for(mg_cfg, radio, env_cfg.prior),
+        city_map_for(new_cfg, radio, env_cfg.prior),
         s,
         library.load_weights(mg.id),
         library.load_weights(own.id) if own else None,

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from uav_tl.radio.config import PRIORS
 from uav_tl.ranges import bounded
 
 OBS_MODES = ("paper", "relative", "patch", "crop")
@@ -69,6 +70,16 @@ class WorldConfig:
     # instead of the launch area, so that a learner meets the target area early; evaluation flies its
     # own launch/target pairs whatever this is (docs/task.md, "The learner")
     explore_starts: float = bounded(0.5, ge=0, le=1)
+    # the map the policy observes (its patch or crop): the truth (an oracle), or the operator's prior of it,
+    # a prediction that is wrong in places (uav_tl.radio.twin); costs always come from the truth
+    prior: str = bounded("truth", choices=PRIORS)
+    # what the UAV measures of the truth: the psi of the cell it is in and of the cells it was in before,
+    # newest first (this many values; 0: none), observed after the offsets (docs/world.md "The twin task")
+    measurements: int = bounded(0, ge=0, le=64)
+    # relative / patch: sin and cos of the position (from the map's centre) along x and y at this many
+    # wavelengths, POSITION_WAVELENGTHS_M apart on a log scale (0: none): what lets a per-city learner
+    # remember where the truth differs from what it is shown (docs/world.md "The twin task")
+    position_features: int = bounded(0, ge=0, le=16)
     reward: RewardParams = field(default_factory=RewardParams)
     users: UserModel = field(default_factory=UserModel)
 

@@ -56,31 +56,75 @@ def crop_channels(coarse: bool) -> int:
     return CROP_CHANNELS + (COARSE_CHANNELS if coarse else 0)
 
 
-def obs_layout(mode: str, patch_size: int, crop_cells: int = 31, crop_coarse_m: float = 0.0) -> tuple[int, int, int]:
+def obs_layout(
+    mode: str,
+    patch_size: int,
+    crop_cells: int = 31,
+    crop_coarse_m: float = 0.0,
+    measurements: int = 0,
+    position_features: int = 0,
+) -> tuple[int, int, int]:
     """``(scalar features, image channels, image side k)`` of an observation: the scalars come first,
     then ``channels x k x k`` image features, flattened row-major (rows south to north, columns west
     to east). ``paper``/``relative``: no image (0 channels, k = 0); ``patch``: 8 scalars and one
     psi channel of ``patch_size``; ``crop``: 6 scalars and two channels (psi, off-map) of
-    ``crop_cells``, five with a coarse view (``crop_coarse_m`` > 0: :func:`observe`)."""
+    ``crop_cells``, five with a coarse view (``crop_coarse_m`` > 0: :func:`observe`). The UAV's
+    ``measurements`` (``env.measurements``) are the last scalars, in every mode, after the
+    ``position_features`` (``relative`` and ``patch``: 4 per wavelength, :func:`position_encoding`;
+    ``crop``: the position from the map's centre, 2, which a ``vin`` network encodes at every point)."""
+    enc = 4 * int(position_features)
     if mode == "paper":
-        return 5, 0, 0
-    if mode == "relative":
-        return 8, 0, 0
-    if mode == "patch":
-        return 8, 1, int(patch_size)
-    if mode == "crop":
-        return CROP_SCALARS, crop_channels(crop_coarse_m > 0), int(crop_cells)
-    raise ValueError(f"unknown observation mode {mode!r}; choose one of {', '.join(OBS_MODES)}")
+        base = 5, 0, 0
+    elif mode == "relative":
+        base = 8 + enc, 0, 0
+    elif mode == "patch":
+        base = 8 + enc, 1, int(patch_size)
+    elif mode == "crop":  # with position features, the UAV's position (a vin network encodes it per point)
+        base = CROP_SCALARS + (2 if position_features else 0), crop_channels(crop_coarse_m > 0), int(crop_cells)
+    else:
+        raise ValueError(f"unknown observation mode {mode!r}; choose one of {', '.join(OBS_MODES)}")
+    return base[0] + int(measurements), base[1], base[2]
 
 
-def obs_dim(mode: str, patch_size: int, crop_cells: int = 31, crop_coarse_m: float = 0.0) -> int:
-    scalars, channels, k = obs_layout(mode, patch_size, crop_cells, crop_coarse_m)
+def obs_dim(*layout, **named) -> int:
+    """Features per observation of :func:`obs_layout`'s arguments: its scalars plus its image."""
+    scalars, channels, k = obs_layout(*layout, **named)
     return scalars + channels * k * k
 
 
 def obs_dim_of(cfg) -> int:
     """Features per observation of a :class:`~uav_tl.env.config.WorldConfig`."""
-    return obs_dim(cfg.obs_mode, cfg.patch_size, cfg.crop_cells, cfg.crop_coarse_m)
+    return obs_dim(
+        cfg.obs_mode,
+        cfg.patch_size,
+        cfg.crop_cells,
+        cfg.crop_coarse_m,
+        cfg.measurements,
+        cfg.position_features,
+    )
+
+
+POSITION_WAVELENGTHS_M = (40.0, 5120.0)  # the shortest and the longest wavelength of position_encoding
+
+
+def position_encoding(xp, rel, n: int):
+    """``[..., 4 n]``: sin and cos of 2 pi x / lambda and 2 pi y / lambda for ``n`` wavelengths lambda
+    spaced evenly on a log scale over :data:`POSITION_WAVELENGTHS_M` (``rel``: metres from the map's centre)."""
+    lo, hi = POSITION_WAVELENGTHS_M
+    lam = np.geomspace(lo, hi, n) if n > 1 else np.array([lo])
+    k = 2 * np.pi / lam
+    if xp is not np:
+        k = xp.as_tensor(k, dtype=rel.dtype, device=rel.device)
+    ang = (rel[..., :, None] * k).reshape(*rel.shape[:-1], -1)  # [..., 2 n]: x at every wavelength, then y
+    return xp.concatenate([xp.sin(ang), xp.cos(ang)], -1) if xp is np else xp.cat([xp.sin(ang), xp.cos(ang)], -1)
+
+
+def measure(xp, history, psi):
+    """The UAV's measurement record after a move: ``psi`` ([...], the truth at the cell it is in now)
+    first, then ``history`` ([..., H]) shifted by one, its oldest value dropped."""
+    if xp is np:
+        return np.concatenate([np.asarray(psi, history.dtype)[..., None], history[..., :-1]], -1)
+    return xp.cat([psi.to(history.dtype).unsqueeze(-1), history[..., :-1]], -1)
 
 
 def image_layout(obs_dim: int, k: int) -> tuple[int, int]:
@@ -153,6 +197,8 @@ def observe(
     crop=None,
     coarse=None,
     scratch: dict | None = None,
+    measured=None,
+    position_features: int = 0,
 ):
     """Observation features, float32 ``[..., obs_dim]``.
 
@@ -170,16 +216,25 @@ def observe(
               coarse point nearest the target (beyond the view: on its edge, along the target's
               bearing; :func:`target_point`).
 
+    The map these read (``psi_padded``, ``crop``, ``coarse``) is the one the policy is shown: the
+    truth, or the operator's prior of it (``env.prior``). ``measured`` ([..., H] or None): what the
+    UAV measured of the truth (:func:`measure`), the last scalars before the image.
+
     ``scratch`` (torch): a dict the caller keeps between calls, for the crop's gathers to write
     into (:func:`crop_features`), so that the observation is the one fresh tensor of a call.
     """
+    sensed = [] if measured is None else [measured.astype(pos.dtype) if xp is np else measured.to(pos.dtype)]
     if mode == "crop":
         off = target - pos
         cat = xp.concatenate if xp is np else xp.cat
+        if position_features:  # a per-city learner's: the position from the map's centre
+            centre = xp.asarray([geo.x0 + geo.width / 2, geo.y0 + geo.height / 2], dtype=pos.dtype)
+            sensed = [(pos - centre) / OBS_SCALE_M, *sensed]
         parts = [
             off / OBS_SCALE_M,
             xp.tanh(off / FAR_SCALE_M),
             xp.tanh(off / geo.step),
+            *sensed,
             crop_features(xp, geo, pos, crop, scratch, "crop"),
         ]
         if coarse is not None:
@@ -193,10 +248,17 @@ def observe(
     p = (pos - centre) / half
     if mode == "paper":
         h = xp.zeros_like(p[..., :1]) + (geo.altitude / 100.0 - 1.0)
-        parts = [p, h, (target - centre) / half]
+        parts = [p, h, (target - centre) / half, *sensed]
     elif mode in ("relative", "patch"):
         off = target - pos
-        parts = [(pos - centre) / OBS_SCALE_M, off / OBS_SCALE_M, xp.tanh(off / FAR_SCALE_M), xp.tanh(off / geo.step)]
+        parts = [
+            (pos - centre) / OBS_SCALE_M,
+            off / OBS_SCALE_M,
+            xp.tanh(off / FAR_SCALE_M),
+            xp.tanh(off / geo.step),
+            *([position_encoding(xp, pos - centre, position_features)] if position_features else []),
+            *sensed,
+        ]
         if mode == "patch":
             idx = cell_index(xp, geo, pos, patch_pad)
             parts.append(psi_padded[idx[..., None] + patch_offsets])

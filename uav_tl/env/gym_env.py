@@ -106,6 +106,7 @@ class RadioMapGymEnv(gym.Env):
         *,
         city: str | CityConfig | None = None,
         radio: RadioConfig | None = None,
+        prior_map: RadioMap | None = None,
         seed: int | None = None,
         render_mode: str | None = None,
         render_scale: int | None = None,
@@ -119,31 +120,35 @@ class RadioMapGymEnv(gym.Env):
         self.cfg = world_config(cfg, **world)
         if radio_map is not None:
             if city is not None or radio is not None:
-                raise ValueError("give either radio_map or city (and radio), not both")
+                raise ValueError("give either radio_map (and prior_map) or city (and radio), not both")
             x0, x1, y0, y1 = radio_map.extent
             launch, target = default_areas(Window(x0, y0, x1 - x0, y1 - y0, radio_map.cell_size))
             self.city_name = None
         else:
             city_cfg = city_config_of(city)
-            cm = city_world(city_cfg, radio)
-            radio_map, launch, target = cm.radio_map, cm.launch_area, cm.target_area
+            if prior_map is not None:
+                raise ValueError("prior_map goes with radio_map; a city's prior is env.prior (prior=...)")
+            cm = city_world(city_cfg, radio, self.cfg.prior)
+            radio_map, launch, target, prior_map = cm.radio_map, cm.launch_area, cm.target_area, cm.prior
             self.city_name = city_cfg.name
         launch_area = launch_area if launch_area is not None else launch
         target_area = target_area if target_area is not None else target
-        self.radio_map = radio_map
-        self.geo = validate_world(self.radio_map, self.cfg, launch_area, target_area)
+        self.radio_map = radio_map  # the truth: what the UAV pays for and measures
+        self.prior_map = prior_map  # what the policy observes (None: the truth)
+        observed = radio_map if prior_map is None else prior_map
+        self.geo = validate_world(self.radio_map, self.cfg, launch_area, target_area, prior_map)
         self.launch_area, self.target_area = launch_area, target_area
         self._psi = self.radio_map.psi.reshape(-1)
         self._outage = self.radio_map.outage().reshape(-1)
         self._moves = np.asarray(dyn.MOVES, dtype=np.float64)
         stride = self.cfg.patch_stride_cells or int(round(self.geo.step / self.geo.cell))
         self._psi_padded, self._patch_offsets, self._pad = dyn.pad_psi(
-            self.geo, self.radio_map.psi, self.cfg.patch_size, stride
+            self.geo, observed.psi, self.cfg.patch_size, stride
         )
         self._crop = self._coarse = None
         if self.cfg.obs_mode == "crop":
             views = [
-                dyn.crop_table(self.geo, self.radio_map.psi, self.cfg.crop_cells, spacing, mean_m)
+                dyn.crop_table(self.geo, observed.psi, self.cfg.crop_cells, spacing, mean_m)
                 for spacing, mean_m in dyn.view_spacings(self.cfg)
             ]
             self._crop, self._coarse = views[0], (views[1] if len(views) > 1 else None)
@@ -161,6 +166,7 @@ class RadioMapGymEnv(gym.Env):
         self._path: list[np.ndarray] = []
         self.pos: np.ndarray | None = None
         self.target: np.ndarray | None = None
+        self.measured = np.zeros(self.cfg.measurements, np.float32)  # the truth's psi at the last cells, newest first
 
     def _obs(self) -> np.ndarray:
         return dyn.observe(
@@ -174,6 +180,8 @@ class RadioMapGymEnv(gym.Env):
             self._pad,
             self._crop,
             self._coarse,
+            measured=self.measured if self.cfg.measurements else None,
+            position_features=self.cfg.position_features,
         )
 
     def _info(self) -> dict:
@@ -203,6 +211,7 @@ class RadioMapGymEnv(gym.Env):
         else:
             self.target = self.users.next_targets(np.array([0]))[0]
         self.steps, self.outages, self.psi_sum, self.cost, self.success = 0, 0, 0.0, 0.0, False
+        self.measured = np.full(self.cfg.measurements, self._psi[dyn.cell_index(np, self.geo, self.pos)], np.float32)
         if self.render_mode is not None:
             self._path = [self.pos.copy()]
         return self._obs(), self._info()
@@ -217,6 +226,8 @@ class RadioMapGymEnv(gym.Env):
         self.psi_sum += float(psi)
         self.cost += float(cost)
         self.success = bool(reached)
+        if self.cfg.measurements:
+            self.measured = dyn.measure(np, self.measured, psi)
         terminated = bool(reached or left)
         truncated = (not terminated) and self.steps >= self.cfg.max_steps
         if self.render_mode is not None:

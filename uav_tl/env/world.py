@@ -50,11 +50,24 @@ def geometry_of(radio_map: RadioMap, cfg: WorldConfig) -> dyn.Geometry:
     return geo
 
 
-def validate_world(radio_map: RadioMap, cfg: WorldConfig, launch: Area, target: Area) -> dyn.Geometry:
-    """Checks shared by every backend; returns the map's geometry."""
+def validate_world(
+    radio_map: RadioMap, cfg: WorldConfig, launch: Area, target: Area, prior_map: RadioMap | None = None
+) -> dyn.Geometry:
+    """Checks shared by every backend; returns the map's geometry. ``prior_map``: the map the policy
+    observes when ``env.prior`` is not ``truth`` (:mod:`uav_tl.radio.twin`), on the true map's grid."""
     check_ranges(cfg, "env.")
     if cfg.obs_mode == "crop" and cfg.crop_cells % 2 == 0:
         raise ValueError(f"env.crop_cells must be odd (the crop is centred on the UAV), got {cfg.crop_cells}")
+    if cfg.prior != "truth" and prior_map is None:
+        raise ValueError(
+            f"env.prior={cfg.prior}: the world needs that prior map beside the true one (from_city and the "
+            "training runs make it; a world of your own maps takes prior_map=...)"
+        )
+    if prior_map is not None and (prior_map.shape != radio_map.shape or prior_map.origin != radio_map.origin):
+        raise ValueError(
+            f"the prior map ({prior_map.shape} cells from {prior_map.origin}) does not lie on the true map's grid "
+            f"({radio_map.shape} cells from {radio_map.origin})"
+        )
     launch.check_within("launch area", radio_map.extent)
     target.check_within("target area", radio_map.extent)
     return geometry_of(radio_map, cfg)
@@ -74,10 +87,11 @@ def draw_launches(
     return launch
 
 
-def city_world(city: str | CityConfig | None, radio: RadioConfig | None = None) -> CityMap:
+def city_world(city: str | CityConfig | None, radio: RadioConfig | None = None, prior: str = "truth") -> CityMap:
     """A city's radio map and launch and target areas (:func:`city_config_of`; ``radio``: the default
-    ``auto`` channel unless given), as :meth:`UAVWorld.from_city` and the gymnasium env's ``city=`` fly it."""
-    return city_map_for(city_config_of(city), radio)
+    ``auto`` channel unless given) and the map its policy observes (``prior``, an ``env.prior``), as
+    :meth:`UAVWorld.from_city` and the gymnasium env's ``city=`` fly it."""
+    return city_map_for(city_config_of(city), radio, prior)
 
 
 class UAVWorld(EnvBase):
@@ -92,10 +106,13 @@ class UAVWorld(EnvBase):
         num_envs: int = 1,
         seed: int = 0,
         device: str | torch.device = "cpu",
+        prior_map: RadioMap | None = None,
     ):
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
-        self.geo = validate_world(radio_map, cfg, launch_area, target_area)
+        self.geo = validate_world(radio_map, cfg, launch_area, target_area, prior_map)
         self.radio_map, self.cfg = radio_map, cfg
+        self.prior_map = prior_map  # what the policy observes; None: the truth (an oracle)
+        observed = radio_map if prior_map is None else prior_map
         self.launch_area, self.target_area = launch_area, target_area
         self.n = num_envs
         dev = self.device
@@ -103,7 +120,7 @@ class UAVWorld(EnvBase):
         self._outage = torch.as_tensor(radio_map.outage().reshape(-1), device=dev)
         self._moves = torch.tensor(dyn.MOVES, dtype=torch.float32, device=dev)
         stride = cfg.patch_stride_cells or int(round(self.geo.step / self.geo.cell))
-        padded, offsets, self._pad = dyn.pad_psi(self.geo, radio_map.psi, cfg.patch_size, stride)
+        padded, offsets, self._pad = dyn.pad_psi(self.geo, observed.psi, cfg.patch_size, stride)
         self._psi_padded = torch.as_tensor(padded, device=dev)
         self._patch_offsets = torch.as_tensor(offsets, device=dev)
         self._crop = self._coarse = None
@@ -113,7 +130,7 @@ class UAVWorld(EnvBase):
                 c, windows=torch.as_tensor(c.windows, device=dev), offsets=torch.as_tensor(c.offsets, device=dev)
             )
             views = [
-                as_torch(dyn.crop_table(self.geo, radio_map.psi, cfg.crop_cells, spacing, mean_m))
+                as_torch(dyn.crop_table(self.geo, observed.psi, cfg.crop_cells, spacing, mean_m))
                 for spacing, mean_m in dyn.view_spacings(cfg)
             ]
             self._crop, self._coarse = views[0], (views[1] if len(views) > 1 else None)
@@ -132,17 +149,20 @@ class UAVWorld(EnvBase):
         radio: RadioConfig | None = None,
     ) -> "UAVWorld":
         """The world of a city: a built-in city's name (``"york"``) or a :class:`CityConfig`, its
-        radio map (``radio``: the default ``auto`` channel unless given) and its launch and target
-        areas, e.g. ``UAVWorld.from_city("york", num_envs=64)`` (:func:`city_world`)."""
-        cm = city_world(city, radio)
+        radio map (``radio``: the default ``auto`` channel unless given), the prior its policy observes
+        (``cfg.prior``) and its launch and target areas, e.g. ``UAVWorld.from_city("york", num_envs=64)``
+        (:func:`city_world`)."""
+        cfg = cfg if cfg is not None else WorldConfig()
+        cm = city_world(city, radio, cfg.prior)
         return cls(
             cm.radio_map,
-            cfg if cfg is not None else WorldConfig(),
+            cfg,
             cm.launch_area,
             cm.target_area,
             num_envs=num_envs,
             seed=seed,
             device=device,
+            prior_map=cm.prior,
         )
 
     @classmethod
@@ -159,10 +179,11 @@ class UAVWorld(EnvBase):
         takes): each UAV flies one of them, drawn uniformly per episode, e.g.
         ``UAVWorld.from_cities(["york", "ottawa"], WorldConfig(obs_mode="crop"), num_envs=1024)``
         (:class:`MultiCityWorld`)."""
-        maps = [city_world(c, radio) for c in cities]
+        cfg = cfg if cfg is not None else WorldConfig(obs_mode="crop")
+        maps = [city_world(c, radio, cfg.prior) for c in cities]
         return MultiCityWorld(
-            [(cm.radio_map, cm.launch_area, cm.target_area) for cm in maps],
-            cfg if cfg is not None else WorldConfig(obs_mode="crop"),
+            [(cm.radio_map, cm.launch_area, cm.target_area, cm.prior) for cm in maps],
+            cfg,
             num_envs=num_envs,
             seed=seed,
             device=device,
@@ -203,9 +224,10 @@ class UAVWorld(EnvBase):
         self._target = torch.zeros(self.n, 2, device=self.device)
         self._steps, self._outages = z(torch.int64), z(torch.int64)
         self._psi_sum, self._cost, self._success = z(torch.float32), z(torch.float32), z(torch.bool)
+        self._meas = torch.zeros(self.n, self.cfg.measurements, device=self.device)
         return seed
 
-    _STATE = ("_pos", "_target", "_steps", "_outages", "_psi_sum", "_cost", "_success")
+    _STATE = ("_pos", "_target", "_steps", "_outages", "_psi_sum", "_cost", "_success", "_meas")
 
     def world_state(self) -> dict:
         """Everything that decides the world's future: each UAV's state, the hotspots' centres and
@@ -218,6 +240,8 @@ class UAVWorld(EnvBase):
 
     def load_world_state(self, state: dict) -> None:
         for k in self._STATE:
+            if k == "_meas" and "meas" not in state["tensors"] and not self._meas.numel():
+                continue  # a checkpoint of a world without measurements, written before they existed
             getattr(self, k).copy_(state["tensors"][k.lstrip("_")])
         self.users.centres[:] = state["users"].numpy()
         self.rng.bit_generator.state = state["rng"]
@@ -226,7 +250,10 @@ class UAVWorld(EnvBase):
     # The state tensors above are private: every tensor handed out is a copy (or freshly computed and
     # not kept), because callers such as TorchRL's collector write into returned tensors in place
     # (``zero_()``, ``update(..., inplace=True)``) and ``_reset`` writes into the state in place.
-    def _observe(self, pos: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    def _observe(self, pos: torch.Tensor, target: torch.Tensor, measured: torch.Tensor | None = None) -> torch.Tensor:
+        """The observation of UAVs at ``pos`` flying to ``target`` with the measurement record
+        ``measured`` (default: every UAV's own, ``self._meas``)."""
+        measured = self._meas if measured is None else measured
         return dyn.observe(
             torch,
             self.geo,
@@ -239,7 +266,16 @@ class UAVWorld(EnvBase):
             self._crop,
             self._coarse,
             self._scratch_for(pos),
+            measured if self.cfg.measurements else None,
+            self.cfg.position_features,
         )
+
+    def _measure_launch(self, slots, pos: torch.Tensor, geo: dyn.Geometry) -> None:
+        """A UAV's measurement record at launch: the truth's psi of its launch cell, in every slot."""
+        if self.cfg.measurements:
+            self._meas[slots] = (
+                self._psi[dyn.cell_index(torch, geo, pos)].unsqueeze(-1).expand(-1, self.cfg.measurements)
+            )
 
     def _scratch_for(self, pos: torch.Tensor) -> dict | None:
         """The crop's gather buffers, kept for a whole batch's observation (a partial reset's few
@@ -254,7 +290,7 @@ class UAVWorld(EnvBase):
         neither it nor a step copies or fills a whole observation (at N = 8192 with a 31 x 31 crop,
         63 MB a step)."""
         if len(idx) == self.n:
-            return self._observe(self._pos, self._target)
+            return self._observe(self._pos, self._target, self._meas)
         obs = torch.empty(self.n, self.observation_spec["observation"].shape[-1], device=self.device)
         if len(idx):
             obs[slots] = obs_of_rows()
@@ -297,7 +333,8 @@ class UAVWorld(EnvBase):
             self._target[slots] = tgt
             for buf in (self._steps, self._outages, self._psi_sum, self._cost, self._success):
                 buf[slots] = 0
-        out = self._state(self._reset_observation(slots, idx, lambda: self._observe(pos, tgt)))
+            self._measure_launch(slots, pos, self.geo)
+        out = self._state(self._reset_observation(slots, idx, lambda: self._observe(pos, tgt, self._meas[slots])))
         false = torch.zeros(self.n, 1, dtype=torch.bool, device=self.device)
         out.update(done=false, terminated=false.clone(), truncated=false.clone())
         return TensorDict(out, batch_size=self.batch_size, device=self.device)
@@ -313,9 +350,11 @@ class UAVWorld(EnvBase):
         self._psi_sum += psi
         self._cost += cost
         self._success = reached
+        if self.cfg.measurements:
+            self._meas = dyn.measure(torch, self._meas, psi)
         terminated = reached | left
         truncated = (self._steps >= self.cfg.max_steps) & ~terminated
-        out = self._state(self._observe(pos, self._target))
+        out = self._state(self._observe(pos, self._target, self._meas))
         out.update(
             reward=reward.unsqueeze(-1).to(torch.float32),
             done=(terminated | truncated).unsqueeze(-1),
@@ -335,11 +374,13 @@ class MultiCityWorld(UAVWorld):
     city, so a step is the same tensor code as one city's, with no loop over UAVs or cities. Only
     ``env.obs_mode=crop`` observes the same way on maps of different sizes, so it is the one mode a
     world of several cities takes. A reset tensordict may carry ``city_index`` (with
-    ``init_position``/``init_target``, to evaluate per city)."""
+    ``init_position``/``init_target``, to evaluate per city). ``cities``: ``(radio_map, launch_area,
+    target_area)`` per city, or ``(radio_map, launch_area, target_area, prior_map)`` where the policy
+    observes a prior (``env.prior``)."""
 
     def __init__(
         self,
-        cities: list[tuple[RadioMap, Area, Area]],
+        cities: list[tuple],
         cfg: WorldConfig,
         num_envs: int = 1,
         seed: int = 0,
@@ -353,11 +394,18 @@ class MultiCityWorld(UAVWorld):
                 f"a world of several cities observes with env.obs_mode=crop only (got {cfg.obs_mode!r}, which "
                 "normalises by one map's size)"
             )
+        cities = [(*c, None) if len(c) == 3 else tuple(c) for c in cities]
+        if cfg.position_features:
+            raise ValueError(
+                "a world of several cities observes no absolute position (env.position_features must be 0): a "
+                "policy for several cities must not depend on where one map's cells lie"
+            )
         self.cfg, self.n, self.k = cfg, num_envs, len(cities)
-        self.radio_maps = [m for m, _, _ in cities]
-        self.launch_areas = [a for _, a, _ in cities]
-        self.target_areas = [t for _, _, t in cities]
-        self.geos = [validate_world(m, cfg, a, t) for m, a, t in cities]
+        self.radio_maps = [c[0] for c in cities]
+        self.launch_areas = [c[1] for c in cities]
+        self.target_areas = [c[2] for c in cities]
+        self.prior_maps = [c[3] for c in cities]  # None: the policy observes the truth
+        self.geos = [validate_world(m, cfg, a, t, p) for m, a, t, p in cities]
         self.radio_map = self.launch_area = self.target_area = None  # per city: radio_maps, launch_areas, ...
         dev = self.device
         ny = max(g.ny for g in self.geos)
@@ -374,7 +422,7 @@ class MultiCityWorld(UAVWorld):
         self._row, self._map_cells = nx, ny * nx
         self._scratch: dict = {}  # the crop's gather buffers (dyn.crop_features)
         # the crop's tables and (env.crop_coarse_m > 0) the coarse view's: (tables, [K, k] offsets, cells per map)
-        psis = [m.psi for m in self.radio_maps]
+        psis = [(m if p is None else p).psi for m, p in zip(self.radio_maps, self.prior_maps)]  # observed
         self._views = []
         for spacing, mean_m in dyn.view_spacings(cfg):
             crop = dyn.crop_tables(self.geos, psis, cfg.crop_cells, spacing, mean_m)
@@ -417,6 +465,7 @@ class MultiCityWorld(UAVWorld):
         self._steps, self._outages = z(torch.int64), z(torch.int64)
         self._psi_sum, self._cost, self._success = z(torch.float32), z(torch.float32), z(torch.bool)
         self._city = z(torch.int64)
+        self._meas = torch.zeros(self.n, self.cfg.measurements, device=self.device)
         self._set_geometry()
         return seed
 
@@ -452,13 +501,28 @@ class MultiCityWorld(UAVWorld):
         views = [dataclasses.replace(c, offsets=off[city], base=city * block) for c, off, block in self._views]
         return views[0], (views[1] if len(views) > 1 else None)
 
-    def _observe(self, pos: torch.Tensor, target: torch.Tensor, city: torch.Tensor | None = None) -> torch.Tensor:
+    def _observe(
+        self,
+        pos: torch.Tensor,
+        target: torch.Tensor,
+        measured: torch.Tensor | None = None,
+        city: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        measured = self._meas if measured is None else measured
         if city is None:
             geo, (crop, coarse) = self.geo, (self._crop, self._coarse)
         else:
             geo, (crop, coarse) = self._geometry(city), self._views_of(city)
         return dyn.observe(
-            torch, geo, self.cfg.obs_mode, pos, target, crop=crop, coarse=coarse, scratch=self._scratch_for(pos)
+            torch,
+            geo,
+            self.cfg.obs_mode,
+            pos,
+            target,
+            crop=crop,
+            coarse=coarse,
+            scratch=self._scratch_for(pos),
+            measured=measured if self.cfg.measurements else None,
         )
 
     def _state(self, observation: torch.Tensor) -> dict:
@@ -509,7 +573,8 @@ class MultiCityWorld(UAVWorld):
             for buf in (self._steps, self._outages, self._psi_sum, self._cost, self._success):
                 buf[slots] = 0
             self._set_geometry()
-        out = self._state(self._reset_observation(slots, idx, lambda: self._observe(pos, tgt, city)))
+            self._measure_launch(slots, pos, self._geometry(city))
+        out = self._state(self._reset_observation(slots, idx, lambda: self._observe(pos, tgt, self._meas[slots], city)))
         false = torch.zeros(self.n, 1, dtype=torch.bool, device=self.device)
         out.update(done=false, terminated=false.clone(), truncated=false.clone())
         return TensorDict(out, batch_size=self.batch_size, device=self.device)

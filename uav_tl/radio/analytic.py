@@ -101,6 +101,7 @@ def analytic_path_gain(
     environment: str = "urban",
     samples_per_100m: float | None = None,
     antenna: AntennaConfig | None = None,
+    plan: AntennaPlan | None = None,
 ) -> np.ndarray:
     """Linear path gain [T, ny, nx] from each transmitter to the UAV above each cell.
 
@@ -110,7 +111,7 @@ def analytic_path_gain(
     UAV's antenna is isotropic, as in Sionna's radio maps. Transmitters are the sites' sectors in
     :class:`AntennaPlan` order (``[site 0 sector 0, site 0 sector 1, ...]``); one per site for omni.
     """
-    plan = AntennaPlan(antenna or AntennaConfig(), city.stations)
+    plan = plan or AntennaPlan(antenna or AntennaConfig(), city.stations)  # plan: one given, e.g. with errors
     xs, ys = city.window.cell_centers()
     gx, gy = np.meshgrid(xs, ys)
     uav_z = city.ground_or_zero + city.altitude

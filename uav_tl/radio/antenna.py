@@ -41,17 +41,32 @@ class Transmitter:
 
 
 class AntennaPlan:
-    """The transmitters of a set of sites, and the gain of each towards any direction."""
+    """The transmitters of a set of sites, and the gain of each towards any direction.
 
-    def __init__(self, cfg: AntennaConfig, sites: np.ndarray):
+    ``azimuth_errors_deg`` / ``tilt_errors_deg`` ([sites] or None): per-site turns of every sector of
+    a site (counter-clockwise) and extra mechanical down-tilt, for a plan that is not the one built:
+    an operator's site database off by a few degrees (:mod:`uav_tl.radio.twin`)."""
+
+    def __init__(
+        self,
+        cfg: AntennaConfig,
+        sites: np.ndarray,
+        azimuth_errors_deg: np.ndarray | None = None,
+        tilt_errors_deg: np.ndarray | None = None,
+    ):
         cfg.validate()
         self.cfg = cfg
         self.sites = np.asarray(sites, dtype=np.float64).reshape(-1, 3)
         n_sec = max(cfg.sectors, 1)
         yaw = [np.deg2rad(cfg.azimuth_offset_deg + 360.0 * s / n_sec) if not cfg.omni else 0.0 for s in range(n_sec)]
         pitch = 0.0 if cfg.omni else np.deg2rad(cfg.mechanical_tilt_deg)
+        zero = np.zeros(len(self.sites))
+        d_yaw = np.deg2rad(zero if azimuth_errors_deg is None else np.asarray(azimuth_errors_deg, np.float64))
+        d_pitch = np.deg2rad(zero if tilt_errors_deg is None or cfg.omni else np.asarray(tilt_errors_deg, np.float64))
         self.transmitters = [
-            Transmitter(k, tuple(map(float, p)), float(y), float(pitch)) for k, p in enumerate(self.sites) for y in yaw
+            Transmitter(k, tuple(map(float, p)), float(y + d_yaw[k]), float(pitch + d_pitch[k]))
+            for k, p in enumerate(self.sites)
+            for y in yaw
         ]
 
     def __len__(self) -> int:

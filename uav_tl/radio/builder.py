@@ -10,6 +10,7 @@ then SINR of the serving station and outage probability.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import logging
@@ -35,7 +36,12 @@ from uav_tl.cities.catalog import (
 )
 from uav_tl.radio.analytic import CHANNEL_MODEL, analytic_path_gain
 from uav_tl.radio.antenna import AntennaPlan
-from uav_tl.radio.config import CHANNELS, AntennaConfig, RadioConfig  # noqa: F401  (defined there, re-exported)
+from uav_tl.radio.config import (  # noqa: F401  (defined there, re-exported)
+    CHANNELS,
+    PRIORS,
+    AntennaConfig,
+    RadioConfig,
+)
 from uav_tl.radio.gain_map import GainMap
 from uav_tl.radio.link import fading_name, fill_missing, noise_power_dbm, outage_probability, serving_sinr_db
 from uav_tl.radio.procedural import procedural_radio_map
@@ -196,11 +202,13 @@ def trace_gain_map(city: City, radio: RadioConfig) -> GainMap:
     )
 
 
-def analytic_gain_map(city: City, radio: RadioConfig, note: str = "") -> GainMap:
-    plan = AntennaPlan(radio.antenna, city.stations)
+def analytic_gain_map(city: City, radio: RadioConfig, note: str = "", plan: Optional[AntennaPlan] = None) -> GainMap:
+    """The analytic channel's gain map of ``city``, with the antennas of ``radio`` or of ``plan`` (a
+    plan of one's own, e.g. with the site database's errors: :mod:`uav_tl.radio.twin`)."""
+    plan = plan or AntennaPlan(radio.antenna, city.stations)
     info = {"antenna": plan.as_dict(), **({"note": note} if note else {})}
     return GainMap(
-        gain_db=_to_db(analytic_path_gain(city, radio.frequency_hz, antenna=radio.antenna)),
+        gain_db=_to_db(analytic_path_gain(city, radio.frequency_hz, plan=plan)),
         origin=(city.window.x0, city.window.y0),
         cell_size=city.window.cell_size,
         altitude=city.altitude,
@@ -361,14 +369,55 @@ def format_radio_summary(s: dict) -> str:
 class CityMap:
     """What a training run needs from a city: its radio map and its launch and target areas."""
 
-    radio_map: RadioMap
+    radio_map: RadioMap  # the truth: what the UAV flies through, pays for and measures
     launch_area: Area
     target_area: Area
     city: Optional[City] = None  # None for sources without geometry (shadowing, file)
+    # the map the policy observes (env.prior: the operator's prediction, uav_tl.radio.twin); None: the truth
+    prior: Optional[RadioMap] = None
+
+    @property
+    def observed_map(self) -> RadioMap:
+        """The map a policy is shown: the prior, or the truth where there is none (an oracle)."""
+        return self.radio_map if self.prior is None else self.prior
+
+    def with_prior(self, name: str, city_cfg, radio: Optional[RadioConfig] = None) -> "CityMap":
+        """This city map with the prior ``name`` (an ``env.prior``) made for it (``truth``: none)."""
+        radio = radio or RadioConfig()
+        made = prior_map(name, city_cfg, self.city, self.radio_map, radio)
+        return dataclasses.replace(self, prior=None if made is self.radio_map else made)
 
 
-def shadowing_map(city_cfg, radio: RadioConfig) -> RadioMap:
-    """``city.source=shadowing``: a log-distance map with correlated shadowing, no geometry."""
+PRIOR_NOTE = "the operator's prior (env.prior={name}), not the map the UAV flies through"
+
+
+def prior_map(name: str, city_cfg, city, truth: RadioMap, radio: RadioConfig) -> RadioMap:
+    """The prior ``name`` (an ``env.prior``, :data:`~uav_tl.radio.config.PRIORS`; the makers are in
+    :mod:`uav_tl.radio.twin`) of the city whose true map is ``truth``, checked to lie on the truth's
+    grid and recorded as a prior in its metadata (``truth`` is returned as it is)."""
+    prior = PRIORS.get(name)(city_cfg, city, truth, radio)
+    if prior is truth:
+        return truth
+    same_grid = (
+        prior.shape == truth.shape
+        and np.allclose(prior.origin, truth.origin)
+        and np.isclose(prior.cell_size, truth.cell_size)
+    )
+    if not same_grid:
+        raise ValueError(
+            f"city {city_cfg.name!r}: the {name} prior's grid ({prior.shape}, origin {prior.origin}, "
+            f"{prior.cell_size:g} m) is not the true map's ({truth.shape}, origin {truth.origin}, "
+            f"{truth.cell_size:g} m)"
+        )
+    prior.extra["prior"] = name
+    prior.extra["note"] = PRIOR_NOTE.format(name=name)
+    prior.extra.setdefault("city", city_cfg.name)
+    return prior
+
+
+def shadowing_map(city_cfg, radio: RadioConfig, shadowing_db: float = 8.0) -> RadioMap:
+    """``city.source=shadowing``: a log-distance map with correlated shadowing (of ``shadowing_db``),
+    no geometry."""
     return procedural_radio_map(
         width_m=city_cfg.width_m,
         height_m=city_cfg.height_m,
@@ -378,6 +427,7 @@ def shadowing_map(city_cfg, radio: RadioConfig) -> RadioMap:
         seed=city_cfg.map_seed,
         frequency_hz=radio.frequency_hz,
         k_factor=radio.k_factor,
+        shadowing_db=shadowing_db,
     )
 
 
@@ -388,10 +438,11 @@ def saved_map(city_cfg, radio: RadioConfig) -> RadioMap:
     return RadioMap.load(city_cfg.radio_map_file)
 
 
-def city_map_for(city_cfg, radio: Optional[RadioConfig] = None) -> CityMap:
+def city_map_for(city_cfg, radio: Optional[RadioConfig] = None, prior: str = "truth") -> CityMap:
     """The radio map and areas a :class:`~uav_tl.cities.catalog.CityConfig` stands for: a city of
     :data:`~uav_tl.cities.catalog.CITY_SOURCES` and its radio map, or a map of
-    :data:`~uav_tl.cities.catalog.MAP_SOURCES` (no geometry)."""
+    :data:`~uav_tl.cities.catalog.MAP_SOURCES` (no geometry); with the map the policy observes,
+    ``prior`` (an ``env.prior``: ``truth``, the default, observes the true map)."""
     radio = radio or RadioConfig()
     radio.validate()
     if city_cfg.source in MAP_SOURCES:  # (build_city checks the config of a city with geometry)
@@ -408,10 +459,10 @@ def city_map_for(city_cfg, radio: Optional[RadioConfig] = None) -> CityMap:
     cm.radio_map.extra.setdefault("city", city_cfg.name)
     cm.radio_map.extra["summary"] = radio_summary(cm.radio_map)
     log.info(format_radio_summary(cm.radio_map.extra["summary"]))
-    return cm
+    return cm.with_prior(prior, city_cfg, radio)
 
 
-def city_maps_for(cities: list, radio: Optional[RadioConfig] = None) -> dict[str, CityMap]:
+def city_maps_for(cities: list, radio: Optional[RadioConfig] = None, prior: str = "truth") -> dict[str, CityMap]:
     """``{name: CityMap}`` of several city arguments (built-in names, ``.osm`` files, city YAMLs or
     :class:`~uav_tl.cities.catalog.CityConfig`), as a run over several cities trains in. The same
     city twice is refused: it would weigh that city double without saying so."""
@@ -420,4 +471,4 @@ def city_maps_for(cities: list, radio: Optional[RadioConfig] = None) -> dict[str
     twice = sorted({n for n in names if names.count(n) > 1})
     if twice:
         raise ValueError(f"cities=[...] names {', '.join(twice)} more than once")
-    return {c.name: city_map_for(c, radio) for c in cfgs}
+    return {c.name: city_map_for(c, radio, prior) for c in cfgs}

@@ -23,6 +23,15 @@ CHANNELS: Registry = Registry(
         "analytic": "uav_tl.radio.builder:analytic_channel",
     },
 )
+# env.prior -> a function (CityConfig, City or None, the true RadioMap, RadioConfig) -> the RadioMap the
+# policy observes (uav_tl.radio.twin): the truth itself (an oracle) or the operator's prediction of it
+PRIORS: Registry = Registry(
+    "prior radio map",
+    {
+        "truth": "uav_tl.radio.twin:truth_prior",
+        "analytic": "uav_tl.radio.twin:analytic_prior",
+    },
+)
 PATTERNS = ("tr38901", "hw_dipole")  # element patterns of a sector panel (uav_tl.radio.antenna)
 
 
@@ -56,6 +65,22 @@ class AntennaConfig:
 
 
 @dataclass
+class PriorErrors:
+    """How the operator's site database, which the analytic prior plans with (``env.prior=analytic``,
+    :mod:`uav_tl.radio.twin`), differs from the network as built (typed config behind
+    ``radio.prior_errors``): every sector of a site turned by the same error, drawn uniformly within
+    +/- ``azimuth_deg`` per site, and every panel's down-tilt off by ``tilt_bias_deg`` (a mechanical
+    pitch; negative: tilted up) at every site
+    (the database predates a re-tilt), plus a per-site error within +/- ``tilt_deg``. Seeded per city
+    (``seed`` and the city's name)."""
+
+    azimuth_deg: float = bounded(5.0, ge=0, le=180)
+    tilt_bias_deg: float = bounded(-2.0, ge=-30, le=30)
+    tilt_deg: float = bounded(0.0, ge=0, le=30)
+    seed: int = bounded(0, ge=0)
+
+
+@dataclass
 class RadioConfig:
     channel: str = bounded("auto", choices=CHANNELS)
     frequency_hz: float = bounded(450e6, gt=0)
@@ -75,6 +100,7 @@ class RadioConfig:
     load: float = bounded(1.0, ge=0, le=1)  # share of the interferers' resources in use (1: full buffer)
     cache_dir: Optional[str] = None  # None: $UAV_TL_CACHE or ~/.cache/uav-tl/radio-maps
     antenna: AntennaConfig = field(default_factory=AntennaConfig)  # sectorised sites (uav_tl.radio.antenna)
+    prior_errors: PriorErrors = field(default_factory=PriorErrors)  # the analytic prior's site database
 
     def validate(self) -> None:
         check_ranges(self, "radio.")

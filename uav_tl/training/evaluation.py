@@ -18,6 +18,8 @@ shorter streak count. The regret ratio (C / O over the pairs reached) is kept in
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 from typing import Callable
 
 import numpy as np
@@ -25,12 +27,22 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
-from uav_tl.env.baselines import BLIND_POLICIES, BlindPolicy, OptimalPolicy
+from uav_tl.agent.network import crop_planner
+from uav_tl.env.baselines import (
+    BLIND_POLICIES,
+    BlindPolicy,
+    LookaheadPolicy,
+    OptimalPolicy,
+    PriorDijkstraPolicy,
+    ReplanningPolicy,
+    route_costs,
+)
 from uav_tl.env.dynamics import cell_index
 from uav_tl.env.planner import OptimalPlanner, blind_costs, evaluation_pairs
 from uav_tl.env.users import Area
 from uav_tl.env.world import UAVWorld, WorldConfig
 from uav_tl.radio.radio_map import RadioMap
+from uav_tl.radio.twin import twin_report
 from uav_tl.ranges import check_ranges
 from uav_tl.training.config import EvalConfig
 
@@ -46,12 +58,16 @@ class Evaluator:
         target: Area,
         cfg: EvalConfig,
         keep_costs_to_go: bool = False,
+        prior_map: RadioMap | None = None,
     ):
         """``keep_costs_to_go``: keep every pair's whole cost-to-go map (``costs_to_go [P, cells]``,
-        for :class:`~uav_tl.env.baselines.OptimalPolicy`) instead of only the launch cell's cost."""
+        for :class:`~uav_tl.env.baselines.OptimalPolicy`) instead of only the launch cell's cost.
+        ``prior_map``: the map the policy observes (``env.prior``); the costs, the optimum and the
+        map-blind reference are always the true map's (``radio_map``)."""
         check_ranges(cfg, "eval.")
         self.cfg, self.world = cfg, world
-        self.env = UAVWorld(radio_map, world, launch, target, num_envs=cfg.n_pairs, seed=cfg.seed)
+        self.radio_map, self.prior_map = radio_map, prior_map
+        self.env = UAVWorld(radio_map, world, launch, target, num_envs=cfg.n_pairs, seed=cfg.seed, prior_map=prior_map)
         self.launches, self.targets = evaluation_pairs(
             launch, target, cfg.n_pairs, cfg.seed, radio_map.origin, radio_map.cell_size, world.step_length
         )
@@ -161,6 +177,70 @@ def task_report(
     blind = [v for k, v in out["policies"].items() if k != "optimum"]
     out["best_blind_gain_share"] = max(v["gain_share"] for v in blind)
     out["blind_policies_passing"] = sum(v["passes"] for v in blind)
+    return out
+
+
+def prior_planner_report(
+    radio_map: RadioMap,
+    prior_map: RadioMap,
+    world: WorldConfig,
+    launch: Area,
+    target: Area,
+    cfg: EvalConfig,
+    lookahead: tuple[int, ...] = (1, 2, 3, 4, 5, 6),
+    replan_lengths_m: tuple[float, ...] = (50.0, float("inf")),
+    crop_cells: int = 15,
+) -> dict:
+    """How well planning on the prior does with no learning, flown and scored on the truth: the
+    no-learning baselines of the twin task (:data:`~uav_tl.env.baselines.PRIOR_PLANNERS`), each with
+    success, G, regret and ``passes`` (one evaluation meets the criterion):
+
+    * ``dijkstra_prior``: the exact optimum of the prior; the mean over the pairs of its whole route's
+      cost on the truth (:func:`~uav_tl.env.baselines.route_costs`, with no step limit) over the
+      truth's optimum is the city's ``prior_truth_gap``, what learning has to win back;
+    * ``lookahead_prior_k{k}``: k-step lookahead on the prior (:class:`~uav_tl.env.baselines.LookaheadPolicy`);
+    * ``replan_measured_{length}m`` (``_global`` for an infinite length): replanning each step on the
+      prior corrected by the UAV's measurements so far (:class:`~uav_tl.env.baselines.ReplanningPolicy`);
+    * ``crop_planner_prior``: the crop planner (:func:`uav_tl.agent.network.crop_planner`) over a
+      ``crop_cells`` crop of the prior, one move between points.
+
+    Plus the twin's report (:func:`uav_tl.radio.twin.twin_report`), ``best_prior_planner`` and
+    ``prior_planners_passing``."""
+    w_r, step = world.reward.w_r, world.step_length
+    shown = prior_map.extra.get("prior", "analytic")  # the prior's name, for the world's record
+    twin_world = dataclasses.replace(world, prior=shown, measurements=0, obs_mode="patch")
+    ev = Evaluator(radio_map, twin_world, launch, target, cfg, prior_map=prior_map)
+    policies = {"dijkstra_prior": PriorDijkstraPolicy(prior_map, step, w_r, ev.targets)}
+    policies.update({f"lookahead_prior_k{k}": LookaheadPolicy(prior_map, step, w_r, k) for k in lookahead})
+    for length in replan_lengths_m:
+        name = "global" if np.isinf(length) else f"{length:g}m"
+        policies[f"replan_measured_{name}"] = ReplanningPolicy(prior_map, radio_map, step, w_r, ev.targets, length)
+    out = {**twin_report(radio_map, prior_map), "policies": {}}
+    for name, policy in policies.items():
+        m = ev.evaluate(policy)
+        out["policies"][name] = {k: m[k] for k in ("success_rate", "gain_share", "regret_ratio")}
+        out["policies"][name]["passes"] = ev.meets_criterion(m)
+    crop_world = dataclasses.replace(
+        twin_world, obs_mode="crop", crop_cells=crop_cells, crop_cell_m=step, crop_coarse_m=0.0
+    )
+    ev_crop = copy.copy(ev)  # the same pairs, optimum and blind reference, flown in a world that shows the crop
+    ev_crop.env = UAVWorld(
+        radio_map, crop_world, launch, target, num_envs=cfg.n_pairs, seed=cfg.seed, prior_map=prior_map
+    )
+    net = crop_planner(crop_world)
+
+    def crop_actor(td):
+        td.set("action", net(td["observation"]).argmax(-1))
+        return td
+
+    m = ev_crop.evaluate(crop_actor)
+    out["policies"]["crop_planner_prior"] = {k: m[k] for k in ("success_rate", "gain_share", "regret_ratio")}
+    out["policies"]["crop_planner_prior"]["passes"] = ev_crop.meets_criterion(m)
+    flown = route_costs(policies["dijkstra_prior"], radio_map.psi.reshape(-1), w_r, ev.launches, ev.targets)
+    out["prior_truth_gap"] = float(np.mean(flown / ev.optimal_cost))  # the whole route, whatever its length
+    out["best_prior_planner"] = max(out["policies"], key=lambda k: out["policies"][k]["gain_share"])
+    out["best_prior_planner_gain_share"] = out["policies"][out["best_prior_planner"]]["gain_share"]
+    out["prior_planners_passing"] = sum(v["passes"] for v in out["policies"].values())
     return out
 
 

@@ -28,6 +28,7 @@ from uav_tl.agent import network_signature_for
 from uav_tl.atomic import STORAGE_ERRNOS, StorageError, write_text
 from uav_tl.lock import FolderLock
 from uav_tl.radio import CityMap, city_map_for, city_maps_for
+from uav_tl.radio.twin import twin_report
 from uav_tl.ranges import check_ranges
 from uav_tl.training.callbacks import Callback
 from uav_tl.training.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
@@ -109,10 +110,10 @@ class Experiment:
         self._seed_everything(cfg.seed)
         given = self._given_city_map
         if cfg.cities:
-            self.city_maps = given if isinstance(given, dict) else city_maps_for(cfg.cities, cfg.radio)
+            self.city_maps = given if isinstance(given, dict) else city_maps_for(cfg.cities, cfg.radio, cfg.env.prior)
             self.city_map = None  # several: city_maps
         else:
-            self.city_map = given or city_map_for(cfg.city, cfg.radio)
+            self.city_map = given or city_map_for(cfg.city, cfg.radio, cfg.env.prior)
             self.city_maps = {cfg.city.name: self.city_map}
         self.radio_map = next(iter(self.city_maps.values())).radio_map  # the (first) city's
         for name, cm in self.city_maps.items():
@@ -364,6 +365,14 @@ class Experiment:
             "city_import": city.meta if city and city.source == "osm" else None,
             "map_gap": ev.map_gap,
             "areas": {"launch": asdict(cm.launch_area), "target": asdict(cm.target_area)},
+            # the map the policy was shown: the truth (None), or a prior of it and how far it is from the truth
+            "prior": None
+            if cm.prior is None
+            else {
+                "name": cm.prior.extra.get("prior"),
+                "channel_model": cm.prior.provenance.channel_model,
+                **twin_report(cm.radio_map, cm.prior),
+            },
         }
 
     # checkpoints ------------------------------------------------------------------------

@@ -44,7 +44,7 @@ def make_run(
     if isinstance(city_map, dict):
         maps = list(city_map.values())
         env = MultiCityWorld(
-            [(m.radio_map, m.launch_area, m.target_area) for m in maps],
+            [(m.radio_map, m.launch_area, m.target_area, m.prior) for m in maps],
             env_cfg,
             num_envs=num_envs,
             seed=seed,
@@ -52,14 +52,23 @@ def make_run(
         )
         evaluator = CitiesEvaluator(
             {
-                name: Evaluator(m.radio_map, env_cfg, m.launch_area, m.target_area, eval_cfg)
+                name: Evaluator(m.radio_map, env_cfg, m.launch_area, m.target_area, eval_cfg, prior_map=m.prior)
                 for name, m in city_map.items()
             }
         )
     else:
         launch, target = city_map.launch_area, city_map.target_area
-        env = UAVWorld(city_map.radio_map, env_cfg, launch, target, num_envs=num_envs, seed=seed, device=device)
-        evaluator = Evaluator(city_map.radio_map, env_cfg, launch, target, eval_cfg)
+        env = UAVWorld(
+            city_map.radio_map,
+            env_cfg,
+            launch,
+            target,
+            num_envs=num_envs,
+            seed=seed,
+            device=device,
+            prior_map=city_map.prior,
+        )
+        evaluator = Evaluator(city_map.radio_map, env_cfg, launch, target, eval_cfg, prior_map=city_map.prior)
     agent = make_agent(agent_cfg, env_cfg, env.action_spec_unbatched, device=device)
     collector = Collector(
         env,

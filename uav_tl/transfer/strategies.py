@@ -428,10 +428,10 @@ def run_experiment(
     """One training run of any strategy, recorded in the library. ``start``: a starting point
     decided elsewhere (e.g. by the Near-RT RIC), instead of :func:`resolve_start`."""
     if cfg.cities:  # a run over several cities: a generalist (from scratch or from a given model)
-        city_map = city_maps_for(cfg.cities, cfg.radio)
+        city_map = city_maps_for(cfg.cities, cfg.radio, cfg.env.prior)
         features = mean_features([cm.city.features() for cm in city_map.values() if cm.city is not None])
     else:
-        city_map = city_map_for(cfg.city, cfg.radio)  # built once, for the features and the run
+        city_map = city_map_for(cfg.city, cfg.radio, cfg.env.prior)  # built once, for the features and the run
         features = city_map.city.features() if city_map.city is not None else None
     needs_library = (
         cfg.strategy.name != "scratch"

@@ -44,12 +44,27 @@ def evaluate_zero_shot(
     is the one it was trained with."""
     cfg = entry_run_config(entry)
     check_weights(entry.network, weights)  # finite, and of the entry's network
-    if isinstance(city, CityMap):
+    if isinstance(city, CityMap) and (city.prior is not None or cfg.env.prior == "truth"):
         city_map = city
+    elif isinstance(city, CityMap) and city.city is not None:  # the model observes a prior not made yet
+        city_map = city.with_prior(cfg.env.prior, CityConfig(name=city.city.name), radio or cfg.radio)
+    elif isinstance(city, CityMap):
+        raise ValueError(
+            f"the model observes the {cfg.env.prior} prior, which this city map (no geometry) does not carry: "
+            f"make it with city_map_for(..., prior={cfg.env.prior!r})"
+        )
     else:
-        city_map = city_map_for(city if isinstance(city, CityConfig) else city_arg_config(city), radio or cfg.radio)
+        city_cfg = city if isinstance(city, CityConfig) else city_arg_config(city)
+        city_map = city_map_for(city_cfg, radio or cfg.radio, cfg.env.prior)
     agent = make_agent(cfg.agent, cfg.env, Categorical(4))
     agent.load_network(weights, source=f"library model {entry.id[:8]} ({entry.kind})")
-    ev = Evaluator(city_map.radio_map, cfg.env, city_map.launch_area, city_map.target_area, eval_cfg or EvalConfig())
+    ev = Evaluator(
+        city_map.radio_map,
+        cfg.env,
+        city_map.launch_area,
+        city_map.target_area,
+        eval_cfg or EvalConfig(),
+        prior_map=city_map.prior,
+    )
     metrics = ev.evaluate(agent.greedy_actor)
     return {**metrics, "passes": ev.meets_criterion(metrics), "map_gap": ev.map_gap}
