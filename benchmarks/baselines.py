@@ -68,7 +68,9 @@ def city_baselines(name: str, prior: str = "analytic", radio=None) -> dict:
 def main(argv=None) -> dict:
     from uav_tl.cities.catalog import task_city_names
     from uav_tl.radio import RadioConfig
+    from uav_tl.registry import load_plugins
 
+    load_plugins()  # a prior of one's own (--prior), registered by a plugin (docs/extending.md)
     errors = RadioConfig().prior_errors
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--cities", default=",".join(task_city_names()))

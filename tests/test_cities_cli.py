@@ -24,12 +24,22 @@ def test_list_prints_every_builtin_city_with_its_features(capsys):
 
 @pytest.mark.slow
 def test_list_shows_how_much_the_map_matters(capsys):
+    """The task's checks (docs/task.md) and the twin task's (docs/twin.md), per task city."""
     from uav_tl.cities.catalog import NOT_TASK_CITIES, task_city_names
 
     main(["list"])
     lines = capsys.readouterr().out.splitlines()
     header = lines[0].split()
-    for col in ("outage_share", "map_gap", "best_blind_policy", "best_blind_G", "blind_passing", "optimum_passes"):
+    twin = ("corr_prior", "outage_prior", "prior_gap", "best_prior_planner_G", "prior_passing")
+    for col in (
+        "outage_share",
+        "map_gap",
+        "best_blind_policy",
+        "best_blind_G",
+        "blind_passing",
+        "optimum_passes",
+        *twin,
+    ):
         assert col in header
     rows = {ln.split()[0]: ln.split() for ln in lines[1:] if ln.split() and ln.split()[0] in task_city_names()}
     assert set(rows) == set(task_city_names())
@@ -37,6 +47,9 @@ def test_list_shows_how_much_the_map_matters(capsys):
         got = dict(zip(header, cells))
         assert got["blind_passing"] == "0" and got["optimum_passes"] == "yes", name
         assert float(got["map_gap"]) >= 1.15 and 0.15 <= float(got["outage_share"]) <= 0.85, name
+        # the twin task (docs/twin.md): no planner on the default prior meets the criterion, and
+        # planning on it leaves at least 5 % of the cost to win back
+        assert got["prior_passing"] == "0" and float(got["prior_gap"]) >= 1.05, name
     assert any(ln.startswith(f"{n} is not a task city") for n in NOT_TASK_CITIES for ln in lines)
 
 

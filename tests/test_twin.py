@@ -1,7 +1,8 @@
 """The twin task: the policy observes a prior of the map and what the UAV measures of the truth, and
 pays for the truth. The worlds (batched, several cities, gymnasium) show the prior and sense the
 truth alike; the priors are made on the truth's grid; the no-learning planners over the prior are
-exact where the prior is the truth."""
+exact where the prior is the truth. That no planner on the default prior meets the criterion in any
+task city is checked with the twin columns of ``cities list`` (tests/test_cities_cli.py)."""
 
 import dataclasses
 import json
@@ -12,7 +13,7 @@ import torch
 from tensordict import TensorDict
 
 from uav_tl.cities import Area
-from uav_tl.cities.catalog import CityConfig, task_city_names
+from uav_tl.cities.catalog import CityConfig
 from uav_tl.env import MultiCityWorld, UAVWorld, WorldConfig
 from uav_tl.env import dynamics as dyn
 from uav_tl.env.baselines import LookaheadPolicy, OptimalPolicy, PriorDijkstraPolicy, ReplanningPolicy
@@ -20,7 +21,7 @@ from uav_tl.env.gym_env import RadioMapGymEnv
 from uav_tl.radio import RadioConfig, city_map_for, twin_report
 from uav_tl.radio.procedural import procedural_radio_map
 from uav_tl.radio.twin import site_errors
-from uav_tl.training.evaluation import EvalConfig, Evaluator, prior_planner_report, task_report
+from uav_tl.training.evaluation import EvalConfig, Evaluator
 
 CITY = CityConfig(name="synthetic_small", width_m=480, height_m=320, n_stations=3, map_seed=2)
 LAUNCH, TARGET = Area(80, 80, 100, 100), Area(380, 220, 160, 160)  # centres and sides, metres
@@ -228,27 +229,6 @@ def test_route_costs_of_the_optimum_are_the_optimal_costs(twin_city):
         OptimalPolicy(ev.planner, ev.costs_to_go), twin_city.radio_map.psi.reshape(-1), 5.0, ev.launches, ev.targets
     )
     np.testing.assert_allclose(flown, ev.optimal_cost, rtol=1e-6)  # psi is float32
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("name", task_city_names())
-def test_no_planner_on_the_prior_meets_the_criterion_and_the_optimum_does(name):
-    """The twin task's check (benchmarks/baselines.py): in every task city, with the default prior,
-    no no-learning baseline meets the criterion, the truth's optimum does, and planning on the prior
-    leaves at least 5 % of the cost to win back."""
-    import warnings
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        cm = city_map_for(CityConfig(name=name, source="builtin"), RadioConfig(), prior="analytic")
-    world = WorldConfig()
-    task = task_report(cm.radio_map, world, cm.launch_area, cm.target_area, EvalConfig())
-    twin = prior_planner_report(cm.radio_map, cm.prior, world, cm.launch_area, cm.target_area, EvalConfig())
-    assert task["policies"]["optimum"]["passes"]
-    assert task["blind_policies_passing"] == 0
-    passing = [k for k, v in twin["policies"].items() if v["passes"]]
-    assert not passing, f"{name}: {passing} meet the criterion with no learning"
-    assert twin["prior_truth_gap"] >= 1.05
 
 
 def test_a_training_run_on_the_twin_records_its_prior(tmp_path):
