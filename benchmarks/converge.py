@@ -45,6 +45,11 @@ VARIANTS: dict[str, dict] = {
     "n30": {"agent.n_steps": 30},
     "n5": {"agent.n_steps": 5},
     "paper": {"env": "paper"},
+    # the twin task (env=twin): shown the prior, measuring the truth; with the DDQN, or with the
+    # model-based per-city learner (agent=mapping) that learns the map from its measurements
+    "twin": {"env": "twin"},
+    "twin_position": {"env": "twin", "env.position_features": 8},
+    "mapping": {"env": "twin", "agent": "mapping"},
     "explore25": {"env.explore_starts": 0.25},
     "tau0.002": {"agent.tau": 0.002},
     "lr1e-4": {"agent.lr": 1e-4},
@@ -86,15 +91,19 @@ PROTOCOL_EXTRA_SEEDS = ("york", "ottawa", "beijing")
 
 
 def configure(city: str, variant: str, seed: int):
+    from uav_tl.agent.config import mapping_agent
     from uav_tl.cities.catalog import CityConfig
-    from uav_tl.env.world import paper_world
+    from uav_tl.env.config import paper_world, twin_world
     from uav_tl.transfer import ExperimentConfig
 
+    # whole config groups a variant may name: their Python twins (tests/test_task.py checks each
+    # equals its Hydra option)
+    groups = {("env", "paper"): paper_world, ("env", "twin"): twin_world, ("agent", "mapping"): mapping_agent}
     cfg = ExperimentConfig(seed=seed)
     cfg.city = CityConfig(name=city, source="builtin")
     for path, value in overrides(variant).items():
-        if path == "env" and value == "paper":
-            cfg.env = paper_world()
+        if (path, value) in groups:
+            setattr(cfg, path, groups[path, value]())
             continue
         *parents, leaf = path.split(".")
         node = cfg

@@ -151,14 +151,25 @@ def test_the_rewards_exact_optimum_flies_the_optimal_routes():
 
 
 def test_python_worlds_equal_hydras_env_groups():
-    """The default world and `paper_world()` are the worlds `env=task` and `env=paper` compose."""
+    """The default world, `paper_world()` and `twin_world()` are the worlds `env=task` / `env=oracle`,
+    `env=paper` and `env=twin` compose, and `mapping_agent()` is `agent=mapping`'s learner."""
     from dataclasses import asdict
 
     from omegaconf import OmegaConf
 
+    from uav_tl.agent.config import mapping_agent
+    from uav_tl.env.config import twin_world
     from uav_tl.env.world import paper_world
     from uav_tl.reproduce.protocol import compose_training_config
 
-    for override, world in (("env=task", WorldConfig()), ("env=paper", paper_world())):
+    worlds = (
+        ("env=task", WorldConfig()),
+        ("env=oracle", WorldConfig()),
+        ("env=paper", paper_world()),
+        ("env=twin", twin_world()),
+    )
+    for override, world in worlds:
         env = OmegaConf.to_container(compose_training_config(["+strategy=scratch", override]).env, resolve=True)
         assert env == asdict(world), override
+    agent = compose_training_config(["+strategy=scratch", "env=twin", "agent=mapping"]).agent
+    assert OmegaConf.to_container(agent, resolve=True) == asdict(mapping_agent())

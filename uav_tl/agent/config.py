@@ -18,7 +18,10 @@ if TYPE_CHECKING:
     from uav_tl.agent.network import DuelingQ
 
 # agent.algorithm -> a class implementing uav_tl.agent.Agent
-AGENTS: Registry = Registry("agent algorithm", {"ddqn": "uav_tl.agent.ddqn:DDQNAgent"})
+AGENTS: Registry = Registry(
+    "agent algorithm",
+    {"ddqn": "uav_tl.agent.ddqn:DDQNAgent", "mapping": "uav_tl.agent.mapping:MappingAgent"},
+)
 # agent.network -> a DuelingQ subclass (uav_tl.agent.network)
 NETWORKS: Registry[type[DuelingQ]] = Registry(
     "network",
@@ -80,3 +83,35 @@ class AgentConfig:
     # about 15-60 s on the first update (2 CPU cores) and again when trainable parameters change
     # (fine-tuning's trunk freeze): benchmarks/update_throughput.py measures both.
     compile_loss: str = bounded("none", choices=("none", "eager", "aot_eager", "inductor"))
+    # mapping (agent.algorithm=mapping, uav_tl.agent.mapping): a cell it has not measured is priced as
+    # the prior corrected by the residuals (truth - prior) of the measured cells around it, a Gaussian
+    # of this length (0: no correction) ...
+    map_length_m: float = bounded(50.0, ge=0)
+    # ... made optimistic by this psi, which fades as measurements near the cell accumulate: what
+    # makes it fly, measure and so learn the routes the prior prices too dearly
+    map_optimism: float = bounded(0.3, ge=0, le=1)
+    map_shrink: float = bounded(0.5, gt=0)  # measurements near a cell (in Gaussian weight) for half trust
+
+    def world_errors(self, measurements: int, several_cities: bool) -> list[str]:
+        """What this learner cannot do in the world asked of it (checked before anything is built)."""
+        if self.algorithm not in MAP_LEARNERS:
+            return []
+        errors = []
+        if measurements < 1:
+            errors.append(
+                f"agent.algorithm={self.algorithm} learns the map from the UAV's measurements: "
+                "set env.measurements >= 1 (env=twin measures 4)"
+            )
+        if several_cities:
+            errors.append(f"agent.algorithm={self.algorithm} learns one city's map: give one city, not cities=[...]")
+        return errors
+
+
+# learners that learn one city's map, not a network: nothing of them transfers to another city
+MAP_LEARNERS = ("mapping",)
+
+
+def mapping_agent() -> AgentConfig:
+    """``agent=mapping``: the model-based per-city learner (:mod:`uav_tl.agent.mapping`), whose
+    optimism does the exploring, with a few random moves (5 %) on top."""
+    return AgentConfig(algorithm="mapping", eps_init=0.05, eps_decay=1.0, eps_min=0.05)

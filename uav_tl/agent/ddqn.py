@@ -26,10 +26,11 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictSequential
 from torchrl.data import LazyTensorStorage, TensorDictPrioritizedReplayBuffer, TensorSpec
-from torchrl.modules import EGreedyModule, QValueActor
+from torchrl.modules import QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
 
 from uav_tl.agent.config import AgentConfig
+from uav_tl.agent.exploration import EpsilonSchedule, make_explorer
 from uav_tl.agent.multistep import TerminalAwareMultiStep
 from uav_tl.agent.network import build_network, describe_signature, signature_for
 from uav_tl.ranges import check_ranges
@@ -46,7 +47,7 @@ TRANSITION_KEYS = (
 )
 
 
-class DDQNAgent:
+class DDQNAgent(EpsilonSchedule):
     """Owns the networks, the exploration module, the loss, the target updater and the buffer."""
 
     def __init__(
@@ -79,7 +80,7 @@ class DDQNAgent:
                 [p.data for p in self.average_net.parameters()],
                 [p.data for p in self.net.parameters()],
             )
-        self.explorer = EGreedyModule(action_spec, eps_init=cfg.eps_init, eps_end=cfg.eps_min, annealing_num_steps=1)
+        self.explorer = make_explorer(cfg, action_spec)
         self.policy = TensorDictSequential(self.actor, self.explorer)
         self.loss = DQNLoss(
             self.actor, loss_function=cfg.loss, delay_value=True, double_dqn=True, action_space=action_spec
@@ -119,22 +120,6 @@ class DDQNAgent:
             priority_key="td_error",
             transform=transform,
         )
-
-    # exploration ------------------------------------------------------------------------
-    @property
-    def epsilon(self) -> float:
-        return float(self.explorer.eps)
-
-    def set_epsilon(self, eps: float) -> float:
-        self.explorer.eps.fill_(eps)
-        return float(eps)
-
-    def set_epsilon_for(self, episodes: int, eps_init: float | None = None) -> float:
-        """The paper's schedule: eps = max(eps_min, eps_init * decay ** episodes)."""
-        eps0 = self.cfg.eps_init if eps_init is None else eps_init
-        eps = max(self.cfg.eps_min, eps0 * self.cfg.eps_decay**episodes)
-        self.explorer.eps.fill_(eps)
-        return eps
 
     # learning ---------------------------------------------------------------------------
     def store(self, rollout: TensorDictBase) -> None:

@@ -11,6 +11,7 @@ is a module with a class that has these methods, its entry in :data:`~uav_tl.age
 
 from __future__ import annotations
 
+import inspect
 from typing import Optional, Protocol, runtime_checkable
 
 import torch
@@ -67,14 +68,22 @@ def observation_layout(env_cfg) -> tuple[int, int]:
 
 
 def network_signature_for(agent_cfg, env_cfg) -> dict:
-    """The signature of the network a run with these settings builds (checked before it is built)."""
+    """The signature of the network a run with these settings builds (checked before it is built); an
+    algorithm without a Q-network (``mapping``) describes what it learns instead (its ``signature_for_run``)."""
+    own = getattr(AGENTS.get(agent_cfg.algorithm), "signature_for_run", None)
+    if own is not None:
+        return own(agent_cfg, env_cfg)
     dim, patch = observation_layout(env_cfg)
     return signature_for(agent_cfg.network, agent_cfg, dim, patch, len(MOVES), env=env_cfg)
 
 
-def make_agent(agent_cfg, env_cfg, action_spec: TensorSpec, device: str | torch.device = "cpu") -> Agent:
-    """The agent ``agent.algorithm`` names, with the network ``agent.network`` names, for this observation."""
+def make_agent(
+    agent_cfg, env_cfg, action_spec: TensorSpec, device: str | torch.device = "cpu", observed_map=None
+) -> Agent:
+    """The agent ``agent.algorithm`` names, with the network ``agent.network`` names, for this observation.
+    ``observed_map``: the map the UAV is shown (the prior, or the truth), for an algorithm whose
+    constructor takes it (``mapping`` plans on it); a Q-learner reads it only through its observations."""
     dim, patch = observation_layout(env_cfg)
-    return AGENTS.get(agent_cfg.algorithm)(
-        agent_cfg, dim, action_spec, device=device, patch_size=patch, env_cfg=env_cfg
-    )
+    cls = AGENTS.get(agent_cfg.algorithm)
+    extra = {"observed_map": observed_map} if "observed_map" in inspect.signature(cls).parameters else {}
+    return cls(agent_cfg, dim, action_spec, device=device, patch_size=patch, env_cfg=env_cfg, **extra)

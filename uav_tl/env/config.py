@@ -88,6 +88,12 @@ class WorldConfig:
         return self.speed * self.step_time
 
 
+def twin_world() -> WorldConfig:
+    """The twin task (``env=twin``): the policy is shown the operator's analytic prior of the map and
+    measures the truth's psi of its last four cells; it flies through, and pays for, the truth."""
+    return WorldConfig(prior="analytic", measurements=4)
+
+
 def paper_world() -> WorldConfig:
     """The paper's task as written (``env=paper``): absolute observations, its reward, w_r = 0.8,
     every episode launched in the launch area, and leaving the map ends the episode."""

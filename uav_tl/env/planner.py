@@ -50,6 +50,17 @@ class OptimalPlanner:
         weight = 1.0 + w_r * radio_map.psi.reshape(-1).astype(np.float64)[dst]
         # reversed edges (v -> u): distances from the goal set are costs-to-go in the world
         self._reverse = csr_matrix((weight, (dst, src)), shape=(ny * nx, ny * nx))
+        # the cell each stored edge enters (its row), for set_psi
+        self._entered = np.repeat(np.arange(ny * nx), np.diff(self._reverse.indptr))
+
+    def set_psi(self, psi: np.ndarray) -> None:
+        """Plan on another map of the same grid (``psi`` ``[ny * nx]`` or ``[ny, nx]``): each move then
+        costs 1 + w_r psi of the cell it enters. A learner that plans on what it has learned of the
+        map calls this as its estimate changes (:mod:`uav_tl.agent.mapping`)."""
+        psi = np.asarray(psi, np.float64).reshape(-1)
+        if psi.size != self._reverse.shape[0]:
+            raise ValueError(f"a map of {psi.size} cells for a planner over {self._reverse.shape[0]}")
+        self._reverse.data[:] = 1.0 + self.w_r * psi[self._entered]
 
     def cost_to_go(self, target: np.ndarray) -> np.ndarray:
         """Optimal cost from every cell to ``target`` (inf where unreachable), shape [ny * nx]."""

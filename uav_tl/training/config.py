@@ -102,7 +102,7 @@ class RunConfig:
     def range_errors(self) -> list[str]:
         """What fits the ranges setting by setting but not the machine: the memory one collection
         and the replay buffer take (an estimate; refused above half of the available memory)."""
-        errors = self.cities_errors()
+        errors = self.cities_errors() + self.agent.world_errors(self.env.measurements, bool(self.cities))
         need = memory_estimate_bytes(self)
         available = available_memory_bytes()
         if available is None or need <= MEMORY_SHARE * available:

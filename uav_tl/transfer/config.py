@@ -8,6 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Optional
 
+from uav_tl.agent.config import MAP_LEARNERS
 from uav_tl.ranges import bounded
 from uav_tl.registry import Registry
 from uav_tl.training.config import RunConfig
@@ -107,5 +108,10 @@ class ExperimentConfig(RunConfig):
             errors.append(
                 f"strategy {self.strategy.name!r} picks a model by the run's one city; a run over cities=[...] "
                 "starts from scratch, a given source (strategy=transfer) or a generalist"
+            )
+        if self.agent.algorithm in MAP_LEARNERS and self.strategy.name != "scratch":
+            errors.append(
+                f"agent.algorithm={self.agent.algorithm} learns one city's map, which no other city's model can "
+                f"start: strategy {self.strategy.name!r} transfers one; use strategy=scratch"
             )
         return errors

@@ -1,0 +1,11 @@
+# The model-based per-city learner of the twin task (uav_tl.agent.mapping, docs/twin.md "Learners"):
+# it learns the city's true map from the UAV's measurements, starting from the prior it is shown, and
+# flies the cheapest route on what it has learned. Needs env.measurements >= 1 (env=twin) and one city
+# (strategy=scratch). Its settings are declared in uav_tl.agent.AgentConfig (map_*, eps_*).
+defaults:
+  - ddqn
+  - _self_
+algorithm: mapping
+eps_init: 0.05  # optimism does the exploring; a few random moves on top
+eps_decay: 1.0
+eps_min: 0.05
