@@ -50,6 +50,8 @@ VARIANTS: dict[str, dict] = {
     "twin": {"env": "twin"},
     "twin_position": {"env": "twin", "env.position_features": 8},
     "mapping": {"env": "twin", "agent": "mapping"},
+    "mapping_no_optimism": {"env": "twin", "agent": "mapping", "agent.map_optimism": 0.0},
+    "mapping_no_correction": {"env": "twin", "agent": "mapping", "agent.map_length_m": 0.0},
     "explore25": {"env.explore_starts": 0.25},
     "tau0.002": {"agent.tau": 0.002},
     "lr1e-4": {"agent.lr": 1e-4},

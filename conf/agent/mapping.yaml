@@ -6,6 +6,6 @@ defaults:
   - ddqn
   - _self_
 algorithm: mapping
-eps_init: 0.05  # optimism does the exploring; a few random moves on top
+eps_init: 0.05  # a few random moves; flying the estimate's cheapest route measures what it gets wrong
 eps_decay: 1.0
 eps_min: 0.05

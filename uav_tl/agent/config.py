@@ -87,8 +87,8 @@ class AgentConfig:
     # the prior corrected by the residuals (truth - prior) of the measured cells around it, a Gaussian
     # of this length (0: no correction) ...
     map_length_m: float = bounded(50.0, ge=0)
-    # ... made optimistic by this psi, which fades as measurements near the cell accumulate: what
-    # makes it fly, measure and so learn the routes the prior prices too dearly
+    # ... made optimistic by this psi, which fades as measurements near the cell accumulate, so that a
+    # route the prior prices too dearly still gets flown and measured (docs/twin.md, "Learners")
     map_optimism: float = bounded(0.3, ge=0, le=1)
     map_shrink: float = bounded(0.5, gt=0)  # measurements near a cell (in Gaussian weight) for half trust
 
@@ -113,5 +113,5 @@ MAP_LEARNERS = ("mapping",)
 
 def mapping_agent() -> AgentConfig:
     """``agent=mapping``: the model-based per-city learner (:mod:`uav_tl.agent.mapping`), whose
-    optimism does the exploring, with a few random moves (5 %) on top."""
+    flights measure what its estimate gets wrong, with a few random moves (5 %) on top."""
     return AgentConfig(algorithm="mapping", eps_init=0.05, eps_decay=1.0, eps_min=0.05)

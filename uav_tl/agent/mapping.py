@@ -13,10 +13,11 @@ every cell it flies through (``env.measurements``). The learner keeps, for one c
 
 Its policy flies greedily on the exact cost-to-go of that estimate (Dijkstra over the world's
 move lattice, 1 + w_r psi per cell entered, :class:`~uav_tl.env.planner.OptimalPlanner`), with
-TorchRL's ``EGreedyModule`` for exploration. Optimism is what makes it explore: a route the
-estimate prices too cheaply is flown, measured and then priced right, so the routes it keeps are
-the ones that are cheap on the truth (the optimism of an optimistic planner, not a tuned
-heuristic). Nothing of the truth reaches it except through the measurements in its observations.
+TorchRL's ``EGreedyModule`` for a few random moves. A route the estimate prices too cheaply is
+flown, measured and then priced right, so the routes it keeps are the ones that are cheap on the
+truth; the optimism extends that to places a pessimistic prior would keep it from (in the built-in
+cities the prior mostly under-predicts outage, and T_adapt barely depends on it: docs/twin.md).
+Nothing of the truth reaches it except through the measurements in its observations.
 
 What it learns is one city's map, so it is a per-city learner (``strategy=scratch``): it has no
 network to transfer, store in the model library or average (``docs/twin.md``, "Learners").
