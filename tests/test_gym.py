@@ -1,5 +1,6 @@
 """The gymnasium env ``uav_tl/RadioMap-v0``: gymnasium's and SB3's checkers, ``make`` keywords, the
-episode limit, ``is_success``, rendering, and the bare id in fresh interpreters."""
+episode limit, ``is_success``, rendering, and registration the gymnasium way (``import uav_tl.env``,
+``"uav_tl.env:uav_tl/RadioMap-v0"`` in fresh spawned workers)."""
 
 import os
 import subprocess
@@ -12,7 +13,6 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import _uav_tl_gymnasium as hook
 from uav_tl.cities.catalog import CityConfig, CityError
 from uav_tl.env import RewardParams, UserModel, WorldConfig
 from uav_tl.env import render as draw
@@ -205,43 +205,55 @@ def test_rgb_array_list_is_gymnasiums_collection():
     assert len(frames) == 2 and frames[0].dtype == np.uint8
 
 
-# registration in fresh interpreters --------------------------------------------------------
-def test_the_hook_registers_what_the_package_registers():
-    """The ``.pth`` hook (``_uav_tl_gymnasium``, outside the package, importing nothing) and
-    ``import uav_tl.env`` register the same spec."""
-    assert (hook.ENV_ID, hook.ENTRY_POINT, hook.MAX_EPISODE_STEPS) == (ENV_ID, GYM_ENTRY_POINT, GYM_MAX_EPISODE_STEPS)
+# registration: gymnasium's conventions, in fresh interpreters too ------------------------------
+MODULE_ID = f"uav_tl.env:{ENV_ID}"  # gymnasium imports uav_tl.env first, then makes the id
+
+
+def run_script(tmp_path, code: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    """``code`` as a script file in a fresh interpreter of this environment, outside the checkout: a
+    spawned worker imports the script again as its main module (what ``if __name__ == "__main__"``
+    guards), as multiprocessing's spawn does for every script."""
+    script = tmp_path / "script.py"
+    script.write_text(textwrap.dedent(code))
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    return subprocess.run(
+        [sys.executable, str(script)], capture_output=True, text=True, timeout=timeout, cwd=tmp_path, env=env
+    )
+
+
+def test_import_uav_tl_env_registers_the_id():
     spec = gym.spec(ENV_ID)
     assert (spec.entry_point, spec.max_episode_steps) == (GYM_ENTRY_POINT, GYM_MAX_EPISODE_STEPS)
 
 
-def test_a_fresh_interpreter_knows_the_bare_id_after_importing_gymnasium():
-    """The installed ``uav_tl-gymnasium.pth`` registers the id when gymnasium is imported, and
-    interpreter start imports neither gymnasium, torch nor uav_tl (``pip install -e .`` installs it)."""
+def test_nothing_registers_the_id_behind_the_users_back():
+    """No ``.pth`` file and no import hook: a fresh interpreter that imports gymnasium knows no
+    uav_tl id, and interpreter start imported nothing of uav_tl."""
     out = run_python(
         """
         import sys
-        assert "_uav_tl_gymnasium" in sys.modules, "no uav_tl-gymnasium.pth here: reinstall (pip install -e .)"
-        started = sorted(m for m in ("gymnasium", "torch", "numpy", "uav_tl") if m in sys.modules)
-        assert not started, f"interpreter start imported {started}"
-        import importlib.util
-        importlib.util.find_spec("gymnasium")  # looking gymnasium up without importing it changes nothing
+        hooks = [type(f).__module__ for f in sys.meta_path if "uav_tl" in type(f).__module__]
+        assert not hooks and "_uav_tl_gymnasium" not in sys.modules, hooks
         import gymnasium
-        spec = gymnasium.spec("uav_tl/RadioMap-v0")
-        assert "uav_tl" not in sys.modules and "torch" not in sys.modules  # registering loads neither
-        assert gymnasium.__loader__.__class__.__name__ == "SourceFileLoader", gymnasium.__loader__
-        print(spec.entry_point, spec.max_episode_steps)
+        print("uav_tl/RadioMap-v0" in gymnasium.registry, "uav_tl" in sys.modules)
         """
     )
     assert out.returncode == 0, out.stderr
-    assert out.stdout.split() == [GYM_ENTRY_POINT, str(GYM_MAX_EPISODE_STEPS)]
+    assert out.stdout.split() == ["False", "False"]
+
+
+def test_make_with_the_module_prefix():
+    env = gym.make(MODULE_ID)
+    obs, info = env.reset(seed=1)
+    assert obs.shape == (33,) and info["episode_steps"] == 0 and env.spec.max_episode_steps == 100
 
 
 @pytest.mark.slow
-def test_a_fresh_interpreter_makes_the_bare_id():
+def test_a_fresh_interpreter_makes_the_module_id():
     out = run_python(
         """
         import gymnasium
-        env = gymnasium.make("uav_tl/RadioMap-v0", obs_mode="relative")
+        env = gymnasium.make("uav_tl.env:uav_tl/RadioMap-v0", obs_mode="relative")
         obs, info = env.reset(seed=0)
         print(type(env.unwrapped).__name__, obs.shape[0], env.spec.max_episode_steps)
         """
@@ -250,42 +262,48 @@ def test_a_fresh_interpreter_makes_the_bare_id():
     assert out.stdout.split() == ["RadioMapGymEnv", "8", "100"]
 
 
-def test_make_with_the_module_prefix():
-    env = gym.make("uav_tl.env:uav_tl/RadioMap-v0")
-    obs, info = env.reset(seed=1)
-    assert obs.shape == (33,) and info["episode_steps"] == 0 and env.spec.max_episode_steps == 100
+SB3_SPAWN = """
+import sys
+{prelude}
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import SubprocVecEnv
+
+if __name__ == "__main__":
+    venv = make_vec_env({env_id!r}, n_envs=2, seed=0, vec_env_cls=SubprocVecEnv,
+                        vec_env_kwargs={{"start_method": "spawn"}},
+                        env_kwargs={{"city": "york", "radio": None, "obs_mode": "relative"}})
+    obs = venv.reset()
+    for _ in range(3):
+        obs, reward, done, infos = venv.step([2, 3])
+    print(obs.shape, "is_success" in infos[0], "uav_tl.env.world" in sys.modules)
+    venv.close()
+"""
 
 
 @pytest.mark.slow
-def test_stable_baselines3_subprocess_vec_env_with_the_bare_id():
-    """SB3's SubprocVecEnv (forkserver workers, fresh interpreters that know only the id), in a
-    fresh interpreter that never imports uav_tl itself."""
+@pytest.mark.parametrize(
+    "prelude, env_id",
+    [
+        ("", MODULE_ID),  # the main process never imports uav_tl: each worker does, from the id
+        ("import uav_tl.env", ENV_ID),  # the script's import runs again in each spawned worker
+        ("import gymnasium, uav_tl.env\ngymnasium.register_envs(uav_tl.env)", ENV_ID),  # ale-py's idiom
+    ],
+    ids=["module-id", "import", "register_envs"],
+)
+def test_stable_baselines3_subprocess_vec_env_under_spawn(tmp_path, prelude, env_id):
+    """SB3's SubprocVecEnv with ``start_method="spawn"``: its workers are fresh interpreters."""
     pytest.importorskip("stable_baselines3")
-    out = run_python(
-        """
-        import sys
-        from stable_baselines3.common.env_util import make_vec_env
-        from stable_baselines3.common.vec_env import SubprocVecEnv
-
-        venv = make_vec_env("uav_tl/RadioMap-v0", n_envs=2, seed=0, vec_env_cls=SubprocVecEnv,
-                            env_kwargs={"city": "york", "radio": None, "obs_mode": "relative"})
-        obs = venv.reset()
-        for _ in range(3):
-            obs, reward, done, infos = venv.step([2, 3])
-        print(obs.shape, "is_success" in infos[0], "uav_tl.env.world" in sys.modules)
-        venv.close()
-        """
-    )
+    out = run_script(tmp_path, SB3_SPAWN.format(prelude=prelude, env_id=env_id))
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["(2,", "8)", "True", "False"]
 
 
 @pytest.mark.slow
-def test_gymnasium_async_vector_env_with_the_bare_id():
+def test_gymnasium_async_vector_env_with_the_module_id():
     out = run_python(
         """
         import gymnasium
-        envs = gymnasium.make_vec("uav_tl/RadioMap-v0", num_envs=2, vectorization_mode="async",
+        envs = gymnasium.make_vec("uav_tl.env:uav_tl/RadioMap-v0", num_envs=2, vectorization_mode="async",
                                   vector_kwargs={"context": "spawn"})
         obs, info = envs.reset(seed=0)
         obs, *_ = envs.step([0, 1])
@@ -298,13 +316,14 @@ def test_gymnasium_async_vector_env_with_the_bare_id():
 
 
 @pytest.mark.slow
-def test_torchrl_gym_env_with_the_bare_id():
+def test_torchrl_gym_env_with_the_module_id():
     """TorchRL's GymEnv: it first tries ``frameskip=`` (the env refuses it in Python's own words, so
-    TorchRL drops it), and ``num_envs=2`` runs gymnasium's AsyncVectorEnv."""
+    TorchRL drops it), and ``num_envs=2`` runs gymnasium's AsyncVectorEnv, whose workers are fresh
+    interpreters: the bare id would be unknown there, the module id imports uav_tl.env."""
     out = run_python(
         """
         from torchrl.envs import GymEnv
-        env = GymEnv("uav_tl/RadioMap-v0", num_envs=2)
+        env = GymEnv("uav_tl.env:uav_tl/RadioMap-v0", num_envs=2)
         td = env.rollout(3)
         print(tuple(td["next", "observation"].shape), "is_success" in td["next"].keys())
         env.close()

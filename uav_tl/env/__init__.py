@@ -17,6 +17,6 @@ __getattr__, __dir__, __all__ = lazy_exports(
     },
 )
 
-# gymnasium.make("uav_tl.env:uav_tl/RadioMap-v0") imports this package first; an installed uav-tl
-# registers the bare id in every interpreter too (uav_tl.env.registration)
+# gymnasium.make("uav_tl.env:uav_tl/RadioMap-v0") imports this package first, in fresh workers too
+# (uav_tl.env.registration)
 register_gym_env()

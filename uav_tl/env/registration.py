@@ -1,10 +1,11 @@
 """The world's gymnasium id, ``uav_tl/RadioMap-v0``, registered by ``import uav_tl.env``.
 
-The entry point is a string, so registering loads neither the env's module nor torch. An
-installed uav-tl also registers the id in every interpreter right after gymnasium is first
-imported (the top-level module ``_uav_tl_gymnasium``, started by the ``uav_tl-gymnasium.pth``
-file ``setup.py`` installs), so the bare id works in fresh subprocesses too; both register the
-same spec, and whichever comes first wins.
+gymnasium's own conventions, nothing installed beside the package: ``import uav_tl.env`` (or
+``gymnasium.register_envs(uav_tl.env)``) registers the id in this interpreter, and the
+``"module:id"`` form, ``gymnasium.make("uav_tl.env:uav_tl/RadioMap-v0")``, imports ``uav_tl.env``
+first, so it works in fresh interpreters too (the spawned workers of SB3's ``SubprocVecEnv`` and of
+gymnasium's ``AsyncVectorEnv``). The entry point is a string, so registering loads neither the env's
+module nor torch.
 """
 
 from __future__ import annotations
