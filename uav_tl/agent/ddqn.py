@@ -110,7 +110,7 @@ class DDQNAgent:
     def make_buffer(self) -> TensorDictPrioritizedReplayBuffer:
         c = self.cfg
         transform = TerminalAwareMultiStep(c.n_steps, c.gamma, flatten=True) if c.n_steps > 1 else None
-        self._n_step = transform  # holds the last n - 1 steps of each UAV until their windows are complete
+        self._n_step = transform  # holds the last n steps of each UAV until their windows are complete
         return TensorDictPrioritizedReplayBuffer(
             alpha=c.alpha,
             beta=c.beta,
