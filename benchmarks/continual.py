@@ -25,6 +25,8 @@ from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 from pathlib import Path
 
+from uav_tl.training.config import BUDGETS
+
 
 def fold(lib_path: str, weighting: str, rounds: int, seed: int, out: str) -> list[dict]:
     from uav_tl.continual import CLConfig
@@ -92,7 +94,7 @@ def main() -> None:
     ap.add_argument("--target", default="beijing")
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--rounds", type=int, default=60)
-    ap.add_argument("--budget", type=int, default=6000, help="episodes per transfer run")
+    ap.add_argument("--budget", type=int, default=BUDGETS["transfer"], help="episodes per transfer run")
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
     out = Path(args.out or tempfile.mkdtemp(prefix="uav-tl-continual-"))

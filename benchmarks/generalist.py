@@ -57,6 +57,7 @@ from uav_tl.agent.network import describe_signature
 from uav_tl.cities.osm import is_osm_file, osm_city_name
 from uav_tl.library import open_library
 from uav_tl.reproduce.tables import describe
+from uav_tl.training.config import BUDGETS as B
 
 TRAIN_CITIES = (  # the paper's library and new cities' twins but york, and the real scenes but florence
     "birmingham",
@@ -73,7 +74,13 @@ OSM_CITY = str(Path(__file__).resolve().parents[1] / "uav_tl" / "data" / "osm" /
 HELDOUT = ("florence", "york", OSM_CITY)  # real geometry, a paper city's twin, an OpenStreetMap import
 ARMS = ("zero_shot", "generalist", "selection", "scratch", "scratch_crop")
 DEFAULT_ARMS = ARMS[:4]
-BUDGETS = {"generalist": 6000, "selection": 6000, "scratch": 20000, "scratch_crop": 20000}  # conf/strategy's
+# the arms' budgets: the strategies' own (uav_tl/training/config.py)
+BUDGETS = {
+    "generalist": B["transfer"],
+    "selection": B["transfer"],
+    "scratch": B["scratch"],
+    "scratch_crop": B["scratch"],
+}
 STRATEGY = {"scratch_crop": ["+strategy=scratch", "env=crop"]}  # an arm's strategy, if not its name (+ its agent)
 
 
@@ -271,7 +278,7 @@ def main() -> None:
     ap.add_argument("--seeds", default="0,1,2,3,4")
     ap.add_argument("--arms", default=",".join(DEFAULT_ARMS), help=f"a subset of {','.join(ARMS)}")
     ap.add_argument("--generalist-wall-s", type=float, default=0.0, help="wall-clock budget per generalist (0: none)")
-    ap.add_argument("--generalist-episodes", type=int, default=40000)
+    ap.add_argument("--generalist-episodes", type=int, default=B["generalist"])
     ap.add_argument(
         "--generalist-agent",
         default="vin",

@@ -42,11 +42,13 @@ from concurrent.futures import ProcessPoolExecutor
 from multiprocessing import get_context
 from pathlib import Path
 
+from uav_tl.training.config import BUDGETS
+
 LIBRARY = ("birmingham", "manchester", "london", "rosslyn")
 NEW_CITIES = ("york", "ottawa", "beijing")
 MG_CITY = "synthetic_average"
-SCRATCH_BUDGET = 20000  # +strategy=scratch
-MATRIX_BUDGET = 6000  # per transfer run of the matrix: about the median scratch T_adapt of these cities
+SCRATCH_BUDGET = BUDGETS["scratch"]  # +strategy=scratch
+MATRIX_BUDGET = BUDGETS["transfer"]  # per transfer run of the matrix: a transfer's (about the median scratch T_adapt)
 RECIPES = {  # fine-tuning recipes (FineTuneConfig fields); "guarded" is conf/finetune/guarded.yaml
     "paper": {"eps_init": 0.5, "prefill_frames": 0, "freeze_episodes": 0, "lr_scale": 1.0, "lr_scale_episodes": 0},
     "low_eps": {"eps_init": 0.1, "prefill_frames": 0},

@@ -8,27 +8,33 @@ the Python one with exactly what its options say.
 
 from __future__ import annotations
 
+import re
 from dataclasses import asdict
+from pathlib import Path
 
 import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 import uav_tl.continual.__main__  # noqa: F401  (registers the continual schema)
+import uav_tl.reproduce.__main__  # noqa: F401  (registers the reproduction's schema)
 from uav_tl import CONF_DIR
 from uav_tl.config import compose_experiment
-from uav_tl.continual.fedavg import CLConfig
+from uav_tl.continual.config import CLConfig
+from uav_tl.oran.__main__ import QUICK_CL
+from uav_tl.reproduce.config import PresetConfig
+from uav_tl.training.config import BUDGETS, TrainConfig
 from uav_tl.transfer import ExperimentConfig
 
 # each group's default option in conf/config.yaml, and the field of ExperimentConfig it fills
 DEFAULT_OPTIONS = {"agent": "ddqn", "env": "task", "radio": "auto", "logger": "csv", "finetune": "guarded"}
 STRATEGY_BUDGETS = {
-    "scratch": 20_000,
-    "naive": 6_000,
-    "selection": 6_000,
-    "mg": 6_000,
-    "transfer": 6_000,
-    "generalist": 6_000,
+    "scratch": BUDGETS["scratch"],
+    "naive": BUDGETS["transfer"],
+    "selection": BUDGETS["transfer"],
+    "mg": BUDGETS["transfer"],
+    "transfer": BUDGETS["transfer"],
+    "generalist": BUDGETS["transfer"],
 }
 
 
@@ -90,6 +96,38 @@ def test_the_generalist_training_is_the_python_config_with_what_it_says():
     python.cities = ["birmingham", "manchester", "london", "rosslyn"]
     python.library.register = "generalist"
     python.agent.eps_decay = 0.9995
-    python.train.max_episodes, python.train.progress_every_s = 40_000, 30.0
+    python.train.max_episodes, python.train.progress_every_s = BUDGETS["generalist"], 30.0
     python.eval.every_episodes, python.eval.window_episodes, python.eval.n_pairs = 500, 1000, 128
     assert asdict(composed) == asdict(python)
+
+
+def test_the_budgets_are_declared_once():
+    """Each budget's number is written once in the package, its configs and the benchmarks (BUDGETS);
+    everything else reads it from there (TrainConfig, PresetConfig, ``${uav_tl.budget:<name>}``)."""
+    assert TrainConfig().max_episodes == BUDGETS["transfer"]
+    pre = PresetConfig()
+    assert (pre.scratch_episodes, pre.transfer_episodes, pre.generalist_episodes) == (
+        BUDGETS["scratch"],
+        BUDGETS["transfer"],
+        BUDGETS["generalist"],
+    )
+    root = Path(__file__).resolve().parents[1]
+    files = [*(root / "uav_tl").rglob("*.py"), *CONF_DIR.rglob("*.yaml"), *(root / "benchmarks").glob("*.py")]
+    lines = [(f, i, line) for f in files for i, line in enumerate(f.read_text().splitlines(), 1)]
+    lines = [(f, i, line) for f, i, line in lines if re.search("episode|budget", line, re.I)]  # not buffer sizes
+    for name, value in BUDGETS.items():
+        literal = re.compile(rf"(?<![\w.])({value}|{value // 1000}_000)(?![\w.])")
+        where = [f"{f.relative_to(root)}:{i}" for f, i, line in lines if literal.search(line)]
+        assert len(where) == 1, f"the {name} budget ({value} episodes) is written {len(where)} times: {where}"
+
+
+def test_one_quick_continual_learning_setting():
+    """``cl=quick`` (``python -m uav_tl.continual``), the quick and real presets' CL folds and
+    ``oran deploy --quick`` are the same setting."""
+    with initialize_config_dir(version_base="1.3", config_dir=str(CONF_DIR)):
+        quick = OmegaConf.to_object(compose("continual", overrides=["cl=quick"]).cl)
+        presets = {
+            p: OmegaConf.to_object(compose("reproduce", overrides=[f"preset={p}"]).preset.cl) for p in ("quick", "real")
+        }
+    assert all(asdict(cl) == asdict(quick) for cl in presets.values()), presets
+    assert QUICK_CL == {k: getattr(quick, k) for k in QUICK_CL}

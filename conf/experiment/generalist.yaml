@@ -15,7 +15,7 @@ agent:
   eps_init: 1.0
   eps_decay: 0.9995  # per finished episode: several cities take more episodes than one
 train:
-  max_episodes: 40000
+  max_episodes: ${uav_tl.budget:generalist}  # BUDGETS in uav_tl/training/config.py
   progress_every_s: 30
 eval:
   every_episodes: 500

@@ -1,20 +1,17 @@
 # The README's main job: the paper's protocol on the twins of its cities in under 30 minutes on
-# 2 CPU cores. Runs stop at convergence; the budgets are the new task's (scratch needs 2 000-
-# 15 000 episodes, transfers 1 000-6 000: benchmarks/converge.py, benchmarks/transfer.py
-# --matrix). To fit, each new city is fine-tuned only from the models selection and naive
-# transfer pick and from M_G (sources: decided; the full source x target matrix is the transfer
-# benchmark), with 3 seeds, and CL folds with 30 rounds. The real-geometry experiment is
+# 2 CPU cores. Runs stop at convergence; the budgets are the new task's (BUDGETS in
+# uav_tl/training/config.py, PresetConfig's defaults). To fit, each new city is fine-tuned only from
+# the models selection and naive transfer pick and from M_G (sources: decided; the full source x
+# target matrix is the transfer benchmark), with 3 seeds, and CL folds with cl=quick's rounds. The real-geometry experiment is
 # preset=real. The generalist (minutes to train, plus its fine-tuning runs) is off here, on in
 # preset=real and preset=paper (or add preset.experiments.paper.generalist=true).
+defaults:
+  - /cl@cl: quick  # the one quick continual-learning setting (conf/cl/quick.yaml)
+  - _self_
 name: quick
 library_seeds: [0]
-scratch_episodes: 20000
-transfer_episodes: 6000
 sources: decided
 run_overrides: []
-cl:
-  rounds: 30
-  eval_every: 10
 cl_seed: 0
 experiments:
   paper:

@@ -2,17 +2,14 @@
 # san_francisco, M_G in real_average, florence held out; the quick preset's budgets and
 # sources, 3 seeds (about 20 minutes on 2 CPU cores), plus the generalist: one map-aware policy
 # over the three library scenes (minutes more), fine-tuned on florence over the seeds.
+defaults:
+  - /cl@cl: quick  # the one quick continual-learning setting (conf/cl/quick.yaml)
+  - _self_
 name: real
 library_seeds: [0]
-scratch_episodes: 20000
-transfer_episodes: 6000
-generalist_episodes: 40000
 generalist_wall_s: 0
 sources: decided
 run_overrides: []
-cl:
-  rounds: 30
-  eval_every: 10
 cl_seed: 0
 experiments:
   real:

@@ -1,6 +1,5 @@
 # @package _global_
-# Always the fallback model M_G (the newest version in the library). Epsilon from 0.5, budget 6 000 episodes.
+# Always the fallback model M_G (the newest version in the library). Epsilon from 0.5, the transfer
+# budget (BUDGETS in uav_tl/training/config.py, TrainConfig's default).
 strategy:
   name: mg
-train:
-  max_episodes: 6000

@@ -17,7 +17,7 @@ from uav_tl import CONF_DIR
 from uav_tl.cli.config_errors import config_error, load_plugins_or_exit
 from uav_tl.cli.hydra_compat import share_config_store
 from uav_tl.cli.version import exit_on_version
-from uav_tl.continual.fedavg import CLConfig
+from uav_tl.continual.config import CLConfig
 
 
 @dataclass

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 import random
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Callable, Optional
 
@@ -26,37 +26,17 @@ import numpy as np
 import torch
 
 from uav_tl.agent import AgentConfig
+from uav_tl.continual.config import WEIGHTINGS, CLConfig
 from uav_tl.env import WorldConfig
 from uav_tl.radio import CityMap
-from uav_tl.ranges import bounded, check_ranges
+from uav_tl.ranges import check_ranges
 from uav_tl.training.checkpoint import load_checkpoint, save_checkpoint
 from uav_tl.training.evaluation import EvalConfig, Evaluator
 from uav_tl.training.factory import make_run
 
-WEIGHTINGS = ("similarity", "equal", "none")
-
 
 class AggregationError(ValueError):
     """Models that cannot be averaged, or weights that make no sense."""
-
-
-@dataclass
-class CLConfig:
-    rounds: int = bounded(1000, ge=1)  # the paper's
-    local_episodes: int = bounded(10, ge=1)  # per client per round
-    aggregate_every: int = bounded(1, ge=1)  # E
-    eval_every: int = bounded(100, ge=1)  # K rounds
-    weighting: str = bounded(
-        "similarity", choices=WEIGHTINGS
-    )  # similarity | equal (FedAvg) | none (no CL: clients never averaged)
-    n_steps: int = bounded(10, ge=1)  # the paper's
-    learning_starts: int = bounded(1000, ge=0)
-    eps_init: float = bounded(0.5, ge=0, le=1)
-    eps_decay: float = bounded(0.99, gt=0, le=1)  # per round
-    num_envs: int = bounded(16, ge=1)
-    frames_per_env: int = bounded(16, ge=1)
-    frames_per_update: int = bounded(16, ge=1)
-    checkpoint_every_rounds: int = bounded(10, ge=1)
 
 
 def aggregation_weights(similarity: float, weighting: str = "similarity") -> tuple[float, float]:

@@ -20,10 +20,13 @@ import sys
 
 from uav_tl.cli.config_errors import load_plugins_or_exit
 from uav_tl.cli.version import version_line
+from uav_tl.continual.config import CLConfig, quick_cl
 from uav_tl.oran.config import DEFAULT_HOST, DEFAULT_PORT, TOKEN_ENV
+from uav_tl.training.config import BUDGETS
 
 QUICK_TL = {"episodes": 600, "max_wall_s": 240.0}  # --quick: minutes on 2 cores
-QUICK_CL = {"rounds": 20, "local_episodes": 10, "eval_every": 10}
+# --quick: cl=quick, the one quick continual-learning setting (a CL job names these three)
+QUICK_CL = {k: getattr(CLConfig(**quick_cl()), k) for k in ("rounds", "local_episodes", "eval_every")}
 
 
 def _is_loopback(host: str) -> bool:
@@ -179,7 +182,8 @@ def main(argv=None) -> None:
         "--quick",
         action="store_true",
         help=f"bounded budgets: TL {QUICK_TL['episodes']} episodes / {QUICK_TL['max_wall_s']:g} s, "
-        f"CL {QUICK_CL['rounds']} rounds (default: the paper's, TL up to 5000 episodes, CL 1000 rounds)",
+        f"CL {QUICK_CL['rounds']} rounds (cl=quick; default: TL up to {BUDGETS['transfer']} episodes "
+        f"(from scratch {BUDGETS['scratch']}), CL {CLConfig().rounds} rounds, the paper's)",
     )
     d.add_argument("--episodes", type=int, help="TL budget in episodes")
     d.add_argument("--max-wall-s", type=float, help="TL budget in seconds")

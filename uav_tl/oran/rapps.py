@@ -22,7 +22,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from uav_tl.agent import canonical_signature, network_signature_for
 from uav_tl.config import compose_experiment
-from uav_tl.continual.fedavg import CLConfig
+from uav_tl.continual.config import CLConfig
 from uav_tl.continual.rapp import update_fallback
 from uav_tl.library import open_library
 from uav_tl.oran.errors import Invalid

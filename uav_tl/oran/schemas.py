@@ -15,7 +15,7 @@ from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StringConstr
 
 from uav_tl.cities.catalog import builtin_names
 from uav_tl.cities.features import CityFeatures
-from uav_tl.continual.fedavg import CLConfig
+from uav_tl.continual.config import CLConfig
 from uav_tl.oran.errors import Invalid
 from uav_tl.ranges import field_range
 from uav_tl.transfer import ExperimentConfig

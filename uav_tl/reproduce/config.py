@@ -7,8 +7,9 @@ from typing import Dict, List, Optional
 
 from hydra.core.config_store import ConfigStore
 
-from uav_tl.continual.fedavg import CLConfig
+from uav_tl.continual.config import CLConfig
 from uav_tl.ranges import bounded
+from uav_tl.training.config import BUDGETS
 
 # Hydra launchers of the training runs (``launcher=``): this machine through joblib, this machine
 # through submitit (the Slurm launcher's local twin), or one Slurm job per run
@@ -58,14 +59,14 @@ class ProtocolExperiment:
 class PresetConfig:
     name: str = "quick"
     library_seeds: List[int] = bounded(factory=lambda: [0], ge=0)  # library models and M_G
-    scratch_episodes: int = bounded(
-        5000, ge=1
-    )  # the paper's budgets; the shipped presets set the new task's (docs/task.md, 7)
-    transfer_episodes: int = bounded(2000, ge=1)
-    # the generalist's training run (experiments with generalist: true): its budget in episodes
-    # (conf/experiment/generalist.yaml's 40 000) and wall-clock limit (0: none); its fine-tuning in
-    # each new city has transfer_episodes, like every other transfer
-    generalist_episodes: int = bounded(40000, ge=1)
+    # the runs' budgets in episodes: uav-tl's (BUDGETS, uav_tl/training/config.py; docs/task.md, 7),
+    # which a preset may shorten (preset=smoke)
+    scratch_episodes: int = bounded(BUDGETS["scratch"], ge=1)
+    transfer_episodes: int = bounded(BUDGETS["transfer"], ge=1)
+    # the generalist's training run (experiments with generalist: true): its budget in episodes and
+    # wall-clock limit (0: none); its fine-tuning in each new city has transfer_episodes, like every
+    # other transfer
+    generalist_episodes: int = bounded(BUDGETS["generalist"], ge=1)
     generalist_wall_s: float = bounded(0.0, ge=0)
     run_overrides: List[str] = field(default_factory=list)  # Hydra overrides of every training run
     # which library models each new city is fine-tuned from: "all" (every one, so the report can

@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import List, Optional
 
+from omegaconf import OmegaConf
+
 from uav_tl.agent.config import AgentConfig
 from uav_tl.cities.catalog import CityConfig, city_arg_config, city_config_errors
 from uav_tl.cities.city import CityError
@@ -32,6 +34,28 @@ LOGGERS = Registry(
         "wandb": "uav_tl.training.logging:wandb_logger",
     },
 )
+
+
+# The training budgets in episodes, declared here once (a run stops at convergence before its budget):
+# a transfer, any run that starts from a model, TrainConfig's default; a run from scratch
+# (conf/strategy/scratch.yaml); the generalist's training over several cities
+# (conf/experiment/generalist.yaml). The YAML files and the reproduction's presets read them through
+# the resolver ``${uav_tl.budget:<name>}``. The paper's 5 000 from scratch and 2 000 for a transfer are
+# too short on this task: London's scratch runs need 9 800-15 300, transfers up to 6 000
+# (benchmarks/converge.py, benchmarks/transfer.py --matrix).
+BUDGETS = {"transfer": 6_000, "scratch": 20_000, "generalist": 40_000}
+BUDGET_RESOLVER = "uav_tl.budget"
+
+
+def budget(name: str) -> int:
+    """The budget ``name`` of :data:`BUDGETS`, in episodes (what ``${uav_tl.budget:<name>}`` gives)."""
+    if name not in BUDGETS:
+        raise ValueError(f"${{{BUDGET_RESOLVER}:{name}}}: no budget {name!r} (known: {', '.join(BUDGETS)})")
+    return BUDGETS[name]
+
+
+if not OmegaConf.has_resolver(BUDGET_RESOLVER):
+    OmegaConf.register_new_resolver(BUDGET_RESOLVER, budget)
 
 
 @dataclass
@@ -64,7 +88,8 @@ class TrainConfig:
     num_envs: int = bounded(64, ge=1)  # UAVs flown in parallel by the batched world
     frames_per_env: int = bounded(16, ge=1)  # steps per UAV per collection
     frames_per_update: int = bounded(16, ge=1)  # collected frames per gradient step
-    max_episodes: int = bounded(5000, ge=0)  # training budget
+    # training budget: a transfer's (BUDGETS); +strategy=scratch and the generalist's training set their own
+    max_episodes: int = bounded(BUDGETS["transfer"], ge=0)
     max_wall_s: float = bounded(0.0, ge=0)  # 0: no wall-clock limit
     stop_on_convergence: bool = True
     checkpoint_every_s: float = bounded(60.0, ge=0)
