@@ -212,21 +212,21 @@ def references(cm, extra: list[str]) -> dict:
     from dataclasses import replace
 
     import torch
-    from torchrl.data import Categorical
     from torchrl.modules import QValueActor
 
     from uav_tl.agent import make_agent
     from uav_tl.agent.network import SignatureError, crop_planner
     from uav_tl.config import compose_experiment
+    from uav_tl.env import move_spec
     from uav_tl.training.config import EvalConfig
     from uav_tl.training.evaluation import Evaluator
 
     cfg = compose_experiment(["+strategy=scratch", "+experiment=generalist", *extra])
     torch.manual_seed(0)
-    untrained = make_agent(cfg.agent, cfg.env, Categorical(4)).greedy_actor
+    untrained = make_agent(cfg.agent, cfg.env, move_spec()).greedy_actor
     plan_env = replace(cfg.env, crop_coarse_m=0.0)
     try:
-        planner = QValueActor(crop_planner(plan_env), in_keys=["observation"], spec=Categorical(4))
+        planner = QValueActor(crop_planner(plan_env), in_keys=["observation"], spec=move_spec())
     except SignatureError:
         planner = None
     evaluators: list = []

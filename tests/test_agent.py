@@ -1,8 +1,8 @@
 import pytest
 import torch
-from torchrl.data import Categorical
 
 from uav_tl.agent import AgentConfig, DDQNAgent, DuelingQNetwork
+from uav_tl.env import move_spec
 
 
 def test_dueling_head_centres_the_advantage():
@@ -17,7 +17,7 @@ def test_dueling_head_centres_the_advantage():
 
 
 def test_epsilon_follows_the_papers_schedule():
-    agent = DDQNAgent(AgentConfig(eps_init=1.0, eps_decay=0.998, eps_min=0.05), 8, Categorical(4))
+    agent = DDQNAgent(AgentConfig(eps_init=1.0, eps_decay=0.998, eps_min=0.05), 8, move_spec())
     assert agent.set_epsilon_for(0) == 1.0
     assert agent.set_epsilon_for(100) == pytest.approx(0.998**100)
     assert agent.set_epsilon_for(10_000) == 0.05
@@ -26,7 +26,7 @@ def test_epsilon_follows_the_papers_schedule():
 
 
 def test_hard_target_update_every_k_episodes():
-    agent = DDQNAgent(AgentConfig(target_update="hard", hard_update_episodes=5, hidden=[8]), 8, Categorical(4))
+    agent = DDQNAgent(AgentConfig(target_update="hard", hard_update_episodes=5, hidden=[8]), 8, move_spec())
     online, target = agent.loss.value_network_params, agent.loss.target_value_network_params
     with torch.no_grad():
         for p in online.values(True, True):
@@ -41,4 +41,4 @@ def test_hard_target_update_every_k_episodes():
 
 def test_unknown_target_update_is_refused():
     with pytest.raises(ValueError, match="agent.target_update='polyak' is not one of soft, hard"):
-        DDQNAgent(AgentConfig(target_update="polyak"), 8, Categorical(4))
+        DDQNAgent(AgentConfig(target_update="polyak"), 8, move_spec())

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import torch
 from tensordict import TensorDict
-from torchrl.data import Categorical
 
 from uav_tl.agent import AgentConfig, DDQNAgent
+from uav_tl.env import move_spec
 
 N_ENVS, T, OBS = 8, 24, 8
 
@@ -40,7 +40,7 @@ def make_agent(**kw) -> DDQNAgent:
     cfg = AgentConfig(
         **{"hidden": [32, 32], "n_steps": 3, "buffer_size": 1000, "learning_starts": 0, "batch_size": 8, **kw}
     )
-    agent = DDQNAgent(cfg, OBS, Categorical(4))
+    agent = DDQNAgent(cfg, OBS, move_spec())
     agent.store(rollout(0))
     agent.store(rollout(1))
     return agent
@@ -227,7 +227,7 @@ def test_state_dict_has_no_side_effects():
 
 def test_updates_per_sample_must_be_positive():
     with pytest.raises(ValueError, match="updates_per_sample"):
-        DDQNAgent(AgentConfig(updates_per_sample=0), OBS, Categorical(4))
+        DDQNAgent(AgentConfig(updates_per_sample=0), OBS, move_spec())
 
 
 def test_policy_average_is_the_greedy_stored_and_resumed_policy():

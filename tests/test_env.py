@@ -6,7 +6,8 @@ from tensordict import TensorDict
 from torchrl.envs import Compose, ObservationNorm, RewardSum, StepCounter, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from uav_tl.env import Area, RewardParams, UAVWorld, WorldConfig
+from uav_tl.env import Area, RewardParams, UAVWorld, WorldConfig, move_spec
+from uav_tl.env import dynamics as dyn
 from uav_tl.env.gym_env import RadioMapGymEnv  # the gymnasium env's own tests: test_gym.py
 from uav_tl.radio import procedural_radio_map
 
@@ -229,3 +230,12 @@ def test_partial_resets_observe_every_row_afresh(obs_mode):
         assert torch.equal(td["observation"][~done], nxt["observation"][~done])
     assert resets > 16  # partial resets did happen (episodes of at most 7 steps)
     assert all(torch.equal(a, b) for a, b in held)  # what was handed out is not written again
+
+
+def test_the_action_count_is_the_worlds_moves():
+    """One source for the number of actions: the world's moves (the batched world, the gymnasium env
+    and agents built without a world all read it)."""
+    rm = make_map(np.zeros((20, 20)))
+    gym_env = RadioMapGymEnv(rm, WorldConfig(), Area(10, 10, 20, 20), Area(70, 70, 20, 20))
+    world = UAVWorld(rm, WorldConfig(), Area(10, 10, 20, 20), Area(70, 70, 20, 20), num_envs=2)
+    assert move_spec().space.n == len(dyn.MOVES) == gym_env.action_space.n == world.action_spec.space.n

@@ -9,14 +9,13 @@ import pytest
 import torch
 from conftest import library_entry, small_config
 from hydra import compose, initialize_config_dir
-from torchrl.data import Categorical
 
 from uav_tl import CONF_DIR
 from uav_tl.agent import AgentConfig, make_agent
 from uav_tl.cities import PAPER_CITIES
 from uav_tl.cities.catalog import city_arg_config
 from uav_tl.config import register_configs
-from uav_tl.env import WorldConfig
+from uav_tl.env import WorldConfig, move_spec
 from uav_tl.library import LibraryMissing, SQLiteLibrary, open_library
 from uav_tl.training import CheckpointError, Experiment
 from uav_tl.training.evaluation import CitiesEvaluator
@@ -148,7 +147,7 @@ def test_register_generalist_needs_several_cities():
 
 def generalist_library(tmp_path, train_cities=("birmingham", "london")):
     lib = SQLiteLibrary(tmp_path / "lib")
-    cnn = make_agent(CNN, CROP, Categorical(4))
+    cnn = make_agent(CNN, CROP, move_spec())
     entry = library_entry(train_cities[0], cnn.network_signature())
     entry.city, entry.kind = "generalist", "generalist"
     entry.features = mean_features([PAPER_CITIES[c] for c in train_cities]).as_dict()
@@ -199,13 +198,13 @@ def test_the_generalist_strategy_never_hands_weights_to_another_architecture(tmp
     # a generalist is never a city model: selection and M_G do not see it
     assert lib.similarity_entries() == [] and lib.fallback() is None
     empty = SQLiteLibrary(tmp_path / "empty")
-    empty.add(library_entry("london", make_agent(CNN, CROP, Categorical(4)).network_signature()), _weights())
+    empty.add(library_entry("london", make_agent(CNN, CROP, move_spec()).network_signature()), _weights())
     with pytest.raises(LibraryMissing, match="has no generalist"):
         resolve_start(generalist_run("york"), PAPER_CITIES["york"], empty)
 
 
 def _weights():
-    return make_agent(CNN, CROP, Categorical(4)).network_weights()
+    return make_agent(CNN, CROP, move_spec()).network_weights()
 
 
 def test_hydra_composes_the_generalist_strategy_and_its_training():

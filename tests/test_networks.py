@@ -9,7 +9,6 @@ import pytest
 import safetensors.torch
 import torch
 from conftest import library_entry, small_config
-from torchrl.data import Categorical
 
 from uav_tl.agent import (
     NETWORKS,
@@ -26,7 +25,7 @@ from uav_tl.agent import (
 from uav_tl.cities import PAPER_CITIES
 from uav_tl.cities.catalog import CityConfig
 from uav_tl.continual import CLConfig, ContinualLearner
-from uav_tl.env import WorldConfig
+from uav_tl.env import WorldConfig, move_spec
 from uav_tl.library import LibraryMissing, SQLiteLibrary
 from uav_tl.oran.deploy import verify_weights
 from uav_tl.radio import city_map_for
@@ -84,14 +83,14 @@ def test_signatures_name_their_problem_in_one_line():
 
 def test_make_agent_builds_the_configured_network():
     for cfg in (AgentConfig(), CNN):
-        agent = make_agent(cfg, PATCH, Categorical(4))
+        agent = make_agent(cfg, PATCH, move_spec())
         assert isinstance(agent, Agent)
         assert agent.network_signature() == network_signature_for(cfg, PATCH)
         weights = agent.network_weights()
         agent.load_network(weights)  # its own weights fit
-    mlp = make_agent(AgentConfig(), PATCH, Categorical(4))
+    mlp = make_agent(AgentConfig(), PATCH, move_spec())
     with pytest.raises(ValueError, match="does not fit this run's network cnn"):
-        make_agent(CNN, PATCH, Categorical(4)).load_network(mlp.network_weights(), source="an MLP")
+        make_agent(CNN, PATCH, move_spec()).load_network(mlp.network_weights(), source="an MLP")
 
 
 @pytest.mark.slow
@@ -120,8 +119,8 @@ def test_a_cnn_run_trains_checkpoints_resumes_and_loads_for_the_figures(tmp_path
 
 def test_the_library_never_hands_weights_to_another_architecture(tmp_path):
     lib = SQLiteLibrary(tmp_path / "lib")
-    mlp = make_agent(AgentConfig(), PATCH, Categorical(4))
-    cnn = make_agent(CNN, PATCH, Categorical(4))
+    mlp = make_agent(AgentConfig(), PATCH, move_spec())
+    cnn = make_agent(CNN, PATCH, move_spec())
     for city in ("birmingham", "london"):  # the most similar cities to york hold MLPs only
         lib.add(library_entry(city, mlp.network_signature()), mlp.network_weights())
     lib.add(library_entry("rosslyn", cnn.network_signature()), cnn.network_weights())
@@ -152,7 +151,7 @@ def test_federated_averaging_of_cnn_clients(observation):
     mg_city = city_map_for(CityConfig(name="rosslyn", source="builtin"))
     new_city = city_map_for(CityConfig(name="beijing", source="builtin"))
     torch.manual_seed(0)
-    mg = make_agent(CNN, world, Categorical(4)).network_weights()
+    mg = make_agent(CNN, world, move_spec()).network_weights()
     cl = CLConfig(rounds=1, local_episodes=1, eval_every=1, num_envs=4, learning_starts=32, frames_per_env=8)
     learner = ContinualLearner(
         cl, mg_city, new_city, 0.5, mg, env_cfg=world, agent_cfg=CNN, eval_cfg=EvalConfig(n_pairs=4)
@@ -164,7 +163,7 @@ def test_federated_averaging_of_cnn_clients(observation):
 
 
 def test_the_dispatch_check_loads_a_cnn():
-    agent = make_agent(CNN, PATCH, Categorical(4))
+    agent = make_agent(CNN, PATCH, move_spec())
     data = safetensors.torch.save(agent.network_weights())
     msg = verify_weights(data, hashlib.sha256(data).hexdigest(), agent.network_signature())
     assert msg.startswith("verified") and "cnn" in msg
@@ -212,4 +211,4 @@ def test_a_crop_cnn_reads_two_strided_channels_trains_and_round_trips_its_signat
     assert any(not torch.equal(before[k], after[k]) for k in before)
     agent.load_network(after)  # its weights fit a network built again from its signature
     with pytest.raises(ValueError):
-        make_agent(CNN, PATCH, Categorical(4)).load_network(after, source="a crop CNN")
+        make_agent(CNN, PATCH, move_spec()).load_network(after, source="a crop CNN")

@@ -423,13 +423,11 @@ def test_a_generalist_upload_is_filed_with_its_cities(library):
     """A crop CNN (with the coarse view) uploaded as a generalist: filed under the name "generalist"
     with its training cities, listed by kind, never a selection candidate; without its cities, or
     under a city's name, it is refused in one line and nothing is stored."""
-    from torchrl.data import Categorical
-
     from uav_tl.agent import AgentConfig, make_agent
-    from uav_tl.env import WorldConfig
+    from uav_tl.env import WorldConfig, move_spec
 
     crop = WorldConfig(obs_mode="crop", crop_cells=7, crop_cell_m=20.0, crop_coarse_m=60.0)
-    cnn = make_agent(AgentConfig(network="cnn", channels=[4, 8], hidden=[32]), crop, Categorical(4))
+    cnn = make_agent(AgentConfig(network="cnn", channels=[4, 8], hidden=[32]), crop, move_spec())
     net = cnn.network_signature()
     b64 = base64.b64encode(safetensors.torch.save(cnn.network_weights())).decode()
     gen = dict(kind="generalist", network=net, weights_safetensors_b64=b64)
@@ -726,10 +724,9 @@ def test_serve_stays_on_loopback_unless_told(library, monkeypatch, capsys):
 def test_a_tl_job_from_a_given_model_takes_the_recipe_of_its_kind(ric, library):
     """A job naming its source model fine-tunes it as one transfer; a generalist, with its own crop
     observation and planning network (the recipe of +strategy=generalist), so that its weights fit."""
-    from torchrl.data import Categorical
-
     from uav_tl.agent import AgentConfig, make_agent
     from uav_tl.config import compose_experiment
+    from uav_tl.env import move_spec
     from uav_tl.oran.rapps import tl_config
 
     city_model = library.list(kind="city")[0]
@@ -738,7 +735,7 @@ def test_a_tl_job_from_a_given_model_takes_the_recipe_of_its_kind(ric, library):
     assert tl_config(p).strategy.name == "transfer"
 
     env = compose_experiment(["+strategy=generalist", "city=ottawa"]).env
-    vin = make_agent(AgentConfig(network="vin", channels=[4], hidden=[8]), env, Categorical(4))
+    vin = make_agent(AgentConfig(network="vin", channels=[4], hidden=[8]), env, move_spec())
     f = PAPER_CITIES["york"].as_dict()
     gen = library.add(
         ModelEntry(
@@ -806,15 +803,14 @@ def test_the_generalist_fallback_rule_serves_a_generalist_that_never_saw_the_cit
     """Below tau, ``fallback: generalist`` serves the newest generalist (of the network a TL job
     from it builds) whose training cities leave the new city out, and its TL job fine-tunes it with
     the generalist's recipe; where every generalist trained in the city, M_G as under ``mg``."""
-    from torchrl.data import Categorical
-
     from uav_tl.agent import AgentConfig, make_agent
     from uav_tl.config import compose_experiment
+    from uav_tl.env import move_spec
     from uav_tl.oran.rapps import tl_config
 
     cfg = compose_experiment(["+strategy=generalist"])
-    vin = make_agent(cfg.agent, cfg.env, Categorical(4))
-    cnn = make_agent(AgentConfig(network="cnn", channels=[4], hidden=[8]), cfg.env, Categorical(4))
+    vin = make_agent(cfg.agent, cfg.env, move_spec())
+    cnn = make_agent(AgentConfig(network="cnn", channels=[4], hidden=[8]), cfg.env, move_spec())
     f = PAPER_CITIES["york"].as_dict()
 
     def generalist(agent, cities):

@@ -11,12 +11,11 @@ import numpy as np
 import pytest
 from conftest import library_entry
 from torch import nn
-from torchrl.data import Categorical
 
 from uav_tl.agent import NETWORKS, AgentConfig, DuelingQ, make_agent
 from uav_tl.cities import PAPER_CITIES, procedural_city
 from uav_tl.cities.catalog import CITY_SOURCES, MAP_SOURCES, CityConfig, build_city
-from uav_tl.env import WorldConfig
+from uav_tl.env import WorldConfig, move_spec
 from uav_tl.library import LibraryMissing, SQLiteLibrary
 from uav_tl.radio import CHANNELS, RadioConfig, city_map_for
 from uav_tl.radio.builder import analytic_channel
@@ -90,7 +89,7 @@ class TinyQ(DuelingQ):
 
 def test_a_new_network(scratch_registries):
     NETWORKS.register("tiny", TinyQ)
-    agent = make_agent(AgentConfig(network="tiny", hidden=[7]), WorldConfig(), Categorical(4))
+    agent = make_agent(AgentConfig(network="tiny", hidden=[7]), WorldConfig(), move_spec())
     assert agent.network_signature()["width"] == 7 and agent.net.trunk[0].out_features == 7
     agent.load_network(agent.network_weights())
 
@@ -127,7 +126,7 @@ def test_a_new_strategy(scratch_registries, tmp_path):
     cfg.city.name = "york"
     with pytest.raises(LibraryMissing, match="needs a model library"):  # the request's own helpers say why
         resolve_start(cfg, PAPER_CITIES["york"], lib)
-    agent = make_agent(cfg.agent, cfg.env, Categorical(4))
+    agent = make_agent(cfg.agent, cfg.env, move_spec())
     for city in ("birmingham", "rosslyn", "beijing"):
         lib.add(library_entry(city, agent.network_signature()), agent.network_weights())
     start = resolve_start(cfg, PAPER_CITIES["york"], lib)

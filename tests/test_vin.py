@@ -11,7 +11,6 @@ import math
 import pytest
 import safetensors.torch
 import torch
-from torchrl.data import Categorical
 from torchrl.modules import QValueActor
 
 from uav_tl.agent import (
@@ -27,7 +26,7 @@ from uav_tl.agent import (
 )
 from uav_tl.cities.catalog import CityConfig
 from uav_tl.continual import CLConfig, ContinualLearner
-from uav_tl.env import WorldConfig
+from uav_tl.env import WorldConfig, move_spec
 from uav_tl.env.dynamics import CROP_SCALARS, OBS_SCALE_M
 from uav_tl.oran.deploy import verify_weights
 from uav_tl.radio import city_map_for
@@ -131,7 +130,7 @@ def test_the_crop_planner_meets_the_criterion_on_a_real_map():
     (the map-blind policies all fail on this city: benchmarks/results/map_blind.json)."""
     cm = city_map_for(CityConfig(name="york", source="builtin"))
     ev = Evaluator(cm.radio_map, CROP, cm.launch_area, cm.target_area, EvalConfig())
-    m = ev.evaluate(QValueActor(crop_planner(CROP), in_keys=["observation"], spec=Categorical(4)))
+    m = ev.evaluate(QValueActor(crop_planner(CROP), in_keys=["observation"], spec=move_spec()))
     assert ev.meets_criterion(m) and m["success_rate"] == 1.0 and m["gain_share"] > 0.75
 
 
@@ -152,7 +151,7 @@ def test_a_vin_learns_and_goes_through_the_dispatch_check_and_federated_averagin
     assert msg.startswith("verified") and "vin" in msg
 
     torch.manual_seed(0)
-    mg = make_agent(VIN, CROP, Categorical(4)).network_weights()
+    mg = make_agent(VIN, CROP, move_spec()).network_weights()
     cl = CLConfig(rounds=1, local_episodes=1, eval_every=1, num_envs=4, learning_starts=32, frames_per_env=8)
     learner = ContinualLearner(
         cl,

@@ -13,7 +13,7 @@ __getattr__, __dir__, __all__ = lazy_exports(
     {
         "uav_tl.env.config": ["OBS_MODES", "REWARDS", "RewardParams", "UserModel", "WorldConfig"],
         "uav_tl.env.users": ["Area"],
-        "uav_tl.env.world": ["MultiCityWorld", "STAT_KEYS", "UAVWorld"],
+        "uav_tl.env.world": ["MultiCityWorld", "STAT_KEYS", "UAVWorld", "move_spec"],
     },
 )
 

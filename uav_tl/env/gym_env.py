@@ -155,7 +155,7 @@ class RadioMapGymEnv(gym.Env):
         d = dyn.obs_dim_of(self.cfg)
         # every feature is bounded: positions and offsets normalised by the map, tanh, psi
         self.observation_space = gym.spaces.Box(-3.0, 3.0, (d,), np.float32)
-        self.action_space = gym.spaces.Discrete(4)
+        self.action_space = gym.spaces.Discrete(len(dyn.MOVES))
         self.users: MovingUsers | None = None
         self._first_seed = None if seed is None else int(seed)
         self.render_mode = render_mode

@@ -94,6 +94,12 @@ def city_world(city: str | CityConfig | None, radio: RadioConfig | None = None, 
     return city_map_for(city_config_of(city), radio, prior)
 
 
+def move_spec(shape=(), device=None) -> Categorical:
+    """The world's action spec: the index of one of its moves (:data:`~uav_tl.env.dynamics.MOVES`).
+    Agents built without a world (a library model's zero-shot evaluation, a figure) take it from here."""
+    return Categorical(len(dyn.MOVES), shape=shape, dtype=torch.int64, device=device)
+
+
 class UAVWorld(EnvBase):
     batch_locked = True
 
@@ -205,7 +211,7 @@ class UAVWorld(EnvBase):
             shape=(n,),
             device=dev,
         )
-        self.action_spec = Categorical(4, shape=(n,), dtype=torch.int64, device=dev)
+        self.action_spec = move_spec((n,), dev)
         self.reward_spec = Unbounded(col, dtype=torch.float32, device=dev)
         self.full_done_spec = Composite(
             done=Categorical(2, col, dtype=torch.bool, device=dev),

@@ -40,13 +40,12 @@ from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch, Rectangle  # noqa: E402
 from scipy import stats  # noqa: E402
 from tensordict import TensorDict  # noqa: E402
-from torchrl.data import Categorical  # noqa: E402
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp  # noqa: E402
 
 from uav_tl.agent import make_agent  # noqa: E402
 from uav_tl.cities.catalog import CityConfig  # noqa: E402
 from uav_tl.dataclass_dict import dataclass_from  # noqa: E402
-from uav_tl.env import UAVWorld  # noqa: E402
+from uav_tl.env import UAVWorld, move_spec  # noqa: E402
 from uav_tl.env import dynamics as dyn  # noqa: E402
 from uav_tl.env.planner import OptimalPlanner, evaluation_pairs  # noqa: E402
 from uav_tl.figures import draw_overlay, draw_panel  # noqa: E402
@@ -618,7 +617,7 @@ def load_policy(run_dir):
     if cfg is None:
         raise FileNotFoundError(f"{run_dir} holds no readable config.json or checkpoint")
     state = load_checkpoint(Path(run_dir) / CHECKPOINT_FILE)
-    agent = make_agent(cfg.agent, cfg.env, Categorical(4, dtype=torch.int64))
+    agent = make_agent(cfg.agent, cfg.env, move_spec())
     agent.load_state_dict({**state["agent"], "buffer": None})  # the networks; the replay buffer is not needed
     return cfg, agent.greedy_actor
 

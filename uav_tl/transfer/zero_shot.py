@@ -13,10 +13,10 @@ from __future__ import annotations
 from typing import Optional
 
 from omegaconf import OmegaConf
-from torchrl.data import Categorical
 
 from uav_tl.agent import make_agent
 from uav_tl.cities.catalog import CityConfig, city_arg_config
+from uav_tl.env import move_spec
 from uav_tl.library import ModelEntry, check_weights
 from uav_tl.radio import CityMap, RadioConfig, city_map_for
 from uav_tl.training.evaluation import EvalConfig, Evaluator
@@ -56,7 +56,7 @@ def evaluate_zero_shot(
     else:
         city_cfg = city if isinstance(city, CityConfig) else city_arg_config(city)
         city_map = city_map_for(city_cfg, radio or cfg.radio, cfg.env.prior)
-    agent = make_agent(cfg.agent, cfg.env, Categorical(4))
+    agent = make_agent(cfg.agent, cfg.env, move_spec())
     agent.load_network(weights, source=f"library model {entry.id[:8]} ({entry.kind})")
     ev = Evaluator(
         city_map.radio_map,
