@@ -74,6 +74,6 @@ def test_maps_reports_every_shipped_map(capsys):
     assert all(r["shipped"] for r in rows), [r["city"] for r in rows if not r["shipped"]]
     for r in rows:
         # London's twin (70 m under towers up to 293 m) leaves 27 % of station-cell pairs without a ray
-        # at the 4e7-ray cap (README, "Status and limits"); every other map under 15 %
+        # at the 4e7-ray cap (docs/limits.md, "Status and limits"); every other map under 15 %
         assert 0 <= r["no_ray_fraction"] < (0.3 if r["city"] == "london" else 0.15) and r["rays_per_station"] >= 1e7
         assert 0 <= r["outage_cells"] <= 1 and 0 < r["mean_psi"] < 1

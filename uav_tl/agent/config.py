@@ -42,7 +42,7 @@ class AgentConfig:
     lr: float = bounded(3e-4, gt=0)  # the paper: 1e-3 (docs/task.md, "The learner")
     gamma: float = bounded(
         0.995, gt=0, le=1
-    )  # 0.99 makes hovering in a clear cell beat long routes through outage (README)
+    )  # 0.99 makes hovering in a clear cell beat long routes through outage (docs/task.md, "The objective")
     n_steps: int = bounded(
         10, ge=1
     )  # multi-step return length (1 = one-step TD); the paper uses 30 (benchmarks/converge.py)

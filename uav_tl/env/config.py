@@ -20,7 +20,8 @@ REWARDS = ("paper", "shaped")
 @dataclass
 class RewardParams:
     kind: str = bounded("shaped", choices=REWARDS)  # "paper" or "shaped"
-    w_r: float = bounded(5.0, ge=0)  # weight of the outage probability (the paper's 0.8: env=paper; README, "The task")
+    # weight of the outage probability (the paper's 0.8: env=paper; docs/task.md, "The objective")
+    w_r: float = bounded(5.0, ge=0)
     gamma: float = bounded(0.995, gt=0, le=1)  # discount, for potential-based shaping (= agent.gamma)
     # paper: R = -d - w_r psi - step_penalty + R_goal [reached] - C_out [left]
     step_penalty: float = bounded(1.0, ge=0)
@@ -32,7 +33,7 @@ class RewardParams:
     goal_bonus: float = bounded(2.0, ge=0)
     exit_penalty: float = bounded(
         100.0, ge=0
-    )  # must beat the discounted cost of the longest route: 30 (1 + w_r) / 1.8 (README)
+    )  # must beat the discounted cost of the longest route: 30 (1 + w_r) / 1.8 (docs/task.md, "The objective")
     # the map's edge: "fence" refuses the move (the UAV stays where it is and pays that cell's cost), a
     # geofence; "exit" ends the episode with the exit penalty (the paper's C_out), which a learner
     # can prefer to a long route through outage (docs/task.md, "The map's edge")
@@ -74,11 +75,11 @@ class WorldConfig:
     # a prediction that is wrong in places (uav_tl.radio.twin); costs always come from the truth
     prior: str = bounded("truth", choices=PRIORS)
     # what the UAV measures of the truth: the psi of the cell it is in and of the cells it was in before,
-    # newest first (this many values; 0: none), observed after the offsets (docs/world.md "The twin task")
+    # newest first (this many values; 0: none), observed after the offsets (docs/twin.md, "What the UAV measures")
     measurements: int = bounded(0, ge=0, le=64)
     # relative / patch: sin and cos of the position (from the map's centre) along x and y at this many
     # wavelengths, POSITION_WAVELENGTHS_M apart on a log scale (0: none): what lets a per-city learner
-    # remember where the truth differs from what it is shown (docs/world.md "The twin task")
+    # remember where the truth differs from what it is shown (docs/twin.md, "What the UAV measures")
     position_features: int = bounded(0, ge=0, le=16)
     reward: RewardParams = field(default_factory=RewardParams)
     users: UserModel = field(default_factory=UserModel)

@@ -92,7 +92,7 @@ class RadioConfig:
     diffraction: bool = True
     trace_seed: int = 0
     # fading behind psi: 0 Rayleigh, > 0 Rician with this K (linear). 10 (10 dB): a UAV above the roofs
-    # sees its serving station mostly in line of sight (README, "The task")
+    # sees its serving station mostly in line of sight (docs/task.md, "Stations")
     k_factor: float = bounded(10.0, ge=0)
     noise_figure_db: float = 7.0
     bandwidth_hz: float = bounded(1e6, gt=0)

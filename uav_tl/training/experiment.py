@@ -381,7 +381,7 @@ class Experiment:
         (replay buffer, open n-step windows and the current sample included), the world (each
         UAV mid-flight, the hotspots, its generator), the collector's carried-over step, every
         random generator, the counters, the curve. Resuming from it continues the run exactly
-        (on CPU with the same thread count: README, *Resuming a run*)."""
+        (on CPU with the same thread count: docs/usage.md, "Resuming a run")."""
         state = {
             "agent": self.agent.state_dict(),
             "counters": dict(self.counters),

@@ -69,7 +69,7 @@ class FineTuneConfig:
     ``prefill_frames`` frames without updates (the buffer fills with its own good rollouts),
     a lower starting epsilon, frozen shared layers and a smaller learning rate at first. The
     default (``finetune=guarded``) is the prefill, the remedy that measured best on the
-    previous task (README, *Status and limits*).
+    previous task (docs/limits.md, `benchmarks/results/previous_task/`).
     """
 
     eps_init: float = bounded(0.5, ge=0, le=1)  # the paper's
