@@ -1,4 +1,5 @@
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -91,6 +92,28 @@ def library_entry(city: str, network: dict, converged: bool = True):
         created_at=0.0,
         weights_sha256="",
     )
+
+
+def poison_default_library(root) -> dict[str, str]:
+    """Environment variables under which the user-global model library (the default of
+    ``open_library()``, ``$XDG_DATA_HOME`` or ``~/.local/share``) is poisoned: HOME and XDG_DATA_HOME
+    point into ``root``, where each default library's index is garbage, so a run that opens it fails
+    and one that writes there leaves a trace (:func:`default_library_trace`). The radio-map cache
+    stays where it was (it is not the library). Drop ``UAV_TL_LIBRARY`` as well, or it wins."""
+    from uav_tl.radio.builder import default_cache_dir
+
+    cache = str(default_cache_dir())
+    home, xdg = Path(root) / "home", Path(root) / "xdg"
+    for lib in (home / ".local" / "share" / "uav-tl" / "library", xdg / "uav-tl" / "library"):
+        lib.mkdir(parents=True)
+        (lib / "index.sqlite").write_bytes(b"poison: not a model library; whoever opens it fails\n" * 8)
+    return {"HOME": str(home), "XDG_DATA_HOME": str(xdg), "UAV_TL_CACHE": cache}
+
+
+def default_library_trace(root) -> dict[str, bytes]:
+    """Every file and folder under the poisoned default libraries of :func:`poison_default_library`."""
+    libs = [Path(root) / "home" / ".local" / "share" / "uav-tl", Path(root) / "xdg" / "uav-tl"]
+    return {str(p): (p.read_bytes() if p.is_file() else b"") for lib in libs for p in sorted(lib.rglob("*"))}
 
 
 def exit_message(monkeypatch, main, *argv: str) -> str:

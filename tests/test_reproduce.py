@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import default_library_trace, poison_default_library
 
 SECTIONS = [
     "## Setup",
@@ -33,8 +34,8 @@ SECTIONS = [
 FIGURES = ["radio_maps", "curves", "convergence", "trajectories", "similarity", "mg", "cost"]
 
 
-def reproduce(*args, timeout=1500):
-    env = {**os.environ, "WANDB_MODE": "offline", "WANDB_SILENT": "true"}
+def reproduce(*args, timeout=1500, env=None):
+    env = {**(env or os.environ), "WANDB_MODE": "offline", "WANDB_SILENT": "true"}
     return subprocess.run(
         [sys.executable, "-m", "uav_tl.reproduce", *args], capture_output=True, text=True, timeout=timeout, env=env
     )
@@ -54,9 +55,15 @@ def tables(text: str) -> list[list[list[str]]]:
 
 @pytest.fixture(scope="module")
 def smoke(tmp_path_factory):
+    """The smoke reproduction, run where the user-global model library is poisoned (and no
+    $UAV_TL_LIBRARY): it keeps its libraries under its own output folder and never opens that one."""
     out = tmp_path_factory.mktemp("reproduce") / "smoke"
-    r = reproduce("preset=smoke", f"out={out}", "tracker=csv")
+    poison = tmp_path_factory.mktemp("poisoned-default-library")
+    env = {k: v for k, v in os.environ.items() if k != "UAV_TL_LIBRARY"} | poison_default_library(poison)
+    before = default_library_trace(poison)
+    r = reproduce("preset=smoke", f"out={out}", "tracker=csv", env=env)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    assert default_library_trace(poison) == before, "the reproduction opened the user-global library"
     return out, r
 
 

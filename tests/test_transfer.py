@@ -4,6 +4,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import torch
 from conftest import small_config
@@ -88,6 +89,35 @@ def test_naive_forced_source_and_own_city_excluded(library):
     assert forced.entry.city == "london" and forced.decision == {"forced_source": "london"}
     with pytest.raises(LibraryMissing, match="no library model for that city"):
         resolve_start(cfg_for("york", "naive", source="atlantis"), None, library)
+
+
+def test_the_start_records_the_library_state_it_picked_from(library, tmp_path):
+    """The library's folder, the ids of its entries of the run's network and their digest: the same
+    for the same state, another after a model is added; a model of another network is not a candidate."""
+    add(library, "ottawa", dim=OBS + 1)  # another observation: another network, never a candidate
+    start = resolve_start(cfg_for("york", "selection"), PAPER_CITIES["york"], library)
+    state = start.library
+    assert state["path"] == str((tmp_path / "lib").resolve())
+    assert state["entries"] == [e.id for e in sorted(library.list(), key=lambda e: e.created_at) if e.city != "ottawa"]
+    again = resolve_start(cfg_for("york", "naive"), PAPER_CITIES["york"], library).library
+    assert again == state and len(state["digest"]) == 64
+    add(library, "beijing")
+    assert resolve_start(cfg_for("york", "naive"), None, library).library["digest"] != state["digest"]
+    assert resolve_start(cfg_for("york", "scratch"), None, None).library is None
+
+
+def test_naive_records_its_draw(library):
+    """The pool in the library's order and, for a random pick, the seed and the index it drew: the
+    draw replays from the record alone."""
+    latest = resolve_start(cfg_for("york", "naive"), None, library)
+    assert latest.decision["naive_pick"] == "latest" and latest.decision["drawn"] == latest.entry.id
+    for seed in range(4):
+        start = resolve_start(cfg_for("york", "naive", naive_pick="random", seed=seed), None, library)
+        d = start.decision
+        assert d["pool"] == [e.id for e in library.similarity_entries(start.entry.network)]
+        assert d["rng_seed"] == seed and d["pool"][d["index"]] == d["drawn"] == start.entry.id
+        assert start.source_info()["drawn"] == start.entry.id  # what results.json's "source" holds
+        assert d["index"] == int(np.random.default_rng(d["rng_seed"]).integers(len(d["pool"])))
 
 
 def test_empty_library_is_a_clear_message(tmp_path):
@@ -176,6 +206,9 @@ def test_command_lines_exactly_as_typed(tmp_path, own_library):
     r = json.loads((tmp_path / "d" / "results.json").read_text())
     assert r["strategy"] == "selection" and r["source"]["city"] in ("rosslyn", "synthetic_average")
     assert r["finetune_dip"] is not None and r["library_entry"]["city"] == "ottawa"
+    # what it could pick from: the two models there were before it (then it registered its own)
+    assert r["library"]["path"] == str(own_library.resolve()) and len(r["library"]["entries"]) == 2
+    assert r["source"]["id"] in r["library"]["entries"] and r["library_entry"]["id"] not in r["library"]["entries"]
     out = train("strategy=naive", "city=york", "source=rosslyn", *TINY, f"hydra.run.dir={tmp_path / 'e'}")
     assert out.returncode == 0, out.stderr[-2000:]
     assert json.loads((tmp_path / "e" / "results.json").read_text())["source"]["city"] == "rosslyn"

@@ -864,6 +864,19 @@ class ExperimentRun:
             for seed in self.exp.seeds
         ]
 
+    def cl_command(self, city: str, run_dir: Path) -> list[str]:
+        """The command that folds ``city`` into M_G in this experiment's library."""
+        return [
+            sys.executable,
+            "-m",
+            "uav_tl.continual",
+            f"new_city={city}",
+            f"library_path={self.library_path}",
+            f"seed={self.p.preset.cl_seed}",
+            *self.cl_overrides(),
+            f"hydra.run.dir={run_dir}",
+        ]
+
     def run_continual(self) -> None:
         *fold, target = self.exp.new_cities
         cl_hash = hashlib.sha256(
@@ -883,16 +896,7 @@ class ExperimentRun:
                     f"expected {fold[: k - 1]}; the library was changed outside the protocol"
                 )
             t0 = time.time()
-            cmd = [
-                sys.executable,
-                "-m",
-                "uav_tl.continual",
-                f"new_city={city}",
-                f"library_path={self.library_path}",
-                f"seed={self.p.preset.cl_seed}",
-                *self.cl_overrides(),
-                f"hydra.run.dir={run_dir}",
-            ]
+            cmd = self.cl_command(city, run_dir)
             with open(self.p.out / "logs" / f"{self.name}-continual.log", "a") as fh:
                 code = subprocess.call(cmd, stdout=fh, stderr=subprocess.STDOUT)
             if code != 0 or not (run_dir / "results.json").exists():

@@ -12,6 +12,8 @@ CNN run).
 
 from __future__ import annotations
 
+import hashlib
+import json
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -49,6 +51,7 @@ class StartingPoint:
     entry: Optional[ModelEntry] = None  # None: random weights
     weights: Optional[dict] = None
     decision: dict = field(default_factory=dict)  # similarity scores, tau, fallback, ...
+    library: Optional[dict] = None  # the library's state it was picked from (library_state)
 
     def source_info(self) -> Optional[dict]:
         if self.entry is None:
@@ -63,6 +66,22 @@ class StartingPoint:
             "label": f"library model {e.city} v{e.version} ({e.kind}, {e.id[:8]})",
             **self.decision,
         }
+
+
+def library_state(library: Optional[ModelStore], network: dict) -> Optional[dict]:
+    """What a run could start from, for its results: the library's folder, the ids of its entries of the
+    run's network (every kind: city models, M_G, generalists), oldest first, and a digest of those ids
+    with their weights' sha256, so two runs that picked from the same library state say so."""
+    if library is None:
+        return None
+    entries = sorted(of_network(library.list(), network), key=lambda e: (e.created_at, e.id))
+    pairs = [[e.id, e.weights_sha256] for e in entries]
+    root = getattr(library, "root", None)
+    return {
+        "path": None if root is None else str(Path(root).resolve()),
+        "entries": [e.id for e in entries],
+        "digest": hashlib.sha256(json.dumps(pairs).encode()).hexdigest(),
+    }
 
 
 def similarity_weights(cfg: ExperimentConfig, library: ModelStore) -> SimilarityWeights:
@@ -151,11 +170,15 @@ def naive_transfer(req: StartRequest) -> tuple[ModelEntry, dict]:
             f"strategy 'naive' needs a ({s.selectable}) library model of another city {req.other_networks()}; "
             f"build them with `{BUILD_HINT}`"
         )
+    draw = {"naive_pick": s.naive_pick, "pool": [e.id for e in pool]}  # the draw, to replay it
     if s.naive_pick == "latest":
         entry = max(pool, key=lambda e: e.created_at)
-    else:  # random
-        entry = pool[int(np.random.default_rng(s.naive_seed + req.cfg.seed).integers(len(pool)))]
-    return entry, {"naive_pick": s.naive_pick}
+    else:  # random: the seeded draw over the pool in the library's order
+        seed = s.naive_seed + req.cfg.seed
+        index = int(np.random.default_rng(seed).integers(len(pool)))
+        entry = pool[index]
+        draw.update(rng_seed=seed, index=index)
+    return entry, {**draw, "drawn": entry.id}
 
 
 def generalist_model(req: StartRequest) -> tuple[ModelEntry, dict]:
@@ -282,6 +305,7 @@ def resolve_start(
     name = cfg.strategy.name
     pick: Pick = STRATEGIES.get(name)
     req = StartRequest(cfg, features, library, network or network_signature_for(cfg.agent, cfg.env))
+    state = library_state(library, req.network)
     if cfg.source_id is not None:
         entry = req.need_library().get(cfg.source_id)  # LibraryError names an unknown id
         if not same_network(entry, req.network):
@@ -302,8 +326,8 @@ def resolve_start(
     else:
         entry, decision = pick(req)
     if entry is None:
-        return StartingPoint(name)
-    return StartingPoint(name, entry, library.load_weights(entry.id), decision)
+        return StartingPoint(name, library=state)
+    return StartingPoint(name, entry, library.load_weights(entry.id), decision, library=state)
 
 
 class StartInfo(Callback):
@@ -315,6 +339,7 @@ class StartInfo(Callback):
     def on_end(self, exp: Experiment, results: dict) -> None:
         results["strategy"] = self.start.strategy
         results["source"] = self.start.source_info()
+        results["library"] = self.start.library
 
 
 class LibraryRecorder(Callback):
@@ -442,6 +467,8 @@ def run_experiment(
     )
     library = open_library(cfg.library.path) if needs_library else None
     start = start or resolve_start(cfg, features, library)
+    if start.library is None and library is not None:  # a start decided elsewhere: the library it ran with
+        start.library = library_state(library, network_signature_for(cfg.agent, cfg.env))
     recorder = [LibraryRecorder(library, start, features)] if library is not None else []
     exp = Experiment(
         cfg,
