@@ -79,22 +79,8 @@ def test_every_run_of_the_protocol_names_its_own_library(poisoned, tmp_path):
 def test_a_benchmark_run_never_opens_the_default_library(poisoned, tmp_path):
     """benchmarks/converge.py trains (one tiny run) without a library of its own: it never opens one."""
     env = {**os.environ, "WANDB_MODE": "offline"}
-    out = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "benchmarks" / "converge.py"),
-            "--seeds=1",
-            "--cities=york",
-            "--max-episodes=40",
-            "--max-wall-s=60",
-            "--jobs=1",
-            f"--out={tmp_path / 'converge'}",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        env=env,
-        cwd=tmp_path,
-    )
+    args = ["--seeds=1", "--cities=york", "--max-episodes=40", "--max-wall-s=60", "--jobs=1", f"--out={tmp_path}"]
+    cmd = [sys.executable, str(ROOT / "benchmarks" / "converge.py"), *args]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env, cwd=tmp_path)
     assert out.returncode == 0, out.stderr[-3000:]
     assert json.loads(out.stdout.strip().splitlines()[-1]), out.stdout[-2000:]

@@ -24,6 +24,7 @@ from uav_tl.registry import PLUGINS_ENV, PluginError, Registry, UnknownName, loa
 from uav_tl.training import LOGGERS, LoggerConfig
 from uav_tl.training.logging import MultiLogger
 from uav_tl.transfer import STRATEGIES, ExperimentConfig, resolve_start
+from uav_tl.transfer.config import STARTS_FROM, needs_library, strategy_for
 from uav_tl.transfer.strategies import StartRequest
 
 
@@ -31,11 +32,13 @@ from uav_tl.transfer.strategies import StartRequest
 def scratch_registries():
     """Registrations made by a test are removed after it."""
     regs = (NETWORKS, STRATEGIES, CITY_SOURCES, MAP_SOURCES, CHANNELS, LOGGERS)
-    before = [dict(r._entries) for r in regs]
+    before = [(dict(r._entries), dict(r._traits)) for r in regs]
     yield
-    for r, entries in zip(regs, before):
+    for r, (entries, traits) in zip(regs, before):
         r._entries.clear()
         r._entries.update(entries)
+        r._traits.clear()
+        r._traits.update(traits)
 
 
 def test_the_registry_pattern():
@@ -206,3 +209,18 @@ def test_a_plugin_strategy_runs_from_the_command_line(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     results = json.loads((run / "results.json").read_text())
     assert results["strategy"] == "from_nothing" and results["counters"]["episodes"] >= 20
+
+
+def test_strategies_are_asked_for_by_their_traits(scratch_registries):
+    """What each strategy starts from is declared once, in STRATEGIES; the protocol, the O-RAN rApps
+    and the run's checks ask by trait (strategy_for, needs_library, by_city), not by name."""
+    roles = [STRATEGIES.traits(n)["starts_from"] for n in STRATEGIES.names()]
+    assert sorted(roles) == sorted(STARTS_FROM)  # one strategy per role
+    assert [strategy_for(r) for r in roles] == list(STRATEGIES.names())
+    assert [n for n in STRATEGIES.names() if not needs_library(n)] == [strategy_for("nothing")]
+    assert STRATEGIES.named(by_city=True) == (strategy_for("another_city"), strategy_for("most_similar"))
+    with pytest.raises(LookupError, match="not one"):
+        STRATEGIES.one(starts_from="a_dream")
+    STRATEGIES.register("anywhere", lambda req: (None, {}))  # a plugin's, registered without traits
+    assert STRATEGIES.traits("anywhere") == {} and needs_library("anywhere")  # the safe default
+    assert "anywhere" not in STRATEGIES.named(by_city=True)

@@ -43,23 +43,47 @@ class UnknownName(ValueError):
 
 
 class Registry(Generic[T]):
-    def __init__(self, kind: str, entries: Optional[dict[str, Any]] = None):
+    """``traits``: per name, what the code outside the implementation needs to know about an entry
+    (e.g. a strategy's ``starts_from``), so that it asks the registry by trait instead of listing
+    names of its own (:meth:`traits`, :meth:`named`, :meth:`one`)."""
+
+    def __init__(self, kind: str, entries: Optional[dict[str, Any]] = None, traits: Optional[dict[str, dict]] = None):
         self.kind = kind
         self._entries: dict[str, Any] = {}
+        self._traits: dict[str, dict] = {}
         for name, entry in (entries or {}).items():
-            self.register(name, entry)
+            self.register(name, entry, **(traits or {}).get(name, {}))
 
-    def register(self, name: str, entry: Any = None, *, replace: bool = False) -> Any:
-        """Register ``entry`` under ``name``; without ``entry``, a decorator that registers what it decorates.
-        A name registered already is refused unless ``replace=True`` (an extension overriding a built-in)."""
+    def register(self, name: str, entry: Any = None, *, replace: bool = False, **traits: Any) -> Any:
+        """Register ``entry`` under ``name`` (with its ``traits``); without ``entry``, a decorator that
+        registers what it decorates. A name registered already is refused unless ``replace=True`` (an
+        extension overriding a built-in)."""
         if entry is None:
-            return lambda obj: self.register(name, obj, replace=replace)
+            return lambda obj: self.register(name, obj, replace=replace, **traits)
         if not isinstance(name, str) or not name.isidentifier():
             raise ValueError(f"a {self.kind} name must be an identifier, got {name!r}")
         if name in self._entries and not replace:
             raise ValueError(f"{self.kind} {name!r} is registered already (pass replace=True to override it)")
         self._entries[name] = entry
+        self._traits[name] = dict(traits)
         return entry
+
+    def traits(self, name: str) -> dict:
+        """The traits ``name`` was registered with (empty for an entry registered without any)."""
+        if name not in self._entries:
+            raise UnknownName(f"unknown {self.kind} {name!r} (available: {', '.join(self.names())})")
+        return dict(self._traits[name])
+
+    def named(self, **traits: Any) -> tuple[str, ...]:
+        """The names whose traits include all of ``traits``, in registration order."""
+        return tuple(n for n in self._entries if all(self._traits[n].get(k) == v for k, v in traits.items()))
+
+    def one(self, **traits: Any) -> str:
+        """The one name with ``traits`` (e.g. the strategy that starts from nothing)."""
+        names = self.named(**traits)
+        if len(names) != 1:
+            raise LookupError(f"{len(names)} {self.kind} entries have {traits} ({', '.join(names) or 'none'}), not one")
+        return names[0]
 
     def get(self, name: str) -> T:
         """The implementation registered as ``name`` (a lazy ``"module:attr"`` entry is imported now)."""

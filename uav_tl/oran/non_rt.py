@@ -33,6 +33,7 @@ from uav_tl.oran.jobs import Job, JobStore
 from uav_tl.oran.rapps import cl_config, tl_config
 from uav_tl.oran.schemas import CityFeaturesIn, CLJobRequest, DecisionRequest, TLJobRequest
 from uav_tl.training import CheckpointError
+from uav_tl.transfer.config import strategy_for
 
 log = logging.getLogger("uav_tl.oran.non_rt")
 RESULT_FILE = "result.json"
@@ -143,7 +144,7 @@ class NonRTRIC:
             source = self.near_rt.dispatch.model(req.source_id)  # NotFound: 404
             # a given model is fine-tuned with the recipe of its kind: a generalist with its own
             # observation and network (+strategy=generalist), any other as one transfer
-            strategy = "generalist" if source["kind"] == "generalist" else "transfer"
+            strategy = strategy_for("generalist" if source["kind"] == "generalist" else "given")
             decision, source_id = {"forced_source_id": source["id"]}, source["id"]
         else:
             if req.decision_id is not None:
@@ -155,7 +156,9 @@ class NonRTRIC:
                 d = self.near_rt.decide(DecisionRequest(city=req.city, features=CityFeaturesIn.of(features)))
             decision = decision_summary(d)
             source_id = d["model"]["id"] if d["model"] else None
-            strategy = "scratch" if not source_id else "generalist" if d["outcome"] == "generalist" else "selection"
+            # the selection xApp decided: its pick is model selection's (M_G or a best match included)
+            role = "nothing" if not source_id else "generalist" if d["outcome"] == "generalist" else "most_similar"
+            strategy = strategy_for(role)
         params = {
             "city": req.city,
             "source_id": source_id,

@@ -29,6 +29,7 @@ from uav_tl.oran.errors import Invalid
 from uav_tl.oran.schemas import CL_FIELDS, TL_RESERVED, override_keys, value_error
 from uav_tl.ranges import range_errors
 from uav_tl.training import Callback
+from uav_tl.transfer.config import strategy_for
 from uav_tl.transfer.strategies import StartingPoint, run_experiment
 
 
@@ -78,7 +79,7 @@ def tl_config(params: dict, library_root: Optional[str] = None):
         raise Invalid(
             f"TL job overrides may not set {', '.join(reserved)}: the TL rApp sets {', '.join(TL_RESERVED)} itself"
         )
-    strategy = params.get("strategy", "selection")
+    strategy = params.get("strategy") or strategy_for("most_similar")
     cfg = _merged(compose_experiment([f"+strategy={strategy}", f"city={params['city']}"]), overrides, "TL job", "tl")
     cfg.seed = int(params.get("seed", 0))
     cfg.resume = True  # a retried job continues from its checkpoint

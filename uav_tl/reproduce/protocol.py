@@ -55,6 +55,7 @@ from uav_tl.config import register_configs
 from uav_tl.library import GENERALIST_CITY, SQLiteLibrary
 from uav_tl.ranges import range_errors
 from uav_tl.reproduce.config import SLURM_SETTINGS, SUBMITIT_SETTINGS, ProtocolExperiment, ReproduceConfig
+from uav_tl.transfer.config import strategy_for
 from uav_tl.transfer.strategies import resolve_start
 
 PACKAGE_DIR = Path(__file__).resolve().parent.parent
@@ -612,7 +613,7 @@ class ExperimentRun:
                 stage="library",
                 city=c,
                 label=c,
-                strategy="scratch",
+                strategy=strategy_for("nothing"),
                 seed=s,
                 budget=pre.scratch_episodes,
                 register="city",
@@ -626,7 +627,7 @@ class ExperimentRun:
                 stage="library",
                 city=self.exp.mg_city,
                 label="M_G",
-                strategy="scratch",
+                strategy=strategy_for("nothing"),
                 seed=pre.library_seeds[0],
                 budget=pre.scratch_episodes,
                 register="fallback",
@@ -644,7 +645,7 @@ class ExperimentRun:
                 stage="library",
                 city=GENERALIST_CITY,
                 label="generalist",
-                strategy="scratch",
+                strategy=strategy_for("nothing"),
                 seed=s,
                 budget=pre.generalist_episodes,
                 register="generalist",
@@ -738,9 +739,11 @@ class ExperimentRun:
             cfg = OmegaConf.to_object(compose_training_config([f"+strategy={strategy}", *base, *more]))
             return resolve_start(cfg, features, lib)
 
-        sel = decide("selection", [])
-        naive = {
-            str(s): decide("naive", ["strategy.naive_pick=random", "strategy.selectable=all", f"seed={s}"]).entry.city
+        sel = decide(strategy_for("most_similar"), [])
+        naive = {  # naive transfer's draw per seed: a random library model
+            str(s): decide(
+                strategy_for("another_city"), ["strategy.naive_pick=random", "strategy.selectable=all", f"seed={s}"]
+            ).entry.city
             for s in self.exp.seeds
         }
         mg = lib.fallback()
@@ -765,63 +768,36 @@ class ExperimentRun:
         return plan
 
     def stage_specs(self, plan: StagePlan) -> list[RunSpec]:
+        """A new city's runs, per seed: from scratch, from each library model the preset's sources take,
+        from M_G and from the generalist (where there is one). Selection and naive transfer are not runs
+        of their own: the report reads them from these (the sources they picked)."""
         pre, chosen = self.p.preset, plan.decision["chosen_id"]
         specs = []
         for seed in self.exp.seeds:
-            specs.append(
-                self.spec(
-                    stage=plan.city,
-                    city=plan.city,
-                    label="scratch",
-                    strategy="scratch",
-                    seed=seed,
-                    budget=pre.scratch_episodes,
-                )
-            )
+            run = functools.partial(self.spec, stage=plan.city, city=plan.city, seed=seed)
+            transfer = functools.partial(run, budget=pre.transfer_episodes)
+            specs.append(run(label="scratch", strategy=strategy_for("nothing"), budget=pre.scratch_episodes))
             for src in plan.sources:
                 if pre.sources == "decided" and src["id"] != chosen and src["city"] != plan.naive.get(str(seed)):
                     continue  # neither selection nor this seed's naive draw picked it
+                register = "city" if src["id"] == chosen else "none"
                 specs.append(
-                    self.spec(
-                        stage=plan.city,
-                        city=plan.city,
+                    transfer(
                         label=src["city"],
-                        strategy="transfer",
-                        seed=seed,
-                        budget=pre.transfer_episodes,
+                        strategy=strategy_for("given"),
                         source=src["city"],
                         source_id=src["id"],
-                        register="city" if src["id"] == chosen else "none",
+                        register=register,
                     )
                 )
-            specs.append(
-                self.spec(
-                    stage=plan.city,
-                    city=plan.city,
-                    label="M_G",
-                    strategy="mg",
-                    seed=seed,
-                    budget=pre.transfer_episodes,
-                    source=self.exp.mg_city,
-                    source_id=plan.mg_id,
-                    register="city" if plan.mg_id == chosen else "none",
-                )
-            )
+            register = "city" if plan.mg_id == chosen else "none"
+            mg = dict(source=self.exp.mg_city, source_id=plan.mg_id, register=register)
+            specs.append(transfer(label="M_G", strategy=strategy_for("fallback"), **mg))
             start = self.generalist_for(seed) if self.exp.generalist else None
             if start is not None:  # a new city is never a library city: the generalist never saw it
-                specs.append(
-                    self.spec(
-                        stage=plan.city,
-                        city=plan.city,
-                        label="generalist",
-                        strategy="generalist",
-                        seed=seed,
-                        budget=pre.transfer_episodes,
-                        source=GENERALIST_CITY,
-                        source_id=start[1],
-                        history=False,  # not a transfer between two cities (learned weights fit those)
-                    )
-                )
+                # history=False: not a transfer between two cities (learned weights fit those)
+                gen = dict(source=GENERALIST_CITY, source_id=start[1], history=False)
+                specs.append(transfer(label="generalist", strategy=strategy_for("generalist"), **gen))
         return specs
 
     def planned(self) -> dict[str, list[RunSpec]]:
@@ -854,7 +830,7 @@ class ExperimentRun:
                 stage="continual",
                 city=target,
                 label=f"M_G^{k}",
-                strategy="mg",
+                strategy=strategy_for("fallback"),
                 seed=seed,
                 budget=self.p.preset.transfer_episodes,
                 source=self.exp.mg_city,

@@ -12,7 +12,10 @@ from uav_tl.ranges import bounded
 from uav_tl.registry import Registry
 from uav_tl.training.config import RunConfig
 
-# strategy name -> the function that picks its starting model (uav_tl.transfer.strategies.Pick)
+# strategy name -> the function that picks its starting model (uav_tl.transfer.strategies.Pick), with
+# its traits: what it starts from (starts_from) and whether it picks by the run's one city (by_city).
+# Code that needs a strategy by its role asks here (strategy_for), instead of naming it.
+STARTS_FROM = ("nothing", "another_city", "most_similar", "fallback", "given", "generalist")
 STRATEGIES = Registry(
     "strategy",
     {
@@ -23,16 +26,32 @@ STRATEGIES = Registry(
         "transfer": "uav_tl.transfer.strategies:given_source",
         "generalist": "uav_tl.transfer.strategies:generalist_model",
     },
+    traits={
+        "scratch": {"starts_from": "nothing"},  # random weights
+        "naive": {"starts_from": "another_city", "by_city": True},  # the newest (or a random) other city's model
+        "selection": {"starts_from": "most_similar", "by_city": True},  # the most similar city's, else M_G
+        "mg": {"starts_from": "fallback"},  # the fallback model M_G
+        "transfer": {"starts_from": "given"},  # source= or source_id=
+        "generalist": {"starts_from": "generalist"},  # a map-aware model of several cities
+    },
 )
+
+
+def strategy_for(starts_from: str) -> str:
+    """The strategy that starts from ``starts_from`` (one of :data:`STARTS_FROM`)."""
+    return STRATEGIES.one(starts_from=starts_from)
+
+
+def needs_library(strategy: str) -> bool:
+    """Whether ``strategy`` picks from the library (a plugin's strategy without traits: yes)."""
+    return STRATEGIES.traits(strategy).get("starts_from") != "nothing"
 
 
 @dataclass
 class StrategyConfig:
     """Where a run starts from; resolved by :mod:`uav_tl.transfer.strategies` (scratch needs nothing)."""
 
-    name: str = bounded(
-        "scratch", choices=STRATEGIES
-    )  # scratch | naive | selection | mg | transfer (from source= or source_id=) | generalist
+    name: str = bounded("scratch", choices=STRATEGIES)  # the strategies of STRATEGIES (their traits say what)
     selectable: str = bounded(
         "converged", choices=("converged", "all")
     )  # library models naive/selection may pick: "converged" (met the
@@ -103,9 +122,10 @@ class ExperimentConfig(RunConfig):
             )
         if register == "generalist" and not several:
             errors.append("library.register=generalist is for a run over several cities: give cities=[...]")
-        if several and self.strategy.name in ("naive", "selection"):
+        if several and STRATEGIES.traits(self.strategy.name).get("by_city"):
+            others = [n for n in STRATEGIES.names() if not STRATEGIES.traits(n).get("by_city")]
             errors.append(
                 f"strategy {self.strategy.name!r} picks a model by the run's one city; a run over cities=[...] "
-                "starts from scratch, a given source (strategy=transfer) or a generalist"
+                f"uses another strategy ({', '.join(others)})"
             )
         return errors

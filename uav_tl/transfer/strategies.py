@@ -39,7 +39,7 @@ from uav_tl.library import (
 )
 from uav_tl.radio import city_map_for, city_maps_for
 from uav_tl.training import Callback, Experiment
-from uav_tl.transfer.config import STRATEGIES, ExperimentConfig
+from uav_tl.transfer.config import STRATEGIES, ExperimentConfig, needs_library
 from uav_tl.transfer.finetune import FineTune
 from uav_tl.transfer.learned import learned_weights
 from uav_tl.transfer.similarity import FACTORS, SimilarityWeights, choose
@@ -458,14 +458,14 @@ def run_experiment(
     else:
         city_map = city_map_for(cfg.city, cfg.radio, cfg.env.prior)  # built once, for the features and the run
         features = city_map.city.features() if city_map.city is not None else None
-    needs_library = (
-        cfg.strategy.name != "scratch"
+    opens_library = (
+        needs_library(cfg.strategy.name)
         or cfg.source is not None
         or cfg.source_id is not None
         or cfg.library.register != "none"
         or cfg.library.history
     )
-    library = open_library(cfg.library.path) if needs_library else None
+    library = open_library(cfg.library.path) if opens_library else None
     start = start or resolve_start(cfg, features, library)
     if start.library is None and library is not None:  # a start decided elsewhere: the library it ran with
         start.library = library_state(library, network_signature_for(cfg.agent, cfg.env))
