@@ -209,8 +209,8 @@ def test_optimal_path_matches_the_planner(real_run):
     )
     planner = OptimalPlanner(rm, cfg.env.step_length, cfg.env.reward.w_r)
     costs = planner.optimal_costs(launches, targets)
-    for launch, target, c in zip(launches, targets, costs):
-        path = F.optimal_path(planner, launch, target, cfg.env.reward.w_r)
+    paths = F.optimal_paths(planner, cm, cfg.env, launches, targets)  # the planner's policy, flown by the world
+    for path, target, c in zip(paths, targets, costs):
         steps = np.abs(np.diff(path, axis=0)).sum(1)
         assert np.allclose(steps, cfg.env.step_length)  # one move per step
         assert np.linalg.norm(path[-1] - target) <= cfg.env.step_length + 1e-6
@@ -251,3 +251,23 @@ def test_the_generalist_has_a_colour_of_its_own(summary):
     colours = F._colours(groups)
     assert colours["generalist"] == F._FIXED_COLOURS["generalist"]
     assert list(colours.values()).count(colours["generalist"]) == 1
+
+
+def test_the_figures_fly_the_evaluations_rollout(real_run):
+    """One greedy rollout: the figures' paths of a model are the flights its evaluation scores (same
+    success, steps and cost per pair), and the planner's path is its greedy policy flown the same way."""
+    from uav_tl.env.baselines import OptimalPolicy
+    from uav_tl.training.evaluation import Evaluator
+
+    cfg, actor = F.load_policy(real_run[0])
+    cm = F._city_map(cfg.city, cfg.radio)
+    ev = Evaluator(cm.radio_map, cfg.env, cm.launch_area, cm.target_area, cfg.eval, keep_costs_to_go=True)
+    for policy in (actor, OptimalPolicy(ev.planner, ev.costs_to_go)):
+        flown = F.greedy_paths(policy, cm, cfg.env, ev.launches, ev.targets)
+        metrics = ev.evaluate(policy)
+        assert np.mean([r["success"] for r in flown]) == metrics["success_rate"]
+        assert np.mean([r["steps"] for r in flown]) == pytest.approx(metrics["steps"])
+        assert all(len(r["path"]) == r["steps"] + 1 for r in flown)
+    assert metrics["success_rate"] == 1.0 and metrics["regret_ratio"] == pytest.approx(1.0)  # the planner's
+    optimal = F.optimal_paths(ev.planner, cm, cfg.env, ev.launches, ev.targets)
+    assert all(np.array_equal(p, r["path"]) for p, r in zip(optimal, flown))

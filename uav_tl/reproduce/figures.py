@@ -35,25 +35,22 @@ matplotlib.use("Agg")
 import matplotlib.patheffects as pe  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-import torch  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch, Rectangle  # noqa: E402
 from scipy import stats  # noqa: E402
-from tensordict import TensorDict  # noqa: E402
-from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp  # noqa: E402
 
 from uav_tl.agent import make_agent  # noqa: E402
 from uav_tl.cities.catalog import CityConfig  # noqa: E402
 from uav_tl.dataclass_dict import dataclass_from  # noqa: E402
 from uav_tl.env import UAVWorld, move_spec  # noqa: E402
-from uav_tl.env import dynamics as dyn  # noqa: E402
+from uav_tl.env.baselines import OptimalPolicy  # noqa: E402
 from uav_tl.env.planner import OptimalPlanner, evaluation_pairs  # noqa: E402
 from uav_tl.figures import draw_overlay, draw_panel  # noqa: E402
 from uav_tl.radio import RadioConfig, city_map_for  # noqa: E402
 from uav_tl.reproduce.collect import PAPER_S_PER_EPISODE  # noqa: E402
 from uav_tl.reproduce.tables import DERIVED, strategy_runs  # noqa: E402,F401
 from uav_tl.training.checkpoint import CheckpointError, load_checkpoint  # noqa: E402
-from uav_tl.training.evaluation import EvalConfig  # noqa: E402
+from uav_tl.training.evaluation import EvalConfig, greedy_rollout  # noqa: E402
 from uav_tl.training.experiment import CHECKPOINT_FILE, CONFIG_FILE  # noqa: E402
 from uav_tl.transfer import ExperimentConfig  # noqa: E402
 
@@ -573,41 +570,39 @@ def radio_maps(exp: dict, out_dir: Path, name: str = "exp", pdf: bool = False) -
 
 
 # trajectories --------------------------------------------------------------------------------
-def optimal_path(planner, launch, target, w_r: float) -> Optional[np.ndarray]:
-    """The planner's optimal path from ``launch`` to ``target`` as cell centres ``[K + 1, 2]``
-    (launch first, the cell within one step of the target last); None if unreachable.
+def optimal_paths(
+    planner, city_map, world_cfg, launches: np.ndarray, targets: np.ndarray
+) -> list[Optional[np.ndarray]]:
+    """The planner's optimal path from each launch to its target as positions ``[K + 1, 2]`` (the
+    launch first, the cell within one step of the target last); None where the target is unreachable.
 
-    Follows the cost-to-go downhill: from cell u the next cell is the move v minimising
-    ``1 + w_r psi(v) + cost_to_go(v)``, exactly the Dijkstra recursion of
-    :class:`~uav_tl.env.planner.OptimalPlanner`.
-    """
-    geo = planner.geo
-    ctg = planner.cost_to_go(np.asarray(target, dtype=np.float64))
-    psi = planner.map.psi.reshape(-1).astype(np.float64)
-    nx, ny = geo.nx, geo.ny
-    s = int(round(geo.step / geo.cell))
-    cell = int(dyn.cell_index(np, geo, np.asarray(launch, dtype=np.float64)[None])[0])
-    if not np.isfinite(ctg[cell]):
-        return None
-    path = [cell]
-    for _ in range(nx * ny):
-        if ctg[cell] <= 0:
-            break
-        iy, ix = divmod(cell, nx)
-        best, best_v = None, np.inf
-        for dx, dy in dyn.MOVES:
-            jx, jy = ix + int(dx) * s, iy + int(dy) * s
-            if 0 <= jx < nx and 0 <= jy < ny:
-                v = jy * nx + jx
-                val = 1.0 + w_r * psi[v] + ctg[v]
-                if val < best_v:
-                    best, best_v = v, val
-        if best is None:
-            return None
-        cell = best
-        path.append(cell)
-    idx = np.asarray(path)
-    return np.stack([geo.x0 + (idx % nx + 0.5) * geo.cell, geo.y0 + (idx // nx + 0.5) * geo.cell], -1)
+    The planner's greedy policy on its exact cost-to-go (:class:`~uav_tl.env.baselines.OptimalPolicy`:
+    the move minimising ``1 + w_r psi(v) + cost_to_go(v)``, the Dijkstra recursion) flown through the
+    world by the same rollout as the models, with no step limit short of the map's size. A list of
+    ``Optional[np.ndarray]``."""
+    policy = OptimalPolicy(planner, np.stack([planner.cost_to_go(t) for t in np.asarray(targets)]))
+    unlimited = dataclasses.replace(world_cfg, max_steps=planner.geo.nx * planner.geo.ny)
+    return [r["path"] if r["success"] else None for r in greedy_paths(policy, city_map, unlimited, launches, targets)]
+
+
+def greedy_paths(actor, city_map, world_cfg, launches: np.ndarray, targets: np.ndarray) -> list[dict]:
+    """Fly ``actor`` greedily for each launch/target pair (:func:`~uav_tl.training.evaluation.greedy_rollout`);
+    returns per pair the positions flown ``[K + 1, 2]``, whether it reached the target or left the map,
+    its steps and its cost sum(1 + w_r psi)."""
+    env = UAVWorld(
+        city_map.radio_map, world_cfg, city_map.launch_area, city_map.target_area, num_envs=len(launches), seed=0
+    )
+    flown = greedy_rollout(env, actor, launches, targets, keep_path=True)
+    return [
+        {
+            "path": path,
+            "success": bool(flown["success"][i]),
+            "left": bool(flown["left"][i]),
+            "steps": int(flown["episode_steps"][i]),
+            "cost": float(flown["cost"][i]),
+        }
+        for i, path in enumerate(flown["paths"])
+    ]
 
 
 def load_policy(run_dir):
@@ -620,48 +615,6 @@ def load_policy(run_dir):
     agent = make_agent(cfg.agent, cfg.env, move_spec())
     agent.load_state_dict({**state["agent"], "buffer": None})  # the networks; the replay buffer is not needed
     return cfg, agent.greedy_actor
-
-
-def greedy_paths(actor, city_map, world_cfg, launches: np.ndarray, targets: np.ndarray) -> list[dict]:
-    """Fly ``actor`` greedily (deterministic exploration) for each launch/target pair; returns
-    per pair the positions flown ``[K + 1, 2]``, whether it reached the target, its steps and
-    its cost sum(1 + w_r psi)."""
-    n = len(launches)
-    env = UAVWorld(city_map.radio_map, world_cfg, city_map.launch_area, city_map.target_area, num_envs=n, seed=0)
-    td = env.reset(
-        TensorDict(
-            init_position=torch.as_tensor(launches, dtype=torch.float32),
-            init_target=torch.as_tensor(targets, dtype=torch.float32),
-            batch_size=[n],
-        )
-    )
-    paths = [[np.asarray(launches[i], dtype=float)] for i in range(n)]
-    out = [{"success": False, "steps": 0, "cost": 0.0, "left": False} for _ in range(n)]
-    finished = np.zeros(n, dtype=bool)
-    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        for _ in range(world_cfg.max_steps):
-            td = env.step(actor(td))
-            pos = td["next", "position"].numpy()
-            done = td["next", "done"].reshape(n).numpy()
-            for i in np.flatnonzero(~finished):
-                paths[i].append(pos[i].astype(float))
-                if done[i]:
-                    out[i].update(
-                        success=bool(td["next", "success"].reshape(n)[i]),
-                        steps=int(td["next", "episode_steps"].reshape(n)[i]),
-                        cost=float(td["next", "cost"].reshape(n)[i]),
-                        left=bool(td["next", "terminated"].reshape(n)[i])
-                        and not bool(td["next", "success"].reshape(n)[i]),
-                    )
-            finished |= done
-            if finished.all():
-                break
-            td = step_mdp(td)
-    for i in np.flatnonzero(~finished):  # cannot happen (truncation at max_steps ends every episode)
-        out[i]["steps"] = len(paths[i]) - 1
-    for i in range(n):
-        out[i]["path"] = np.asarray(paths[i])
-    return out
 
 
 def _pick_run(runs: list[dict], seed=None) -> Optional[dict]:
@@ -706,6 +659,7 @@ def trajectories(exp: dict, out_dir: Path, name: str = "exp", n_pairs: int = 2, 
         launches, targets = launches[:n_pairs], targets[:n_pairs]
         planner = OptimalPlanner(rm, world.step_length, world.reward.w_r)
         opt_cost = planner.optimal_costs(launches, targets)
+        optimal = optimal_paths(planner, cm, world, launches, targets)
         flown: dict[str, list[dict]] = {}
         names: dict[str, str] = {}
         for lab, run in models:
@@ -733,7 +687,7 @@ def trajectories(exp: dict, out_dir: Path, name: str = "exp", n_pairs: int = 2, 
             for k, ax in enumerate(axes.flat):
                 _map_panel(ax, fig, cm, f"launch/target pair {k + 1}")
                 stroke = [pe.Stroke(linewidth=4.2, foreground="black"), pe.Normal()]
-                opt = optimal_path(planner, launches[k], targets[k], world.reward.w_r)
+                opt = optimal[k]
                 handles = []
                 if opt is not None:
                     st = style["optimal"]

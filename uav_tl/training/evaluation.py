@@ -49,6 +49,54 @@ from uav_tl.training.config import EvalConfig
 MIN_GAP = 0.01  # pairs where B - O is below this share of O carry no gain and are left out of G
 
 
+ROLLOUT_KEYS = ("success", "cost", "episode_steps", "outage_count", "psi_sum")  # what an episode's end records
+
+
+@torch.no_grad()
+def greedy_rollout(env: UAVWorld, actor: Callable, launches, targets, keep_path: bool = False) -> dict:
+    """Fly ``actor`` greedily (deterministic exploration) from each launch to its target, one pair per
+    UAV of ``env`` (``env.batch_size == [len(launches)]``), until every episode has ended (at most the
+    world's ``max_steps``): the one rollout of evaluation, of the figures' paths and of the planner's
+    optimal path (its greedy policy flown through the world).
+
+    Returns, per pair, what its last step recorded (:data:`ROLLOUT_KEYS`, float tensors ``[P]``), its
+    ``return`` (the sum of its rewards), ``left`` (it ended off the map without reaching the target)
+    and with ``keep_path`` the positions it flew (``paths``: one ``[K + 1, 2]`` array per pair, the
+    launch first)."""
+    n = len(launches)
+    td = env.reset(
+        TensorDict(
+            init_position=torch.as_tensor(np.asarray(launches), dtype=torch.float32),
+            init_target=torch.as_tensor(np.asarray(targets), dtype=torch.float32),
+            batch_size=[n],
+        )
+    )
+    finished = torch.zeros(n, dtype=torch.bool)
+    out = {k: torch.zeros(n) for k in (*ROLLOUT_KEYS, "return", "left")}
+    paths = [[td["position"][i].numpy().astype(float)] for i in range(n)] if keep_path else None
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        for _ in range(env.cfg.max_steps):
+            td = env.step(actor(td))
+            nxt = td["next"]
+            done = nxt["done"].reshape(n)
+            out["return"] += nxt["reward"].reshape(n) * (~finished)
+            new = done & ~finished
+            for k in ROLLOUT_KEYS:
+                out[k][new] = nxt[k].reshape(n)[new].float()
+            out["left"][new] = (nxt["terminated"].reshape(n) & ~nxt["success"].reshape(n))[new].float()
+            if paths is not None:
+                pos = nxt["position"].numpy()
+                for i in torch.nonzero(~finished).flatten().tolist():
+                    paths[i].append(pos[i].astype(float))
+            finished |= done
+            if finished.all():
+                break
+            td = step_mdp(td)
+    if paths is not None:
+        out["paths"] = [np.asarray(p) for p in paths]
+    return out
+
+
 class Evaluator:
     def __init__(
         self,
@@ -97,43 +145,20 @@ class Evaluator:
         g = np.clip(g, -1.0, 1.0)[self.scored]
         return float(g.mean()) if g.size else float("nan")
 
-    @torch.no_grad()
     def evaluate(self, actor: Callable) -> dict:
-        env, n = self.env, self.cfg.n_pairs
-        td = env.reset(
-            TensorDict(
-                init_position=torch.as_tensor(self.launches, dtype=torch.float32),
-                init_target=torch.as_tensor(self.targets, dtype=torch.float32),
-                batch_size=[n],
-            )
-        )
-        finished = torch.zeros(n, dtype=torch.bool)
-        record = {k: torch.zeros(n) for k in ("success", "cost", "episode_steps", "outage_count", "psi_sum")}
-        episode_return = torch.zeros(n)
-        with set_exploration_type(ExplorationType.DETERMINISTIC):
-            for _ in range(env.cfg.max_steps):
-                td = env.step(actor(td))
-                done = td["next", "done"].reshape(n)
-                episode_return += td["next", "reward"].reshape(n) * (~finished)
-                new = done & ~finished
-                for k in record:
-                    record[k][new] = td["next", k].reshape(n)[new].float()
-                finished |= done
-                if finished.all():
-                    break
-                td = step_mdp(td)
-        success = record["success"].bool().numpy()
-        cost = record["cost"].numpy().astype(np.float64)
+        flown = greedy_rollout(self.env, actor, self.launches, self.targets)
+        success = flown["success"].bool().numpy()
+        cost = flown["cost"].numpy().astype(np.float64)
         regret = cost / self.optimal_cost
         return {
             "success_rate": float(success.mean()),
             "gain_share": self.gain_share(cost, success),
             # over the pairs reached; None (JSON null) when none was
             "regret_ratio": float(regret[success].mean()) if success.any() else None,
-            "steps": float(record["episode_steps"].mean()),
-            "outage_count": float(record["outage_count"].mean()),
-            "psi_sum": float(record["psi_sum"].mean()),
-            "reward": float(episode_return.mean()),  # mean episode return
+            "steps": float(flown["episode_steps"].mean()),
+            "outage_count": float(flown["outage_count"].mean()),
+            "psi_sum": float(flown["psi_sum"].mean()),
+            "reward": float(flown["return"].mean()),  # mean episode return
         }
 
     def meets_criterion(self, metrics: dict) -> bool:
