@@ -1,6 +1,9 @@
 """Continual learning of M_G: aggregation maths, weights from similarity, the round schedule,
 versions with lineage in the library, and resume."""
 
+import re
+from pathlib import Path
+
 import pytest
 import torch
 from torchrl.data import OneHot
@@ -143,3 +146,20 @@ def test_command_line_and_missing_mg(tmp_path):
     out = subprocess.run(cmd + tiny, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     assert "M_G v2 (+beijing" in out.stdout and lib.fallback().version == 2
+
+
+def test_one_training_step_for_every_trainer():
+    """A training run and a federated client train through the same step (TrainingLoop): nowhere else
+    does the package iterate a collector, feed the agent's replay buffer or call its episode schedule."""
+    root = Path(__file__).resolve().parents[1] / "uav_tl"
+    feeds = r"(?<!def )\b(?:\w+\.)*(?:agent\.learn|on_episodes)\("  # the agent fed a batch, or its schedule run
+    step = re.compile(feeds + r"|iter\([\w.]*collector\)|in [\w.]*collector:")  # a collector iterated
+    where = {
+        str(f.relative_to(root))
+        for f in root.rglob("*.py")
+        for line in f.read_text().splitlines()
+        if step.search(line) and not line.lstrip().startswith("#")
+    }
+    assert where == {"training/factory.py"}, where
+    users = {str(f.relative_to(root)) for f in root.rglob("*.py") if "TrainingLoop(" in f.read_text()}
+    assert users == {"training/experiment.py", "continual/fedavg.py"}, users

@@ -32,7 +32,7 @@ from uav_tl.radio import CityMap
 from uav_tl.ranges import check_ranges
 from uav_tl.training.checkpoint import load_checkpoint, save_checkpoint
 from uav_tl.training.evaluation import EvalConfig, Evaluator
-from uav_tl.training.factory import make_run
+from uav_tl.training.factory import TrainingLoop, make_run
 
 
 class AggregationError(ValueError):
@@ -85,18 +85,20 @@ class Client:
             city_map, env_cfg, agent_cfg, eval_cfg, num_envs=cl.num_envs, frames_per_env=cl.frames_per_env, seed=seed
         )
         self.env, self.agent, self.evaluator, self.collector = parts.env, parts.agent, parts.evaluator, parts.collector
-        self._batches = iter(self.collector)
-        self.episodes = 0
+        self.loop = TrainingLoop(self.agent, self.collector, cl.frames_per_update)  # single-city training's step
+
+    @property
+    def episodes(self) -> int:
+        return self.loop.counters["episodes"]
+
+    @episodes.setter
+    def episodes(self, n: int) -> None:
+        self.loop.counters["episodes"] = int(n)
 
     def train_episodes(self, n: int, eps: float) -> None:
         """Fly until ``n`` more episodes have finished, updating as in single-city training."""
-        goal = self.episodes + n
         self.agent.set_epsilon(eps)
-        while self.episodes < goal:
-            batch = next(self._batches)
-            self.episodes += int(batch["next", "done"].sum())
-            self.agent.on_episodes(self.episodes)
-            self.agent.learn(batch, self.cl.frames_per_update)
+        self.loop.train_episodes(n)
 
     def close(self) -> None:
         self.collector.shutdown()

@@ -14,6 +14,6 @@ __getattr__, __dir__, __all__ = lazy_exports(
         "uav_tl.training.config": ["LOGGERS", "EvalConfig", "LoggerConfig", "RunConfig", "TrainConfig"],
         "uav_tl.training.evaluation": ["Evaluator"],
         "uav_tl.training.experiment": ["Experiment"],
-        "uav_tl.training.factory": ["RunParts", "make_run"],
+        "uav_tl.training.factory": ["RunParts", "TrainingLoop", "make_run"],
     },
 )

@@ -38,7 +38,7 @@ from uav_tl.training.config import (  # noqa: F401  (defined there, re-exported)
     TrainConfig,
     memory_estimate_bytes,
 )
-from uav_tl.training.factory import make_run
+from uav_tl.training.factory import TrainingLoop, make_run
 from uav_tl.training.logging import MultiLogger
 
 RESULTS_FILE = "results.json"
@@ -181,14 +181,13 @@ class Experiment:
         last_line = time.perf_counter()
         next_eval = (c["episodes"] // cfg.eval.every_episodes + 1) * cfg.eval.every_episodes
         last_success = float("nan")
+        loop = TrainingLoop(self.agent, self.collector, cfg.train.frames_per_update, counters=c)
         try:
-            for batch in [] if self._finished() else self.collector:  # a finished run resumed: results only
-                c["frames"] += batch.numel()
+            while not self._finished():  # a finished run resumed: results only
+                batch = loop.collect()  # counts its frames and finished episodes
                 done = batch["next", "done"].squeeze(-1)
-                n_done = int(done.sum())
                 episode_stats = {}
-                if n_done:
-                    c["episodes"] += n_done
+                if done.any():
                     nxt = batch["next"]
                     episode_stats = {
                         f"train/{k}": float(nxt[k][done].float().mean())
@@ -200,9 +199,7 @@ class Experiment:
                 for cb in self.callbacks:  # e.g. fine-tuning: another epsilon, no updates yet, frozen layers
                     cb.on_collected(self, batch)
                 eps = self.agent.epsilon
-                self.agent.on_episodes(c["episodes"])
-                losses = self.agent.learn(batch, cfg.train.frames_per_update, updates=not self.learning_paused)
-                c["updates"] += len(losses)
+                losses = loop.learn(batch, updates=not self.learning_paused)
                 c["wall_s"] = time.perf_counter() - start
                 scalars = {"epsilon": eps, "frames": c["frames"], **episode_stats}
                 if losses:
@@ -222,8 +219,6 @@ class Experiment:
                 if time.perf_counter() - last_ckpt >= cfg.train.checkpoint_every_s:
                     self._save_or_stop()
                     last_ckpt = time.perf_counter()
-                if self._finished():
-                    break
         finally:
             bar.close()
         results = self.results()

@@ -8,6 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
+from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 
 from uav_tl.agent import Agent, make_agent
@@ -25,6 +26,46 @@ class RunParts:
 
     def close(self) -> None:
         self.collector.shutdown()
+
+
+class TrainingLoop:
+    """The training step every training caller shares: collect a batch with the agent's policy,
+    count its frames and finished episodes, then learn from it (the agent's per-episode schedule,
+    the batch into the replay buffer, the gradient steps it pays for). :class:`~uav_tl.training.Experiment`
+    runs it with its evaluation, callbacks and checkpoints around each step; a federated client of
+    continual learning (:class:`uav_tl.continual.Client`) runs it for a round's local episodes.
+
+    ``counters``: the dict it counts ``frames``, ``episodes`` and ``updates`` in (the caller's own,
+    shared: a resumed run restores it in place)."""
+
+    def __init__(self, agent: Agent, collector: Collector, frames_per_update: int, counters: dict | None = None):
+        self.agent, self.collector, self.frames_per_update = agent, collector, frames_per_update
+        self.counters = counters if counters is not None else {}
+        for key in ("frames", "episodes", "updates"):
+            self.counters.setdefault(key, 0)
+        self._batches = None  # iterated from the first collection on (after a resume has set the carrier)
+
+    def collect(self) -> TensorDictBase:
+        if self._batches is None:
+            self._batches = iter(self.collector)
+        batch = next(self._batches)
+        self.counters["frames"] += batch.numel()
+        self.counters["episodes"] += int(batch["next", "done"].sum())
+        return batch
+
+    def learn(self, batch: TensorDictBase, updates: bool = True) -> list[float]:
+        """The agent's schedule at the episodes counted so far, then the batch learnt from (stored
+        only, with ``updates=False``); returns the losses of its gradient steps."""
+        self.agent.on_episodes(self.counters["episodes"])
+        losses = self.agent.learn(batch, self.frames_per_update, updates=updates)
+        self.counters["updates"] += len(losses)
+        return losses
+
+    def train_episodes(self, n: int) -> None:
+        """Collect and learn until ``n`` more episodes have finished."""
+        goal = self.counters["episodes"] + n
+        while self.counters["episodes"] < goal:
+            self.learn(self.collect())
 
 
 def make_run(
