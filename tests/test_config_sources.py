@@ -24,17 +24,14 @@ from uav_tl.continual.config import CLConfig
 from uav_tl.oran.__main__ import QUICK_CL
 from uav_tl.reproduce.config import PresetConfig
 from uav_tl.training.config import BUDGETS, TrainConfig
-from uav_tl.transfer import ExperimentConfig
+from uav_tl.transfer import STRATEGIES, ExperimentConfig
+from uav_tl.transfer.config import strategy_for
 
 # each group's default option in conf/config.yaml, and the field of ExperimentConfig it fills
 DEFAULT_OPTIONS = {"agent": "ddqn", "env": "task", "radio": "auto", "logger": "csv", "finetune": "guarded"}
+# every strategy trains with a transfer's budget but the one that starts from nothing
 STRATEGY_BUDGETS = {
-    "scratch": BUDGETS["scratch"],
-    "naive": BUDGETS["transfer"],
-    "selection": BUDGETS["transfer"],
-    "mg": BUDGETS["transfer"],
-    "transfer": BUDGETS["transfer"],
-    "generalist": BUDGETS["transfer"],
+    name: BUDGETS["scratch" if name == strategy_for("nothing") else "transfer"] for name in STRATEGIES.names()
 }
 
 
@@ -70,7 +67,7 @@ def test_a_command_line_is_the_python_config_with_its_strategy(strategy):
     python = ExperimentConfig()
     python.city, python.strategy = composed.city, composed.strategy
     python.train.max_episodes = STRATEGY_BUDGETS[strategy]
-    if strategy == "generalist":
+    if strategy == strategy_for("generalist"):
         generalist_world_and_agent(python)
     assert asdict(composed) == asdict(python)
     assert composed.strategy.name == strategy
