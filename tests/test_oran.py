@@ -423,13 +423,11 @@ def test_a_generalist_upload_is_filed_with_its_cities(library):
     """A crop CNN (with the coarse view) uploaded as a generalist: filed under the name "generalist"
     with its training cities, listed by kind, never a selection candidate; without its cities, or
     under a city's name, it is refused in one line and nothing is stored."""
-    from torchrl.data import Categorical
-
     from uav_tl.agent import AgentConfig, make_agent
-    from uav_tl.env import WorldConfig
+    from uav_tl.env import WorldConfig, move_spec
 
     crop = WorldConfig(obs_mode="crop", crop_cells=7, crop_cell_m=20.0, crop_coarse_m=60.0)
-    cnn = make_agent(AgentConfig(network="cnn", channels=[4, 8], hidden=[32]), crop, Categorical(4))
+    cnn = make_agent(AgentConfig(network="cnn", channels=[4, 8], hidden=[32]), crop, move_spec())
     net = cnn.network_signature()
     b64 = base64.b64encode(safetensors.torch.save(cnn.network_weights())).decode()
     gen = dict(kind="generalist", network=net, weights_safetensors_b64=b64)
@@ -631,6 +629,7 @@ def test_a_real_uvicorn_thread_and_the_http_client(ric):
 
 
 # schemathesis ----------------------------------------------------------------------------------
+LOOSE_SCHEMAS = ("/non-rt/library/models", "/non-rt/jobs/tl", "/non-rt/jobs/cl")
 FUZZ_EXAMPLES = int(os.environ.get("ORAN_FUZZ_EXAMPLES", 5))  # per operation and mode: bounded, a few seconds in all
 
 
@@ -662,9 +661,10 @@ def test_openapi_fuzzing_finds_no_server_error(library):
                     suppress_health_check=list(HealthCheck),
                 )
                 def run(case):  # called at once below, so `op` is this iteration's
-                    # a library upload's weights must be base64 safetensors that fit the network: more
-                    # than its JSON schema can say, so schema-valid uploads may get a 422
-                    excluded = [positive_data_acceptance] if op.path == "/non-rt/library/models" else []  # noqa: B023
+                    # a library upload's weights must be base64 safetensors that fit the network, and a
+                    # job's overrides are checked together (the memory they take, a batch within the
+                    # buffer): more than a JSON schema can say, so schema-valid ones may get a 422
+                    excluded = [positive_data_acceptance] if op.path in LOOSE_SCHEMAS else []  # noqa: B023
                     response = case.call_and_validate(headers=AUTH, excluded_checks=excluded)
                     calls.append(response.status_code)
 
@@ -726,10 +726,9 @@ def test_serve_stays_on_loopback_unless_told(library, monkeypatch, capsys):
 def test_a_tl_job_from_a_given_model_takes_the_recipe_of_its_kind(ric, library):
     """A job naming its source model fine-tunes it as one transfer; a generalist, with its own crop
     observation and planning network (the recipe of +strategy=generalist), so that its weights fit."""
-    from torchrl.data import Categorical
-
     from uav_tl.agent import AgentConfig, make_agent
     from uav_tl.config import compose_experiment
+    from uav_tl.env import move_spec
     from uav_tl.oran.rapps import tl_config
 
     city_model = library.list(kind="city")[0]
@@ -738,7 +737,7 @@ def test_a_tl_job_from_a_given_model_takes_the_recipe_of_its_kind(ric, library):
     assert tl_config(p).strategy.name == "transfer"
 
     env = compose_experiment(["+strategy=generalist", "city=ottawa"]).env
-    vin = make_agent(AgentConfig(network="vin", channels=[4], hidden=[8]), env, Categorical(4))
+    vin = make_agent(AgentConfig(network="vin", channels=[4], hidden=[8]), env, move_spec())
     f = PAPER_CITIES["york"].as_dict()
     gen = library.add(
         ModelEntry(
@@ -786,6 +785,18 @@ def test_job_params_are_stored_resolved(ric):
     assert cfg.train.max_episodes == 10 and cfg.city.name == "ottawa" and cfg.resume
 
 
+def test_a_tl_job_override_takes_json_integers_written_as_floats():
+    """JSON's 16.0 is an integer, alone and in a list (the schema says integer; the fuzzer sent a
+    list of them and got a 422); 16.5 is not."""
+    from uav_tl.oran.errors import Invalid
+    from uav_tl.oran.rapps import tl_config
+
+    cfg = tl_config({"city": "ottawa", "overrides": {"agent.channels": [8, 16.0], "agent.batch_size": 64.0}})
+    assert cfg.agent.channels == [8, 16] and cfg.agent.batch_size == 64
+    with pytest.raises(Invalid, match="agent.channels"):
+        tl_config({"city": "ottawa", "overrides": {"agent.channels": [8, 16.5]}})
+
+
 @pytest.mark.parametrize("strategy", ["selection", "scratch"])
 def test_a_tl_job_trains_what_the_command_line_trains(strategy):
     """A TL job's config is the command line's (the same YAML groups), apart from what the rApp sets."""
@@ -806,15 +817,14 @@ def test_the_generalist_fallback_rule_serves_a_generalist_that_never_saw_the_cit
     """Below tau, ``fallback: generalist`` serves the newest generalist (of the network a TL job
     from it builds) whose training cities leave the new city out, and its TL job fine-tunes it with
     the generalist's recipe; where every generalist trained in the city, M_G as under ``mg``."""
-    from torchrl.data import Categorical
-
     from uav_tl.agent import AgentConfig, make_agent
     from uav_tl.config import compose_experiment
+    from uav_tl.env import move_spec
     from uav_tl.oran.rapps import tl_config
 
     cfg = compose_experiment(["+strategy=generalist"])
-    vin = make_agent(cfg.agent, cfg.env, Categorical(4))
-    cnn = make_agent(AgentConfig(network="cnn", channels=[4], hidden=[8]), cfg.env, Categorical(4))
+    vin = make_agent(cfg.agent, cfg.env, move_spec())
+    cnn = make_agent(AgentConfig(network="cnn", channels=[4], hidden=[8]), cfg.env, move_spec())
     f = PAPER_CITIES["york"].as_dict()
 
     def generalist(agent, cities):

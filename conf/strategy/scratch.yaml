@@ -1,7 +1,8 @@
 # @package _global_
-# From scratch: random weights, epsilon from agent.eps_init (the DDQN's default: 1.0; agent=mapping's 0.05). Budget 20 000 episodes: the paper's 5 000
-# is too short on the new task (London's scratch runs need 9 800-15 300; benchmarks/converge.py).
+# From scratch: random weights, epsilon from agent.eps_init (the DDQN's default: 1.0; agent=mapping's
+# 0.05), the scratch budget (BUDGETS in uav_tl/training/config.py: the paper's 5 000 episodes are
+# too short on this task).
 strategy:
   name: scratch
 train:
-  max_episodes: 20000
+  max_episodes: ${uav_tl.budget:scratch}

@@ -13,10 +13,10 @@ __getattr__, __dir__, __all__ = lazy_exports(
     {
         "uav_tl.env.config": ["OBS_MODES", "REWARDS", "RewardParams", "UserModel", "WorldConfig"],
         "uav_tl.env.users": ["Area"],
-        "uav_tl.env.world": ["MultiCityWorld", "STAT_KEYS", "UAVWorld"],
+        "uav_tl.env.world": ["MultiCityWorld", "STAT_KEYS", "UAVWorld", "move_spec"],
     },
 )
 
-# gymnasium.make("uav_tl.env:uav_tl/RadioMap-v0") imports this package first; an installed uav-tl
-# registers the bare id in every interpreter too (uav_tl.env.registration)
+# gymnasium.make("uav_tl.env:uav_tl/RadioMap-v0") imports this package first, in fresh workers too
+# (uav_tl.env.registration)
 register_gym_env()

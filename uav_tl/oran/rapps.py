@@ -22,14 +22,22 @@ from omegaconf.errors import OmegaConfBaseException
 
 from uav_tl.agent import canonical_signature, network_signature_for
 from uav_tl.config import compose_experiment
-from uav_tl.continual.fedavg import CLConfig
+from uav_tl.continual.config import CLConfig
 from uav_tl.continual.rapp import update_fallback
 from uav_tl.library import open_library
 from uav_tl.oran.errors import Invalid
 from uav_tl.oran.schemas import CL_FIELDS, TL_RESERVED, override_keys, value_error
 from uav_tl.ranges import range_errors
 from uav_tl.training import Callback
+from uav_tl.transfer.config import strategy_for
 from uav_tl.transfer.strategies import StartingPoint, run_experiment
+
+
+def _json_integers(value):
+    """``value`` with its integral floats (JSON's 16.0, alone or in a list) as ints."""
+    if isinstance(value, list):
+        return [_json_integers(v) for v in value]
+    return int(value) if isinstance(value, float) and value.is_integer() else value
 
 
 def _merged(base, overrides: dict, what: str, which: str):
@@ -48,9 +56,10 @@ def _merged(base, overrides: dict, what: str, which: str):
             try:
                 OmegaConf.update(cfg, key, value, merge=True)
             except OmegaConfBaseException:
-                if not (isinstance(value, float) and value.is_integer()):
+                items = value if isinstance(value, list) else [value]
+                if not any(isinstance(v, float) and v.is_integer() for v in items):
                     raise
-                OmegaConf.update(cfg, key, int(value), merge=True)  # JSON's 16.0 is an integer too
+                OmegaConf.update(cfg, key, _json_integers(value), merge=True)  # JSON's 16.0 is an integer too
         except OmegaConfBaseException as err:
             msg = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
             raise Invalid(f"{what} override {key}={value!r}: {msg}") from None
@@ -78,7 +87,7 @@ def tl_config(params: dict, library_root: Optional[str] = None):
         raise Invalid(
             f"TL job overrides may not set {', '.join(reserved)}: the TL rApp sets {', '.join(TL_RESERVED)} itself"
         )
-    strategy = params.get("strategy", "selection")
+    strategy = params.get("strategy") or strategy_for("most_similar")
     cfg = _merged(compose_experiment([f"+strategy={strategy}", f"city={params['city']}"]), overrides, "TL job", "tl")
     cfg.seed = int(params.get("seed", 0))
     cfg.resume = True  # a retried job continues from its checkpoint

@@ -15,7 +15,7 @@ from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StringConstr
 
 from uav_tl.cities.catalog import builtin_names
 from uav_tl.cities.features import CityFeatures
-from uav_tl.continual.fedavg import CLConfig
+from uav_tl.continual.config import CLConfig
 from uav_tl.oran.errors import Invalid
 from uav_tl.ranges import field_range
 from uav_tl.transfer import ExperimentConfig
@@ -226,7 +226,8 @@ def _builtin_cities() -> tuple:
 
 JobCity = Literal[_builtin_cities()]  # jobs train in a city: a built-in one
 
-TL_RESERVED = ("city", "library", "strategy", "source", "resume", "seed")  # the TL rApp sets these itself
+# the TL rApp sets these itself (a TL job trains in its one city: cities=[...] is a generalist's run)
+TL_RESERVED = ("city", "cities", "library", "strategy", "source", "resume", "seed")
 CL_FIELDS = ("rounds", "local_episodes", "eval_every")  # CL job fields of their own
 
 
