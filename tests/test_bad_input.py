@@ -152,13 +152,58 @@ def test_a_second_run_into_a_busy_folder_stops_naming_the_holder(tmp_path):
     Experiment(small_config(), tmp_path).close()  # free again once the first is done
 
 
+HOLDER_FILES = (".hydra/config.yaml", ".hydra/hydra.yaml", ".hydra/overrides.yaml", "config.resolved.yaml", "train.log")
+
+
+@contextmanager
+def a_running_holder(folder: Path):
+    """``folder`` as a run that is still training leaves it: its lock held (by this test process),
+    and the files Hydra and the run wrote at its start."""
+    (folder / ".hydra").mkdir(parents=True, exist_ok=True)
+    for name in HOLDER_FILES:
+        (folder / name).write_text(f"the holder's {name}: seed 0, agent.lr 0.0003\n")
+    with FolderLock(folder):
+        yield snapshot(folder)
+
+
+def test_a_refused_second_run_leaves_the_holders_files_byte_identical(tmp_path, monkeypatch):
+    """The lock is taken before Hydra writes its .hydra/*.yaml or appends to train.log: the second
+    run (another seed and lr) stops in one line and the holder's folder is as it was, byte for byte."""
+    with a_running_holder(tmp_path / "run") as before:
+        out = exit_message(
+            monkeypatch,
+            uav_tl.train.main,
+            "+strategy=scratch",
+            "+experiment=smoke",
+            f"hydra.run.dir={tmp_path / 'run'}",
+            "seed=7",
+            "agent.lr=0.01",
+        )
+        assert snapshot(tmp_path / "run") == before
+    assert f"is in use by another run (PID {os.getpid()})" in single_line(out)
+
+
 @pytest.mark.slow
 def test_a_second_process_into_a_busy_folder_exits_with_one_line(tmp_path):
-    with FolderLock(tmp_path):  # this test process holds the folder, as a running training would
-        out = train_smoke(f"hydra.run.dir={tmp_path}")
+    with a_running_holder(tmp_path) as before:  # this test process holds the folder, as a running training would
+        out = train_smoke(f"hydra.run.dir={tmp_path}", "seed=7")
+        assert snapshot(tmp_path) == before
     assert out.returncode != 0
     assert f"is in use by another run (PID {os.getpid()})" in single_line(out.stderr.strip().splitlines()[-1])
     assert not (tmp_path / "checkpoint.pt").exists()
+
+
+def test_the_lock_a_command_line_hands_over_is_adopted_once(tmp_path):
+    from uav_tl.lock import drop_handed_over
+
+    FolderLock(tmp_path).hand_over()  # as uav_tl.train.main does before Hydra
+    run = FolderLock(tmp_path / "." / "").acquire()  # the run's lock of the same folder adopts it
+    with pytest.raises(FolderLocked, match="in use by another run"):
+        FolderLock(tmp_path).acquire()  # handed over once: a second writer is refused
+    run.release()
+    FolderLock(tmp_path).hand_over()
+    drop_handed_over(tmp_path)  # the command stopped before its run: released
+    FolderLock(tmp_path).acquire().release()
 
 
 def test_a_run_folder_that_cannot_be_written_is_one_line(tmp_path):

@@ -8,6 +8,7 @@ import os
 import subprocess
 import sys
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -222,9 +223,76 @@ def test_build_library_names_an_unknown_city_before_touching_the_library(tmp_pat
     ],
 )
 def test_other_config_errors_are_one_line_too(override, message):
-    from uav_tl.reproduce.__main__ import config_error
+    from uav_tl.cli.config_errors import config_error
 
     error = config_error("reproduce", [override])
     assert error is not None and message in error and "\n" not in error, error
     assert config_error("reproduce", ["preset=smoke", "jobs=1"]) is None
     assert config_error("reproduce", ["--help", override]) is None  # Hydra's own flags are left to Hydra
+
+
+# 4. names that would put folders and files elsewhere ----------------------------------------------
+EXTRACT = Path(__file__).parent / "data" / "munich-small.osm"
+ESCAPING = "is not a usable name: it names folders and files"
+SMALL = ["train.max_episodes=1", "train.num_envs=4"]  # were the name let through, a run of a moment
+
+
+@pytest.mark.parametrize(
+    "module, args, message",
+    [
+        ("uav_tl.train", ["+strategy=scratch", "city=york", "city.name=../../../x", *SMALL], "city.name='../../../x'"),
+        (
+            "uav_tl.train",
+            ["+strategy=scratch", "city=osm", f"city.osm_file={EXTRACT}", "city.name=../../../escaped_osm"]
+            + ["radio=analytic", *SMALL],
+            "city.name='../../../escaped_osm'",
+        ),
+        ("uav_tl.train", ["+strategy=scratch", "city=york", "city.name=/tmp/abs", *SMALL], "city.name='/tmp/abs'"),
+        ("uav_tl.train", ["-m", "+strategy=scratch", "city=york", "city.name=york,../../x", *SMALL], "'../../x'"),
+        ("uav_tl.continual", ["new_city=../../../x"], "new_city='../../../x'"),
+        ("uav_tl.reproduce", ["preset.name=../../../x"], "preset.name='../../../x'"),
+        ("uav_tl.reproduce", ["preset.experiments.paper.new_cities=[york,../../x]"], "new_cities='../../x'"),
+    ],
+    ids=["york", "osm", "absolute", "multirun", "continual", "reproduce preset", "reproduce city"],
+)
+def test_a_name_that_would_escape_is_refused_before_hydra_makes_a_folder(tmp_path, monkeypatch, module, args, message):
+    """``city.name=../../../x`` (and the other names that name folders) is refused in one line before
+    Hydra creates its run folder: nothing is made outside the working folder, nor in it, nor in the
+    radio-map cache or the library."""
+    cwd = tmp_path / "a" / "b" / "c"
+    cwd.mkdir(parents=True)
+    monkeypatch.chdir(cwd)
+    monkeypatch.setenv("UAV_TL_CACHE", str(cwd / "cache"))
+    main = importlib.import_module(module if module == "uav_tl.train" else f"{module}.__main__").main
+    out = exit_message(monkeypatch, main, *args)
+    assert message in out and ESCAPING in out and "\n" not in out, out
+    made = sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*"))
+    assert made == ["a", "a/b", "a/b/c"], made
+
+
+def test_a_city_named_to_escape_is_refused_wherever_it_is_used(tmp_path):
+    """Defence in depth: the same name check where a city is built, imported from a file, cached and
+    filed in the library (a caller of the Python API skips the command line's check)."""
+    from types import SimpleNamespace
+
+    from uav_tl.cities import CityConfig, build_city
+    from uav_tl.cities.city import CityError
+    from uav_tl.library import LibraryError, ModelEntry, SQLiteLibrary
+    from uav_tl.radio import RadioMapError
+
+    bad = "../../escaped"
+    with pytest.raises(CityError, match=ESCAPING):
+        build_city(CityConfig(name=bad, source="osm", osm_file=str(EXTRACT)))
+    with pytest.raises(CityError, match=ESCAPING):
+        osm_city(EXTRACT, name=bad)  # the importer's City checks its name
+    with pytest.raises(RadioMapError, match=ESCAPING):
+        GainMapCache(tmp_path / "cache").path(SimpleNamespace(name=bad), "0" * 20)
+    lib = SQLiteLibrary(tmp_path / "lib")
+    features = osm_city(EXTRACT).features().as_dict()
+    with pytest.raises(LibraryError, match=ESCAPING):
+        lib.add(
+            ModelEntry(city=bad, kind="city", features=features, network={"obs_dim": 4, "hidden": [4], "n_actions": 4}),
+            {},
+        )
+    assert len(lib) == 0 and list((tmp_path / "lib" / "weights").iterdir()) == []
+    assert not (tmp_path / "cache").exists()

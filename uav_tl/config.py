@@ -28,14 +28,19 @@ def register_configs() -> None:
     ConfigStore.instance().store(name=SCHEMA_NAME, node=ExperimentConfig)
 
 
-def compose_config(config_name: str, overrides: Sequence[str] = ()) -> DictConfig:
+def compose_config(
+    config_name: str, overrides: Sequence[str] = (), return_hydra_config: bool = False, job_name: str | None = None
+) -> DictConfig:
     """Hydra's composition of ``conf/<config_name>.yaml`` with command-line ``overrides``, the one
-    way every tool composes a config outside a Hydra app (inside one, within its own search path)."""
+    way every tool composes a config outside a Hydra app (inside one, within its own search path).
+    ``return_hydra_config``: with the ``hydra`` node, whose ``hydra.job.name`` is ``job_name``
+    (a command line's own, for its run folder)."""
     register_configs()
+    kw = {"overrides": list(overrides), "return_hydra_config": return_hydra_config}
     if GlobalHydra.instance().is_initialized():  # inside a Hydra app: its search path is CONF_DIR too
-        return compose(config_name, overrides=list(overrides))
-    with initialize_config_dir(version_base="1.3", config_dir=str(CONF_DIR)):
-        return compose(config_name, overrides=list(overrides))
+        return compose(config_name, **kw)
+    with initialize_config_dir(version_base="1.3", config_dir=str(CONF_DIR), job_name=job_name or "app"):
+        return compose(config_name, **kw)
 
 
 def compose_experiment(overrides: Sequence[str] = ()) -> ExperimentConfig:

@@ -15,19 +15,26 @@ the run's heavy imports are in :func:`run`.
 
 from __future__ import annotations
 
+import copy
 import sys
 from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict, read_write
+from omegaconf.errors import OmegaConfBaseException
 
 from uav_tl import CONF_DIR
-from uav_tl.cli.config_errors import config_error, load_plugins_or_exit
+from uav_tl.cli.config_errors import composed, load_plugins_or_exit
 from uav_tl.cli.hydra_compat import share_config_store
 from uav_tl.cli.version import exit_on_version
 from uav_tl.config import register_configs
+from uav_tl.lock import FolderLock, FolderLocked, drop_handed_over
+from uav_tl.names import name_error
 from uav_tl.ranges import range_errors
+
+JOB_NAME = "train"  # Hydra's name of this job (its log file, train.log): the module's name
+RUN_DIR_HINT = "choose another hydra.run.dir"
 
 
 def strategies() -> list[str]:
@@ -96,7 +103,6 @@ def run(cfg: DictConfig) -> dict:
     # heavy imports after Hydra has parsed the command line
     from uav_tl.atomic import StorageError, write_text
     from uav_tl.library import LibraryError, LibraryMissing
-    from uav_tl.lock import FolderLocked
     from uav_tl.radio import RadioMapError
     from uav_tl.sionna_runtime import RayTracerUnavailable
     from uav_tl.training import CheckpointError
@@ -132,6 +138,72 @@ def run(cfg: DictConfig) -> dict:
     return results
 
 
+def planned_run_dir(cfg: DictConfig) -> str | None:
+    """The run folder Hydra will create for this config (``hydra.run.dir`` resolved as Hydra resolves
+    it); None where it cannot be resolved outside Hydra's run (Hydra then reports it)."""
+    hydra_config = HydraConfig.instance()
+    before = hydra_config.cfg
+    try:
+        hydra_config.set_config(copy.deepcopy(cfg))  # for ${hydra:...} in the folder's name
+        return str(OmegaConf.select(cfg, "hydra.run.dir"))
+    except (OmegaConfBaseException, ValueError, AssertionError):
+        return None
+    finally:
+        hydra_config.cfg = before
+
+
+def _hydra_value(text: str) -> str | None:
+    """``text`` as a quoted value of a Hydra override (None if it has characters that would need escaping)."""
+    return None if any(c in text for c in "'\\$") else f"'{text}'"
+
+
+def claim_run_dir(cfg: DictConfig, argv: list[str]) -> tuple[str | None, list[str]]:
+    """What Hydra must not get to before it creates and writes the run folder: the config is checked
+    (:func:`check_config`: a city's name that would put the folder elsewhere, ranges, ...), and the
+    folder's lock is taken and handed over to the run (:meth:`uav_tl.lock.FolderLock.hand_over`), so
+    a second run into a busy folder stops before Hydra writes its ``.hydra/*.yaml`` or ``train.log``
+    there. The folder is then pinned on the command line (``hydra.run.dir``: a name with the time
+    resolves once). SystemExit (one line) if the config is wrong or the folder busy or unwritable.
+    Returns the folder locked (None: none) and the command line for Hydra."""
+    task = copy.deepcopy(cfg)
+    with read_write(task), open_dict(task):
+        del task["hydra"]
+    check_config(task)
+    run_dir = planned_run_dir(cfg)
+    if run_dir is None:
+        return None, argv
+    try:
+        FolderLock(run_dir, hint=RUN_DIR_HINT).hand_over()
+    except FolderLocked as err:
+        raise SystemExit(f"uav-tl: {err}") from None
+    pinned = _hydra_value(run_dir)
+    return run_dir, argv + ([f"hydra.run.dir={pinned}"] if pinned else [])
+
+
+# settings whose values name the run's folders (hydra.run.dir, hydra.sweep.subdir)
+NAMED_BY = ("city.name", "strategy.name")
+
+
+def sweep_name_error(argv: list[str]) -> str | None:
+    """A multirun's (``-m``) values of :data:`NAMED_BY` that are not safe names, in one line (None:
+    none); each job's config is checked in full when it starts, but Hydra creates its folder first."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import HydraException
+
+    try:
+        overrides = OverridesParser.create().parse_overrides([a for a in argv if not a.startswith("-")])
+    except HydraException:
+        return None  # Hydra reports it
+    for o in overrides:
+        if o.key_or_group.lstrip("+~") not in NAMED_BY or o.is_delete():
+            continue
+        values = list(o.sweep_string_iterator()) if o.is_sweep_override() else [o.get_value_element_as_str()]
+        for value in values:
+            if why := name_error(o.key_or_group.lstrip("+~"), value):
+                return why
+    return None
+
+
 register_configs()
 _hydra_main = hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="config")(run)
 
@@ -144,10 +216,20 @@ def main() -> None:
     if runs(argv) and not has_strategy(argv):
         sys.exit(f"uav-tl: choose a strategy, e.g. +strategy=scratch. Available: {', '.join(strategies())}")
     argv = normalise_argv(argv)
-    if error := config_error("config", argv):
+    cfg, error = composed("config", argv, job_name=JOB_NAME)
+    if error:
+        sys.exit(f"uav-tl: {error}")
+    run_dir = None
+    if cfg is not None:  # one run, without Hydra's flags: checked and its folder locked before Hydra writes
+        run_dir, argv = claim_run_dir(cfg, argv)
+    elif error := sweep_name_error(argv):
         sys.exit(f"uav-tl: {error}")
     sys.argv = [sys.argv[0], *argv]
-    _hydra_main()
+    try:
+        _hydra_main()
+    finally:
+        if run_dir is not None:
+            drop_handed_over(run_dir)  # the run stopped before it began: nothing adopted the lock
 
 
 if __name__ == "__main__":

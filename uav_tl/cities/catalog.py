@@ -35,6 +35,7 @@ from uav_tl.cities.features import CityFeatures
 from uav_tl.cities.geometry import Area
 from uav_tl.cities.osm import is_osm_file, osm_city, osm_city_name
 from uav_tl.cities.sionna_scenes import sionna_city
+from uav_tl.names import name_error
 from uav_tl.ranges import bounded
 from uav_tl.registry import Registry
 
@@ -223,6 +224,8 @@ def city_config_errors(cfg: CityConfig) -> list[str]:
     setting given to another source (``city.osm_file`` on the default shadowing city), and a city
     of another source still carrying a built-in city's name (its runs and library entry would be
     filed under that city)."""
+    if why := name_error("city.name", cfg.name):  # it names folders and files: nothing else matters first
+        return [why]
     defaults = CityConfig()
     if cfg.source != "builtin" and cfg.name in builtin_names():
         return [  # the fix (a name of its own, or city=osm) makes the rest of a built-in city's settings moot

@@ -18,6 +18,7 @@ import numpy as np
 
 from uav_tl.cities.features import CityFeatures, measure_features
 from uav_tl.cities.geometry import Area, Building, Window
+from uav_tl.names import name_error
 from uav_tl.npzfile import read_npz, write_npz
 
 ALTITUDE_RANGE = (40.0, 200.0)  # the paper's UAV altitudes, m (docs/method.md §1.2)
@@ -60,6 +61,9 @@ class City:
     def validate(self) -> None:
         def bad(why: str) -> CityError:
             return CityError(f"city {self.name!r}: {why}")
+
+        if why := name_error("city name", self.name):  # it names the city's cache files and library entries
+            raise CityError(why)
 
         lo, hi = ALTITUDE_RANGE
         if not (lo <= self.altitude <= hi):

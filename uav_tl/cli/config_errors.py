@@ -9,6 +9,7 @@ stops with ``uav-tl: <one line>`` instead. Runs with Hydra's own flags (``--help
 from __future__ import annotations
 
 from hydra.errors import HydraException, MissingConfigException
+from omegaconf import DictConfig
 from omegaconf.errors import OmegaConfBaseException
 
 from uav_tl.config import compose_config
@@ -27,18 +28,25 @@ def load_plugins_or_exit() -> None:
 def config_error(config_name: str, argv: list[str]) -> str | None:
     """The config error Hydra would report for these command-line overrides, in one line; None if
     there is none."""
+    return composed(config_name, argv)[1]
+
+
+def composed(config_name: str, argv: list[str], job_name: str | None = None) -> tuple[DictConfig | None, str | None]:
+    """The config these command-line overrides compose to, and the error Hydra would report for them
+    in one line: ``(config, None)`` or ``(None, error)``; ``(None, None)`` for a command line with
+    Hydra's flags, left to Hydra. With ``job_name`` (the command's), the config has its ``hydra``
+    node, as Hydra's run sees it (its run folder, ``hydra.run.dir``)."""
     if any(a.startswith("-") for a in argv):
-        return None
+        return None, None
     try:
-        compose_config(config_name, argv)
+        return compose_config(config_name, argv, return_hydra_config=job_name is not None, job_name=job_name), None
     except MissingConfigException as err:  # an option group's value without a conf/<group>/<value>.yaml
         group, _, value = (err.missing_cfg_file or "").rpartition("/")
         if group and err.options is not None:
-            return f"unknown {group} {value!r} (available: {', '.join(err.options)})"
-        return _one_line(err)
+            return None, f"unknown {group} {value!r} (available: {', '.join(err.options)})"
+        return None, _one_line(err)
     except (HydraException, OmegaConfBaseException) as err:  # bad keys, values, override syntax
-        return _one_line(err)
-    return None
+        return None, _one_line(err)
 
 
 def _one_line(err: BaseException) -> str:

@@ -14,10 +14,12 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import OmegaConf
 
 from uav_tl import CONF_DIR
-from uav_tl.cli.config_errors import config_error, load_plugins_or_exit
+from uav_tl.cli.config_errors import composed, load_plugins_or_exit
 from uav_tl.cli.hydra_compat import share_config_store
 from uav_tl.cli.version import exit_on_version
 from uav_tl.continual.fedavg import CLConfig
+from uav_tl.names import name_error
+from uav_tl.ranges import range_errors
 
 
 @dataclass
@@ -35,7 +37,10 @@ def main() -> None:
     exit_on_version(sys.argv[1:])  # before Hydra, whose --version is its own
     share_config_store()
     load_plugins_or_exit()
-    if error := config_error("continual", sys.argv[1:]):
+    cfg, error = composed("continual", sys.argv[1:])
+    if cfg is not None:  # new_city and cl.weighting name the run folder: checked before Hydra makes it
+        error = name_error("new_city", cfg.new_city) or "; ".join(range_errors(OmegaConf.to_object(cfg))) or None
+    if error:
         sys.exit(f"uav-tl: {error}")
     _run()
 

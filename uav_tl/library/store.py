@@ -17,6 +17,7 @@ import torch
 
 from uav_tl.agent.network import SignatureError, build_network, canonical_signature
 from uav_tl.cities.features import FEATURE_NAMES
+from uav_tl.names import name_error
 
 # "fallback" is M_G, trained in the synthetic average city; "generalist" a map-aware model trained
 # over several cities at once (its cities in ``extra["train_cities"]``, city ``GENERALIST_CITY``)
@@ -201,8 +202,8 @@ def checked_entry(entry: ModelEntry) -> ModelEntry:
     version, created_at and weights_sha256 are the store's to set."""
     if entry.kind not in KINDS:
         raise LibraryError(f"model kind must be one of {', '.join(KINDS)}, not {entry.kind!r}")
-    if not isinstance(entry.city, str) or not entry.city:
-        raise LibraryError(f"model city must be a non-empty name, not {entry.city!r}")
+    if why := name_error("model city", entry.city):  # a city's name names its folders and files elsewhere
+        raise LibraryError(why)
     if entry.kind == "generalist":
         cities = (entry.extra or {}).get("train_cities")
         if entry.city != GENERALIST_CITY:
@@ -210,7 +211,7 @@ def checked_entry(entry: ModelEntry) -> ModelEntry:
         if (
             not isinstance(cities, list)
             or not cities
-            or not all(isinstance(c, str) and c for c in cities)
+            or not all(name_error("train city", c) is None for c in cities)
             or len(set(cities)) != len(cities)
         ):
             raise LibraryError(

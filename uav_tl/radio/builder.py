@@ -34,6 +34,7 @@ from uav_tl.cities.catalog import (
     city_arg_config,
     data_path,
 )
+from uav_tl.names import check_name
 from uav_tl.radio.analytic import CHANNEL_MODEL, analytic_path_gain
 from uav_tl.radio.antenna import AntennaPlan
 from uav_tl.radio.config import (  # noqa: F401  (defined there, re-exported)
@@ -118,6 +119,7 @@ class GainMapCache:
         self.root = Path(root) if root else default_cache_dir()
 
     def path(self, city: City, key: str) -> Path:
+        check_name("city name", city.name, RadioMapError)  # a file in the cache folder, never outside it
         return self.root / f"{city.name}-{key[:20]}.npz"
 
     def get(self, city: City, key: str) -> Optional[GainMap]:

@@ -14,19 +14,37 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from uav_tl import CONF_DIR
-from uav_tl.cli.config_errors import config_error, load_plugins_or_exit
+from uav_tl.cli.config_errors import composed, load_plugins_or_exit
 from uav_tl.cli.hydra_compat import share_config_store
 from uav_tl.cli.version import exit_on_version
+from uav_tl.names import name_error
 from uav_tl.reproduce.config import ReproduceConfig, register
 
 register()
+
+
+def name_errors(cfg: DictConfig) -> list[str]:
+    """The names of the protocol that name its folders and files and are not safe names: the preset's
+    (``out``'s default), its experiments' (``<out>/<experiment>``) and their cities' (run folders,
+    radio-map cache files, library entries). Checked before Hydra creates its folder."""
+    preset = cfg.preset
+    errors = [name_error("preset.name", preset.name)]
+    for name, exp in preset.experiments.items():
+        key = f"preset.experiments.{name}"
+        errors += [name_error("preset.experiments", name)]
+        errors += [name_error(f"{key}.{what}", c) for what in ("library", "new_cities") for c in exp[what]]
+        errors += [name_error(f"{key}.mg_city", exp.mg_city)]
+    return [e for e in errors if e]
 
 
 def main() -> None:
     exit_on_version(sys.argv[1:])  # before Hydra, whose --version is its own
     share_config_store()
     load_plugins_or_exit()
-    if error := config_error("reproduce", sys.argv[1:]):
+    cfg, error = composed("reproduce", sys.argv[1:])
+    if cfg is not None:
+        error = "; ".join(name_errors(cfg)) or None
+    if error:
         sys.exit(f"uav-tl: {error}")
     _run()
 
