@@ -98,6 +98,26 @@ def _without(w, key):
     return {k: v for k, v in w.items() if k != key}
 
 
+def _as(dtype, big: bool = False) -> dict:
+    """The weights in another dtype; ``big``: one float64 value that is inf as the network's float32."""
+    w = {k: v.to(dtype) for k, v in weights(seed=7).items()}
+    if big:
+        w["value.weight"][0, 0] = 1e300
+    return w
+
+
+# weights that no network may hold: checked as its float32, whatever door they come through
+BAD_VALUES = [
+    (_as(torch.float64, big=True), "NaN or inf values (value.weight) as the network's float32"),
+    (
+        _as(torch.int32),
+        "must be floating-point tensors (float16, bfloat16, float32, float64), not advantage.bias (int32)",
+    ),
+    (_as(torch.float8_e4m3fn), "not advantage.bias (float8_e4m3fn)"),
+    (_as(torch.bool), "not advantage.bias (bool)"),
+]
+
+
 BAD_WEIGHTS = [
     (weights({**NET, "hidden": [16]}), r"trunk\.0\.weight has shape \(16, 4\), expected \(8, 4\)"),
     (_without(weights(), "advantage.bias"), r"advantage\.bias is missing \(expected shape \(4,\)\)"),
@@ -147,6 +167,84 @@ def test_the_library_refuses_models_that_do_not_fit_or_claim_the_impossible(libr
     again = library.get(made.id)  # numpy / torch scalars are fine, and stored as Python numbers
     assert (again.seed, again.t_adapt_episodes, again.final_success, again.final_regret) == (3, 7, 0.5, 0.25)
     assert type(again.seed) is int and type(again.final_success) is float
+
+
+def test_the_library_checks_weight_values_as_the_networks_float32(library):
+    """Registration refuses what an upload refuses: 1e300 in float64 (inf once cast to the network's
+    float32), integer, boolean and float8 tensors; the standard float dtypes are fine."""
+    before = stored(library)
+    for w, message in BAD_VALUES:
+        with pytest.raises(LibraryError) as err:
+            library.add(entry("york"), w)
+        assert message in one_line(str(err.value))
+    assert stored(library) == before
+    for dtype in (torch.float16, torch.bfloat16, torch.float64):
+        made = library.add(entry("york"), _as(dtype))
+        assert library.load_weights(made.id)["value.weight"].dtype == dtype
+
+
+def _replace_weight_file(library, model_id: str, data: bytes) -> None:
+    """The weight file swapped for ``data``, and its sha256 in the index fixed up to match."""
+    import hashlib
+    import sqlite3
+
+    (library.weights_dir / f"{model_id}.safetensors").write_bytes(data)
+    with sqlite3.connect(library.index_path) as conn:
+        conn.execute("UPDATE models SET weights_sha256 = ? WHERE id = ?", (hashlib.sha256(data).hexdigest(), model_id))
+
+
+@pytest.mark.parametrize("which", range(len(BAD_VALUES)), ids=["1e300 float64", "int32", "float8", "bool"])
+def test_a_weight_file_that_fails_the_check_at_load_is_refused_whatever_its_sha256(library, client, which):
+    """A library file whose weights no network may hold, with a sha256 that matches: loading it (the
+    naive strategy's start, a TL job's source), serving it (a dispatch) and reading its bytes are
+    refused in one line; the file is left for inspection. Before, naive trained on it and crashed."""
+    from uav_tl.library.store import DamagedWeights
+    from uav_tl.transfer import ExperimentConfig
+    from uav_tl.transfer.strategies import resolve_start
+
+    bad, message = BAD_VALUES[which]
+    victim = library.list(kind="city")[-1]  # the newest: naive's pick
+    _replace_weight_file(library, victim.id, safetensors.torch.save(bad))
+    files = lambda: {p.name: p.read_bytes() for p in library.weights_dir.iterdir()}  # noqa: E731
+    before = library.list(), files()
+    for load in (library.load_weights, library.weights_bytes):
+        with pytest.raises(DamagedWeights) as err:
+            load(victim.id)
+        assert f"weights of model {victim.id}" in one_line(str(err.value)) and message in str(err.value)
+    cfg = ExperimentConfig()
+    cfg.city.name, cfg.city.source, cfg.strategy.name = "ottawa", "builtin", "naive"
+    with pytest.raises(DamagedWeights, match="are refused"):
+        resolve_start(cfg, PAPER_CITIES["ottawa"], library, network=NET)
+    r = client.get(f"/near-rt/models/{victim.id}/weights")
+    assert r.status_code == 409 and message in one_line(r.json()["detail"])
+    assert (library.list(), files()) == before  # the file is left as it is, for inspection
+
+
+@pytest.mark.parametrize("what", ["/dev/zero", "a FIFO", "a folder", "a huge file"])
+def test_a_weight_file_that_is_not_a_bounded_regular_file_is_refused_before_it_is_read(library, tmp_path, what):
+    """A weight file replaced by a symlink to /dev/zero was read until MemoryError: only a regular
+    file no larger than its network's parameters in float64 (plus a header) is read and hashed."""
+    from uav_tl.library.sqlite import max_weights_bytes
+    from uav_tl.library.store import DamagedWeights
+
+    victim = library.list(kind="city")[0]
+    path = library.weights_dir / f"{victim.id}.safetensors"
+    path.unlink()
+    if what == "/dev/zero":
+        path.symlink_to("/dev/zero")
+    elif what == "a FIFO":
+        os.mkfifo(path)  # opened without blocking: no writer needed
+    elif what == "a folder":
+        path.mkdir()
+    else:
+        with open(path, "wb") as fh:
+            fh.truncate(max_weights_bytes(victim.network) + 1)  # sparse: no disk used
+    for load in (library.load_weights, library.weights_bytes):
+        with pytest.raises(DamagedWeights) as err:
+            load(victim.id)
+        detail = one_line(str(err.value))
+        assert "cannot be read" in detail and ("not a regular file" in detail or "more than the" in detail), detail
+    assert max_weights_bytes(victim.network) < 64 * 1024 + 8 * 200 + 10 * 1024  # NET: 76 parameters
 
 
 def test_a_training_run_whose_model_does_not_fit_is_recorded_as_refused(library, capsys):
@@ -206,6 +304,7 @@ BAD_UPLOADS = [
     ({"final_regret": -0.5}, "body.final_regret: Input should be greater than or equal to 0"),
     ({"final_regret": float("inf")}, "body.final_regret: Input should be a finite number"),
     ({"seed": -1}, "body.seed: Input should be greater than or equal to 0"),
+    *(({"weights": w}, message) for w, message in BAD_VALUES),  # a float8 upload was a 500, 1e300 stored
 ]
 
 

@@ -20,10 +20,13 @@ raise :class:`~uav_tl.library.store.ReadOnlyLibrary`.
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import json
+import math
 import os
 import sqlite3
+import stat
 import time
 import uuid
 from contextlib import contextmanager
@@ -45,6 +48,7 @@ from uav_tl.library.store import (
     ReadOnlyLibrary,
     check_weights,
     checked_entry,
+    network_shapes,
 )
 
 SCHEMA_VERSION = 1
@@ -135,16 +139,26 @@ class SQLiteLibrary(ModelStore):
         return found[0]
 
     def weights_bytes(self, id: str) -> bytes:
-        return self._checked_bytes(self.get(id))
+        return self._checked(self.get(id))[0]
 
     def load_weights(self, id: str) -> dict[str, torch.Tensor]:
-        entry = self.get(id)
+        return self._checked(self.get(id))[1]
+
+    def _checked(self, entry: ModelEntry) -> tuple[bytes, dict[str, torch.Tensor]]:
+        """The entry's weight file and its tensors, checked as at :meth:`add`: its sha256, and tensors
+        that fit the entry's network with values it can hold (:func:`check_weights`). A file that fails
+        is refused in one line, whatever its sha256 says (it may have been written so)."""
         data = self._checked_bytes(entry)
-        path, what = self._weights_path(id), _what(entry)
+        path, what = self._weights_path(entry.id), _what(entry)
         try:
-            return safetensors.torch.load(data)
-        except (safetensors.SafetensorError, ValueError, RuntimeError) as err:  # sha matched: written so
+            tensors = safetensors.torch.load(data)
+        except (safetensors.SafetensorError, ValueError, RuntimeError, OverflowError) as err:
             raise DamagedWeights(f"{what} are unreadable: {path}: {type(err).__name__}: {err}") from None
+        try:
+            check_weights(entry.network, tensors)
+        except LibraryError as err:
+            raise DamagedWeights(f"{what} are refused: {path}: {err}") from None
+        return data, tensors
 
     def list(self, kind: Optional[str] = None, city: Optional[str] = None) -> list[ModelEntry]:
         where = [(c, v) for c, v in (("kind", kind), ("city", city)) if v is not None]
@@ -204,10 +218,12 @@ class SQLiteLibrary(ModelStore):
             raise ReadOnlyLibrary(f"the model library at {self.root} is read-only: cannot {what}")
 
     def _checked_bytes(self, entry: ModelEntry) -> bytes:
-        """The entry's stored safetensors file, checked against its recorded sha256."""
+        """The entry's stored safetensors file, checked against its recorded sha256. Only a regular
+        file of at most :func:`max_weights_bytes` is read (a symlink to ``/dev/zero`` or a huge file
+        is refused before a byte is read or hashed)."""
         path = self._weights_path(entry.id)
         try:
-            data = path.read_bytes()
+            data = read_bounded(path, max_weights_bytes(entry.network))
         except OSError as err:
             error = MissingWeights if isinstance(err, FileNotFoundError) else DamagedWeights
             raise error(f"{_what(entry)} cannot be read: {path}: {err.strerror or err}") from None
@@ -333,6 +349,42 @@ def open_library(path: str | os.PathLike | None = None, read_only: Optional[bool
             Path(os.environ.get("XDG_DATA_HOME") or Path.home() / ".local" / "share") / "uav-tl" / "library"
         )
     return SQLiteLibrary(path, read_only=read_only)
+
+
+HEADER_BYTES_PER_TENSOR = 1024  # a safetensors header's JSON per tensor (name, dtype, shape, offsets) is far less
+HEADER_BYTES = 64 * 1024  # the header's length, metadata and slack
+
+
+def max_weights_bytes(network: dict) -> int:
+    """The largest weight file the network ``network`` can have: its parameters in the widest
+    dtype a weight may have (float64) plus a safetensors header. A network that describes no
+    network (a damaged index row) bounds nothing more than the header."""
+    try:
+        shapes = network_shapes(network)
+    except LibraryError:
+        return HEADER_BYTES
+    numel = sum(math.prod(shape) for shape in shapes.values())
+    return 8 * numel + HEADER_BYTES_PER_TENSOR * len(shapes) + HEADER_BYTES
+
+
+def read_bounded(path: Path, limit: int) -> bytes:
+    """The bytes of the regular file ``path``, at most ``limit`` of them; OSError (EINVAL or EFBIG,
+    one line) for anything else: a device, a pipe or a folder (a symlink is followed to what it
+    names), or a file over the limit. Opened without blocking (a FIFO) and never read past the limit."""
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise OSError(errno.EINVAL, "not a regular file", str(path))
+        if st.st_size > limit:
+            raise OSError(errno.EFBIG, f"{st.st_size} bytes, more than the {limit} its network can have", str(path))
+        with os.fdopen(os.dup(fd), "rb") as fh:
+            data = fh.read(limit + 1)
+    finally:
+        os.close(fd)
+    if len(data) > limit:  # grew while read
+        raise OSError(errno.EFBIG, f"more than the {limit} bytes its network can have", str(path))
+    return data
 
 
 def _what(entry: ModelEntry) -> str:

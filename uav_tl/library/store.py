@@ -95,10 +95,53 @@ class HistoryRecord:
     extra: dict = field(default_factory=dict)
 
 
+# the dtype every Q-network computes in: weights are loaded into it (load_state_dict casts), so they
+# are checked as it
+NETWORK_DTYPE = torch.float32
+# the floating-point dtypes a weight may be stored or uploaded in: the standard ones, which cast to
+# float32 as numbers (float8 and the other narrow formats have no NaN/inf checks in torch, so no)
+WEIGHT_DTYPES = (torch.float16, torch.bfloat16, torch.float32, torch.float64)
+
+
 def non_finite_tensors(state_dict: dict[str, torch.Tensor]) -> list[str]:
-    """Names of the floating-point tensors that hold a NaN or an infinity (a model with any is
-    never stored or served)."""
-    return [k for k, v in state_dict.items() if v.is_floating_point() and not bool(torch.isfinite(v).all())]
+    """Names of the tensors that hold a NaN or an infinity as the network's dtype, float32 (1e300
+    in float64 is inf there): a model with any is never stored or served. Tensors of a dtype
+    outside :data:`WEIGHT_DTYPES` are :func:`weight_dtype_problems`' business."""
+    return [
+        k
+        for k, v in sorted(state_dict.items())
+        if v.dtype in WEIGHT_DTYPES and not bool(torch.isfinite(v.to(NETWORK_DTYPE)).all())
+    ]
+
+
+def weight_dtype_problems(state_dict: dict[str, torch.Tensor]) -> list[str]:
+    """``"name (dtype)"`` of each tensor whose dtype is not one of :data:`WEIGHT_DTYPES`, by name."""
+    return [
+        f"{k} ({str(v.dtype).removeprefix('torch.')})"
+        for k, v in sorted(state_dict.items())
+        if v.dtype not in WEIGHT_DTYPES
+    ]
+
+
+def check_weight_values(state_dict: dict[str, torch.Tensor]) -> None:
+    """LibraryError (one line) unless every tensor of ``state_dict`` is of a standard floating-point
+    dtype (:data:`WEIGHT_DTYPES`) and finite once cast to the network's float32. The one check of
+    weights' values, at every door a model comes through: an O-RAN upload and a run's registration
+    (:meth:`ModelStore.add`, through :func:`check_weights`) and a load from the library
+    (:meth:`uav_tl.library.SQLiteLibrary.load_weights`, whatever the file's sha256 says)."""
+    wrong = weight_dtype_problems(state_dict)
+    if wrong:
+        allowed = ", ".join(str(d).removeprefix("torch.") for d in WEIGHT_DTYPES)
+        raise LibraryError(
+            f"the model's weights must be floating-point tensors ({allowed}), "
+            f"not {', '.join(wrong[:3])}{' ...' if len(wrong) > 3 else ''}"
+        )
+    nonfinite = non_finite_tensors(state_dict)
+    if nonfinite:
+        raise LibraryError(
+            f"the model's weights hold NaN or inf values ({', '.join(nonfinite[:3])}"
+            f"{' ...' if len(nonfinite) > 3 else ''}) as the network's float32; a diverged model is never stored"
+        )
 
 
 def network_shapes(network: dict) -> dict[str, tuple[int, ...]]:
@@ -136,19 +179,14 @@ def same_network(entry: "ModelEntry", network: Optional[dict]) -> bool:
 
 
 def check_weights(network: dict, state_dict: dict[str, torch.Tensor]) -> None:
-    """LibraryError (one line) unless ``state_dict`` maps names to finite tensors that are exactly
-    the declared network's, shape for shape."""
+    """LibraryError (one line) unless ``state_dict`` maps names to tensors that are exactly the
+    declared network's, shape for shape, with values a network can hold (:func:`check_weight_values`)."""
     if not isinstance(state_dict, dict):
         raise LibraryError(f"state_dict must be a dict of tensors, not {type(state_dict).__name__}")
     bad = [k for k, v in state_dict.items() if not isinstance(k, str) or not isinstance(v, torch.Tensor)]
     if bad:
         raise LibraryError(f"state_dict must map names to tensors; bad items: {', '.join(map(repr, bad[:5]))}")
-    nonfinite = non_finite_tensors(state_dict)
-    if nonfinite:
-        raise LibraryError(
-            f"the model's weights hold NaN or inf values ({', '.join(nonfinite[:3])}"
-            f"{' ...' if len(nonfinite) > 3 else ''}); a diverged model is never stored"
-        )
+    check_weight_values(state_dict)
     expected = network_shapes(network)
     got = {k: tuple(v.shape) for k, v in state_dict.items()}
     problems = [

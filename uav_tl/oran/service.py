@@ -223,7 +223,8 @@ class ORAN:
 
 
 def _upload_tensors(upload: ModelUpload) -> dict:
-    """The upload's weights as floating-point tensors (the library checks them against ``network``)."""
+    """The upload's weights as tensors (the library checks them against ``network``, their dtypes and
+    values as the network's float32 included: :func:`uav_tl.library.store.check_weights`)."""
     try:
         data = base64.b64decode(upload.weights_safetensors_b64, validate=True)
     except (binascii.Error, ValueError):
@@ -232,6 +233,4 @@ def _upload_tensors(upload: ModelUpload) -> dict:
         tensors = safetensors.torch.load(data)
     except (safetensors.SafetensorError, ValueError, RuntimeError, OverflowError) as err:
         raise Invalid(f"weights_safetensors_b64 is not a safetensors file: {str(err)[:200]}") from None
-    if not all(t.is_floating_point() for t in tensors.values()):
-        raise Invalid("the weights must be floating-point tensors")
     return tensors
