@@ -459,6 +459,52 @@ def test_a_generalist_upload_is_filed_with_its_cities(library):
         assert decide(client, "ottawa", PAPER_CITIES["ottawa"].as_dict())["n_candidates"] == 4  # not a candidate
 
 
+# a world each registered network reads (agent.network), small: the test is of the service, not of learning
+NETWORK_WORLDS = {
+    "mlp": WorldConfig(),
+    "cnn": WorldConfig(obs_mode="patch", patch_size=5),
+    "vin": WorldConfig(obs_mode="crop", crop_cells=7, crop_cell_m=20.0),
+}
+
+
+def test_every_registered_network_is_uploaded_and_dispatched(library):
+    """The upload schema's network kinds are NETWORKS' (it refused vin, the generalist's network,
+    with a 422): a model of each is stored, listed, and dispatched as bytes the UAV loads strictly
+    into its Q-network."""
+    from torchrl.data import Categorical
+
+    from uav_tl.agent import AgentConfig, make_agent
+    from uav_tl.agent.config import NETWORKS
+    from uav_tl.oran.deploy import verify_weights
+
+    assert sorted(NETWORK_WORLDS) == sorted(NETWORKS.names())  # a new network gets a row here
+    with ORAN(config(library)) as oran, TestClient(create_app(oran)) as client:
+        for name, world in NETWORK_WORLDS.items():
+            agent_cfg = AgentConfig(network=name, channels=[4], hidden=[16], plan_iterations=5)
+            agent = make_agent(agent_cfg, world, Categorical(4))
+            net, w = agent.network_signature(), agent.network_weights()
+            b64 = base64.b64encode(safetensors.torch.save(w)).decode()
+            r = client.post(
+                "/non-rt/library/models", json=_upload(network=net, weights_safetensors_b64=b64), headers=AUTH
+            )
+            assert r.status_code == 201, (name, r.text)
+            made = r.json()
+            assert made["network"] == net and library.get(made["id"]).network == net
+            r = client.get(f"/near-rt/models/{made['id']}/weights")
+            assert r.status_code == 200 and r.headers["x-model-sha256"] == made["weights_sha256"]
+            assert "loads into the Q-network" in verify_weights(r.content, made["weights_sha256"], net)
+            assert torch.equal(safetensors.torch.load(r.content)[next(iter(w))], w[next(iter(w))])
+        for bad, message in (
+            ({**NET, "kind": "transformer"}, "unknown network kind 'transformer' (available: mlp, cnn, vin)"),
+            ({**NET, "kind": "vin"}, "vin network"),  # a registered kind, but not a vin signature
+            ({**NET, "depth": {"a": 1}}, "network signature value 'depth'"),
+        ):
+            r = client.post("/non-rt/library/models", json=_upload(network=bad), headers=AUTH)
+            assert r.status_code == 422 and message in r.json()["detail"], r.text
+    kinds = client.app.openapi()["components"]["schemas"]["NetworkSignature"]["properties"]["kind"]
+    assert kinds["enum"] == ["mlp", "cnn", "vin"]
+
+
 # Non-RT RIC jobs ----------------------------------------------------------------------------------
 def test_job_store_recovery_after_a_restart(tmp_path):
     store = JobStore(tmp_path / "jobs.sqlite")

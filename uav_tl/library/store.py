@@ -157,6 +157,10 @@ def network_shapes(network: dict) -> dict[str, tuple[int, ...]]:
             net = build_network(network)
     except SignatureError as err:
         raise LibraryError(str(err)) from None
+    except (TypeError, ValueError, RuntimeError, OverflowError) as err:  # a plugin network's own constructor
+        raise LibraryError(
+            f"the network signature {network} describes no network: {type(err).__name__}: {err}"
+        ) from None
     return {k: tuple(v.shape) for k, v in net.state_dict().items()}
 
 

@@ -11,16 +11,27 @@ import operator
 import typing
 from typing import Annotated, Any, Literal, Optional, Union
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StringConstraints, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    StringConstraints,
+    TypeAdapter,
+    ValidationError,
+    model_validator,
+)
 
+from uav_tl.agent.config import NETWORKS
 from uav_tl.cities.catalog import builtin_names
 from uav_tl.cities.features import CityFeatures
 from uav_tl.continual.fedavg import CLConfig
+from uav_tl.names import SAFE_NAME_PATTERN
 from uav_tl.oran.errors import Invalid
 from uav_tl.ranges import field_range
 from uav_tl.transfer import ExperimentConfig
 
-CityName = Annotated[str, StringConstraints(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")]
+CityName = Annotated[str, StringConstraints(pattern=f"^{SAFE_NAME_PATTERN}$")]  # a city's name names files
 EntityId = Annotated[str, StringConstraints(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.~-]{0,127}$")]
 ConfigKey = Annotated[str, StringConstraints(pattern=r"^[a-z_][a-z0-9_]*(\.[a-z_][a-z0-9_]*){0,4}$", max_length=100)]
 Scalar = Union[bool, int, float, Annotated[str, StringConstraints(max_length=200)], None]
@@ -400,18 +411,72 @@ class JobOut(BaseModel):
     updated_at: float
 
 
-class NetworkSignature(Strict):
-    """A Q-network's signature (uav_tl.agent.network): kind ``mlp`` (the default) or ``cnn``."""
+def _registered_network(kind):
+    """A network kind registered in :data:`uav_tl.agent.config.NETWORKS` (``agent.network``), when
+    the request is validated: the built-in mlp, cnn and vin, and any a plugin registers."""
+    if not isinstance(kind, str) or kind not in NETWORKS:
+        raise ValueError(f"unknown network kind {kind!r} (available: {', '.join(NETWORKS.names())})")
+    return kind
 
-    kind: Literal["mlp", "cnn"] = "mlp"
+
+def _network_kinds_schema(schema: dict) -> None:
+    schema["enum"] = list(NETWORKS.names())  # what is registered when the schema is written
+
+
+SignatureKey = Annotated[str, StringConstraints(pattern=r"^[a-z_][a-z0-9_]{0,31}$")]
+SignatureValue = Union[
+    bool,
+    Annotated[int, Field(ge=-(2**31), le=2**31)],
+    Annotated[float, Field(allow_inf_nan=False, ge=-1e9, le=1e9)],
+    Annotated[str, StringConstraints(max_length=64)],
+    Annotated[list[Annotated[int, Field(ge=0, le=65_536)]], Field(max_length=16)],
+]
+
+
+class NetworkSignature(Strict):
+    """A Q-network's signature (:mod:`uav_tl.agent.network`): its ``kind``, one of the networks
+    registered in ``NETWORKS`` (``mlp``, the default, ``cnn``, ``vin``, and any a plugin adds), and
+    what it is built from. The keys of the built-in networks are declared here with their bounds;
+    a plugin network's own keys are taken as small numbers, flags, names or lists of sizes. Whether
+    the whole describes a network is the network's own check (``from_signature``): a signature that
+    describes none, or weights that do not fit it, are a 422."""
+
+    model_config = ConfigDict(extra="allow")
+
+    kind: Annotated[str, BeforeValidator(_registered_network)] = Field(
+        "mlp", json_schema_extra=_network_kinds_schema, description="a registered network (agent.network)"
+    )
     obs_dim: Int(ge=1, le=65_536)
     hidden: list[Int(ge=1, le=65_536)] = Field(min_length=1, max_length=8)
     n_actions: Int(ge=1, le=1024)
-    patch_size: Optional[Int(ge=1, le=64)] = Field(None, description="cnn: side of the map patch")
-    channels: Optional[list[Int(ge=1, le=1024)]] = Field(None, min_length=1, max_length=8, description="cnn")
+    patch_size: Optional[Int(ge=1, le=64)] = Field(None, description="cnn, vin: side of the map patch or crop")
+    channels: Optional[list[Int(ge=1, le=1024)]] = Field(None, min_length=1, max_length=8, description="cnn, vin")
     in_channels: Optional[Int(ge=1, le=64)] = Field(
         None, description="cnn over the crop: its image channels (2, or 5 with the coarse view)"
     )
+    iterations: Optional[Int(ge=1, le=10_000)] = Field(None, description="vin: Bellman updates per forward pass")
+    cell_m: Optional[Number(gt=0, le=10_000)] = Field(None, description="vin: metres between the crop's points")
+    scalars: Optional[Int(ge=1, le=1024)] = Field(None, description="vin: scalar features before the crop")
+    position_features: Optional[Int(ge=0, le=64)] = Field(None, description="vin: position wavelengths")
+
+    @model_validator(mode="after")
+    def _plugin_keys_are_small(self) -> "NetworkSignature":
+        extra = self.model_extra or {}
+        if len(extra) > 16:
+            raise ValueError(f"a network signature has at most 16 keys of its own, not {len(extra)}")
+        for key, value in extra.items():
+            for adapter, what in ((_SIGNATURE_KEY, "key"), (_SIGNATURE_VALUE, "value")):
+                try:
+                    adapter.validate_python(key if what == "key" else value, strict=True)
+                except ValidationError:
+                    raise ValueError(
+                        f"network signature {what} {key!r}: a name of lower-case letters, digits and '_' with a "
+                        "small number, a flag, a short name or a list of sizes"
+                    ) from None
+        return self
+
+
+_SIGNATURE_KEY, _SIGNATURE_VALUE = TypeAdapter(SignatureKey), TypeAdapter(SignatureValue)
 
 
 class ModelUpload(Strict):
