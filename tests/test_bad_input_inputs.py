@@ -26,8 +26,9 @@ from uav_tl.radio.builder import CacheWarning
 M_PER_DEG_LAT, M_PER_DEG_LON = 111195.0, 74403.0  # about 48 N
 
 
-def osm_text(bounds: str = "", far_node: bool = False) -> str:
-    """A 10 m x 10 m building near (48 N, 11 E), with optional <bounds> and a stray node 100 km away."""
+def osm_text(bounds: str = "", far_node: bool = False, tags: dict | None = None) -> str:
+    """A 10 m x 10 m building near (48 N, 11 E), with optional <bounds>, a stray node 100 km away and
+    more tags."""
     corners = [(0, 0), (10, 0), (10, 10), (0, 10)]
     nodes = "".join(
         f'<node id="{i}" lat="{48 + y / M_PER_DEG_LAT:.9f}" lon="{11 + x / M_PER_DEG_LON:.9f}"/>'
@@ -36,7 +37,9 @@ def osm_text(bounds: str = "", far_node: bool = False) -> str:
     if far_node:
         nodes += '<node id="9" lat="48.9" lon="12.0"/>'
     way = (
-        '<way id="1"><nd ref="1"/><nd ref="2"/><nd ref="3"/><nd ref="4"/><nd ref="1"/><tag k="building" v="yes"/></way>'
+        '<way id="1"><nd ref="1"/><nd ref="2"/><nd ref="3"/><nd ref="4"/><nd ref="1"/><tag k="building" v="yes"/>'
+        + "".join(f'<tag k="{k}" v="{v}"/>' for k, v in (tags or {}).items())
+        + "</way>"
     )
     return f"<?xml version='1.0'?><osm version='0.6'>{bounds}{nodes}{way}</osm>"
 
@@ -73,6 +76,33 @@ def test_the_limit_is_25_km2_and_a_small_window_on_huge_bounds_is_fine(tmp_path)
     assert city.heights.shape == (80, 80) and city.heights.max() > 0
     with pytest.raises(OsmError, match="the given window's area is 36.0 km²"):
         osm_city(path, window=Window(-3000, -3000, 6000, 6000, 5.0))
+
+
+@pytest.mark.parametrize(
+    "tags, height, bad",
+    [
+        ({"building:levels": "1e9"}, 9.0, "1 building:levels tags"),  # was 3e9 m, with no warning
+        ({"building:levels": "400"}, 9.0, "1 building:levels tags"),  # 1 200 m
+        ({"building:levels": "330", "roof:levels": "4"}, 9.0, "1 building:levels tags"),  # 1 002 m with its roof
+        ({"height": "3000000000"}, 9.0, "1 height tags"),
+        ({"height": "3000000000", "building:levels": "4"}, 12.0, "1 height tags"),
+        ({"height": "1e9 m", "building:levels": "1e9"}, 9.0, "1 height and 1 building:levels tags"),
+    ],
+)
+def test_a_building_taller_than_any_is_ignored_with_a_warning(tmp_path, tags, height, bad):
+    """Levels are bounded as heights are: a tag over 1 000 m (taller than any building) is ignored like
+    an unreadable one, counted, and ``cities show`` warns about it in one line."""
+    from uav_tl.cities.osm import MAX_BUILDING_HEIGHT_M, import_warnings
+
+    path = tmp_path / "tower.osm"
+    path.write_text(osm_text(tags=tags))
+    city = osm_city(path, window=Window(-200, -200, 400, 400, 5.0), n_stations=1)
+    assert city.heights.max() == pytest.approx(height) and city.features().max_height <= MAX_BUILDING_HEIGHT_M
+    (warning,) = [w for w in import_warnings(city.meta) if "give no height" in w]
+    assert warning.startswith(bad) and "over 1000 m" in warning and "\n" not in warning
+    ok = tmp_path / "ok.osm"
+    ok.write_text(osm_text(tags={"building:levels": "300"}))  # 900 m: tall, but a height a building can have
+    assert osm_city(ok, window=Window(-200, -200, 400, 400, 5.0), n_stations=1).heights.max() == 900.0
 
 
 # 2. the radio-map cache ------------------------------------------------------------------------

@@ -36,6 +36,10 @@ MIN_STATIONS = 2
 ALTITUDE_CLEARANCE_M = 20.0
 # `show` warns when an import lost more than this share of the file's buildings or footprint area
 LOSS_WARNING_SHARE = 0.2
+# no building is taller (the tallest, the Burj Khalifa, is 828 m): a height or building:levels tag
+# that says more (height=3000000000, building:levels=1e9) is a tag error, ignored like an
+# unreadable one (the next tag, else the default height), counted, and warned about by `show`
+MAX_BUILDING_HEIGHT_M = 1000.0
 _METRES = re.compile(r"^\s*(\d+(?:[.,]\d+)?)\s*(m|metres?|meters?)?\s*$", re.I)
 _FEET = re.compile(r"""^\s*(\d+(?:[.,]\d+)?)\s*(?:'|ft|feet)\s*(?:(\d+(?:[.,]\d+)?)\s*(?:"|in))?\s*$""", re.I)
 
@@ -59,7 +63,8 @@ class OsmBuildings:
     n_from_height_tag: int = 0
     n_from_levels: int = 0
     n_default_height: int = 0
-    n_bad_height_tag: int = 0  # unparsable height tags; those buildings fell back to levels/default
+    n_bad_height_tag: int = 0  # unparsable or too tall height tags; those buildings fell back to levels/default
+    n_bad_levels_tag: int = 0  # building:levels tags that give no height (unparsable, 0, over the limit): default
     default_height_m: float = 9.0  # the height of a building without height or levels tags
     skipped: dict[str, int] = field(default_factory=dict)  # reason -> number of footprints
 
@@ -74,6 +79,7 @@ class OsmBuildings:
             "n_from_levels": self.n_from_levels,
             "n_default_height": self.n_default_height,
             "n_bad_height_tag": self.n_bad_height_tag,
+            "n_bad_levels_tag": self.n_bad_levels_tag,
             "default_height_m": self.default_height_m,
             "skipped": dict(self.skipped),
         }
@@ -119,14 +125,15 @@ def project(lat, lon, origin_latlon: tuple[float, float]) -> tuple[np.ndarray, n
 
 
 def parse_height(value: str) -> float | None:
-    """Metres from an OSM ``height`` value ("12", "12.5 m", "12,5", "40'", "40 ft", "40'6\\""), else None."""
+    """Metres from an OSM ``height`` value ("12", "12.5 m", "12,5", "40'", "40 ft", "40'6\\""), else None
+    (also for 0 and for more than :data:`MAX_BUILDING_HEIGHT_M`)."""
     if m := _METRES.match(value):
         metres = float(m.group(1).replace(",", "."))
     elif m := _FEET.match(value):
         metres = 0.3048 * float(m.group(1).replace(",", ".")) + 0.0254 * float((m.group(2) or "0").replace(",", "."))
     else:
         return None
-    return metres if metres > 0 else None
+    return metres if 0 < metres <= MAX_BUILDING_HEIGHT_M else None
 
 
 def _parse_levels(value: str | None) -> float | None:
@@ -138,12 +145,14 @@ def _parse_levels(value: str | None) -> float | None:
 
 
 def building_height(tags: dict, level_height: float, default_levels: float) -> tuple[float, str]:
-    """(height m, where it came from: "height", "levels" or "default")."""
+    """(height m, where it came from: "height", "levels" or "default"). A tag that gives no height a
+    building can have (unreadable, 0, over :data:`MAX_BUILDING_HEIGHT_M`) is passed over."""
     if "height" in tags and (h := parse_height(tags["height"])) is not None:
         return h, "height"
     levels = _parse_levels(tags.get("building:levels"))
     if levels is not None and (levels := levels + (_parse_levels(tags.get("roof:levels")) or 0.0)) > 0:
-        return levels * level_height, "levels"
+        if levels * level_height <= MAX_BUILDING_HEIGHT_M:
+            return levels * level_height, "levels"
     return default_levels * level_height, "default"
 
 
@@ -283,6 +292,7 @@ def read_osm(
         result.buildings.append(Building(footprint, height))
         result.ids.append(osm_id)
         result.n_bad_height_tag += "height" in tags and source != "height"
+        result.n_bad_levels_tag += "building:levels" in tags and source == "default"
         result.n_from_height_tag += source == "height"
         result.n_from_levels += source == "levels"
         result.n_default_height += source == "default"
@@ -364,6 +374,16 @@ def import_warnings(meta: dict) -> list[str]:
         out.append(
             f"{meta['clipped_share']:.0%} of the footprint area lies outside the file's bounds and was cut off; "
             "use an extract whose <bounds> hold its buildings"
+        )
+    bad = {
+        "height": meta.get("n_bad_height_tag", 0),
+        "building:levels": meta.get("n_bad_levels_tag", 0),
+    }
+    if any(bad.values()):
+        out.append(
+            " and ".join(f"{n} {tag}" for tag, n in bad.items() if n)
+            + f" tags give no height a building can have (unreadable, 0 or over {MAX_BUILDING_HEIGHT_M:g} m) and "
+            "were ignored: those buildings take their next tag, else the default height"
         )
     n = meta.get("n_buildings", 0)
     if n and meta.get("n_default_height", 0) / n > 0.5:

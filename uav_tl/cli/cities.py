@@ -116,7 +116,8 @@ def format_summary(s: dict) -> list[str]:
             f"  buildings: {meta['n_buildings']} used, {sum(skipped.values())} skipped" + (f" ({why})" if why else ""),
             f"  heights: {meta['n_from_height_tag']} from height, {meta['n_from_levels']} from building:levels, "
             f"{meta['n_default_height']} default ({meta['default_height_m']:g} m)"
-            + (f"; {meta['n_bad_height_tag']} unreadable height tags" if meta.get("n_bad_height_tag") else ""),
+            + (f"; {meta['n_bad_height_tag']} unreadable height tags" if meta.get("n_bad_height_tag") else "")
+            + (f"; {meta['n_bad_levels_tag']} unreadable building:levels tags" if meta.get("n_bad_levels_tag") else ""),
             f"  footprints: {meta['footprint_area_m2']:,.0f} m2, {meta['clipped_share']:.0%} cut off at the bounds "
             f"({meta['n_cut_at_bounds']} buildings cut, {meta['n_outside_bounds']} wholly outside)",
         ]
