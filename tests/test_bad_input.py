@@ -20,6 +20,7 @@ import sys
 from contextlib import contextmanager
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from conftest import exit_message, small_config
@@ -314,3 +315,50 @@ def test_a_corrupt_checkpoint_is_one_line_and_left_alone(tmp_path, damage):
         Experiment(cfg, tmp_path)
     single_line(str(err.value))
     assert ckpt.read_bytes() == data
+
+
+# --- a diverging run: it finishes and says so --------------------------------------------------
+@pytest.mark.parametrize("lr", [1e6, 1e30])
+def test_a_diverging_run_stops_learning_finishes_and_says_so(tmp_path, capsys, lr):
+    """``agent.lr=1e6`` (or 1e30, both in range) made the td-errors inf and NaN; as priorities they
+    overflowed TorchRL's prioritized sampler (a 56-line OverflowError, no results.json). The step
+    that meets a loss or td-error that is not finite stops learning before it reaches the optimiser
+    or the sampler: the run evaluates, writes results.json with ``diverged`` and its checkpoint,
+    and a resumed run gives the same results."""
+    cfg = small_config(max_episodes=200)
+    cfg.agent.lr = lr
+    exp = Experiment(cfg, tmp_path / "run")
+    results = exp.run()
+    diverged = results["diverged"]
+    assert diverged is not None and "not finite" in diverged["reason"] and f"agent.lr={lr:g}" in diverged["reason"]
+    assert results["counters"]["episodes"] < 200 and results["counters"]["updates"] == diverged["updates"]
+    assert results["final"]["episodes"] == results["counters"]["episodes"]  # evaluated where it stopped
+    saved = json.loads((tmp_path / "run" / "results.json").read_text())
+    assert saved["diverged"] == diverged and saved["counters"] == results["counters"]
+    out = capsys.readouterr().out
+    assert f"training diverged at episode {diverged['episodes']}" in single_line(
+        next(line for line in out.splitlines() if "diverged" in line)
+    )
+    priorities = exp.agent.buffer._sampler._sum_tree  # nothing non-finite reached the sampler
+    assert np.isfinite(priorities.query(0, len(exp.agent.buffer)))
+    exp.agent.buffer.sample()  # and it still samples
+    cfg.resume = True
+    again = Experiment(cfg, tmp_path / "run").run()  # a diverged run resumed: its results only
+    assert again["counters"] == results["counters"] and again["diverged"] == diverged
+
+
+@pytest.mark.slow
+def test_a_diverging_command_line_run_exits_0_and_is_not_registered(tmp_path, monkeypatch, own_library, capsys):
+    from uav_tl.library import open_library
+
+    run_dir = tmp_path / "run"
+    monkeypatch.setattr(
+        sys, "argv", ["uav-tl", "+strategy=scratch", "+experiment=smoke", "agent.lr=1e6", f"hydra.run.dir={run_dir}"]
+    )
+    uav_tl.train.main()  # returns: exit status 0
+    out = capsys.readouterr().out
+    assert "(training DIVERGED at episode" in out and "was NOT registered in the library: training diverged" in out
+    results = json.loads((run_dir / "results.json").read_text())
+    assert results["diverged"] and "refused" in results["library_entry"]
+    library = open_library(own_library)
+    assert len(library) == 0 and len(library.history("synthetic_small")) == 1  # the run is in the history

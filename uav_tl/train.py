@@ -131,9 +131,12 @@ def run(cfg: DictConfig) -> dict:
         ) from None
     source = results.get("source")
     origin = f" from {source['label']}" if source else ""
+    diverged = results.get("diverged")
     print(
         f"[uav-tl] {results['city']} / {results['strategy']}{origin} / seed {results['seed']}: "
-        f"T_adapt = {results['t_adapt_episodes']} episodes; results in {run_dir}"
+        f"T_adapt = {results['t_adapt_episodes']} episodes"
+        + (f" (training DIVERGED at episode {diverged['episodes']} and stopped)" if diverged else "")
+        + f"; results in {run_dir}"
     )
     return results
 

@@ -12,7 +12,7 @@ __getattr__, __dir__, __all__ = lazy_exports(
     {
         "uav_tl.agent.config": ["AGENTS", "NETWORKS", "AgentConfig"],
         "uav_tl.agent.ddqn": ["DDQNAgent", "NetworkMismatch"],
-        "uav_tl.agent.interface": ["Agent", "make_agent", "network_signature_for", "observation_layout"],
+        "uav_tl.agent.interface": ["Agent", "Diverged", "make_agent", "network_signature_for", "observation_layout"],
         "uav_tl.agent.multistep": ["TerminalAwareMultiStep"],
         "uav_tl.agent.network": [
             "DuelingQ",

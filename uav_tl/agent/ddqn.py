@@ -30,6 +30,7 @@ from torchrl.modules import EGreedyModule, QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
 
 from uav_tl.agent.config import AgentConfig
+from uav_tl.agent.interface import Diverged
 from uav_tl.agent.multistep import TerminalAwareMultiStep
 from uav_tl.agent.network import build_network, describe_signature, signature_for
 from uav_tl.ranges import check_ranges
@@ -149,7 +150,14 @@ class DDQNAgent:
         self.store(rollout)
         if not (updates and self.ready):
             return []
-        return [self.update() for _ in range(max(1, rollout.numel() // frames_per_update))]
+        losses: list[float] = []
+        try:
+            for _ in range(max(1, rollout.numel() // frames_per_update)):
+                losses.append(self.update())
+        except Diverged as err:
+            err.losses = losses  # the steps taken before it
+            raise
+        return losses
 
     @property
     def ready(self) -> bool:
@@ -168,6 +176,12 @@ class DDQNAgent:
             loss = self.loss(batch)["loss"]  # writes td_error into the group (see _next_batch)
         else:
             loss = self._loss_compiled(batch)
+        if not bool(torch.isfinite(loss.detach()) & torch.isfinite(batch.get("td_error")).all()):
+            self._drop_sample()  # its td_errors are never priorities: the sampler's sums would overflow
+            raise Diverged(
+                f"the loss is {float(loss.detach())} (td-errors not finite) with agent.lr={self.cfg.lr:g}: the "
+                "Q-network diverged, so learning stopped before the step"
+            )
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         if self.cfg.grad_clip > 0:
@@ -229,13 +243,20 @@ class DDQNAgent:
         return self._batches.pop()
 
     def flush_priorities(self) -> None:
-        """Write the td_errors of the batches used so far back to the buffer; drop the rest."""
+        """Write the td_errors of the batches used so far back to the buffer; drop the rest. Only
+        finite ones reach the sampler (:meth:`update` stops at the first that is not)."""
         group, used = self._group, self._used
-        self._group, self._batches, self._used = None, [], 0
+        self._drop_sample()
         if group is None or used == 0:
             return
         rows = used * self.cfg.batch_size
-        self.buffer.update_tensordict_priority(group if rows == group.shape[0] else group[:rows])
+        used_rows = group if rows == group.shape[0] else group[:rows]
+        if not bool(torch.isfinite(used_rows.get("td_error")).all()):
+            return  # a diverged step's (never the case after update(), which raises first)
+        self.buffer.update_tensordict_priority(used_rows)
+
+    def _drop_sample(self) -> None:
+        self._group, self._batches, self._used = None, [], 0
 
     def _soft_update(self) -> None:
         """``SoftUpdate.step()`` as one foreach lerp: target <- target + tau (source - target)."""

@@ -23,6 +23,17 @@ from uav_tl.agent.network import signature_for
 from uav_tl.env.dynamics import MOVES, obs_dim_of, obs_layout
 
 
+class Diverged(ArithmeticError):
+    """What :meth:`Agent.learn` raises when a gradient step meets a loss or td-errors that are not
+    finite (e.g. ``agent.lr=1e6``): the Q-network diverged. :class:`~uav_tl.agent.DDQNAgent` raises
+    it before the step and before the td-errors become priorities (the prioritized sampler's sums
+    would overflow), so the replay buffer stays usable; the training run stops learning, finishes
+    and says so (:class:`uav_tl.training.Experiment`: ``results["diverged"]``). ``losses``: those of
+    the steps :meth:`Agent.learn` took before it."""
+
+    losses: list = []
+
+
 @runtime_checkable
 class Agent(Protocol):
     policy: TensorDictModuleBase  # acts while training (with exploration)

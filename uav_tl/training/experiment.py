@@ -24,7 +24,7 @@ from tensordict import TensorDict
 from torchrl.collectors import Collector
 from tqdm.auto import tqdm
 
-from uav_tl.agent import network_signature_for
+from uav_tl.agent import Diverged, network_signature_for
 from uav_tl.atomic import STORAGE_ERRNOS, StorageError, write_text
 from uav_tl.lock import FolderLock
 from uav_tl.radio import CityMap, city_map_for, city_maps_for
@@ -85,6 +85,8 @@ class Experiment:
             "confirmed_at_episodes": None,
         }
         self._stop = False
+        # set when learning diverged (Diverged: a loss or td-errors not finite): the run stops and says so
+        self.diverged: Optional[dict] = None
         self._saved_at_episodes: Optional[int] = None  # of the last checkpoint written or resumed from
         self.setup()
 
@@ -201,7 +203,10 @@ class Experiment:
                     cb.on_collected(self, batch)
                 eps = self.agent.epsilon
                 self.agent.on_episodes(c["episodes"])
-                losses = self.agent.learn(batch, cfg.train.frames_per_update, updates=not self.learning_paused)
+                try:
+                    losses = self.agent.learn(batch, cfg.train.frames_per_update, updates=not self.learning_paused)
+                except Diverged as err:
+                    losses = self._diverged(err)
                 c["updates"] += len(losses)
                 c["wall_s"] = time.perf_counter() - start
                 scalars = {"epsilon": eps, "frames": c["frames"], **episode_stats}
@@ -226,6 +231,8 @@ class Experiment:
                     break
         finally:
             bar.close()
+        if self.diverged is not None and (not self.curve or self.curve[-1]["episodes"] != c["episodes"]):
+            self.evaluate()  # what the diverged policy does, as the results' last point
         results = self.results()
         for cb in self.callbacks:  # they may add to the results (e.g. the library entry made)
             cb.on_end(self, results)
@@ -242,6 +249,19 @@ class Experiment:
             self.logger.log({"t_adapt_episodes": results["t_adapt_episodes"]}, step=c["episodes"])
         self.logger.close()
         return results
+
+    def _diverged(self, err: Diverged) -> list:
+        """Learning diverged: no more updates; the run evaluates what it has, writes its results
+        (``results["diverged"]``) and its checkpoint, and finishes, saying so here."""
+        c, losses = self.counters, list(err.losses)
+        updates = c["updates"] + len(losses)  # the steps before it count (the caller adds them)
+        self.diverged = {"episodes": c["episodes"], "frames": c["frames"], "updates": updates, "reason": str(err)}
+        print(
+            f"[uav-tl] WARNING: training diverged at episode {c['episodes']} (update {updates}): {err}; the run "
+            "stops here and its results say so (try a smaller agent.lr)",
+            flush=True,
+        )
+        return losses
 
     def _progress_line(self, success: float, eps: float) -> None:
         """One line of progress (``train.progress_every_s``): episodes, training success, the last
@@ -279,6 +299,7 @@ class Experiment:
         t, c = self.cfg.train, self.counters
         return (
             self._stop
+            or self.diverged is not None
             or c["episodes"] >= t.max_episodes
             or (t.max_wall_s > 0 and c["wall_s"] >= t.max_wall_s)
             or (t.stop_on_convergence and self.convergence["t_adapt_episodes"] is not None)
@@ -341,6 +362,8 @@ class Experiment:
                 **({"in_every_city": True} if cfg.cities else {}),
             },
             "counters": dict(self.counters),
+            # None, or where learning diverged and why (the run stopped there: Diverged)
+            "diverged": self.diverged,
             "final": self.curve[-1] if self.curve else None,
             "curve": self.curve,
             "optimal_cost_mean": float(self.evaluator.optimal_cost.mean()),
@@ -387,6 +410,7 @@ class Experiment:
             "counters": dict(self.counters),
             "curve": self.curve,
             "convergence": self.convergence,
+            "diverged": self.diverged,
             # plain tensors, numbers and strings only: the checkpoint loads without unpickling code
             "rng": {
                 "torch": torch.get_rng_state(),
@@ -423,6 +447,7 @@ class Experiment:
         self.counters.update(state["counters"])
         self.curve = list(state["curve"])
         self.convergence.update(state["convergence"])
+        self.diverged = state.get("diverged")  # a diverged run resumed: its results only
         self._saved_at_episodes = self.counters["episodes"]
         rng = state["rng"]
         torch.set_rng_state(rng["torch"])

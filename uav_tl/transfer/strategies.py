@@ -334,6 +334,8 @@ class LibraryRecorder(Callback):
         several = bool(cfg.cities)
         if weights:
             try:
+                if diverged := results.get("diverged"):  # finite weights, maybe, but not a model to start from
+                    raise LibraryError(f"training diverged at episode {diverged['episodes']}: {diverged['reason']}")
                 check_weights(exp.agent.network_signature(), weights)  # also when there is no city to store it under
                 entry = (
                     None
