@@ -24,6 +24,7 @@ import numpy as np
 import pytest
 import torch
 from conftest import exit_message, small_config
+from tensordict import TensorDict
 
 import uav_tl.train
 from uav_tl import atomic
@@ -65,6 +66,9 @@ RANGE_CASES = [
     ("agent.lr", float("nan"), "agent.lr=nan is not a finite number"),
     ("agent.lr", -1e-3, "agent.lr=-0.001 is outside its range > 0"),
     ("agent.hidden", [128, 0], "agent.hidden=[128, 0] (element 0) is outside its range >= 1"),
+    # in range one by one, but the buffer (small_config: 5 000) never holds a batch: 0 updates, silently
+    ("agent.batch_size", 10**9, "agent.batch_size=1000000000 is larger than the replay buffer (buffer_size=5000)"),
+    ("agent.learning_starts", 6000, "agent.learning_starts=6000 is larger than the replay buffer (buffer_size=5000)"),
     ("train.max_episodes", -5, "train.max_episodes=-5 is outside its range >= 0"),
     ("train.num_envs", 0, "train.num_envs=0 is outside its range >= 1"),
     ("train.num_envs", 10**9, "train.num_envs=1000000000 x train.frames_per_env=16 frames per collection"),
@@ -100,12 +104,41 @@ def test_the_defaults_and_every_shipped_config_are_in_range():
     assert range_errors(small_config()) == []
 
 
+def test_a_batch_larger_than_learning_starts_waits_for_one_batch():
+    """Allowed, by choice: the first update waits for max(learning_starts, batch_size) transitions
+    (learning_starts=0: as soon as a batch can be drawn), as AgentConfig documents."""
+    from torchrl.data import Categorical
+
+    from uav_tl.agent import make_agent
+
+    cfg = small_config()
+    cfg.agent.learning_starts, cfg.agent.batch_size, cfg.agent.n_steps = 0, 64, 1
+    assert range_errors(cfg) == []
+    agent = make_agent(cfg.agent, cfg.env, Categorical(4))
+    dim = agent.network_signature()["obs_dim"]
+    rollout = TensorDict(
+        {
+            "observation": torch.zeros(63, dim),
+            "action": torch.zeros(63, dtype=torch.long),
+            "next": {
+                "observation": torch.zeros(63, dim),
+                "reward": torch.zeros(63, 1),
+                **{k: torch.zeros(63, 1, dtype=torch.bool) for k in ("done", "terminated", "truncated")},
+            },
+        },
+        batch_size=[63],
+    )
+    assert agent.learn(rollout, frames_per_update=16) == [] and not agent.ready  # 63 < one batch
+    assert len(agent.learn(rollout[:1], frames_per_update=1)) == 1  # the 64th transition: the first update
+
+
 @pytest.mark.parametrize(
     "override, message",
     [
         ("agent.gamma=2", "uav-tl: agent.gamma=2.0 is outside its range (0, 1]"),
         ("train.num_envs=1000000000", "need about"),
         ("agent.lr=nan", "uav-tl: agent.lr=nan is not a finite number"),
+        ("agent.batch_size=1000000000", "uav-tl: agent.batch_size=1000000000 is larger than the replay buffer"),
     ],
 )
 def test_the_command_line_says_the_same_in_one_line(tmp_path, monkeypatch, override, message):
@@ -121,6 +154,7 @@ def test_the_command_line_says_the_same_in_one_line(tmp_path, monkeypatch, overr
         ({"agent.gamma": 2}, "agent.gamma=2: should be <= 1"),
         ({"agent.n_steps": 0}, "agent.n_steps=0: should be >= 1"),
         ({"train.num_envs": 10**9}, "need about"),
+        ({"agent.batch_size": 10**9}, "agent.batch_size=1000000000 is larger than the replay buffer"),
     ],
 )
 def test_an_oran_job_override_out_of_range_is_refused_when_submitted(overrides, message):

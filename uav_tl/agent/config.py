@@ -47,7 +47,9 @@ class AgentConfig:
         10, ge=1
     )  # multi-step return length (1 = one-step TD); the paper uses 30 (benchmarks/converge.py)
     buffer_size: int = bounded(100_000, ge=1)
-    learning_starts: int = bounded(5_000, ge=0)  # transitions in the buffer before the first update
+    # transitions in the buffer before the first update; the first update also waits for one batch,
+    # so learning starts at max(learning_starts, batch_size) transitions (0: as soon as a batch fits)
+    learning_starts: int = bounded(5_000, ge=0)
     batch_size: int = bounded(128, ge=1)  # the paper: 32 (docs/task.md, "The learner")
     alpha: float = bounded(0.6, ge=0)  # prioritisation exponent
     beta: float = bounded(0.4, ge=0, le=1)  # importance-sampling exponent
@@ -80,3 +82,16 @@ class AgentConfig:
     # about 15-60 s on the first update (2 CPU cores) and again when trainable parameters change
     # (fine-tuning's trunk freeze): benchmarks/update_throughput.py measures both.
     compile_loss: str = bounded("none", choices=("none", "eager", "aot_eager", "inductor"))
+
+    def range_errors(self) -> list[str]:
+        """What fits the ranges setting by setting but never lets the agent learn: a batch or a
+        learning start larger than the replay buffer, which never holds that many transitions
+        (the run trained with 0 updates and said nothing). ``batch_size > learning_starts`` is
+        fine: the first update waits for a full batch."""
+        return [
+            f"{key}={getattr(self, key)} is larger than the replay buffer (buffer_size={self.buffer_size}), which "
+            f"never holds that many transitions: no update would ever be taken (raise agent.buffer_size or lower "
+            f"agent.{key})"
+            for key in ("batch_size", "learning_starts")
+            if getattr(self, key) > self.buffer_size
+        ]
