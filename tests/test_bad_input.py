@@ -73,6 +73,8 @@ RANGE_CASES = [
     ("train.num_envs", 0, "train.num_envs=0 is outside its range >= 1"),
     ("train.num_envs", 10**9, "train.num_envs=1000000000 x train.frames_per_env=16 frames per collection"),
     ("eval.n_pairs", 0, "eval.n_pairs=0 is outside its range >= 1"),
+    # flown at once: it was OOM-killed (23 GB) with no message, the memory estimate left evaluation out
+    ("eval.n_pairs", 10**8, "and eval.n_pairs=100000000 evaluation pairs need about"),
     ("env.explore_starts", 1.5, "env.explore_starts=1.5 is outside its range [0, 1]"),
     ("env.reward.edge", "wall", "env.reward.edge='wall' is not one of fence, exit"),
     ("radio.load", 2.0, "radio.load=2.0 is outside its range [0, 1]"),
@@ -102,6 +104,26 @@ def test_a_setting_out_of_range_is_refused_before_anything_is_built(tmp_path, ke
 def test_the_defaults_and_every_shipped_config_are_in_range():
     assert range_errors(ExperimentConfig()) == []
     assert range_errors(small_config()) == []
+
+
+def test_the_memory_estimate_includes_the_evaluation_in_every_city():
+    """The evaluation flies eval.n_pairs UAVs at once in a world per city: its share of the estimate
+    grows with the pairs, the cities and the observation, above what was measured (3.4 kB a pair
+    for the default observation, 430 kB for a 31 x 31 crop read by vin)."""
+    from uav_tl.training.config import evaluation_memory_bytes, memory_estimate_bytes, training_memory_bytes
+
+    cfg = ExperimentConfig()
+    per_pair = evaluation_memory_bytes(cfg) / cfg.eval.n_pairs
+    assert 3.4e3 < per_pair < 6 * 3.4e3  # an mlp over the 5 x 5 patch: counted as if convolved
+    assert memory_estimate_bytes(cfg) == training_memory_bytes(cfg) + evaluation_memory_bytes(cfg)
+    cfg.eval.n_pairs *= 10
+    assert evaluation_memory_bytes(cfg) == pytest.approx(10 * per_pair * cfg.eval.n_pairs / 10)
+    crop = ExperimentConfig()
+    crop.env.obs_mode, crop.env.crop_cells, crop.env.crop_coarse_m, crop.agent.network = "crop", 31, 0.0, "vin"
+    crop_pair = evaluation_memory_bytes(crop) / crop.eval.n_pairs
+    assert 430e3 < crop_pair < 4 * 430e3
+    crop.cities = ["york", "ottawa", "beijing"]
+    assert evaluation_memory_bytes(crop) / crop.eval.n_pairs > 1.5 * crop_pair  # a world per city
 
 
 def test_a_batch_larger_than_learning_starts_waits_for_one_batch():
@@ -139,6 +161,7 @@ def test_a_batch_larger_than_learning_starts_waits_for_one_batch():
         ("train.num_envs=1000000000", "need about"),
         ("agent.lr=nan", "uav-tl: agent.lr=nan is not a finite number"),
         ("agent.batch_size=1000000000", "uav-tl: agent.batch_size=1000000000 is larger than the replay buffer"),
+        ("eval.n_pairs=100000000", "eval.n_pairs=100000000 evaluation pairs need about"),
     ],
 )
 def test_the_command_line_says_the_same_in_one_line(tmp_path, monkeypatch, override, message):
@@ -155,6 +178,7 @@ def test_the_command_line_says_the_same_in_one_line(tmp_path, monkeypatch, overr
         ({"agent.n_steps": 0}, "agent.n_steps=0: should be >= 1"),
         ({"train.num_envs": 10**9}, "need about"),
         ({"agent.batch_size": 10**9}, "agent.batch_size=1000000000 is larger than the replay buffer"),
+        ({"eval.n_pairs": 10**8}, "eval.n_pairs=100000000 evaluation pairs need about"),
     ],
 )
 def test_an_oran_job_override_out_of_range_is_refused_when_submitted(overrides, message):

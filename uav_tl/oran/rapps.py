@@ -62,7 +62,7 @@ def _merged(base, overrides: dict, what: str, which: str):
 
 def _in_range(cfg, what: str) -> None:
     """The job's whole config within its declared ranges (:mod:`uav_tl.ranges`), e.g. the memory
-    its collections and buffer would take."""
+    its collections, buffer and evaluation would take."""
     errors = range_errors(cfg)
     if errors:
         raise Invalid(f"{what}: {'; '.join(errors)}")

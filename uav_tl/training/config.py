@@ -18,7 +18,7 @@ from uav_tl.cities.catalog import CityConfig, city_arg_config, city_config_error
 from uav_tl.cities.city import CityError
 from uav_tl.cities.osm import is_osm_file, osm_city_name
 from uav_tl.env.config import WorldConfig
-from uav_tl.env.dynamics import obs_dim_of
+from uav_tl.env.dynamics import obs_dim_of, obs_layout
 from uav_tl.radio.config import RadioConfig
 from uav_tl.ranges import available_memory_bytes, bounded, gib
 from uav_tl.registry import Registry
@@ -100,17 +100,22 @@ class RunConfig:
         return cities_label(self.cities) if self.cities else self.city.name
 
     def range_errors(self) -> list[str]:
-        """What fits the ranges setting by setting but not the machine: the memory one collection
-        and the replay buffer take (an estimate; refused above half of the available memory)."""
+        """What fits the ranges setting by setting but not the machine: the memory one collection,
+        the replay buffer and the evaluation take (an estimate; refused above half of the available
+        memory)."""
         errors = self.cities_errors()
-        need = memory_estimate_bytes(self)
+        training, evaluation = training_memory_bytes(self), evaluation_memory_bytes(self)
+        need = training + evaluation
         available = available_memory_bytes()
         if available is None or need <= MEMORY_SHARE * available:
             return errors
+        n_cities = len(self.cities) or 1
         return errors + [
             f"train.num_envs={self.train.num_envs} x train.frames_per_env={self.train.frames_per_env} frames per "
-            f"collection and agent.buffer_size={self.agent.buffer_size} need about {gib(need)}, more than half of "
-            f"the {gib(available)} this machine has available"
+            f"collection, agent.buffer_size={self.agent.buffer_size} and eval.n_pairs={self.eval.n_pairs} "
+            f"evaluation pairs{f' in each of {n_cities} cities' if n_cities > 1 else ''} need about {gib(need)} "
+            f"({gib(training)} to train, {gib(evaluation)} to evaluate), more than half of the {gib(available)} "
+            "this machine has available"
         ]
 
     def cities_errors(self) -> list[str]:
@@ -151,8 +156,38 @@ MEMORY_SHARE = 0.5  # of the available memory one run may plan to use
 
 
 def memory_estimate_bytes(cfg: RunConfig) -> int:
+    """Bytes a run plans to hold: :func:`training_memory_bytes` plus :func:`evaluation_memory_bytes`."""
+    return training_memory_bytes(cfg) + evaluation_memory_bytes(cfg)
+
+
+def training_memory_bytes(cfg: RunConfig) -> int:
     """Bytes of one collected batch (the collector's, the n-step copy and the stored one) plus
     the full replay buffer: float32 observations and next observations and ~100 bytes of
     actions, rewards, flags and episode statistics per frame."""
     per_frame = 2 * 4 * obs_dim_of(cfg.env) + 100
     return per_frame * (3 * cfg.train.num_envs * cfg.train.frames_per_env + cfg.agent.buffer_size)
+
+
+# the greedy evaluation flies all eval.n_pairs UAVs at once, in a world of its own per city: per pair
+# the world's state and each step's tensordicts (about this many float32 copies of an observation)
+# and the Q-network's activations. Measured on this project's machines (2 cores, torch 2.14): about
+# 3.4 kB a pair for the default observation (33 features with a 5 x 5 patch, mlp [128, 128]) and
+# 430 kB for the generalist's (a 31 x 31 crop, vin with channels [16, 32]); the estimate is above
+# both (16 kB and 560 kB: an image is counted as convolved, whatever the network)
+EVAL_OBS_COPIES = 24
+EVAL_PAIR_BYTES = 1024  # costs, flags and records per pair
+
+
+def evaluation_memory_bytes(cfg: RunConfig) -> int:
+    """Bytes of the evaluation: ``eval.n_pairs`` UAVs flown at once, in each city of the run
+    (its world and the step's tensordicts, :data:`EVAL_OBS_COPIES` float32 observations a pair),
+    and the Q-network's activations for one city's pairs (float32: twice the hidden layers, and
+    for an observation with an image, twice its pixels times the convolutions' channels)."""
+    env, agent = cfg.env, cfg.agent
+    _, channels, side = obs_layout(
+        env.obs_mode, env.patch_size, env.crop_cells, env.crop_coarse_m, env.measurements, env.position_features
+    )
+    image = side * side * sum(agent.channels) if channels else 0
+    per_pair_state = 4 * EVAL_OBS_COPIES * obs_dim_of(env) + EVAL_PAIR_BYTES
+    per_pair_activations = 4 * 2 * (sum(agent.hidden) + image)
+    return cfg.eval.n_pairs * ((len(cfg.cities) or 1) * per_pair_state + per_pair_activations)
