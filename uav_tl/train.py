@@ -17,10 +17,12 @@ from __future__ import annotations
 
 import copy
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
+from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf, open_dict, read_write
 from omegaconf.errors import OmegaConfBaseException
 
@@ -141,18 +143,27 @@ def run(cfg: DictConfig) -> dict:
     return results
 
 
-def planned_run_dir(cfg: DictConfig) -> str | None:
-    """The run folder Hydra will create for this config (``hydra.run.dir`` resolved as Hydra resolves
-    it); None where it cannot be resolved outside Hydra's run (Hydra then reports it)."""
+@contextmanager
+def as_hydra_sees_it(cfg: DictConfig):
+    """Hydra's config set to ``cfg`` (a composition with its ``hydra`` node) while the block runs,
+    so that ``${hydra:...}`` resolves as in Hydra's run; restored after."""
     hydra_config = HydraConfig.instance()
     before = hydra_config.cfg
     try:
-        hydra_config.set_config(copy.deepcopy(cfg))  # for ${hydra:...} in the folder's name
-        return str(OmegaConf.select(cfg, "hydra.run.dir"))
-    except (OmegaConfBaseException, ValueError, AssertionError):
-        return None
+        hydra_config.set_config(copy.deepcopy(cfg))
+        yield
     finally:
         hydra_config.cfg = before
+
+
+def planned_run_dir(cfg: DictConfig) -> str | None:
+    """The run folder Hydra will create for this config (``hydra.run.dir`` resolved as Hydra resolves
+    it); None where it cannot be resolved outside Hydra's run (Hydra then reports it)."""
+    try:
+        with as_hydra_sees_it(cfg):
+            return str(OmegaConf.select(cfg, "hydra.run.dir"))
+    except (OmegaConfBaseException, ValueError, AssertionError):
+        return None
 
 
 def _hydra_value(text: str) -> str | None:
@@ -171,7 +182,13 @@ def claim_run_dir(cfg: DictConfig, argv: list[str]) -> tuple[str | None, list[st
     task = copy.deepcopy(cfg)
     with read_write(task), open_dict(task):
         del task["hydra"]
-    check_config(task)
+    try:
+        with as_hydra_sees_it(cfg):
+            check_config(task)
+    except OmegaConfBaseException:
+        pass  # a value only Hydra's run resolves (${hydra:runtime...}): the run checks the config
+    if OmegaConf.select(cfg, "hydra.mode") == RunMode.MULTIRUN:  # hydra.mode=MULTIRUN: no run folder
+        return None, argv
     run_dir = planned_run_dir(cfg)
     if run_dir is None:
         return None, argv
