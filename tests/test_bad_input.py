@@ -20,9 +20,11 @@ import sys
 from contextlib import contextmanager
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from conftest import exit_message, small_config
+from tensordict import TensorDict
 
 import uav_tl.train
 from uav_tl import atomic
@@ -64,10 +66,15 @@ RANGE_CASES = [
     ("agent.lr", float("nan"), "agent.lr=nan is not a finite number"),
     ("agent.lr", -1e-3, "agent.lr=-0.001 is outside its range > 0"),
     ("agent.hidden", [128, 0], "agent.hidden=[128, 0] (element 0) is outside its range >= 1"),
+    # in range one by one, but the buffer (small_config: 5 000) never holds a batch: 0 updates, silently
+    ("agent.batch_size", 10**9, "agent.batch_size=1000000000 is larger than the replay buffer (buffer_size=5000)"),
+    ("agent.learning_starts", 6000, "agent.learning_starts=6000 is larger than the replay buffer (buffer_size=5000)"),
     ("train.max_episodes", -5, "train.max_episodes=-5 is outside its range >= 0"),
     ("train.num_envs", 0, "train.num_envs=0 is outside its range >= 1"),
     ("train.num_envs", 10**9, "train.num_envs=1000000000 x train.frames_per_env=16 frames per collection"),
     ("eval.n_pairs", 0, "eval.n_pairs=0 is outside its range >= 1"),
+    # flown at once: it was OOM-killed (23 GB) with no message, the memory estimate left evaluation out
+    ("eval.n_pairs", 10**8, "and eval.n_pairs=100000000 evaluation pairs need about"),
     ("env.explore_starts", 1.5, "env.explore_starts=1.5 is outside its range [0, 1]"),
     ("env.reward.edge", "wall", "env.reward.edge='wall' is not one of fence, exit"),
     ("radio.load", 2.0, "radio.load=2.0 is outside its range [0, 1]"),
@@ -99,12 +106,62 @@ def test_the_defaults_and_every_shipped_config_are_in_range():
     assert range_errors(small_config()) == []
 
 
+def test_the_memory_estimate_includes_the_evaluation_in_every_city():
+    """The evaluation flies eval.n_pairs UAVs at once in a world per city: its share of the estimate
+    grows with the pairs, the cities and the observation, above what was measured (3.4 kB a pair
+    for the default observation, 430 kB for a 31 x 31 crop read by vin)."""
+    from uav_tl.training.config import evaluation_memory_bytes, memory_estimate_bytes, training_memory_bytes
+
+    cfg = ExperimentConfig()
+    per_pair = evaluation_memory_bytes(cfg) / cfg.eval.n_pairs
+    assert 3.4e3 < per_pair < 6 * 3.4e3  # an mlp over the 5 x 5 patch: counted as if convolved
+    assert memory_estimate_bytes(cfg) == training_memory_bytes(cfg) + evaluation_memory_bytes(cfg)
+    cfg.eval.n_pairs *= 10
+    assert evaluation_memory_bytes(cfg) == pytest.approx(10 * per_pair * cfg.eval.n_pairs / 10)
+    crop = ExperimentConfig()
+    crop.env.obs_mode, crop.env.crop_cells, crop.env.crop_coarse_m, crop.agent.network = "crop", 31, 0.0, "vin"
+    crop_pair = evaluation_memory_bytes(crop) / crop.eval.n_pairs
+    assert 430e3 < crop_pair < 4 * 430e3
+    crop.cities = ["york", "ottawa", "beijing"]
+    assert evaluation_memory_bytes(crop) / crop.eval.n_pairs > 1.5 * crop_pair  # a world per city
+
+
+def test_a_batch_larger_than_learning_starts_waits_for_one_batch():
+    """Allowed, by choice: the first update waits for max(learning_starts, batch_size) transitions
+    (learning_starts=0: as soon as a batch can be drawn), as AgentConfig documents."""
+    from torchrl.data import Categorical
+
+    from uav_tl.agent import make_agent
+
+    cfg = small_config()
+    cfg.agent.learning_starts, cfg.agent.batch_size, cfg.agent.n_steps = 0, 64, 1
+    assert range_errors(cfg) == []
+    agent = make_agent(cfg.agent, cfg.env, Categorical(4))
+    dim = agent.network_signature()["obs_dim"]
+    rollout = TensorDict(
+        {
+            "observation": torch.zeros(63, dim),
+            "action": torch.zeros(63, dtype=torch.long),
+            "next": {
+                "observation": torch.zeros(63, dim),
+                "reward": torch.zeros(63, 1),
+                **{k: torch.zeros(63, 1, dtype=torch.bool) for k in ("done", "terminated", "truncated")},
+            },
+        },
+        batch_size=[63],
+    )
+    assert agent.learn(rollout, frames_per_update=16) == [] and not agent.ready  # 63 < one batch
+    assert len(agent.learn(rollout[:1], frames_per_update=1)) == 1  # the 64th transition: the first update
+
+
 @pytest.mark.parametrize(
     "override, message",
     [
         ("agent.gamma=2", "uav-tl: agent.gamma=2.0 is outside its range (0, 1]"),
         ("train.num_envs=1000000000", "need about"),
         ("agent.lr=nan", "uav-tl: agent.lr=nan is not a finite number"),
+        ("agent.batch_size=1000000000", "uav-tl: agent.batch_size=1000000000 is larger than the replay buffer"),
+        ("eval.n_pairs=100000000", "eval.n_pairs=100000000 evaluation pairs need about"),
     ],
 )
 def test_the_command_line_says_the_same_in_one_line(tmp_path, monkeypatch, override, message):
@@ -120,6 +177,8 @@ def test_the_command_line_says_the_same_in_one_line(tmp_path, monkeypatch, overr
         ({"agent.gamma": 2}, "agent.gamma=2: should be <= 1"),
         ({"agent.n_steps": 0}, "agent.n_steps=0: should be >= 1"),
         ({"train.num_envs": 10**9}, "need about"),
+        ({"agent.batch_size": 10**9}, "agent.batch_size=1000000000 is larger than the replay buffer"),
+        ({"eval.n_pairs": 10**8}, "eval.n_pairs=100000000 evaluation pairs need about"),
     ],
 )
 def test_an_oran_job_override_out_of_range_is_refused_when_submitted(overrides, message):
@@ -152,13 +211,58 @@ def test_a_second_run_into_a_busy_folder_stops_naming_the_holder(tmp_path):
     Experiment(small_config(), tmp_path).close()  # free again once the first is done
 
 
+HOLDER_FILES = (".hydra/config.yaml", ".hydra/hydra.yaml", ".hydra/overrides.yaml", "config.resolved.yaml", "train.log")
+
+
+@contextmanager
+def a_running_holder(folder: Path):
+    """``folder`` as a run that is still training leaves it: its lock held (by this test process),
+    and the files Hydra and the run wrote at its start."""
+    (folder / ".hydra").mkdir(parents=True, exist_ok=True)
+    for name in HOLDER_FILES:
+        (folder / name).write_text(f"the holder's {name}: seed 0, agent.lr 0.0003\n")
+    with FolderLock(folder):
+        yield snapshot(folder)
+
+
+def test_a_refused_second_run_leaves_the_holders_files_byte_identical(tmp_path, monkeypatch):
+    """The lock is taken before Hydra writes its .hydra/*.yaml or appends to train.log: the second
+    run (another seed and lr) stops in one line and the holder's folder is as it was, byte for byte."""
+    with a_running_holder(tmp_path / "run") as before:
+        out = exit_message(
+            monkeypatch,
+            uav_tl.train.main,
+            "+strategy=scratch",
+            "+experiment=smoke",
+            f"hydra.run.dir={tmp_path / 'run'}",
+            "seed=7",
+            "agent.lr=0.01",
+        )
+        assert snapshot(tmp_path / "run") == before
+    assert f"is in use by another run (PID {os.getpid()})" in single_line(out)
+
+
 @pytest.mark.slow
 def test_a_second_process_into_a_busy_folder_exits_with_one_line(tmp_path):
-    with FolderLock(tmp_path):  # this test process holds the folder, as a running training would
-        out = train_smoke(f"hydra.run.dir={tmp_path}")
+    with a_running_holder(tmp_path) as before:  # this test process holds the folder, as a running training would
+        out = train_smoke(f"hydra.run.dir={tmp_path}", "seed=7")
+        assert snapshot(tmp_path) == before
     assert out.returncode != 0
     assert f"is in use by another run (PID {os.getpid()})" in single_line(out.stderr.strip().splitlines()[-1])
     assert not (tmp_path / "checkpoint.pt").exists()
+
+
+def test_the_lock_a_command_line_hands_over_is_adopted_once(tmp_path):
+    from uav_tl.lock import drop_handed_over
+
+    FolderLock(tmp_path).hand_over()  # as uav_tl.train.main does before Hydra
+    run = FolderLock(tmp_path / "." / "").acquire()  # the run's lock of the same folder adopts it
+    with pytest.raises(FolderLocked, match="in use by another run"):
+        FolderLock(tmp_path).acquire()  # handed over once: a second writer is refused
+    run.release()
+    FolderLock(tmp_path).hand_over()
+    drop_handed_over(tmp_path)  # the command stopped before its run: released
+    FolderLock(tmp_path).acquire().release()
 
 
 def test_a_run_folder_that_cannot_be_written_is_one_line(tmp_path):
@@ -269,3 +373,50 @@ def test_a_corrupt_checkpoint_is_one_line_and_left_alone(tmp_path, damage):
         Experiment(cfg, tmp_path)
     single_line(str(err.value))
     assert ckpt.read_bytes() == data
+
+
+# --- a diverging run: it finishes and says so --------------------------------------------------
+@pytest.mark.parametrize("lr", [1e6, 1e30])
+def test_a_diverging_run_stops_learning_finishes_and_says_so(tmp_path, capsys, lr):
+    """``agent.lr=1e6`` (or 1e30, both in range) made the td-errors inf and NaN; as priorities they
+    overflowed TorchRL's prioritized sampler (a 56-line OverflowError, no results.json). The step
+    that meets a loss or td-error that is not finite stops learning before it reaches the optimiser
+    or the sampler: the run evaluates, writes results.json with ``diverged`` and its checkpoint,
+    and a resumed run gives the same results."""
+    cfg = small_config(max_episodes=200)
+    cfg.agent.lr = lr
+    exp = Experiment(cfg, tmp_path / "run")
+    results = exp.run()
+    diverged = results["diverged"]
+    assert diverged is not None and "not finite" in diverged["reason"] and f"agent.lr={lr:g}" in diverged["reason"]
+    assert results["counters"]["episodes"] < 200 and results["counters"]["updates"] == diverged["updates"]
+    assert results["final"]["episodes"] == results["counters"]["episodes"]  # evaluated where it stopped
+    saved = json.loads((tmp_path / "run" / "results.json").read_text())
+    assert saved["diverged"] == diverged and saved["counters"] == results["counters"]
+    out = capsys.readouterr().out
+    assert f"training diverged at episode {diverged['episodes']}" in single_line(
+        next(line for line in out.splitlines() if "diverged" in line)
+    )
+    priorities = exp.agent.buffer._sampler._sum_tree  # nothing non-finite reached the sampler
+    assert np.isfinite(priorities.query(0, len(exp.agent.buffer)))
+    exp.agent.buffer.sample()  # and it still samples
+    cfg.resume = True
+    again = Experiment(cfg, tmp_path / "run").run()  # a diverged run resumed: its results only
+    assert again["counters"] == results["counters"] and again["diverged"] == diverged
+
+
+@pytest.mark.slow
+def test_a_diverging_command_line_run_exits_0_and_is_not_registered(tmp_path, monkeypatch, own_library, capsys):
+    from uav_tl.library import open_library
+
+    run_dir = tmp_path / "run"
+    monkeypatch.setattr(
+        sys, "argv", ["uav-tl", "+strategy=scratch", "+experiment=smoke", "agent.lr=1e6", f"hydra.run.dir={run_dir}"]
+    )
+    uav_tl.train.main()  # returns: exit status 0
+    out = capsys.readouterr().out
+    assert "(training DIVERGED at episode" in out and "was NOT registered in the library: training diverged" in out
+    results = json.loads((run_dir / "results.json").read_text())
+    assert results["diverged"] and "refused" in results["library_entry"]
+    library = open_library(own_library)
+    assert len(library) == 0 and len(library.history("synthetic_small")) == 1  # the run is in the history

@@ -8,6 +8,7 @@ import os
 import subprocess
 import sys
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,8 +26,9 @@ from uav_tl.radio.builder import CacheWarning
 M_PER_DEG_LAT, M_PER_DEG_LON = 111195.0, 74403.0  # about 48 N
 
 
-def osm_text(bounds: str = "", far_node: bool = False) -> str:
-    """A 10 m x 10 m building near (48 N, 11 E), with optional <bounds> and a stray node 100 km away."""
+def osm_text(bounds: str = "", far_node: bool = False, tags: dict | None = None) -> str:
+    """A 10 m x 10 m building near (48 N, 11 E), with optional <bounds>, a stray node 100 km away and
+    more tags."""
     corners = [(0, 0), (10, 0), (10, 10), (0, 10)]
     nodes = "".join(
         f'<node id="{i}" lat="{48 + y / M_PER_DEG_LAT:.9f}" lon="{11 + x / M_PER_DEG_LON:.9f}"/>'
@@ -35,7 +37,9 @@ def osm_text(bounds: str = "", far_node: bool = False) -> str:
     if far_node:
         nodes += '<node id="9" lat="48.9" lon="12.0"/>'
     way = (
-        '<way id="1"><nd ref="1"/><nd ref="2"/><nd ref="3"/><nd ref="4"/><nd ref="1"/><tag k="building" v="yes"/></way>'
+        '<way id="1"><nd ref="1"/><nd ref="2"/><nd ref="3"/><nd ref="4"/><nd ref="1"/><tag k="building" v="yes"/>'
+        + "".join(f'<tag k="{k}" v="{v}"/>' for k, v in (tags or {}).items())
+        + "</way>"
     )
     return f"<?xml version='1.0'?><osm version='0.6'>{bounds}{nodes}{way}</osm>"
 
@@ -72,6 +76,33 @@ def test_the_limit_is_25_km2_and_a_small_window_on_huge_bounds_is_fine(tmp_path)
     assert city.heights.shape == (80, 80) and city.heights.max() > 0
     with pytest.raises(OsmError, match="the given window's area is 36.0 km²"):
         osm_city(path, window=Window(-3000, -3000, 6000, 6000, 5.0))
+
+
+@pytest.mark.parametrize(
+    "tags, height, bad",
+    [
+        ({"building:levels": "1e9"}, 9.0, "1 building:levels tags"),  # was 3e9 m, with no warning
+        ({"building:levels": "400"}, 9.0, "1 building:levels tags"),  # 1 200 m
+        ({"building:levels": "330", "roof:levels": "4"}, 9.0, "1 building:levels tags"),  # 1 002 m with its roof
+        ({"height": "3000000000"}, 9.0, "1 height tags"),
+        ({"height": "3000000000", "building:levels": "4"}, 12.0, "1 height tags"),
+        ({"height": "1e9 m", "building:levels": "1e9"}, 9.0, "1 height and 1 building:levels tags"),
+    ],
+)
+def test_a_building_taller_than_any_is_ignored_with_a_warning(tmp_path, tags, height, bad):
+    """Levels are bounded as heights are: a tag over 1 000 m (taller than any building) is ignored like
+    an unreadable one, counted, and ``cities show`` warns about it in one line."""
+    from uav_tl.cities.osm import MAX_BUILDING_HEIGHT_M, import_warnings
+
+    path = tmp_path / "tower.osm"
+    path.write_text(osm_text(tags=tags))
+    city = osm_city(path, window=Window(-200, -200, 400, 400, 5.0), n_stations=1)
+    assert city.heights.max() == pytest.approx(height) and city.features().max_height <= MAX_BUILDING_HEIGHT_M
+    (warning,) = [w for w in import_warnings(city.meta) if "give no height" in w]
+    assert warning.startswith(bad) and "over 1000 m" in warning and "\n" not in warning
+    ok = tmp_path / "ok.osm"
+    ok.write_text(osm_text(tags={"building:levels": "300"}))  # 900 m: tall, but a height a building can have
+    assert osm_city(ok, window=Window(-200, -200, 400, 400, 5.0), n_stations=1).heights.max() == 900.0
 
 
 # 2. the radio-map cache ------------------------------------------------------------------------
@@ -222,9 +253,76 @@ def test_build_library_names_an_unknown_city_before_touching_the_library(tmp_pat
     ],
 )
 def test_other_config_errors_are_one_line_too(override, message):
-    from uav_tl.reproduce.__main__ import config_error
+    from uav_tl.cli.config_errors import config_error
 
     error = config_error("reproduce", [override])
     assert error is not None and message in error and "\n" not in error, error
     assert config_error("reproduce", ["preset=smoke", "jobs=1"]) is None
     assert config_error("reproduce", ["--help", override]) is None  # Hydra's own flags are left to Hydra
+
+
+# 4. names that would put folders and files elsewhere ----------------------------------------------
+EXTRACT = Path(__file__).parent / "data" / "munich-small.osm"
+ESCAPING = "is not a usable name: it names folders and files"
+SMALL = ["train.max_episodes=1", "train.num_envs=4"]  # were the name let through, a run of a moment
+
+
+@pytest.mark.parametrize(
+    "module, args, message",
+    [
+        ("uav_tl.train", ["+strategy=scratch", "city=york", "city.name=../../../x", *SMALL], "city.name='../../../x'"),
+        (
+            "uav_tl.train",
+            ["+strategy=scratch", "city=osm", f"city.osm_file={EXTRACT}", "city.name=../../../escaped_osm"]
+            + ["radio=analytic", *SMALL],
+            "city.name='../../../escaped_osm'",
+        ),
+        ("uav_tl.train", ["+strategy=scratch", "city=york", "city.name=/tmp/abs", *SMALL], "city.name='/tmp/abs'"),
+        ("uav_tl.train", ["-m", "+strategy=scratch", "city=york", "city.name=york,../../x", *SMALL], "'../../x'"),
+        ("uav_tl.continual", ["new_city=../../../x"], "new_city='../../../x'"),
+        ("uav_tl.reproduce", ["preset.name=../../../x"], "preset.name='../../../x'"),
+        ("uav_tl.reproduce", ["preset.experiments.paper.new_cities=[york,../../x]"], "new_cities='../../x'"),
+    ],
+    ids=["york", "osm", "absolute", "multirun", "continual", "reproduce preset", "reproduce city"],
+)
+def test_a_name_that_would_escape_is_refused_before_hydra_makes_a_folder(tmp_path, monkeypatch, module, args, message):
+    """``city.name=../../../x`` (and the other names that name folders) is refused in one line before
+    Hydra creates its run folder: nothing is made outside the working folder, nor in it, nor in the
+    radio-map cache or the library."""
+    cwd = tmp_path / "a" / "b" / "c"
+    cwd.mkdir(parents=True)
+    monkeypatch.chdir(cwd)
+    monkeypatch.setenv("UAV_TL_CACHE", str(cwd / "cache"))
+    main = importlib.import_module(module if module == "uav_tl.train" else f"{module}.__main__").main
+    out = exit_message(monkeypatch, main, *args)
+    assert message in out and ESCAPING in out and "\n" not in out, out
+    made = sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*"))
+    assert made == ["a", "a/b", "a/b/c"], made
+
+
+def test_a_city_named_to_escape_is_refused_wherever_it_is_used(tmp_path):
+    """Defence in depth: the same name check where a city is built, imported from a file, cached and
+    filed in the library (a caller of the Python API skips the command line's check)."""
+    from types import SimpleNamespace
+
+    from uav_tl.cities import CityConfig, build_city
+    from uav_tl.cities.city import CityError
+    from uav_tl.library import LibraryError, ModelEntry, SQLiteLibrary
+    from uav_tl.radio import RadioMapError
+
+    bad = "../../escaped"
+    with pytest.raises(CityError, match=ESCAPING):
+        build_city(CityConfig(name=bad, source="osm", osm_file=str(EXTRACT)))
+    with pytest.raises(CityError, match=ESCAPING):
+        osm_city(EXTRACT, name=bad)  # the importer's City checks its name
+    with pytest.raises(RadioMapError, match=ESCAPING):
+        GainMapCache(tmp_path / "cache").path(SimpleNamespace(name=bad), "0" * 20)
+    lib = SQLiteLibrary(tmp_path / "lib")
+    features = osm_city(EXTRACT).features().as_dict()
+    with pytest.raises(LibraryError, match=ESCAPING):
+        lib.add(
+            ModelEntry(city=bad, kind="city", features=features, network={"obs_dim": 4, "hidden": [4], "n_actions": 4}),
+            {},
+        )
+    assert len(lib) == 0 and list((tmp_path / "lib" / "weights").iterdir()) == []
+    assert not (tmp_path / "cache").exists()

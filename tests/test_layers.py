@@ -34,6 +34,7 @@ LAYERS = [
         "npzfile",
         "sionna_runtime",
         "lazy",
+        "names",
     },  # shared utilities
     {"cities"},
     {"radio"},

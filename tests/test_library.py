@@ -117,7 +117,7 @@ def test_weights_keep_dtype_layout_and_bits(tmp_path):
         "value.weight": base[1:2],
         "value.bias": torch.tensor([3.5], dtype=torch.float64),
         "advantage.weight": base[2:4].bfloat16(),
-        "advantage.bias": torch.arange(2),
+        "advantage.bias": base[4, 1:3],  # a view at an offset (integer weights are refused: test_bad_input_oran)
     }
     loaded = lib.load_weights(lib.add(entry("york", network={"obs_dim": 5, "hidden": [6], "n_actions": 2}), state).id)
     assert all(same_bits(loaded[k], v) for k, v in state.items())

@@ -32,7 +32,11 @@ def run():
     """A tiny world, an n-step prioritized agent and its collector, after two collections."""
     env_cfg = WorldConfig(obs_mode="relative")
     env = UAVWorld(make_map(np.zeros((20, 20))), env_cfg, Area(10, 10, 20, 20), Area(70, 70, 20, 20), num_envs=4)
-    agent = make_agent(AgentConfig(hidden=[8], n_steps=N_STEPS, buffer_size=256), env_cfg, env.action_spec_unbatched)
+    agent = make_agent(
+        AgentConfig(hidden=[8], n_steps=N_STEPS, buffer_size=256, learning_starts=32),
+        env_cfg,
+        env.action_spec_unbatched,
+    )
     collector = Collector(
         env, agent.policy, frames_per_batch=16, total_frames=-1, auto_register_policy_transforms=False
     )
