@@ -13,11 +13,18 @@ What is compared, at libraries of 10, 1 000 and 10 000 entries:
   (``latency_ms`` of each answer), i.e. the HTTP time minus transport and serialisation.
 * ``http_throughput_dps``: decisions per second with ``--threads`` client threads (one httpx
   client each) hammering the server for ``--seconds`` s: a bounded local load.
+* ``decision_p99_ms_under_uploads``: the HTTP decision round trip while the library is written to.
+  The server runs over a real SQLite library (four cities and M_G); ``--uploaders`` client threads
+  (8) each upload ``--uploads`` models (20) of one city through ``POST /non-rt/library/models``
+  while ``--deciders`` threads (4) keep asking for decisions in that city; the percentiles are over
+  the decisions made while uploads were running. Target: <= 25 ms on 2 cores, every upload stored.
+  ``decision_p99_ms_no_uploads`` is the same deciders' for ``--seconds`` s before the uploads start.
 
 Library entries are synthetic: n random cities as an in-memory [n, 6] feature matrix
 (:class:`~uav_tl.oran.near_rt.StaticCandidates`) plus M_G, with the default policy (tau 0.6,
 equal weights); queries cycle through 100 random cities. Both paths are checked to choose the same
-model. Targets: ``inprocess_p99_ms`` <= 1 and ``http_p99_ms`` <= 10 at every n. The last line of
+model. Targets: ``inprocess_p99_ms`` <= 1 and ``http_p99_ms`` <= 10 at every n (the synthetic
+library); ``decision_p99_ms_under_uploads`` <= 25 (the real one). The last line of
 output is one JSON object (``--save PATH`` also writes it to a file).
 
     python benchmarks/ric_latency.py --save benchmarks/results/ric_latency.json
@@ -40,6 +47,8 @@ SIZES = (10, 1_000, 10_000)
 LOW = [1e5, 0.1, 5.0, 20.0, 1, 30.0]  # FEATURE_NAMES order: area, coverage, mean h, max h, stations, altitude
 HIGH = [2e6, 0.9, 40.0, 300.0, 12, 200.0]
 FEATURES = ("area_m2", "coverage", "mean_height", "max_height", "n_stations", "uav_altitude")
+TOKEN = "ric-latency-benchmark"  # the upload load's write token (a loopback server of its own)
+UPLOAD_CITY = "beijing"
 
 
 def random_matrix(n: int, seed: int) -> np.ndarray:
@@ -76,13 +85,23 @@ def make_ric(n: int, seed: int, state: str):
 
 def serve(n: int, seed: int, port: int) -> None:
     """The server side: the RICs over a synthetic library of n entries, on 127.0.0.1:port."""
+    with tempfile.TemporaryDirectory() as state:
+        run_server(make_ric(n, seed, state), port)
+
+
+def serve_library(root: str, port: int) -> None:
+    """The server side of the upload load: the RICs over the real library at ``root``."""
+    from uav_tl.oran import ORAN, ORANConfig
+
+    run_server(ORAN(ORANConfig(library=root, token=TOKEN, run_jobs=False)), port)
+
+
+def run_server(ric, port: int) -> None:
     import uvicorn
 
     from uav_tl.oran.app import create_app
 
-    with tempfile.TemporaryDirectory() as state:
-        app = create_app(make_ric(n, seed, state))
-        uvicorn.run(app, host="127.0.0.1", port=port, log_level="warning", access_log=False)
+    uvicorn.run(create_app(ric), host="127.0.0.1", port=port, log_level="warning", access_log=False)
 
 
 def pct(xs, q) -> float:
@@ -118,28 +137,37 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def bench_http(n: int, seed: int, reps: int, threads: int, seconds: float) -> tuple[dict, list]:
+def start_server(*args: str) -> tuple[subprocess.Popen, str]:
+    """This script as the server process (``args`` say which), once it answers on its port. Its
+    log goes to a file (a pipe nobody reads would block the server once full)."""
     import httpx
 
     port = free_port()
+    log = tempfile.TemporaryFile("w+")
     server = subprocess.Popen(
-        [sys.executable, __file__, "--serve", str(n), "--seed", str(seed), "--port", str(port)],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
+        [sys.executable, __file__, *args, "--port", str(port)], stdout=subprocess.DEVNULL, stderr=log, text=True
     )
     url = f"http://127.0.0.1:{port}"
+    deadline = time.monotonic() + 120
+    while True:
+        try:
+            if httpx.get(url + "/a1-p/healthcheck", timeout=1).status_code == 200:
+                return server, url
+        except httpx.HTTPError:
+            pass
+        if server.poll() is not None or time.monotonic() > deadline:
+            server.kill()
+            server.wait()
+            log.seek(0)
+            raise RuntimeError(f"the server did not start: {log.read()[-2000:]}")
+        time.sleep(0.2)
+
+
+def bench_http(n: int, seed: int, reps: int, threads: int, seconds: float) -> tuple[dict, list]:
+    import httpx
+
+    server, url = start_server("--serve", str(n), "--seed", str(seed))
     try:
-        deadline = time.monotonic() + 120
-        while True:
-            try:
-                if httpx.get(url + "/a1-p/healthcheck", timeout=1).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            if server.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError(f"the server did not start: {server.stderr.read()[-2000:]}")
-            time.sleep(0.2)
         qs = queries(seed)
         bodies = [json.dumps({"city": f"q{i}", "features": q, "top_k": 10}).encode() for i, q in enumerate(qs)]
         headers = {"content-type": "application/json"}
@@ -191,21 +219,154 @@ def bench_http(n: int, seed: int, reps: int, threads: int, seconds: float) -> tu
     }, chosen
 
 
+def make_library(root: str) -> bytes:
+    """A real library at ``root`` (four cities and M_G) and the JSON body of one upload to it."""
+    import base64
+
+    import safetensors.torch
+    import torch
+
+    from uav_tl.agent.network import DuelingQNetwork
+    from uav_tl.cities import PAPER_CITIES
+    from uav_tl.env import WorldConfig
+    from uav_tl.env.dynamics import obs_dim
+    from uav_tl.library import ModelEntry, SQLiteLibrary
+
+    net = {"obs_dim": obs_dim(WorldConfig().obs_mode, WorldConfig().patch_size), "hidden": [128, 128], "n_actions": 4}
+    torch.manual_seed(0)
+    weights = DuelingQNetwork(net["obs_dim"], net["n_actions"]).state_dict()
+    lib = SQLiteLibrary(root)
+    for city, kind in (("birmingham", "city"), ("manchester", "city"), ("london", "city"), ("rosslyn", "city")):
+        lib.add(ModelEntry(city=city, kind=kind, features=PAPER_CITIES[city].as_dict(), network=net), weights)
+    york = PAPER_CITIES["york"].as_dict()
+    lib.add(ModelEntry(city="synthetic_average", kind="fallback", features=york, network=net), weights)
+    upload = {
+        "city": UPLOAD_CITY,
+        "features": PAPER_CITIES[UPLOAD_CITY].as_dict(),
+        "network": net,
+        "t_adapt_episodes": 500,
+        "weights_safetensors_b64": base64.b64encode(safetensors.torch.save(weights)).decode(),
+    }
+    return json.dumps(upload).encode()
+
+
+def bench_under_uploads(uploaders: int, uploads: int, deciders: int, quiet_s: float) -> dict:
+    """Decision latency while ``uploaders`` threads each upload ``uploads`` models of one city and
+    ``deciders`` threads ask for decisions in that city (a real library, over loopback HTTP); and,
+    first, the same deciders' for ``quiet_s`` seconds without uploads."""
+    import httpx
+
+    from uav_tl.cities import PAPER_CITIES
+    from uav_tl.library import SQLiteLibrary
+
+    with tempfile.TemporaryDirectory() as state:
+        root = os.path.join(state, "lib")
+        upload = make_library(root)
+        decision = json.dumps({"city": UPLOAD_CITY, "features": PAPER_CITIES[UPLOAD_CITY].as_dict()}).encode()
+        server, url = start_server("--serve-library", root)
+        headers = {"content-type": "application/json"}
+        auth = {**headers, "authorization": f"Bearer {TOKEN}"}
+        wall: dict[str, list[float]] = {"quiet": [], "uploads": []}
+        xapp: list[float] = []
+        failures: list[str] = []
+        phase = ["warm-up"]
+        stop = threading.Event()
+
+        def decide() -> None:
+            with httpx.Client(base_url=url, timeout=60) as c:
+                while not stop.is_set():
+                    t0 = time.perf_counter_ns()
+                    r = c.post("/near-rt/decisions", content=decision, headers=headers)
+                    ms = (time.perf_counter_ns() - t0) / 1e6
+                    if r.status_code != 200:
+                        failures.append(f"decision: {r.status_code} {r.text[:200]}")
+                    elif phase[0] in wall:
+                        wall[phase[0]].append(ms)
+                        if phase[0] == "uploads":
+                            xapp.append(r.json()["latency_ms"])
+
+        def add() -> None:
+            with httpx.Client(base_url=url, timeout=60) as c:
+                for _ in range(uploads):
+                    r = c.post("/non-rt/library/models", content=upload, headers=auth)
+                    if r.status_code != 201:
+                        failures.append(f"upload: {r.status_code} {r.text[:200]}")
+
+        try:
+            with httpx.Client(base_url=url, timeout=60) as c:  # warm up: the first decisions read the library
+                for _ in range(50):
+                    c.post("/near-rt/decisions", content=decision, headers=headers).raise_for_status()
+                before = c.get("/near-rt/stats").json()["breaches"]
+            readers = [threading.Thread(target=decide) for _ in range(deciders)]
+            writers = [threading.Thread(target=add) for _ in range(uploaders)]
+            for t in readers:
+                t.start()
+            time.sleep(0.5)
+            phase[0] = "quiet"
+            time.sleep(quiet_s)
+            phase[0] = "uploads"
+            t0 = time.perf_counter()
+            for t in writers:
+                t.start()
+            for t in writers:
+                t.join()
+            elapsed = time.perf_counter() - t0
+            phase[0] = "done"
+            stop.set()
+            for t in readers:
+                t.join()
+            with httpx.Client(base_url=url, timeout=60) as c:
+                breaches = c.get("/near-rt/stats").json()["breaches"] - before
+        finally:
+            stop.set()
+            server.terminate()
+            server.wait(30)
+        stored = len(SQLiteLibrary(root).list(city=UPLOAD_CITY))
+    if failures or stored != uploaders * uploads:
+        raise RuntimeError(
+            f"{len(failures)} failed request(s), {stored} of {uploaders * uploads} uploads stored: {failures[:3]}"
+        )
+    return {
+        "decision_p50_ms_no_uploads": pct(wall["quiet"], 50),
+        "decision_p99_ms_no_uploads": pct(wall["quiet"], 99),
+        "decision_p50_ms_under_uploads": pct(wall["uploads"], 50),
+        "decision_p99_ms_under_uploads": pct(wall["uploads"], 99),
+        "decision_max_ms_under_uploads": round(max(wall["uploads"]), 4),
+        "xapp_p99_ms_under_uploads": pct(xapp, 99),
+        "budget_breaches_under_uploads": breaches,
+        "decisions_under_uploads": len(wall["uploads"]),
+        "uploads_per_s": round(uploaders * uploads / elapsed, 1),
+        "uploaders": uploaders,
+        "uploads_per_uploader": uploads,
+        "deciders": deciders,
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reps", type=int, default=2000, help="timed decisions per size and path")
     ap.add_argument("--threads", type=int, default=4, help="client threads of the load test")
-    ap.add_argument("--seconds", type=float, default=3.0, help="duration of the load test per size")
+    ap.add_argument(
+        "--seconds", type=float, default=3.0, help="duration of the load test per size (and of the quiet decisions)"
+    )
+    ap.add_argument("--uploaders", type=int, default=8, help="uploader threads of the upload load")
+    ap.add_argument("--uploads", type=int, default=20, help="uploads per uploader thread")
+    ap.add_argument("--deciders", type=int, default=4, help="decision threads of the upload load")
+    ap.add_argument("--only-uploads", action="store_true", help="run the upload load only")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--save", help="also write the JSON result to this file")
     ap.add_argument("--serve", type=int, help=argparse.SUPPRESS)  # internal: the server process
+    ap.add_argument("--serve-library", help=argparse.SUPPRESS)
     ap.add_argument("--port", type=int, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.serve is not None:
         return serve(args.serve, args.seed, args.port)
+    if args.serve_library is not None:
+        return serve_library(args.serve_library, args.port)
     result: dict = {}
+    sizes = () if args.only_uploads else SIZES
     with tempfile.TemporaryDirectory() as state:
-        for n in SIZES:
+        for n in sizes:
             local, chosen_local = bench_inprocess(n, args.seed, args.reps, state)
             remote, chosen_remote = bench_http(n, args.seed, args.reps, args.threads, args.seconds)
             assert chosen_local == chosen_remote, f"in-process and HTTP decisions differ at n={n}"
@@ -218,10 +379,21 @@ def main() -> None:
                 f"{remote[f'http_throughput_dps_n{n}']} decisions/s with {args.threads} threads",
                 flush=True,
             )
-    result["throughput_threads"] = args.threads
-    result["throughput_seconds"] = args.seconds
-    result["inprocess_p99_target_met"] = all(result[f"inprocess_p99_ms_n{n}"] <= 1.0 for n in SIZES)
-    result["http_p99_target_met"] = all(result[f"http_p99_ms_n{n}"] <= 10.0 for n in SIZES)
+    if sizes:
+        result["throughput_threads"] = args.threads
+        result["throughput_seconds"] = args.seconds
+        result["inprocess_p99_target_met"] = all(result[f"inprocess_p99_ms_n{n}"] <= 1.0 for n in sizes)
+        result["http_p99_target_met"] = all(result[f"http_p99_ms_n{n}"] <= 10.0 for n in sizes)
+    loaded = bench_under_uploads(args.uploaders, args.uploads, args.deciders, args.seconds)
+    print(
+        f"under uploads ({args.uploaders} x {args.uploads} uploads, {args.deciders} decision threads): decision "
+        f"p50 {loaded['decision_p50_ms_under_uploads']} ms, p99 {loaded['decision_p99_ms_under_uploads']} ms "
+        f"(without uploads {loaded['decision_p99_ms_no_uploads']} ms), "
+        f"{loaded['budget_breaches_under_uploads']} budget breaches, {loaded['uploads_per_s']} uploads/s",
+        flush=True,
+    )
+    result.update(loaded)
+    result["under_uploads_target_met"] = loaded["decision_p99_ms_under_uploads"] <= 25.0
     result["cpu_count"] = os.cpu_count()
     line = json.dumps(result)
     if args.save:

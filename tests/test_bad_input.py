@@ -288,6 +288,70 @@ def test_a_read_only_run_folder_is_one_line(tmp_path, monkeypatch):
     assert "Read-only file system" in single_line(str(err.value))
 
 
+# --- a read-only library: refused before training, and a late failure loses nothing -----------
+def read_only_library(monkeypatch, root: Path) -> None:
+    """The library at ``root`` (created first) seen as on a read-only mount, whoever the user is
+    (root ignores chmod): the library asks os.access, which says no for writes inside it."""
+    from uav_tl.library import SQLiteLibrary
+
+    SQLiteLibrary(root)
+    real = os.access
+
+    def access(path, mode, **kw):
+        inside = isinstance(path, (str, os.PathLike)) and Path(path).is_relative_to(root)
+        return False if inside and mode & os.W_OK else real(path, mode, **kw)
+
+    monkeypatch.setattr(os, "access", access)
+
+
+def test_a_read_only_library_is_refused_before_training(tmp_path, monkeypatch):
+    """The default library.register=city / history=true on a read-only library: one line before
+    anything is built, not an exit after the whole budget; with both off the run only reads it."""
+    read_only_library(monkeypatch, tmp_path / "lib")
+    run = tmp_path / "run"
+    argv = ["+strategy=scratch", "+experiment=smoke", f"library.path={tmp_path / 'lib'}", f"hydra.run.dir={run}"]
+    message = single_line(exit_message(monkeypatch, uav_tl.train.main, *argv))
+    assert f"uav-tl: the model library at {tmp_path / 'lib'} is read-only: cannot keep what this run trains" in message
+    assert "(library.register=city, library.history=true)" in message and "library.register=none" in message
+    assert not (run / "checkpoint.pt").exists() and not (run / "results.json").exists()
+    from uav_tl.transfer.strategies import run_experiment
+
+    cfg = small_config(max_episodes=0)
+    cfg.library.path, cfg.library.register, cfg.library.history = str(tmp_path / "lib"), "none", False
+    assert run_experiment(cfg, run)["counters"]["episodes"] == 0  # nothing to write: it runs
+
+
+def test_a_library_that_fails_at_the_end_loses_neither_results_nor_checkpoint(tmp_path, monkeypatch):
+    """The library refuses the run's record after training (here: it became read-only meanwhile):
+    one line that says where the results are, results.json and the checkpoint written, and
+    resume=true records the finished run once the library can be written again."""
+    from uav_tl.library import SQLiteLibrary
+    from uav_tl.library.store import ReadOnlyLibrary
+    from uav_tl.transfer.strategies import run_experiment
+
+    cfg = small_config(max_episodes=20)
+    cfg.library.path = str(tmp_path / "lib")
+    real = SQLiteLibrary.add_history
+
+    def refused(self, record):
+        raise ReadOnlyLibrary(f"the model library at {self.root} is read-only: cannot add a history record")
+
+    monkeypatch.setattr(SQLiteLibrary, "add_history", refused)
+    with pytest.raises(ReadOnlyLibrary) as err:
+        run_experiment(cfg, tmp_path / "run")
+    message = single_line(str(err.value))
+    assert (
+        "cannot add a history record" in message and f"are in {tmp_path / 'run'}: rerun it with resume=true" in message
+    )
+    saved = json.loads((tmp_path / "run" / "results.json").read_text())
+    assert saved["counters"]["episodes"] >= 20 and (tmp_path / "run" / "checkpoint.pt").exists()
+    monkeypatch.setattr(SQLiteLibrary, "add_history", real)
+    cfg.resume = True
+    again = run_experiment(cfg, tmp_path / "run")  # the finished run: its results, recorded now
+    history = SQLiteLibrary(tmp_path / "lib").history()
+    assert again["counters"] == saved["counters"] and [h.run_dir for h in history] == [str(tmp_path / "run")]
+
+
 # --- a full disk: the last good checkpoint and the results survive ----------------------------
 @contextmanager
 def full_disk(monkeypatch, when):

@@ -261,7 +261,7 @@ def test_a_training_run_whose_model_does_not_fit_is_recorded_as_refused(library,
         agent = SimpleNamespace(network_weights=weights, network_signature=lambda s=signature: s)
         exp = SimpleNamespace(cfg=cfg, agent=agent, run_dir=Path("runs/x"))
         results = {"final": final, "t_adapt_episodes": 300, "curve": [], "finetune_dip": None}
-        LibraryRecorder(library, StartingPoint("scratch"), PAPER_CITIES["york"]).on_end(exp, results)
+        LibraryRecorder(library, StartingPoint("scratch"), PAPER_CITIES["york"]).on_saved(exp, results)
         assert message in one_line(results["library_entry"]["refused"])
         assert "NOT registered" in capsys.readouterr().out
     assert library.list() == before and len(library.history("york")) == 2  # the runs are in the history
@@ -488,4 +488,11 @@ def test_the_service_serves_a_read_only_library(read_only, tmp_path):
         assert client.get(f"/near-rt/decisions/{r.json()['decision_id']}/model").status_code == 200
         r = client.post("/non-rt/library/models", json=_upload(), headers=AUTH)
         assert r.status_code == 409 and "is read-only" in one_line(r.json()["detail"])
+        for kind, body, what in (  # refused when submitted, not failed after the training
+            ("tl", {"city": "ottawa", "episodes": 10}, "store the model a TL job trains"),
+            ("cl", {"city": "ottawa", "rounds": 1}, "store the M_G version a CL job makes"),
+        ):
+            r = client.post(f"/non-rt/jobs/{kind}", json=body, headers=AUTH)
+            assert r.status_code == 409 and f"is read-only: cannot {what}" in one_line(r.json()["detail"]), r.text
+        assert client.get("/non-rt/jobs").json() == []
     assert stored(SQLiteLibrary(root)) == before

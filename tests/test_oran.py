@@ -8,6 +8,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import asdict
 
@@ -141,11 +142,61 @@ def test_scores_are_sorted_and_cut_to_top_k(client):
 
 
 def test_library_changes_are_seen_without_a_restart(ric, library):
+    """Another writer's change is noticed by the next decision, which has the library re-read in the
+    background and is served the snapshot in memory meanwhile; the new one replaces it whole."""
     before = ric.decide("york", PAPER_CITIES["york"])
     twin = add(SQLiteLibrary(library.root), "york_twin", features=york())  # another writer, same library
+    assert before["n_candidates"] == 4 and ric.decide("york", PAPER_CITIES["york"])["n_candidates"] in (4, 5)
+    _until(lambda: ric.decide("york", PAPER_CITIES["york"])["n_candidates"] == 5, timeout=10)
     after = ric.decide("york", PAPER_CITIES["york"])
-    assert before["n_candidates"] == 4 and after["n_candidates"] == 5
     assert after["model"]["id"] == twin.id and after["best_score"] == pytest.approx(1.0)
+
+
+def test_decisions_do_not_wait_for_uploads_or_re_reads(library, monkeypatch):
+    """Uploads (8 threads) while 4 threads decide: every upload is stored and served once its call
+    returns, and no decision waits for a write or for the library's re-read. Reading the library is
+    made 50 ms slow here: a decision that waited for a re-read (as each did that found the index
+    changed, when it re-read it itself) would take that long; one served from memory takes well
+    under a millisecond on an idle machine."""
+    slow = SQLiteLibrary.similarity_entries
+
+    def similarity_entries(self, *args, **kw):
+        time.sleep(0.05)
+        return slow(self, *args, **kw)
+
+    monkeypatch.setattr(SQLiteLibrary, "similarity_entries", similarity_entries)
+    with ORAN(config(library)) as oran:
+        oran.decide("beijing", PAPER_CITIES["beijing"])
+        per_writer, latencies, errors = 5, [], []
+        stop = threading.Event()
+
+        def decide():
+            while not stop.is_set():
+                latencies.append(oran.decide("beijing", PAPER_CITIES["beijing"])["latency_ms"])
+                time.sleep(0.002)
+
+        def upload():
+            try:
+                for _ in range(per_writer):
+                    oran.add_model(**_upload(t_adapt_episodes=500))
+                    served = oran.decide("ottawa", PAPER_CITIES["ottawa"])["scores"]
+                    assert "beijing" in {s["city"] for s in served}  # served once the upload returns
+            except Exception as err:  # noqa: BLE001 -- reported below
+                errors.append(err)
+
+        deciders = [threading.Thread(target=decide) for _ in range(4)]
+        writers = [threading.Thread(target=upload) for _ in range(8)]
+        for t in deciders + writers:
+            t.start()
+        for t in writers:
+            t.join()
+        stop.set()
+        for t in deciders:
+            t.join()
+        refreshes = oran.near_rt.candidates.refreshes
+    assert not errors and len(library.list(city="beijing")) == 8 * per_writer
+    assert refreshes < 8 * per_writer  # uploads that ask together share one re-read
+    assert len(latencies) > 20 and float(np.median(latencies)) < 25  # half the slow re-read
 
 
 def test_dispatch_serves_the_stored_weights(client, library):
@@ -266,8 +317,9 @@ def test_learned_weights_are_enforced_once_the_history_allows(ric, library):
                     },
                 )
             )
-    d = ric.decide("york", PAPER_CITIES["york"])  # the library changed: the policy is enforced again
-    assert ric.policy_status(SEL, "learned")["enforceStatus"] == "ENFORCED"
+    ric.decide("york", PAPER_CITIES["york"])  # the library changed: re-read, and the policy enforced again
+    _until(lambda: ric.policy_status(SEL, "learned")["enforceStatus"] == "ENFORCED", timeout=10)
+    d = ric.decide("york", PAPER_CITIES["york"])
     assert d["weights_mode"] == "learned" and d["policy_instance_id"] == "learned"
     assert d["weights"] == pytest.approx(asdict(learned_weights(library)))
 

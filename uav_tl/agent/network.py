@@ -21,7 +21,9 @@ needed to build the network again (:func:`build_network`). An MLP's signature is
 
 from __future__ import annotations
 
+import copy
 import inspect
+import json
 import math
 import numbers
 from collections.abc import Sequence
@@ -543,10 +545,32 @@ def build_network(sig: dict) -> DuelingQ:
     return NETWORKS.get(signature_kind(sig)).from_signature(sig)
 
 
+_LAYOUTS: dict = {}  # (network class, signature as JSON) -> (canonical signature, state_dict layout)
+
+
+def network_layout(sig: dict) -> tuple[dict, dict[str, tuple[int, ...]]]:
+    """The canonical signature and the state_dict layout (name -> shape) of the network ``sig``
+    describes; :class:`SignatureError` if it describes none. Built once per signature on the meta
+    device (no memory, no initialisation) and remembered, so a library that checks every upload and
+    re-reads its index does not build networks again and again."""
+    cls = NETWORKS.get(signature_kind(sig))
+    try:
+        key = (cls, json.dumps(sig, sort_keys=True))
+    except (TypeError, ValueError):  # not JSON: checked, not remembered
+        key = None
+    found = _LAYOUTS.get(key)
+    if found is None:
+        with torch.device("meta"):
+            net = cls.from_signature(sig)
+        found = (net.signature(), {k: tuple(v.shape) for k, v in net.state_dict().items()})
+        if key is not None and len(_LAYOUTS) < 1024:
+            _LAYOUTS[key] = found
+    return copy.deepcopy(found[0]), dict(found[1])
+
+
 def canonical_signature(sig: dict) -> dict:
     """The signature as its network writes it (e.g. ``kind: mlp`` dropped, numbers as ints)."""
-    with torch.device("meta"):
-        return build_network(sig).signature()
+    return network_layout(sig)[0]
 
 
 def describe_signature(sig) -> str:

@@ -63,6 +63,7 @@ def update_fallback(
 ) -> ModelEntry:
     cl = cl or CLConfig()
     library = library or open_library()
+    library.check_writable("store the new M_G version this run makes")  # before it trains
     mg = library.fallback()
     if mg is None:
         raise LibraryMissing(f"continual learning needs the fallback model M_G; train it with `{BUILD_HINT}`")

@@ -27,6 +27,7 @@ import math
 import os
 import sqlite3
 import stat
+import threading
 import time
 import uuid
 from contextlib import contextmanager
@@ -56,6 +57,7 @@ BUSY_TIMEOUT_S = 30.0
 ORPHAN_MIN_AGE_S = 60.0  # longer than a writer may wait for the lock between its file and its row
 JSON_FIELDS = frozenset({"features", "config", "curve", "network", "extra"})
 MODEL_COLUMNS = tuple(f.name for f in fields(ModelEntry))
+_PINNED = threading.local()  # per thread: {id(library): the connection of its read_snapshot()}
 HISTORY_COLUMNS = tuple(f.name for f in fields(HistoryRecord))
 
 SCHEMA = (
@@ -105,7 +107,7 @@ class SQLiteLibrary(ModelStore):
         return f"SQLiteLibrary({str(self.root)!r}{', read_only=True' if self.read_only else ''})"
 
     def add(self, entry: ModelEntry, state_dict: dict[str, torch.Tensor]) -> ModelEntry:
-        self._writable("add a model")
+        self.check_writable("add a model")
         entry = checked_entry(entry)
         check_weights(entry.network, state_dict)
         values = _model_values(entry)
@@ -170,7 +172,7 @@ class SQLiteLibrary(ModelStore):
             return conn.execute("SELECT COUNT(*) FROM models").fetchone()[0]
 
     def add_history(self, record: HistoryRecord) -> None:
-        self._writable("add a history record")
+        self.check_writable("add a history record")
         values = {
             c: _dumps(c, getattr(record, c)) if c == "extra" else _scalar(getattr(record, c)) for c in HISTORY_COLUMNS
         }
@@ -190,7 +192,7 @@ class SQLiteLibrary(ModelStore):
 
     def gc(self, min_age_s: float = ORPHAN_MIN_AGE_S) -> list[Path]:
         """Remove weight files without an index row, and stale temporary files, older than ``min_age_s``."""
-        self._writable("remove orphan files")
+        self.check_writable("remove orphan files")
         with self._connection() as conn:
             known = {r[0] for r in conn.execute("SELECT id FROM models")}
         removed = []
@@ -213,7 +215,7 @@ class SQLiteLibrary(ModelStore):
             found = "; ".join(rows[:3]).replace("\n", " ") + (" ..." if len(rows) > 3 else "")
             raise LibraryError(f"model library index {self.index_path} is damaged (quick_check: {found})")
 
-    def _writable(self, what: str) -> None:
+    def check_writable(self, what: str) -> None:
         if self.read_only:
             raise ReadOnlyLibrary(f"the model library at {self.root} is read-only: cannot {what}")
 
@@ -240,8 +242,34 @@ class SQLiteLibrary(ModelStore):
         return [_entry({c: r[c] for c in MODEL_COLUMNS}) for r in rows]
 
     @contextmanager
+    def read_snapshot(self) -> Iterator[None]:
+        """Inside the block, this thread's reads of the library see one state of it: one SQLite read
+        transaction (in WAL mode a snapshot, which writers neither wait for nor change)."""
+        pinned = _PINNED.__dict__.setdefault("connections", {})
+        if id(self) in pinned:  # nested: the outer snapshot
+            yield
+            return
+        with self._connection() as conn:
+            conn.execute("BEGIN")
+            conn.execute("SELECT COUNT(*) FROM schema_version").fetchone()  # the first read starts the snapshot
+            pinned[id(self)] = conn
+            try:
+                yield
+            finally:
+                del pinned[id(self)]
+                conn.execute("ROLLBACK")
+
+    @contextmanager
     def _connection(self) -> Iterator[sqlite3.Connection]:
-        """A fresh autocommit connection; sqlite errors come out as one-line LibraryErrors."""
+        """A fresh autocommit connection (inside :meth:`read_snapshot`, its connection); sqlite errors
+        come out as one-line LibraryErrors."""
+        pinned = getattr(_PINNED, "connections", {}).get(id(self))
+        if pinned is not None:
+            try:
+                yield pinned
+            except sqlite3.Error as err:
+                raise LibraryError(f"model library index {self.index_path}: {err} ({type(err).__name__})") from None
+            return
         conn = None
         try:
             if self._uri is not None:

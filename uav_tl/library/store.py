@@ -15,7 +15,7 @@ from typing import Optional
 import safetensors.torch
 import torch
 
-from uav_tl.agent.network import SignatureError, build_network, canonical_signature
+from uav_tl.agent.network import SignatureError, canonical_signature, network_layout
 from uav_tl.cities.features import FEATURE_NAMES
 from uav_tl.names import name_error
 
@@ -153,15 +153,13 @@ def network_shapes(network: dict) -> dict[str, tuple[int, ...]]:
             "'n_actions': ...} (the agent's network_signature())"
         )
     try:
-        with torch.device("meta"):  # the layout only: no memory, no initialisation
-            net = build_network(network)
+        return network_layout(network)[1]
     except SignatureError as err:
         raise LibraryError(str(err)) from None
     except (TypeError, ValueError, RuntimeError, OverflowError) as err:  # a plugin network's own constructor
         raise LibraryError(
             f"the network signature {network} describes no network: {type(err).__name__}: {err}"
         ) from None
-    return {k: tuple(v.shape) for k, v in net.state_dict().items()}
 
 
 def of_network(entries, network: Optional[dict]) -> list["ModelEntry"]:
@@ -291,6 +289,14 @@ def best_of(entries: list[ModelEntry]) -> Optional[ModelEntry]:
 
 class ModelStore(abc.ABC):
     """A persistent set of models plus a transfer history. Queries return entries ordered by creation."""
+
+    read_only: bool = False  # a store that refuses every write (a library on a read-only mount)
+
+    def check_writable(self, what: str) -> None:
+        """:class:`ReadOnlyLibrary` (one line) if this store refuses writes; ``what``: the write that
+        would be refused, for the message ("cannot <what>"). Runs call it before they train."""
+        if self.read_only:
+            raise ReadOnlyLibrary(f"the model library is read-only: cannot {what}")
 
     @abc.abstractmethod
     def add(self, entry: ModelEntry, state_dict: dict[str, torch.Tensor]) -> ModelEntry:

@@ -2,9 +2,11 @@
 
 * :class:`LibraryCandidates` keeps what selection needs in memory: one model per library city
   (the library's best, :meth:`ModelStore.similarity_entries`) as an [n, 6] feature matrix, plus
-  M_G. It is rebuilt when the library's index changes (a ``stat`` of its SQLite files, a few
-  microseconds per decision). :class:`StaticCandidates` is the same from a given matrix
-  (benchmarks with synthetic libraries).
+  M_G. A decision only reads that snapshot: a thread of its own re-reads the library when the
+  index changes (a ``stat`` of its SQLite files per decision, a few microseconds) or a writer of
+  this process asks, and swaps the new snapshot in whole, so uploads and re-reads never hold a
+  decision up. :class:`StaticCandidates` is the same from a given matrix (benchmarks with
+  synthetic libraries).
 * :class:`SimilarityXApp` scores the new city against the candidates (five factors, normalisers
   over every library city plus the new one) and :class:`SelectionXApp` applies the A1 policy in
   effect: tau, weights, which models are selectable and the fallback rule. Together they make
@@ -134,15 +136,35 @@ def _two_extremes(m: np.ndarray) -> tuple:
 
 
 class CandidateSource(Protocol):
-    def snapshot(self) -> tuple[Candidates, bool]:
-        """The current candidates, and whether they were rebuilt for this call."""
+    def snapshot(self) -> Candidates:
+        """The candidates served now (never waits for a rebuild once there is a snapshot)."""
 
-    def invalidate(self) -> None:
-        """Rebuild at the next snapshot."""
+    def refresh(self) -> None:
+        """Rebuild from the library as it is now; return once that snapshot is served."""
+
+    def subscribe(self, callback: Callable[[], None]) -> None:
+        """Call ``callback`` after every rebuild (in the rebuilding thread)."""
+
+    def close(self) -> None:
+        """Stop what rebuilds the candidates."""
+
+
+@dataclass(frozen=True, eq=False)
+class _Served:
+    candidates: Candidates
+    signature: tuple  # of the index files, taken before the library was read
 
 
 class LibraryCandidates:
-    """Candidates from a :class:`~uav_tl.library.SQLiteLibrary`, rebuilt when its index changes.
+    """Candidates from a :class:`~uav_tl.library.SQLiteLibrary`, served from memory.
+
+    A decision reads one attribute, the snapshot served now, and never waits for the library:
+    the snapshot is rebuilt by a thread of its own (from one SQLite read transaction, so from one
+    state of the library) and swapped in whole. A decision that sees the index changed (a ``stat``
+    of its SQLite files, a few microseconds) asks for a rebuild and is served the current snapshot
+    meanwhile; a writer of this process calls :meth:`refresh` after its commit and waits for the
+    snapshot that holds its write (writers that ask together share one rebuild). A rebuild that
+    fails leaves the last snapshot served; only the first one, or a :meth:`refresh`, raises.
     ``generalist_network``: the signature the generalists must have to be candidates of the
     ``generalist`` fallback rule (the network a TL job from a generalist builds; None: any)."""
 
@@ -150,9 +172,18 @@ class LibraryCandidates:
         self.library = library
         self.generalist_network = generalist_network
         self._files = (library.index_path, library.index_path.with_name(library.index_path.name + "-wal"))
-        self._snap: Optional[Candidates] = None
-        self._sig = None
-        self._lock = threading.Lock()
+        self._served: Optional[_Served] = None
+        lock = threading.Lock()
+        self._asks = threading.Condition(lock)  # the rebuilding thread waits here for an ask
+        self._answers = threading.Condition(lock)  # callers of refresh() wait here for its snapshot
+        self._asked = 0  # rebuilds asked for, numbered 1, 2, ...
+        self._started = 0  # the newest ask a rebuild has started on
+        self._built = 0  # the newest ask the served snapshot answers
+        self._error: Optional[tuple[int, Exception]] = None  # the last rebuild's failure: (its ask, the error)
+        self._failed: Optional[tuple] = None  # the index signature it failed on (not asked again for)
+        self._thread: Optional[threading.Thread] = None
+        self._closing = False
+        self._callbacks: list[Callable[[], None]] = []
         self.refreshes = 0
 
     def _signature(self) -> tuple:
@@ -165,32 +196,89 @@ class LibraryCandidates:
                 out.append(None)
         return tuple(out)
 
-    def snapshot(self) -> tuple[Candidates, bool]:
+    def snapshot(self) -> Candidates:
+        served = self._served
+        if served is None:
+            self.refresh()
+            return self._served.candidates
         sig = self._signature()
-        snap = self._snap
-        if snap is not None and sig == self._sig:
-            return snap, False
-        with self._lock:
-            if self._snap is not None and self._sig == sig:  # another thread rebuilt it meanwhile
-                return self._snap, False
+        if sig != served.signature and sig != self._failed:
+            self._ask()
+        return served.candidates
+
+    def refresh(self) -> None:
+        ticket = self._ask()
+        with self._answers:
+            self._answers.wait_for(lambda: self._built >= ticket or (self._error and self._error[0] >= ticket))
+            if self._built < ticket:
+                raise self._error[1]
+
+    def subscribe(self, callback: Callable[[], None]) -> None:
+        self._callbacks.append(callback)
+
+    def close(self) -> None:
+        """Stop the rebuilding thread (a later snapshot or refresh starts a new one)."""
+        with self._asks:
+            thread, self._thread, self._closing = self._thread, None, True
+            self._asks.notify()
+        if thread is not None:
+            thread.join()
+        with self._asks:
+            self._closing = False
+
+    def _ask(self) -> int:
+        """Ask for a rebuild that starts after this call; its number (asks not yet started share one)."""
+        with self._asks:
+            if self._asked == self._started:
+                self._asked += 1
+                self._asks.notify()
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._rebuild_forever, daemon=True, name="near-rt-candidates")
+                self._thread.start()
+            return self._asked
+
+    def _rebuild_forever(self) -> None:
+        while True:
+            with self._asks:
+                self._asks.wait_for(lambda: self._closing or self._asked > self._started)
+                if self._closing:
+                    return
+                self._started = ticket = self._asked
+            sig = self._signature()  # taken before reading: a write meanwhile asks for one more rebuild
+            try:
+                served = _Served(self._read(), sig)
+            except Exception as err:  # noqa: BLE001 -- for the callers of refresh(); the last snapshot stays
+                log.error("the Near-RT RIC cannot re-read the model library (it serves the last snapshot): %s", err)
+                with self._answers:
+                    self._error, self._failed = (ticket, err), sig
+                    self._answers.notify_all()
+                continue
+            with self._answers:
+                self._served, self._built, self._error, self._failed = served, ticket, None, None
+                self.refreshes += 1
+                self._answers.notify_all()
+            for callback in self._callbacks:
+                try:
+                    callback()
+                except Exception:  # noqa: BLE001 -- a hook must not stop the rebuilds
+                    log.exception("a hook run after the model library was re-read failed")
+
+    def _read(self) -> Candidates:
+        """The candidates as the library holds them now (one read transaction)."""
+        with self.library.read_snapshot():
             entries = self.library.similarity_entries()
             fallback = self.library.fallback()
             generalists = of_network(self.library.list(kind="generalist"), self.generalist_network)
-            matrix = np.array([[e.features[k] for k in FEATURE_NAMES] for e in entries], dtype=np.float64)
-            self._snap = Candidates(
-                [model_summary(e) for e in entries],
-                matrix.reshape(-1, len(FEATURE_NAMES)),
-                np.array([e.converged for e in entries], dtype=bool),
-                model_summary(fallback) if fallback else None,
-                size=len(self.library),
-                generalists=tuple((model_summary(g), tuple(g.extra.get("train_cities", []))) for g in generalists),
-            )
-            self._sig = sig  # taken before reading: a write meanwhile triggers one more rebuild
-            self.refreshes += 1
-            return self._snap, True
-
-    def invalidate(self) -> None:
-        self._sig = None
+            size = len(self.library)
+        matrix = np.array([[e.features[k] for k in FEATURE_NAMES] for e in entries], dtype=np.float64)
+        return Candidates(
+            [model_summary(e) for e in entries],
+            matrix.reshape(-1, len(FEATURE_NAMES)),
+            np.array([e.converged for e in entries], dtype=bool),
+            model_summary(fallback) if fallback else None,
+            size=size,
+            generalists=tuple((model_summary(g), tuple(g.extra.get("train_cities", []))) for g in generalists),
+        )
 
 
 class StaticCandidates:
@@ -218,10 +306,16 @@ class StaticCandidates:
         self._snap = Candidates(models, matrix, conv, fallback, size=len(models) + (fallback is not None))
         self.refreshes = 1
 
-    def snapshot(self) -> tuple[Candidates, bool]:
-        return self._snap, False
+    def snapshot(self) -> Candidates:
+        return self._snap
 
-    def invalidate(self) -> None:
+    def refresh(self) -> None:
+        pass
+
+    def subscribe(self, callback: Callable[[], None]) -> None:
+        pass
+
+    def close(self) -> None:
         pass
 
 
@@ -442,22 +536,14 @@ class NearRTRIC:
         self.selection = SelectionXApp(learned)
         self.dispatch = Dispatch(library)
         self.clock = DecisionClock(budget_ms, window=10_000)
-        self.on_refresh: list[Callable[[], None]] = []  # e.g. re-enforce learned-weight policies
         self._decisions: collections.OrderedDict[str, dict] = collections.OrderedDict()
         self._log_size = decision_log_size
         self._lock = threading.Lock()
 
-    def current(self) -> Candidates:
-        snap, refreshed = self.candidates.snapshot()
-        if refreshed:
-            for hook in self.on_refresh:
-                hook()
-        return snap
-
     def decide(self, req: DecisionRequest) -> dict:
         """The model for a UAV entering ``req.city``, under the policy in effect (timed)."""
         t0 = time.perf_counter()
-        cands = self.current()
+        cands = self.candidates.snapshot()
         policy = self.selection.policy
         x = np.array([getattr(req.features, k) for k in FEATURE_NAMES], dtype=np.float64)
         target_row = cands.row_of_city.get(req.city)  # the city's own model is not a transfer source
@@ -535,7 +621,7 @@ class NearRTRIC:
         return self.dispatch.weights(decision["model"]["id"])
 
     def stats(self) -> dict:
-        cands, _ = self.candidates.snapshot()
+        cands = self.candidates.snapshot()
         return {
             **self.clock.stats(),
             "candidates": len(cands),

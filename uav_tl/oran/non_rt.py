@@ -27,6 +27,7 @@ from uav_tl.cities import CityError
 from uav_tl.cities.catalog import CityConfig, build_city, builtin_names
 from uav_tl.continual.fedavg import AggregationError
 from uav_tl.library import LibraryError, LibraryMissing
+from uav_tl.library.store import ReadOnlyLibrary
 from uav_tl.oran import rapps
 from uav_tl.oran.errors import Conflict, Invalid, NotFound, ORANError
 from uav_tl.oran.jobs import Job, JobStore
@@ -138,8 +139,18 @@ class NonRTRIC:
                 self.store.finish(job.id, job.attempts, saved["result"])
 
     # submitting ----------------------------------------------------------------------------------
+    def _writable(self, what: str) -> None:
+        """Conflict (409, one line) when the library refuses writes: a job that would store what it
+        trains is refused before it is queued, not failed after its training."""
+        if self.library is not None:
+            try:
+                self.library.check_writable(what)
+            except ReadOnlyLibrary as err:
+                raise Conflict(str(err)) from None
+
     def submit_tl(self, req: TLJobRequest) -> Job:
         _builtin_city(req.city)
+        self._writable("store the model a TL job trains")
         if req.source_id is not None:
             source = self.near_rt.dispatch.model(req.source_id)  # NotFound: 404
             # a given model is fine-tuned with the recipe of its kind: a generalist with its own
@@ -174,6 +185,7 @@ class NonRTRIC:
 
     def submit_cl(self, req: CLJobRequest) -> Job:
         _builtin_city(req.city)
+        self._writable("store the M_G version a CL job makes")
         params = req.model_dump(mode="json")
         cl_config(params)
         if self.library is not None and self.library.fallback() is None:

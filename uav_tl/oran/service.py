@@ -15,6 +15,7 @@ import base64
 import binascii
 import gc
 import logging
+import threading
 from typing import Optional
 
 import safetensors
@@ -33,6 +34,9 @@ from uav_tl.oran.rapps import generalist_network
 from uav_tl.oran.schemas import CLJobRequest, DecisionRequest, ModelUpload, TLJobRequest, parse
 
 log = logging.getLogger("uav_tl.oran")
+# uploads checked and stored at once: each is CPU work (base64, safetensors, the weight checks,
+# hashing) that holds the GIL, so more of them at once only delay the decisions sharing it
+UPLOADS_AT_ONCE = 1
 
 
 class ORAN:
@@ -53,7 +57,7 @@ class ORAN:
         )
         self.a1 = A1Mediator(PolicyStore(self.state_dir / "a1.sqlite"))
         self.a1.register(MODEL_SELECTION, self.near_rt.selection)
-        self.near_rt.on_refresh.append(self._library_changed)
+        self.near_rt.candidates.subscribe(self._library_changed)  # after each re-read, off the decisions' path
         self.non_rt = NonRTRIC(
             JobStore(self.state_dir / "jobs.sqlite"),
             self.library,
@@ -65,6 +69,7 @@ class ORAN:
         )
         self.non_rt.on_job_done.append(lambda job: self.refresh())
         self._started = False
+        self._uploading = threading.Semaphore(UPLOADS_AT_ONCE)
 
     # life cycle ----------------------------------------------------------------------------------
     def start(self) -> "ORAN":
@@ -83,6 +88,7 @@ class ORAN:
     def close(self) -> None:
         if self._started:
             self.non_rt.close()
+            self.near_rt.candidates.close()
             self._started = False
 
     def __enter__(self) -> "ORAN":
@@ -92,9 +98,9 @@ class ORAN:
         self.close()
 
     def refresh(self) -> None:
-        """Re-read the library now (the Near-RT RIC also notices changes by itself at the next decision)."""
-        self.near_rt.candidates.invalidate()
-        self.near_rt.current()
+        """Re-read the library now and serve what it holds (the Near-RT RIC also notices changes by
+        itself: the first decision after one has it re-read in the background)."""
+        self.near_rt.candidates.refresh()
 
     def _library_changed(self) -> None:
         if any(i.body.get("weights") == "learned" for i in self.a1.store.list(MODEL_SELECTION_TYPE_ID)):
@@ -190,6 +196,13 @@ class ORAN:
     def add_model(self, upload: Optional[ModelUpload] = None, **fields) -> dict:
         """Add an uploaded model to the library (weights: safetensors, checked against ``network``)."""
         upload = parse(ModelUpload, upload if upload is not None else fields)
+        with self._uploading:  # one upload's CPU work at a time (UPLOADS_AT_ONCE)
+            entry = self._store(upload)
+        self.refresh()  # served once this returns (uploads that ask together share one re-read)
+        log.info("model %s (%s %s v%d) uploaded", entry.id, entry.kind, entry.city, entry.version)
+        return model_summary(entry)
+
+    def _store(self, upload: ModelUpload) -> ModelEntry:
         tensors = _upload_tensors(upload)
         if upload.parent_id is not None:
             try:
@@ -217,9 +230,7 @@ class ORAN:
             raise Conflict(str(err)) from None
         except LibraryError as err:
             raise Invalid(str(err)) from None
-        self.refresh()
-        log.info("model %s (%s %s v%d) uploaded", entry.id, entry.kind, entry.city, entry.version)
-        return model_summary(entry)
+        return entry
 
 
 def _upload_tensors(upload: ModelUpload) -> dict:

@@ -19,7 +19,10 @@ class Callback:
       agent stores it and learns (may change epsilon, or set ``experiment.learning_paused``);
     * ``on_batch``: after the agent learned from the batch;
     * ``on_evaluation``, ``on_checkpoint``: after each;
-    * ``on_end``: with the results, before they are written (may add to them).
+    * ``on_end``: with the results, before they are written (may add to them);
+    * ``on_saved``: once the results and the final checkpoint are written, for what is kept
+      outside the run folder (the model library): a failure there loses neither, and what it adds
+      to the results is written again.
     """
 
     def on_setup(self, experiment: "Experiment") -> None: ...
@@ -35,6 +38,8 @@ class Callback:
     def on_checkpoint(self, experiment: "Experiment", path) -> None: ...
 
     def on_end(self, experiment: "Experiment", results: dict) -> None: ...
+
+    def on_saved(self, experiment: "Experiment", results: dict) -> None: ...
 
 
 class StopAfterEpisodes(Callback):

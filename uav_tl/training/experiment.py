@@ -230,17 +230,17 @@ class Experiment:
         if self.diverged is not None and (not self.curve or self.curve[-1]["episodes"] != c["episodes"]):
             self.evaluate()  # what the diverged policy does, as the results' last point
         results = self.results()
-        for cb in self.callbacks:  # they may add to the results (e.g. the library entry made)
+        for cb in self.callbacks:  # they may add to the results
             cb.on_end(self, results)
         # the results first: on a full disk they are what matters, and the checkpoint after them
         # still lets resume=true write them again once there is space
-        try:
-            write_text(self.run_dir / RESULTS_FILE, json.dumps(results, indent=2))
-        except StorageError as err:
-            raise StorageError(
-                f"{err}; T_adapt = {results['t_adapt_episodes']} episodes. {self._resume_hint()}"
-            ) from None
+        written = self._write_results(results)
         self._save_or_stop()
+        # then what is kept outside the run folder (the library): a failure there loses neither
+        for cb in self.callbacks:
+            cb.on_saved(self, results)
+        if json.dumps(results, indent=2) != written:  # e.g. the library entry made
+            self._write_results(results)
         if results["t_adapt_episodes"] is not None:
             self.logger.log({"t_adapt_episodes": results["t_adapt_episodes"]}, step=c["episodes"])
         self.logger.close()
@@ -258,6 +258,16 @@ class Experiment:
             flush=True,
         )
         return losses
+
+    def _write_results(self, results: dict) -> str:
+        text = json.dumps(results, indent=2)
+        try:
+            write_text(self.run_dir / RESULTS_FILE, text)
+        except StorageError as err:
+            raise StorageError(
+                f"{err}; T_adapt = {results['t_adapt_episodes']} episodes. {self._resume_hint()}"
+            ) from None
+        return text
 
     def _progress_line(self, success: float, eps: float) -> None:
         """One line of progress (``train.progress_every_s``): episodes, training success, the last

@@ -343,13 +343,22 @@ class StartInfo(Callback):
 
 
 class LibraryRecorder(Callback):
-    """At the end of a run: register the trained model (unless ``library.register=none``) and
-    append the run to the transfer history."""
+    """At the end of a run, once its results and checkpoint are written: register the trained
+    model (unless ``library.register=none``) and append the run to the transfer history."""
 
     def __init__(self, library: ModelStore, start: StartingPoint, features: Optional[CityFeatures]):
         self.library, self.start, self.features = library, start, features
 
-    def on_end(self, exp: Experiment, results: dict) -> None:
+    def on_saved(self, exp: Experiment, results: dict) -> None:
+        try:
+            self._record(exp, results)
+        except LibraryError as err:  # one line, of the same kind (a read-only library stays one)
+            raise type(err)(
+                f"{err}; the run's results and checkpoint are in {exp.run_dir}: rerun it with resume=true "
+                "to record it once the library can be written"
+            ) from None
+
+    def _record(self, exp: Experiment, results: dict) -> None:
         cfg = exp.cfg
         final = results.get("final") or {}
         dip = results.get("finetune_dip") or {}
@@ -449,25 +458,32 @@ def mean_features(features: list[CityFeatures]) -> Optional[CityFeatures]:
     return CityFeatures.from_dict({**mean, "n_stations": round(mean["n_stations"])})
 
 
+def library_writes(cfg: ExperimentConfig) -> list[str]:
+    """The settings by which a run writes to the library at its end (none: it only reads)."""
+    register = [f"library.register={cfg.library.register}"] if cfg.library.register != "none" else []
+    return register + (["library.history=true"] if cfg.library.history and not cfg.cities else [])
+
+
 def run_experiment(
     cfg: ExperimentConfig, run_dir: str | Path, callbacks=(), start: Optional[StartingPoint] = None
 ) -> dict:
     """One training run of any strategy, recorded in the library. ``start``: a starting point
-    decided elsewhere (e.g. by the Near-RT RIC), instead of :func:`resolve_start`."""
+    decided elsewhere (e.g. by the Near-RT RIC), instead of :func:`resolve_start`. A library the
+    run would write to at its end is checked writable before anything is built."""
+    writes = library_writes(cfg)
+    opens_library = needs_library(cfg.strategy.name) or cfg.source is not None or cfg.source_id is not None or writes
+    library = open_library(cfg.library.path) if opens_library else None
+    if library is not None and writes:
+        library.check_writable(
+            f"keep what this run trains ({', '.join(writes)}): choose a writable library.path, "
+            "or set library.register=none library.history=false"
+        )
     if cfg.cities:  # a run over several cities: a generalist (from scratch or from a given model)
         city_map = city_maps_for(cfg.cities, cfg.radio, cfg.env.prior)
         features = mean_features([cm.city.features() for cm in city_map.values() if cm.city is not None])
     else:
         city_map = city_map_for(cfg.city, cfg.radio, cfg.env.prior)  # built once, for the features and the run
         features = city_map.city.features() if city_map.city is not None else None
-    opens_library = (
-        needs_library(cfg.strategy.name)
-        or cfg.source is not None
-        or cfg.source_id is not None
-        or cfg.library.register != "none"
-        or cfg.library.history
-    )
-    library = open_library(cfg.library.path) if opens_library else None
     start = start or resolve_start(cfg, features, library)
     if start.library is None and library is not None:  # a start decided elsewhere: the library it ran with
         start.library = library_state(library, network_signature_for(cfg.agent, cfg.env))
