@@ -89,8 +89,8 @@ def test_built_in_cities_fly_their_own_ways():
         assert city.meta["area_seed"] == area_seed_of(name)
         d = np.array([city.target_area.cx - city.launch_area.cx, city.target_area.cy - city.launch_area.cy])
         assert np.hypot(*d) > 150.0
-        headings.add(int(np.degrees(np.arctan2(d[1], d[0])) // 90))
-    assert len(headings) == 4  # every quadrant of headings occurs
+        headings.add(int(((np.degrees(np.arctan2(d[1], d[0])) + 45.0) % 360.0) // 90.0))
+    assert headings == {0, 1, 2, 3}  # east, north, west and south all occur (not only east-west)
 
 
 @pytest.fixture(scope="module")
@@ -131,19 +131,38 @@ def test_city_configs_store_the_area_seeds():
         assert cfg.area_seed == area_seed_of(name), name
 
 
+def test_each_city_has_its_own_evaluation_pairs():
+    """No two built-in cities' evaluation pairs sit at the same places relative to their areas (one
+    seed alone placed them alike in every city whose areas have the same size)."""
+    from uav_tl.cities.catalog import builtin_names
+    from uav_tl.env.planner import evaluation_pairs
+
+    offsets = {}
+    for name in builtin_names():
+        city = build_city(CityConfig(name=name, source="builtin"))
+        ta = city.target_area
+        _, t = evaluation_pairs(
+            city.launch_area, ta, 64, EvalConfig().seed, (city.window.x0, city.window.y0), 5.0, 20.0
+        )
+        offsets[name] = np.round((t - [ta.cx, ta.cy]) / ta.width, 6)  # where the targets sit in the area
+    names = list(offsets)
+    same = [(m, n) for i, m in enumerate(names) for n in names[i + 1 :] if np.array_equal(offsets[m], offsets[n])]
+    assert not same, same
+
+
 def test_the_rewards_exact_optimum_flies_the_optimal_routes():
     """Solved exactly (value iteration), the default reward reaches every target on near-optimal routes.
 
     York is the hard case: with gamma = 0.99 its optimum hovers in a clear cell on 1 pair in 8
     rather than cross the outage between it and a far target (a discounted loop costs at most 100
-    steps' worth); gamma = 0.995 removes that.
+    steps' worth); gamma = 0.995 removes that (checked on five of its pairs).
     """
     from uav_tl.env.planner import OptimalPlanner, evaluation_pairs, reward_optimal_episode
 
     cm = city_map_for(CityConfig(name="york", source="builtin"), RadioConfig())
     rm, world = cm.radio_map, WorldConfig()
     la, ta = evaluation_pairs(cm.launch_area, cm.target_area, 256, 12345, rm.origin, rm.cell_size, 20.0)
-    idx = np.array([32, 112, 160, 0, 64])  # the three pairs gamma = 0.99 fails, and two others
+    idx = np.array([32, 112, 160, 0, 64])
     opt = OptimalPlanner(rm, 20.0, world.reward.w_r).optimal_costs(la[idx], ta[idx])
     for i, o in zip(idx, opt):
         reached, cost = reward_optimal_episode(rm, world, la[i], ta[i], iterations=5000, tol=1e-7)

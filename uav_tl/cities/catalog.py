@@ -83,6 +83,9 @@ class CityConfig:
     target_area: Optional[Area] = None
     # built-in cities: launch and target areas drawn from this seed (seeded_areas); None: from the name
     area_seed: Optional[int] = bounded(None, ge=0)
+    # ... along this heading (degrees from east, anticlockwise); None: the city's (AREA_HEADINGS_DEG),
+    # drawn from the seed for a city without one
+    area_heading_deg: Optional[float] = bounded(None, ge=-180, le=180)
 
 
 # built-in cities left out of the task's checks and of the protocol, with the reason
@@ -151,6 +154,27 @@ def _builtin(name: str, cfg: CityConfig) -> City:
     raise CityError(f"unknown city {name!r}; built-in cities: {', '.join(builtin_names())}")
 
 
+# the heading of each task city's trip (launch square's centre to target square's), degrees from
+# east, anticlockwise: the golden-angle sequence (137.5 degrees apart) over task_city_names(), so
+# that the cities' headings spread evenly over every direction (any first k of them nearly so; a
+# new city takes the next term). The seed still places the squares along the heading.
+AREA_HEADINGS_DEG = {
+    "birmingham": 0.0,
+    "manchester": 137.5,
+    "york": -85.0,
+    "beijing": 52.5,
+    "london": -170.0,
+    "rosslyn": -32.5,
+    "ottawa": 105.0,
+    "synthetic_average": -117.4,
+    "real_average": 20.1,
+    "munich": 157.6,
+    "etoile": -64.9,
+    "florence": 72.6,
+    "san_francisco": -149.9,
+}
+
+
 def area_seed_of(name: str) -> int:
     """The default seed of a built-in city's launch and target areas (a hash of its name)."""
     return zlib.crc32(name.encode()) % 10_000
@@ -161,7 +185,8 @@ def builtin_city(cfg: CityConfig) -> City:
     altitude and station count if given."""
     city = _builtin(cfg.name, cfg)
     seed = area_seed_of(cfg.name) if cfg.area_seed is None else int(cfg.area_seed)
-    launch, target = seeded_areas(city.window, seed)
+    heading = AREA_HEADINGS_DEG.get(cfg.name) if cfg.area_heading_deg is None else cfg.area_heading_deg
+    launch, target = seeded_areas(city.window, seed, heading_deg=heading)
     city = dataclasses.replace(city, launch_area=launch, target_area=target, meta={**city.meta, "area_seed": seed})
     if cfg.altitude is not None and cfg.altitude != city.altitude:
         city = dataclasses.replace(city, altitude=float(cfg.altitude))
@@ -214,6 +239,7 @@ _SOURCE_ONLY = {
     "height_m": ("shadowing",),
     "map_seed": ("shadowing",),
     "area_seed": ("builtin",),
+    "area_heading_deg": ("builtin",),
 }
 
 

@@ -190,15 +190,35 @@ def default_areas(window: Window) -> tuple[Area, Area]:
     )
 
 
-def seeded_areas(window: Window, seed: int, margin_m: float = 20.0, min_reach: float = 0.7) -> tuple[Area, Area]:
+PAPER_TRIP_M = float(np.hypot(700.0 - 150.0, 380.0 - 150.0))  # default_areas' centres on the paper's map
+
+
+def seeded_areas(
+    window: Window,
+    seed: int,
+    margin_m: float = 20.0,
+    min_reach: float = 0.7,
+    min_trip: float = 0.5,
+    heading_deg: Optional[float] = None,
+    max_trip_m: float = PAPER_TRIP_M,
+) -> tuple[Area, Area]:
     """Launch and target areas drawn from ``seed``: where the UAV starts and which way it flies.
 
     The squares have the paper's sizes (200 m and 400 m, scaled down together on small windows as
-    in :func:`default_areas`) and lie ``margin_m`` inside the window. The launch square's centre
-    is uniform over where it fits; the target square's centre is uniform over where it fits at
-    least ``min_reach`` times as far from the launch centre as the farthest place it fits. Cities
-    thus differ in where the UAV starts and in its direction, while trips stay long enough for a
-    detour to pay, so that no fixed heading ("fly north-east") is a policy that transfers.
+    in :func:`default_areas`) and lie ``margin_m`` inside the window. The heading from the launch
+    square's centre to the target square's is ``heading_deg`` (degrees from east, anticlockwise;
+    turned to the nearest direction allowed below where the map does not allow it), or drawn first,
+    uniform over the directions along which
+    the window allows a trip at least ``min_trip`` as long as along the best one and long enough for
+    the squares not to overlap along it (their centres half their widths' sum apart: on the
+    paper's 960 m x 630 m map, up to 75 degrees from east-west); the launch centre is then uniform
+    over the places from which a trip along that heading can reach at least ``min_reach`` of the
+    longest such trip the window allows (and the squares' separation), and the target centre
+    uniform along the heading over that stretch, no farther than ``max_trip_m`` (the paper's trip,
+    about 600 m: on the largest maps a longer one leaves some pairs' cheapest routes longer than an
+    episode's 100 steps). Cities thus differ in where the UAV starts and in which way it
+    flies, north-south as often as east-west, while trips stay as long as the heading allows, so
+    that no fixed heading ("fly north-east") is a policy that transfers.
     """
     launch0, target0 = default_areas(window)
     launch_w, target_w = launch0.width, target0.width
@@ -212,16 +232,52 @@ def seeded_areas(window: Window, seed: int, margin_m: float = 20.0, min_reach: f
         return np.minimum(lo, mid), np.maximum(hi, mid)
 
     (llo, lhi), (tlo, thi) = box(launch_w), box(target_w)
-    lc = rng.uniform(llo, lhi)
-    corners = np.array([[cx, cy] for cx in (tlo[0], thi[0]) for cy in (tlo[1], thi[1])])
-    reach = np.hypot(*(corners - lc).T)
-    far, tc = float(reach.max()), corners[int(reach.argmax())]
+    grid = np.stack(np.meshgrid(*(np.linspace(llo[k], lhi[k], 41) for k in (0, 1))), -1).reshape(-1, 2)
+
+    def longest(theta: float) -> float:
+        return float(_reach(grid, np.array([np.cos(theta), np.sin(theta)]), tlo, thi)[1].max())
+
+    longest_any = max(longest(t) for t in np.linspace(-np.pi, np.pi, 72, endpoint=False))
+    apart = (launch_w + target_w) / 2.0  # centres this far apart: the squares do not overlap along the trip
+    shortest = min(max(min_trip * longest_any, apart), longest_any)
+    if heading_deg is None:
+        for _ in range(1000):  # a heading along which the map allows a trip of at least `shortest`
+            theta = rng.uniform(-np.pi, np.pi)
+            far = longest(theta)
+            if far >= shortest:
+                break
+    else:  # the heading given, or the nearest one along which the map allows that trip
+        turns = np.radians(heading_deg) + np.radians(np.arange(0.0, 180.5, 0.5))[:, None] * [1.0, -1.0]
+        theta = next(float(t) for t in turns.ravel() if longest(t) >= shortest)
+        far = longest(theta)
+    far = min(far, max_trip_m)
+    shortest = max(min_reach * far, min(apart, far))
+    u = np.array([np.cos(theta), np.sin(theta)])
     for _ in range(10_000):
-        cand = rng.uniform(tlo, thi)
-        if np.hypot(*(cand - lc)) >= min_reach * far:
-            tc = cand
+        lc = rng.uniform(llo, lhi)
+        s_in, s_out = _reach(lc[None], u, tlo, thi)
+        if s_out[0] >= shortest:
+            tc = lc + rng.uniform(max(s_in[0], shortest), min(s_out[0], max_trip_m)) * u
             break
+    else:  # a window too small for any trip along it: the farthest target corner
+        lc = (llo + lhi) / 2.0
+        corners = np.array([[cx, cy] for cx in (tlo[0], thi[0]) for cy in (tlo[1], thi[1])])
+        tc = corners[int(np.hypot(*(corners - lc).T).argmax())]
+    tc = np.clip(tc, tlo, thi)
     return (Area(float(lc[0]), float(lc[1]), launch_w, launch_w), Area(float(tc[0]), float(tc[1]), target_w, target_w))
+
+
+def _reach(starts: np.ndarray, u: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For rays ``starts + s u`` (s >= 0): the stretch [s_in, s_out] of s inside the box [lo, hi]
+    (s_out < s_in, or -inf, where a ray misses it)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a, b = (lo - starts) / u, (hi - starts) / u
+    flat = np.isclose(u, 0.0)
+    inside = (starts >= lo) & (starts <= hi)
+    enter = np.where(flat, np.where(inside, -np.inf, np.inf), np.minimum(a, b)).max(-1)
+    leave = np.where(flat, np.where(inside, np.inf, -np.inf), np.maximum(a, b)).min(-1)
+    enter = np.maximum(enter, 0.0)
+    return enter, np.where(leave >= enter, leave, -np.inf)
 
 
 def place_stations(

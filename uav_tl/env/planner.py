@@ -136,11 +136,18 @@ def _log_binom(n: np.ndarray, k: np.ndarray) -> np.ndarray:
     return gammaln(n + 1.0) - gammaln(k + 1.0) - gammaln(n - k + 1.0)
 
 
+def area_entropy(area: Area) -> list[int]:
+    """An area's centre and size in centimetres, as non-negative seed words."""
+    return [int(round(v * 100.0)) % 2**32 for v in (area.cx, area.cy, area.width, area.height)]
+
+
 def evaluation_pairs(
     launch_area: Area, target_area: Area, n: int, seed: int, origin, cell: float, step: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """A fixed, seeded set of launch/target pairs, each more than two steps apart."""
-    rng = np.random.default_rng(seed)
+    """A fixed, seeded set of launch/target pairs, each more than two steps apart. The pairs are
+    drawn from ``seed`` and the areas together, so cities with areas of their own get pairs of their
+    own (one seed alone placed them alike relative to every city's areas)."""
+    rng = np.random.default_rng([seed, *area_entropy(launch_area), *area_entropy(target_area)])
     launches, targets = np.empty((0, 2)), np.empty((0, 2))
     while len(launches) < n:
         a = launch_area.sample_cell_centres(rng, n, origin, cell)

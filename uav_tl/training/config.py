@@ -62,7 +62,8 @@ if not OmegaConf.has_resolver(BUDGET_RESOLVER):
 class EvalConfig:
     every_episodes: int = bounded(50, ge=1)
     n_pairs: int = bounded(256, ge=1)
-    seed: int = bounded(12345, ge=0)  # the pairs are the same for every run in the same city that shares this seed
+    # the pairs are drawn from this seed and the city's areas: the same for every run in one city
+    seed: int = bounded(12345, ge=0)
     success_threshold: float = bounded(0.95, ge=0, le=1)
     gain_threshold: float = bounded(0.5, le=1)  # G: share of the map's possible gain the policy captures
     window_episodes: int = bounded(150, ge=0)  # the criterion must hold at every evaluation over this many episodes
