@@ -79,6 +79,8 @@ RANGE_CASES = [
     ("env.reward.edge", "wall", "env.reward.edge='wall' is not one of fence, exit"),
     ("radio.load", 2.0, "radio.load=2.0 is outside its range [0, 1]"),
     ("logger.backends", ["csv", "mlflow"], "logger.backends=['csv', 'mlflow'] (element 'mlflow') is not one of"),
+    # torch.set_num_threads(100000) was a MemoryError (103 lines) once the run was built
+    ("num_threads", 100000, "num_threads=100000 is outside its range [1, 4096]"),
 ]
 
 
@@ -162,12 +164,46 @@ def test_a_batch_larger_than_learning_starts_waits_for_one_batch():
         ("agent.lr=nan", "uav-tl: agent.lr=nan is not a finite number"),
         ("agent.batch_size=1000000000", "uav-tl: agent.batch_size=1000000000 is larger than the replay buffer"),
         ("eval.n_pairs=100000000", "eval.n_pairs=100000000 evaluation pairs need about"),
+        ("num_threads=100000", "uav-tl: num_threads=100000 is outside its range [1, 4096]"),
     ],
 )
 def test_the_command_line_says_the_same_in_one_line(tmp_path, monkeypatch, override, message):
     argv = ["+strategy=scratch", "+experiment=smoke", override, f"hydra.run.dir={tmp_path / 'run'}"]
     assert message in single_line(exit_message(monkeypatch, uav_tl.train.main, *argv))
     assert not (tmp_path / "run" / "checkpoint.pt").exists()
+
+
+def no_gpu_but(monkeypatch, n: int) -> None:
+    """This machine seen as one with ``n`` CUDA GPUs (none are used: the device is refused first)."""
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: n > 0)
+    monkeypatch.setattr(torch.cuda, "device_count", lambda: n)
+
+
+DEVICE_CASES = [
+    ("tpu", 0, "uav-tl: device='tpu' is not a device torch knows (available: cpu)"),
+    ("cuda:7", 0, "uav-tl: device='cuda:7' is not on this machine (available: cpu)"),
+    ("cuda:7", 2, "uav-tl: device='cuda:7' is not on this machine (available: cpu, cuda:0, cuda:1)"),
+    ("cuda", 0, "uav-tl: device='cuda' is not on this machine (available: cpu)"),
+]
+
+
+@pytest.mark.parametrize("device, gpus, message", DEVICE_CASES, ids=[f"{d}, {n} GPUs" for d, n, _ in DEVICE_CASES])
+def test_a_device_the_machine_does_not_have_is_refused_before_anything_is_built(
+    tmp_path, monkeypatch, device, gpus, message
+):
+    """``device=tpu`` (a RuntimeError traceback from torch) and ``device=cuda:7`` where there is no
+    such GPU (a traceback once the world was built): one line naming it and what this machine has,
+    from the command line and the Python API, before the run folder is made."""
+    no_gpu_but(monkeypatch, gpus)
+    run_dir = tmp_path / "run"
+    argv = ["+strategy=scratch", "+experiment=smoke", f"device={device}", f"hydra.run.dir={run_dir}"]
+    assert single_line(exit_message(monkeypatch, uav_tl.train.main, *argv)) == message
+    cfg = small_config()
+    cfg.device = device
+    with pytest.raises(ConfigRangeError) as err:
+        Experiment(cfg, run_dir)
+    assert single_line(str(err.value)) == message.removeprefix("uav-tl: ")
+    assert not run_dir.exists()
 
 
 @pytest.mark.parametrize(

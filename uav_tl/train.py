@@ -92,11 +92,13 @@ def check_config(cfg: DictConfig) -> None:
     if missing:
         raise SystemExit(f"uav-tl: missing config values: {', '.join(sorted(missing))}")
     from uav_tl.cities.catalog import city_config_errors
+    from uav_tl.training.device import device_error
 
     obj = OmegaConf.to_object(cfg)
     errors = range_errors(obj)  # before anything is built
     own = [e for e in errors if not _interpolated(cfg, e.split("=", 1)[0])]
     errors = (own or errors) + city_config_errors(obj.city)  # a value copied by ${...}: under the key the user set
+    errors += [why] if (why := device_error(obj.device)) else []
     if errors:
         raise SystemExit(f"uav-tl: {'; '.join(errors)}")
 

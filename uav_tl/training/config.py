@@ -98,6 +98,9 @@ class TrainConfig:
     progress_every_s: float = bounded(0.0, ge=0)
 
 
+MAX_THREADS = 4096
+
+
 @dataclass
 class RunConfig:
     """What one training run needs: the city and its radio map, the world, the agent, the
@@ -105,8 +108,11 @@ class RunConfig:
     is the business of :class:`uav_tl.transfer.ExperimentConfig`, which extends this."""
 
     seed: int = bounded(0, ge=0)
-    num_threads: int = bounded(1, ge=1)  # torch threads per process; run seeds side by side instead
-    device: str = "cpu"
+    # torch threads per process; run seeds side by side instead. At most MAX_THREADS: a fixed bound,
+    # the same on every machine (a config checked on a laptop runs on a cluster node), above the
+    # hardware threads of the largest machines (torch.set_num_threads(100000) was a MemoryError)
+    num_threads: int = bounded(1, ge=1, le=MAX_THREADS)
+    device: str = "cpu"  # checked against the machine before the run is built (uav_tl.training.device)
     resume: bool = False
     city: CityConfig = field(default_factory=CityConfig)
     # train in several cities at once (built-in names, .osm files or city YAMLs): one batched world

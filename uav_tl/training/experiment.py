@@ -38,6 +38,7 @@ from uav_tl.training.config import (  # noqa: F401  (defined there, re-exported)
     TrainConfig,
     memory_estimate_bytes,
 )
+from uav_tl.training.device import check_device
 from uav_tl.training.factory import TrainingLoop, make_run
 from uav_tl.training.logging import MultiLogger
 
@@ -93,6 +94,7 @@ class Experiment:
     # setup ------------------------------------------------------------------------------
     def setup(self) -> None:
         check_ranges(self.cfg)
+        check_device(self.cfg.device)
         self.lock.acquire()  # one writer per run folder, for the run's life
         try:
             self._setup()
