@@ -20,6 +20,7 @@ import sys
 from contextlib import contextmanager
 from pathlib import Path
 
+import hydra.core.utils
 import numpy as np
 import pytest
 import torch
@@ -310,6 +311,32 @@ def test_a_run_folder_that_cannot_be_written_is_one_line(tmp_path):
     assert blocker.read_text() == "not a folder"
 
 
+@pytest.mark.parametrize("where", ["/proc/x", "a file", "a file's folder"])
+def test_an_unwritable_run_folder_on_the_command_line_is_one_line(tmp_path, monkeypatch, where):
+    """``hydra.run.dir=/proc/x`` was Hydra's 15-line traceback from its mkdir; the folder is claimed
+    (locked) before Hydra makes or writes it, in one line."""
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    run_dir = {"/proc/x": Path("/proc/x"), "a file": blocker, "a file's folder": blocker / "run"}[where]
+    argv = ["+strategy=scratch", "+experiment=smoke", f"hydra.run.dir={run_dir}"]
+    message = single_line(exit_message(monkeypatch, uav_tl.train.main, *argv))
+    assert message.startswith(f"uav-tl: run folder {run_dir} cannot be written (") and "hydra.run.dir" in message
+    assert blocker.read_text() == "not a folder"
+
+
+def test_a_lock_file_that_cannot_be_written_is_one_line(tmp_path, monkeypatch):
+    """A full disk where the folder exists: the lock file is made but its PID cannot be written."""
+
+    def no_space(*args):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(os, "pwrite", no_space)
+    with pytest.raises(FolderLocked) as err:
+        FolderLock(tmp_path, hint="choose another hydra.run.dir").acquire()
+    message = single_line(str(err.value))
+    assert message == f"run folder {tmp_path} cannot be written (No space left on device); choose another hydra.run.dir"
+
+
 def test_a_read_only_run_folder_is_one_line(tmp_path, monkeypatch):
     real_open = os.open
 
@@ -405,6 +432,37 @@ def full_disk(monkeypatch, when):
     monkeypatch.setattr(atomic, "atomic_write", failing)
     yield
     monkeypatch.setattr(atomic, "atomic_write", real)
+
+
+def hydra_on_a_full_disk(monkeypatch) -> None:
+    """Hydra's own writes (its .hydra/*.yaml, hydra.core.utils._save_config) fail with ENOSPC."""
+
+    def no_space(path, mode="r", *args, **kwargs):
+        if any(m in mode for m in "wax+"):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+        return open(path, mode, *args, **kwargs)
+
+    monkeypatch.setattr(hydra.core.utils, "open", no_space, raising=False)
+
+
+@pytest.mark.parametrize("exists", [True, False], ids=["folder exists", "new folder"])
+def test_a_disk_full_from_the_start_is_one_line_before_hydra_writes(tmp_path, monkeypatch, exists):
+    """A disk 100 % full when the command starts was a 10-line traceback from Hydra's _save_config:
+    the command line writes (and removes) a file of the size of Hydra's first files once it holds
+    the folder's lock, and stops in one line; the folder holds what it held (and the lock file)."""
+    run_dir = tmp_path / "run"
+    if exists:
+        run_dir.mkdir()
+        (run_dir / "notes.txt").write_text("the user's notes\n")
+    before = snapshot(run_dir)
+    hydra_on_a_full_disk(monkeypatch)
+    argv = ["+strategy=scratch", "+experiment=smoke", f"hydra.run.dir={run_dir}"]
+    with full_disk(monkeypatch, lambda p: True):
+        message = single_line(exit_message(monkeypatch, uav_tl.train.main, *argv))
+    assert message.startswith("uav-tl: no space left to write ") and f"run folder {run_dir}" in message, message
+    assert "free some space or choose another hydra.run.dir" in message
+    assert {k: v for k, v in snapshot(run_dir).items() if k != ".lock"} == before
+    FolderLock(run_dir).acquire().release()  # the lock was let go
 
 
 @pytest.mark.slow

@@ -62,8 +62,12 @@ class FolderLock:
                 f"run folder {self.folder} is in use by another run (PID {holder}); wait for it to "
                 f"finish or {self.hint}"
             ) from None
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        try:  # the PID, for the message of a refused second run
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        except OSError as err:  # a full disk: the file was made but holds no block
+            os.close(fd)
+            raise FolderLocked(f"run folder {self.folder} cannot be written ({err.strerror}); {self.hint}") from None
         self._fd = fd
         return self
 

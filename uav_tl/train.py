@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import copy
 import sys
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from pathlib import Path
 
 import hydra
@@ -27,6 +27,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict, read_write
 from omegaconf.errors import OmegaConfBaseException
 
 from uav_tl import CONF_DIR
+from uav_tl.atomic import StorageError, write_bytes
 from uav_tl.cli.config_errors import composed, load_plugins_or_exit
 from uav_tl.cli.hydra_compat import share_config_store
 from uav_tl.cli.version import exit_on_version
@@ -37,6 +38,10 @@ from uav_tl.ranges import range_errors
 
 JOB_NAME = "train"  # Hydra's name of this job (its log file, train.log): the module's name
 RUN_DIR_HINT = "choose another hydra.run.dir"
+# what Hydra writes into the run folder before the run can report anything (.hydra/*.yaml, the
+# first lines of train.log: about 20 kB), with room to spare; written first as ROOM_PROBE
+ROOM_BYTES = 64 * 1024
+ROOM_PROBE = ".uav-tl-room-probe"
 
 
 def strategies() -> list[str]:
@@ -198,8 +203,32 @@ def claim_run_dir(cfg: DictConfig, argv: list[str]) -> tuple[str | None, list[st
         FolderLock(run_dir, hint=RUN_DIR_HINT).hand_over()
     except FolderLocked as err:
         raise SystemExit(f"uav-tl: {err}") from None
+    try:
+        check_room(run_dir)
+    except SystemExit:
+        drop_handed_over(run_dir)
+        raise
     pinned = _hydra_value(run_dir)
     return run_dir, argv + ([f"hydra.run.dir={pinned}"] if pinned else [])
+
+
+def check_room(run_dir: str) -> None:
+    """SystemExit (one line) if the run folder cannot take :data:`ROOM_BYTES` (a full disk, a quota,
+    a read-only file system): Hydra writes its ``.hydra/*.yaml`` there before the run starts, and a
+    failure there is Hydra's traceback. A probe file is written and removed; nothing else is touched."""
+    probe = Path(run_dir) / ROOM_PROBE
+    try:
+        write_bytes(probe, bytes(ROOM_BYTES))
+    except StorageError as err:
+        raise SystemExit(
+            f"uav-tl: {err}: the run folder {run_dir} has no room for the run's files; "
+            f"free some space or {RUN_DIR_HINT}"
+        ) from None
+    except OSError as err:
+        raise SystemExit(f"uav-tl: run folder {run_dir} cannot be written ({err.strerror}); {RUN_DIR_HINT}") from None
+    finally:
+        with suppress(OSError):
+            probe.unlink(missing_ok=True)
 
 
 # settings whose values name the run's folders (hydra.run.dir, hydra.sweep.subdir)
