@@ -533,6 +533,42 @@ def test_a_corrupt_checkpoint_is_one_line_and_left_alone(tmp_path, damage):
     assert ckpt.read_bytes() == data
 
 
+def _without_key(state: dict, path: str) -> None:
+    *parents, leaf = path.split(".")
+    for key in parents:
+        state = state[key]
+    del state[leaf]
+
+
+CHECKPOINT_DAMAGE = [  # a KeyError or TypeError traceback on resume, some once the world was built
+    ("rng", lambda s: _without_key(s, "rng"), "rng is missing"),
+    ("world", lambda s: _without_key(s, "world"), "world is missing"),
+    ("rng.torch", lambda s: _without_key(s, "rng.torch"), "rng.torch is missing"),
+    ("episodes as a string", lambda s: s["counters"].update(episodes="12"), "counters.episodes is a str ('12')"),
+    ("updates as a bool", lambda s: s["counters"].update(updates=True), "counters.updates is a bool (True)"),
+    ("counters as a list", lambda s: s.update(counters=[1, 2]), "counters is a list ([1, 2]), expected dict"),
+    ("agent without its loss", lambda s: _without_key(s, "agent.loss"), "cannot be restored: 'loss' is missing"),
+]
+
+
+@pytest.mark.parametrize("damage, message", [c[1:] for c in CHECKPOINT_DAMAGE], ids=[c[0] for c in CHECKPOINT_DAMAGE])
+def test_a_checkpoint_with_a_part_missing_or_of_the_wrong_type_is_one_line_and_left_alone(tmp_path, damage, message):
+    exp = Experiment(small_config(), tmp_path)
+    exp.save()
+    exp.close()
+    ckpt = tmp_path / "checkpoint.pt"
+    state = torch.load(ckpt, weights_only=True)
+    damage(state)
+    torch.save(state, ckpt)
+    before = snapshot(tmp_path)
+    cfg = small_config()
+    cfg.resume = True
+    with pytest.raises(CheckpointError) as err:
+        Experiment(cfg, tmp_path)
+    assert str(ckpt) in single_line(str(err.value)) and message in str(err.value), str(err.value)
+    assert snapshot(tmp_path) == before
+
+
 # --- a diverging run: it finishes and says so --------------------------------------------------
 @pytest.mark.parametrize("lr", [1e6, 1e30])
 def test_a_diverging_run_stops_learning_finishes_and_says_so(tmp_path, capsys, lr):

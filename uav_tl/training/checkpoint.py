@@ -22,6 +22,44 @@ class CheckpointError(RuntimeError):
     """A checkpoint cannot be used: corrupt, from another version, or for another network."""
 
 
+# what a checkpoint holds (Experiment.save), checked before a run that resumes it builds anything:
+# key -> the types its value may have
+LAYOUT = {
+    "agent": (dict,),
+    "counters": (dict,),
+    "curve": (list,),
+    "convergence": (dict,),
+    "rng": (dict,),
+    "world": (dict,),
+    "carrier": (dict, type(None)),
+    "config": (dict,),
+}
+COUNTERS = {"frames": (int,), "episodes": (int,), "updates": (int,), "evaluations": (int,), "wall_s": (int, float)}
+RNG = {"torch": (torch.Tensor,), "numpy": (list, tuple), "python": (list, tuple)}
+
+
+def layout_errors(state: dict) -> list[str]:
+    """What a checkpoint's ``state`` lacks or holds with the wrong type, as ``"rng is missing"``."""
+    errors = _part_errors(state, LAYOUT)
+    if errors:
+        return errors
+    return _part_errors(state["counters"], COUNTERS, "counters.") + _part_errors(state["rng"], RNG, "rng.")
+
+
+def _part_errors(part: dict, layout: dict, prefix: str = "") -> list[str]:
+    errors = []
+    for key, types in layout.items():
+        if key not in part:
+            errors.append(f"{prefix}{key} is missing")
+            continue
+        value = part[key]
+        if not isinstance(value, types) or (isinstance(value, bool) and bool not in types):
+            shown = repr(value) if len(repr(value)) <= 40 else repr(value)[:37] + "..."
+            expected = " or ".join("None" if t is type(None) else t.__name__ for t in types)
+            errors.append(f"{prefix}{key} is a {type(value).__name__} ({shown}), expected {expected}")
+    return errors
+
+
 def save_checkpoint(state: dict, path: str | os.PathLike) -> Path:
     """Write ``state`` atomically: the previous checkpoint stays whole until the new one is (a full
     disk is a :class:`~uav_tl.atomic.StorageError` naming the space needed)."""
@@ -56,6 +94,9 @@ def load_checkpoint(path: str | os.PathLike, expect_network: dict | None = None)
     if not isinstance(state, dict) or state.get("checkpoint_version") != CHECKPOINT_VERSION:
         version = state.get("checkpoint_version") if isinstance(state, dict) else None
         raise CheckpointError(f"checkpoint {path} has version {version}, this library reads {CHECKPOINT_VERSION}")
+    errors = layout_errors(state)
+    if errors:
+        raise CheckpointError(f"checkpoint {path} cannot be resumed: {'; '.join(errors)}")
     if expect_network is not None:
         found = state.get("agent", {}).get("network")
         if found != expect_network:

@@ -137,10 +137,10 @@ class Experiment:
         self.env, self.agent, self.evaluator, self.collector = parts.env, parts.agent, parts.evaluator, parts.collector
         if self.init_weights is not None:
             self.agent.load_network(self.init_weights, source=self.init_label)
-        config = asdict(cfg)
-        write_text(self.run_dir / CONFIG_FILE, json.dumps(config, indent=2))
         if saved is not None:  # after the collector, whose first reset would move the world on
             self._restore(saved)
+        config = asdict(cfg)  # written once the checkpoint is restored: a refused one changes nothing
+        write_text(self.run_dir / CONFIG_FILE, json.dumps(config, indent=2))
         self.logger = MultiLogger(cfg.logger, self.run_dir, exp_name=self.run_name, config=config)
         for cb in self.callbacks:
             cb.on_setup(self)
@@ -451,6 +451,21 @@ class Experiment:
         return state
 
     def _restore(self, state: dict) -> None:
+        """The checkpoint's state into the run built for it (its layout was checked when read;
+        a part inside it that does not fit, the agent's or the world's, is one line)."""
+        try:
+            self._restore_parts(state)
+        except KeyError as err:
+            raise CheckpointError(
+                f"checkpoint {self.checkpoint_path} cannot be restored: {err.args[0]!r} is missing"
+            ) from None
+        except (TypeError, ValueError, IndexError) as err:
+            first = str(err).splitlines()[0][:200] if str(err) else ""
+            raise CheckpointError(
+                f"checkpoint {self.checkpoint_path} cannot be restored ({type(err).__name__}: {first})"
+            ) from None
+
+    def _restore_parts(self, state: dict) -> None:
         self.agent.load_state_dict(state["agent"])
         self.counters.update(state["counters"])
         self.curve = list(state["curve"])
