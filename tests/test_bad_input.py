@@ -548,6 +548,13 @@ CHECKPOINT_DAMAGE = [  # a KeyError or TypeError traceback on resume, some once 
     ("updates as a bool", lambda s: s["counters"].update(updates=True), "counters.updates is a bool (True)"),
     ("counters as a list", lambda s: s.update(counters=[1, 2]), "counters is a list ([1, 2]), expected dict"),
     ("agent without its loss", lambda s: _without_key(s, "agent.loss"), "cannot be restored: 'loss' is missing"),
+    # was one line followed by a 55-line dump of the loss module's tensordict
+    (
+        "a Q-network weight of the wrong shape",
+        lambda s: s["agent"]["loss"].update({"value_network_params.module.0.module.trunk.0.weight": torch.zeros(3, 3)}),
+        "cannot be restored: the saved Q-networks do not fit this run's network mlp 33 -> [128, 128] -> 4 "
+        "(value_network_params.module.0.module.trunk.0.weight (3, 3) != (128, 33))",
+    ),
 ]
 
 

@@ -321,6 +321,22 @@ def test_oran_uploads_that_do_not_fit_or_claim_the_impossible_are_422(client, li
     assert r.status_code == 201, r.text
 
 
+@pytest.mark.parametrize("network", [{**NET, "hidden": [16]}, {**NET, "obs_dim": 5}])
+def test_dispatched_weights_of_another_shape_are_one_line_when_verified(network):
+    """``deploy`` loads the dispatched weights into the UAV's Q-network: weights of another shape
+    were torch's multi-line "Error(s) in loading state_dict"."""
+    import hashlib
+
+    from uav_tl.oran.deploy import verify_weights
+    from uav_tl.oran.errors import ORANError
+
+    data = safetensors.torch.save(weights(network))
+    with pytest.raises(ORANError) as err:
+        verify_weights(data, hashlib.sha256(data).hexdigest(), NET)
+    assert "the dispatched weights do not fit the network" in one_line(str(err.value))
+    assert verify_weights(data, hashlib.sha256(data).hexdigest(), network).startswith("verified")
+
+
 # 2. O-RAN robustness --------------------------------------------------------------------------
 def _damage(path: Path, how: str) -> None:
     if how == "flipped byte":

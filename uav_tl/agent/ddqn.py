@@ -271,17 +271,8 @@ class DDQNAgent(EpsilonSchedule):
     def load_network(self, weights: dict[str, torch.Tensor], source: str = "source model") -> None:
         """Start from another model's Q-network weights (shapes checked) and reset the target
         network to them: the double-DQN targets then start from the transferred values."""
-        own = self.net.state_dict()
-        wrong = [
-            f"{k} {tuple(weights[k].shape)} != {tuple(v.shape)}"
-            for k, v in own.items()
-            if k in weights and tuple(weights[k].shape) != tuple(v.shape)
-        ]
-        missing, extra = sorted(set(own) - set(weights)), sorted(set(weights) - set(own))
-        if wrong or missing or extra:
-            detail = "; ".join(
-                wrong[:2] + [f"missing {missing[:3]}"] * bool(missing) + [f"unexpected {extra[:3]}"] * bool(extra)
-            )
+        detail = misfit(self.net.state_dict(), weights)
+        if detail:
             raise NetworkMismatch(
                 f"{source} does not fit this run's network {describe_signature(self.signature)} ({detail}); "
                 "was it trained with another observation mode or hidden sizes?"
@@ -338,6 +329,16 @@ class DDQNAgent(EpsilonSchedule):
             else _plain(self._n_step._buffer),
         }
 
+    def _check_saved_networks(self, state: dict) -> None:
+        saved = [(self.loss.state_dict(), state["loss"])]
+        if self.average_net is not None and state.get("average") is not None:
+            saved.append((self.average_net.state_dict(), state["average"]))
+        detail = "; ".join(d for own, given in saved if (d := misfit(own, given)))
+        if detail:
+            raise NetworkMismatch(
+                f"the saved Q-networks do not fit this run's network {describe_signature(self.signature)} ({detail})"
+            )
+
     _TREES = ("_sum_tree", "_min_tree")  # the prioritized sampler's segment trees (compiled objects)
 
     def _buffer_state(self) -> dict:
@@ -373,6 +374,9 @@ class DDQNAgent(EpsilonSchedule):
         self.buffer.load_state_dict(state)
 
     def load_state_dict(self, state: dict) -> None:
+        """A :meth:`state_dict` back; :class:`NetworkMismatch` (one line, nothing loaded) if its
+        Q-networks (online, target, running average) are not this agent's, shape for shape."""
+        self._check_saved_networks(state)
         self._group, self._batches, self._used = None, [], 0  # a sample of the old buffer
         self._soft_pairs = None
         self.loss.load_state_dict(state["loss"])
@@ -410,6 +414,18 @@ def _tensordict(saved: dict) -> TensorDictBase:
 
 class NetworkMismatch(ValueError):
     """Transferred weights do not fit this agent's network."""
+
+
+def misfit(own: dict, given: dict) -> str:
+    """What of the state dict ``given`` does not fit ``own`` (shapes, missing and unexpected names),
+    in a few words; '' if it fits."""
+    wrong = [
+        f"{k} {tuple(getattr(given[k], 'shape', ()))} != {tuple(v.shape)}"
+        for k, v in own.items()
+        if k in given and tuple(getattr(given[k], "shape", ())) != tuple(v.shape)
+    ]
+    missing, extra = sorted(set(own) - set(given)), sorted(set(given) - set(own))
+    return "; ".join(wrong[:2] + [f"missing {missing[:3]}"] * bool(missing) + [f"unexpected {extra[:3]}"] * bool(extra))
 
 
 def adam_kernel_kwargs(device: torch.device) -> dict:

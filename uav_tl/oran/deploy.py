@@ -19,6 +19,8 @@ import safetensors.torch
 
 from uav_tl.agent.network import build_network, describe_signature
 from uav_tl.cities.catalog import CityConfig, build_city
+from uav_tl.library import LibraryError
+from uav_tl.library.store import check_weights
 from uav_tl.oran.errors import ORANError
 from uav_tl.transfer.similarity import FACTORS
 
@@ -64,6 +66,10 @@ def verify_weights(data: bytes, sha256: str, network: dict) -> str:
         raise ORANError("the dispatched weights do not match their sha256")
     tensors = safetensors.torch.load(data)
     if network:
+        try:
+            check_weights(network, tensors)  # one line, where a strict load would list every tensor
+        except LibraryError as err:
+            raise ORANError(f"the dispatched {str(err).removeprefix('the ')}") from None
         build_network(network).load_state_dict(tensors, strict=True)
         return f"verified; loads into the Q-network {describe_signature(network)}"
     return f"verified; {len(tensors)} tensors"

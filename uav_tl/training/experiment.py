@@ -24,7 +24,7 @@ from tensordict import TensorDict
 from torchrl.collectors import Collector
 from tqdm.auto import tqdm
 
-from uav_tl.agent import Diverged, network_signature_for
+from uav_tl.agent import Diverged, NetworkMismatch, network_signature_for
 from uav_tl.atomic import STORAGE_ERRNOS, StorageError, write_text
 from uav_tl.lock import FolderLock
 from uav_tl.radio import CityMap, city_map_for, city_maps_for
@@ -455,6 +455,8 @@ class Experiment:
         a part inside it that does not fit, the agent's or the world's, is one line)."""
         try:
             self._restore_parts(state)
+        except NetworkMismatch as err:
+            raise CheckpointError(f"checkpoint {self.checkpoint_path} cannot be restored: {err}") from None
         except KeyError as err:
             raise CheckpointError(
                 f"checkpoint {self.checkpoint_path} cannot be restored: {err.args[0]!r} is missing"
