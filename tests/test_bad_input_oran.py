@@ -412,6 +412,65 @@ def test_the_service_refuses_to_start_on_a_damaged_database(tmp_path, library, m
     assert path.read_bytes() == damaged  # nothing was written to it
 
 
+def _set_column(index: Path, table: str, column: str, text: str, model_id: str | None = None) -> int:
+    """The row of ``model_id`` (None: the last row of ``table``) with ``text`` in ``column``, as a
+    damaged or hand-edited index holds it; its seq."""
+    import sqlite3
+
+    with sqlite3.connect(index) as conn:
+        if model_id is None:
+            seq = conn.execute(f"SELECT MAX(seq) FROM {table}").fetchone()[0]
+        else:
+            seq = conn.execute(f"SELECT seq FROM {table} WHERE id = ?", (model_id,)).fetchone()[0]
+        conn.execute(f"UPDATE {table} SET {column} = ? WHERE seq = ?", (text, seq))
+    return seq
+
+
+@pytest.mark.parametrize("column", ["features", "network", "extra"])
+def test_an_index_row_whose_json_is_broken_is_one_line_naming_the_row(tmp_path, library, monkeypatch, column):
+    """SQLite's quick_check passes, but a row's JSON column does not parse: listing the library and
+    starting the service were a 55-line JSONDecodeError traceback. One line naming the index, the
+    row and the column; the index is left as it is (for inspection and repair)."""
+    import uvicorn
+
+    from uav_tl.oran.__main__ import main
+
+    victim = library.list(kind="city")[-1]
+    _set_column(library.index_path, "models", column, '{"coverage": 0.3', victim.id)
+    import sqlite3
+
+    with sqlite3.connect(library.index_path) as conn:  # SQLite finds nothing wrong
+        assert conn.execute("PRAGMA quick_check").fetchall() == [("ok",)]
+    damaged = library.index_path.read_bytes()
+    reads = (library.list, lambda: library.get(victim.id), library.similarity_entries, library.check)
+    for read in reads:
+        with pytest.raises(LibraryError) as err:
+            read()
+        message = one_line(str(err.value))
+        assert message.startswith(f"model library index {library.index_path}: model {victim.id} ") and (
+            f"its {column} column is not valid JSON" in message
+        ), message
+    monkeypatch.setattr(uvicorn, "run", lambda *a, **kw: pytest.fail("the service started"))
+    with pytest.raises(SystemExit) as err:
+        main(
+            ["serve", "--library", str(library.root), "--state-dir", str(tmp_path / "s"), "--token", TOKEN, "--no-jobs"]
+        )
+    message = one_line(str(err.value.code))
+    assert message.startswith("uav-tl: model library index ") and victim.id in message and column in message
+    assert library.index_path.read_bytes() == damaged
+
+
+def test_a_history_row_whose_json_is_broken_is_one_line_naming_the_row(library):
+    library.add_history(HistoryRecord(target_city="york", strategy="scratch", run_dir="runs/x"))
+    seq = _set_column(library.index_path, "history", "extra", "not json")
+    with pytest.raises(LibraryError) as err:
+        library.history()
+    message = one_line(str(err.value))
+    assert message.startswith(f"model library index {library.index_path}: history row {seq} ") and (
+        "its extra column is not valid JSON" in message
+    ), message
+
+
 def test_the_entry_point_exits_with_one_line_on_a_damaged_database(tmp_path, library):
     state = _state(tmp_path, library)
     _corrupt(state / "jobs.sqlite", "page-corrupted")

@@ -132,7 +132,7 @@ class SQLiteLibrary(ModelStore):
         except Exception:  # not committed; an interrupt (maybe after COMMIT) leaves the file to gc()
             path.unlink(missing_ok=True)
             raise
-        return _entry(values)
+        return _entry(values, self.index_path)
 
     def get(self, id: str) -> ModelEntry:
         found = self._models("WHERE id = ?", (id,))
@@ -188,7 +188,13 @@ class SQLiteLibrary(ModelStore):
         clause, args = ("WHERE target_city = ?", (target_city,)) if target_city is not None else ("", ())
         with self._connection() as conn:
             rows = conn.execute(f"SELECT * FROM history {clause} ORDER BY seq", args).fetchall()
-        return [HistoryRecord(**{c: json.loads(r[c]) if c == "extra" else r[c] for c in HISTORY_COLUMNS}) for r in rows]
+        return [self._history_record(r) for r in rows]
+
+    def _history_record(self, row) -> HistoryRecord:
+        where = f"history row {row['seq']}"
+        return HistoryRecord(
+            **{c: _loads(row[c], self.index_path, where, c) if c == "extra" else row[c] for c in HISTORY_COLUMNS}
+        )
 
     def gc(self, min_age_s: float = ORPHAN_MIN_AGE_S) -> list[Path]:
         """Remove weight files without an index row, and stale temporary files, older than ``min_age_s``."""
@@ -208,12 +214,15 @@ class SQLiteLibrary(ModelStore):
         return removed
 
     def check(self) -> None:
-        """LibraryError (one line, naming the index) unless SQLite's ``quick_check`` finds the index intact."""
+        """LibraryError (one line, naming the index) unless SQLite's ``quick_check`` finds the index
+        intact and every row reads (a JSON column that does not parse names its row and column)."""
         with self._connection() as conn:
             rows = [str(r[0]) for r in conn.execute("PRAGMA quick_check")]
         if rows != ["ok"]:
             found = "; ".join(rows[:3]).replace("\n", " ") + (" ..." if len(rows) > 3 else "")
             raise LibraryError(f"model library index {self.index_path} is damaged (quick_check: {found})")
+        self.list()
+        self.history()
 
     def check_writable(self, what: str) -> None:
         if self.read_only:
@@ -239,7 +248,7 @@ class SQLiteLibrary(ModelStore):
     def _models(self, clause: str, args: tuple) -> list[ModelEntry]:
         with self._connection() as conn:
             rows = conn.execute(f"SELECT * FROM models {clause} ORDER BY seq", args).fetchall()
-        return [_entry({c: r[c] for c in MODEL_COLUMNS}) for r in rows]
+        return [_entry({c: r[c] for c in MODEL_COLUMNS}, self.index_path) for r in rows]
 
     @contextmanager
     def read_snapshot(self) -> Iterator[None]:
@@ -428,8 +437,21 @@ def _scalar(value):
     return value.item() if hasattr(value, "item") else value
 
 
-def _entry(stored: dict) -> ModelEntry:
-    return ModelEntry(**{c: json.loads(v) if c in JSON_FIELDS else v for c, v in stored.items()})
+def _entry(stored: dict, index: Path) -> ModelEntry:
+    row = f"model {stored['id']}"
+    return ModelEntry(**{c: _loads(v, index, row, c) if c in JSON_FIELDS else v for c, v in stored.items()})
+
+
+def _loads(text: str, index: Path, row: str, column: str):
+    """A JSON column's value; LibraryError (one line naming the index, the row and the column) if it
+    does not parse: a row damaged or edited by hand, which SQLite's quick_check does not see."""
+    try:
+        return json.loads(text)
+    except (TypeError, ValueError) as err:
+        raise LibraryError(
+            f"model library index {index}: {row} is damaged: its {column} column is not valid JSON ({err}); "
+            "remove or repair the row"
+        ) from None
 
 
 def _dumps(name: str, value) -> str:
