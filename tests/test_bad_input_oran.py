@@ -471,6 +471,60 @@ def test_a_history_row_whose_json_is_broken_is_one_line_naming_the_row(library):
     ), message
 
 
+def _set_job_params(path: Path, job_id: str, text: str) -> None:
+    import sqlite3
+
+    with sqlite3.connect(path) as conn:
+        conn.execute("UPDATE jobs SET params = ? WHERE id = ?", (text, job_id))
+
+
+def _raw_jobs(path: Path) -> list:
+    import sqlite3
+
+    with sqlite3.connect(path) as conn:
+        return conn.execute("SELECT * FROM jobs ORDER BY seq").fetchall()
+
+
+def test_a_job_row_whose_params_are_broken_is_listed_as_failed_not_a_500(tmp_path, library):
+    """A jobs row whose params column is not valid JSON made ``GET /non-rt/jobs`` a 500 (and every
+    listing with it). An operator wants the other jobs listed and the broken one shown: it is
+    listed as failed, with no params and an error naming the job store, the job and the column;
+    the row itself is not rewritten by a read."""
+    state = tmp_path / "state"
+    store = JobStore(state / "jobs.sqlite")
+    bad, good = store.submit("tl", {"city": "ottawa"}), store.submit("tl", {"city": "york"})
+    _set_job_params(store.path, bad.id, '{"city": "ottawa"')
+    before = _raw_jobs(store.path)
+    cfg = ORANConfig(library=str(library.root), state_dir=str(state), token=TOKEN, run_jobs=False, freeze_gc=False)
+    with ORAN(cfg) as oran, TestClient(create_app(oran)) as client:
+        r = client.get("/non-rt/jobs")
+        assert r.status_code == 200, r.text
+        listed = {j["id"]: j for j in r.json()}
+        assert listed[good.id]["params"] == {"city": "york"} and listed[good.id]["state"] == "queued"
+        for shown in (listed[bad.id], client.get(f"/non-rt/jobs/{bad.id}").json()):
+            assert shown["state"] == "failed" and shown["params"] == {}
+            error = one_line(shown["error"])
+            assert f"job store {store.path}: job {bad.id} is damaged: its params column is not valid JSON" in error
+        assert client.get("/non-rt/jobs", params={"state": "queued"}).status_code == 200
+    assert _raw_jobs(store.path) == before
+
+
+def test_a_queued_job_whose_params_are_broken_fails_without_running(tmp_path, library):
+    """The job worker claims it and fails it with the same reason, never starting a worker process;
+    its params are left as they were, for inspection."""
+    state = tmp_path / "state"
+    store = JobStore(state / "jobs.sqlite")
+    bad = store.submit("tl", {"city": "ottawa"})
+    _set_job_params(store.path, bad.id, "not json")
+    cfg = ORANConfig(library=str(library.root), state_dir=str(state), token=TOKEN, run_jobs=True, freeze_gc=False)
+    with ORAN(cfg) as oran:
+        job = oran.non_rt.wait(bad.id, timeout=30)
+    assert job.state == "failed" and "its params column is not valid JSON" in one_line(job.error)
+    (row,) = _raw_jobs(store.path)
+    assert row[1:5] == (bad.id, "tl", "failed", "not json")
+    assert not (state / "runs" / bad.id).exists()  # no worker ran
+
+
 def test_the_entry_point_exits_with_one_line_on_a_damaged_database(tmp_path, library):
     state = _state(tmp_path, library)
     _corrupt(state / "jobs.sqlite", "page-corrupted")

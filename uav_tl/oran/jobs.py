@@ -13,7 +13,8 @@ import json
 import sqlite3
 import time
 import uuid
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Optional
 
 from uav_tl.oran.sqlite_store import SQLiteStore
@@ -39,9 +40,12 @@ class Job:
     started_at: Optional[float]
     finished_at: Optional[float]
     updated_at: float
+    # its row's params or result column does not parse: shown as failed (error says why), never run
+    damaged: bool = field(default=False, repr=False)
 
     def as_dict(self, with_log: bool = True) -> dict:
         d = asdict(self)
+        del d["damaged"]
         if not with_log:
             d["log"] = ""
         return d
@@ -160,7 +164,7 @@ class JobStore(SQLiteStore):
     def get(self, job_id: str) -> Optional[Job]:
         with self._connect() as conn:
             row = conn.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()
-        return _job(row) if row else None
+        return _job(row, self.path) if row else None
 
     def list(self, state: Optional[str] = None, kind: Optional[str] = None, limit: int = 100) -> list[Job]:
         where = [(c, v) for c, v in (("state", state), ("kind", kind)) if v is not None]
@@ -169,7 +173,7 @@ class JobStore(SQLiteStore):
             rows = conn.execute(
                 f"SELECT * FROM jobs {clause} ORDER BY seq DESC LIMIT ?", (*[v for _, v in where], limit)
             ).fetchall()
-        return [_job(r) for r in rows]
+        return [_job(r, self.path) for r in rows]
 
     def counts(self) -> dict[str, int]:
         with self._connect() as conn:
@@ -181,19 +185,39 @@ def _line(t: float, text: str) -> str:
     return f"[{time.strftime('%Y-%m-%d %H:%M:%S', time.localtime(t))}] job {text}\n"
 
 
-def _job(row: sqlite3.Row) -> Job:
+def _job(row: sqlite3.Row, store: Path) -> Job:
+    """The job of a row. A row whose params or result column is not valid JSON (damaged, or edited
+    by hand) does not stop a listing, which an operator needs most then: the job is shown failed,
+    without them, its error naming the store, the job and the column (the row is left as it is;
+    the job worker fails a queued one with that reason instead of running it)."""
+    params, bad_params = _json_column(row["params"], {})
+    result, bad_result = _json_column(row["result"], None) if row["result"] else (None, None)
+    damage = [
+        f"its {c} column is not valid JSON ({why})"
+        for c, why in (("params", bad_params), ("result", bad_result))
+        if why
+    ]
     return Job(
         id=row["id"],
         kind=row["kind"],
-        state=row["state"],
-        params=json.loads(row["params"]),
+        state="failed" if damage else row["state"],
+        params=params,
         attempts=row["attempts"],
         max_attempts=row["max_attempts"],
-        error=row["error"],
-        result=json.loads(row["result"]) if row["result"] else None,
+        error=f"job store {store}: job {row['id']} is damaged: {'; '.join(damage)}" if damage else row["error"],
+        result=result,
         log=row["log"],
         created_at=row["created_at"],
         started_at=row["started_at"],
         finished_at=row["finished_at"],
         updated_at=row["updated_at"],
+        damaged=bool(damage),
     )
+
+
+def _json_column(text: str, fallback):
+    """``(value, None)``, or ``(fallback, why)`` if ``text`` is not JSON."""
+    try:
+        return json.loads(text), None
+    except (TypeError, ValueError) as err:
+        return fallback, str(err)

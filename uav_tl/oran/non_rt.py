@@ -249,6 +249,10 @@ class NonRTRIC:
                 self._wake.wait(1.0)
                 self._wake.clear()
                 continue
+            if job.damaged:  # its params cannot be read: it can never run
+                log.warning("job %s failed: %s", job.id, job.error)
+                self.store.fail(job.id, job.attempts, job.error)
+                continue
             try:
                 self._run(job)
             except Exception as err:
