@@ -553,6 +553,50 @@ def test_the_entry_point_exits_with_one_line_on_a_damaged_database(tmp_path, lib
     assert last.startswith("uav-tl: ") and str(state / "jobs.sqlite") in last and "damaged" in last, out.stderr
 
 
+PORT_RANGE = "is not a port number (0 to 65535; 0: any free port)"
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["serve", "--port", "99999"], f"uav-tl: python -m uav_tl.oran serve: argument --port: 99999 {PORT_RANGE}"),
+        (["serve", "--port", "-1"], f"uav-tl: python -m uav_tl.oran serve: argument --port: -1 {PORT_RANGE}"),
+        (["serve", "--port", "http"], f"uav-tl: python -m uav_tl.oran serve: argument --port: 'http' {PORT_RANGE}"),
+        (
+            ["deploy", "--city", "atlantis"],
+            "uav-tl: python -m uav_tl.oran deploy: argument --city: unknown city 'atlantis' (built-in cities: ",
+        ),
+    ],
+    ids=["port 99999", "port -1", "port http", "city atlantis"],
+)
+def test_the_oran_command_line_refuses_a_bad_port_or_city_in_one_line(capsys, monkeypatch, args, message):
+    """``serve --port 99999`` (or -1) was uvicorn's 73-line OverflowError once the service had started,
+    ``deploy --city atlantis`` a 24-line CityError once the RICs were up: argparse refuses them, in
+    one line (no usage block), with its exit status 2, before anything starts."""
+    import uvicorn
+
+    from uav_tl.oran.__main__ import main
+
+    monkeypatch.setattr(uvicorn, "run", lambda *a, **kw: pytest.fail("the service started"))
+    with pytest.raises(SystemExit) as err:
+        main(args)
+    out = capsys.readouterr()
+    assert err.value.code == 2 and out.out == ""
+    assert one_line(out.err.strip()).startswith(message), out.err
+    if "atlantis" in args:
+        assert "york" in out.err and "ottawa" in out.err
+
+
+def test_the_deploy_scenario_names_an_unknown_city_in_one_line(library):
+    """The scenario's own check, for a caller of uav_tl.oran.deploy (not the command line)."""
+    from uav_tl.oran.deploy import deploy
+    from uav_tl.oran.errors import ORANError
+
+    with ORAN(config(library)) as oran, pytest.raises(ORANError) as err:
+        deploy(oran, "atlantis", {}, None, out=lambda line: None)
+    assert "unknown city 'atlantis'; built-in cities: " in one_line(str(err.value))
+
+
 @pytest.fixture
 def read_only(library, monkeypatch):
     """The library's folder made read-only, and what it held before; where this process may write

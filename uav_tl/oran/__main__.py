@@ -17,7 +17,9 @@ import logging
 import os
 import secrets
 import sys
+from typing import NoReturn
 
+from uav_tl.cities.catalog import builtin_names
 from uav_tl.cli.config_errors import load_plugins_or_exit
 from uav_tl.cli.version import version_line
 from uav_tl.continual.config import CLConfig, quick_cl
@@ -27,6 +29,33 @@ from uav_tl.training.config import BUDGETS
 QUICK_TL = {"episodes": 600, "max_wall_s": 240.0}  # --quick: minutes on 2 cores
 # --quick: cl=quick, the one quick continual-learning setting (a CL job names these three)
 QUICK_CL = {k: getattr(CLConfig(**quick_cl()), k) for k in ("rounds", "local_episodes", "eval_every")}
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse's refusals (exit status 2) in one line, the project's way: no usage block (``--help``
+    shows it)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"uav-tl: {self.prog}: {message}\n")
+
+
+def _port(text: str) -> int:
+    """``--port``: a TCP port, 0 to 65535 (0: any free port); uvicorn overflowed on 99999 and -1."""
+    try:
+        port = int(text)
+    except ValueError:
+        port = None
+    if port is None or not 0 <= port <= 65535:
+        shown = repr(text) if port is None else str(port)
+        raise argparse.ArgumentTypeError(f"{shown} is not a port number (0 to 65535; 0: any free port)")
+    return port
+
+
+def _builtin_city(name: str) -> str:
+    """``deploy --city``: a built-in city (the scenario builds it to report its features)."""
+    if name not in builtin_names():
+        raise argparse.ArgumentTypeError(f"unknown city {name!r} (built-in cities: {', '.join(builtin_names())})")
+    return name
 
 
 def _is_loopback(host: str) -> bool:
@@ -152,7 +181,7 @@ def worker(args) -> None:
 
 def main(argv=None) -> None:
     load_plugins_or_exit()
-    ap = argparse.ArgumentParser(prog="python -m uav_tl.oran", description=__doc__.split("\n\n")[0])
+    ap = _Parser(prog="python -m uav_tl.oran", description=__doc__.split("\n\n")[0])
     ap.add_argument("--version", action="version", version=version_line())
     sub = ap.add_subparsers(dest="command", required=True, metavar="{serve,deploy}")
 
@@ -167,7 +196,9 @@ def main(argv=None) -> None:
     s = sub.add_parser("serve", help="run the Near-RT and Non-RT RICs (HTTP, OpenAPI)")
     common(s)
     s.add_argument("--host", default=DEFAULT_HOST, help=f"address to listen on (default {DEFAULT_HOST}, loopback only)")
-    s.add_argument("--port", type=int, default=DEFAULT_PORT)
+    s.add_argument(
+        "--port", type=_port, default=DEFAULT_PORT, help=f"0 to 65535, 0: any free port (default {DEFAULT_PORT})"
+    )
     s.add_argument("--no-jobs", action="store_true", help="queue jobs without running them")
     s.add_argument("--max-upload-mb", type=float, default=64.0, help="largest library upload")
     s.add_argument("--log-level", default="info", choices=["debug", "info", "warning", "error"])
@@ -176,7 +207,7 @@ def main(argv=None) -> None:
 
     d = sub.add_parser("deploy", help="play a UAV entering a new city (features, decision, TL, dispatch, CL)")
     common(d)
-    d.add_argument("--city", required=True, help="a built-in city, e.g. ottawa")
+    d.add_argument("--city", required=True, type=_builtin_city, help="a built-in city, e.g. ottawa")
     d.add_argument("--url", help="a running service (default: run the RICs in process)")
     d.add_argument(
         "--quick",

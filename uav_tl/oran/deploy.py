@@ -19,6 +19,7 @@ import safetensors.torch
 
 from uav_tl.agent.network import build_network, describe_signature
 from uav_tl.cities.catalog import CityConfig, build_city
+from uav_tl.cities.city import CityError
 from uav_tl.library import LibraryError
 from uav_tl.library.store import check_weights
 from uav_tl.oran.errors import ORANError
@@ -106,7 +107,10 @@ def deploy(
 
     # 1. the UAV measures and reports its city's features
     t0 = time.perf_counter()
-    features = build_city(CityConfig(name=city, source="builtin")).features().as_dict()
+    try:
+        features = build_city(CityConfig(name=city, source="builtin")).features().as_dict()
+    except CityError as err:
+        raise ORANError(str(err)) from None
     step("1 features reported", time.perf_counter() - t0, _features_line(features), features=features)
 
     # 2. the Near-RT RIC's similarity and selection xApps decide
