@@ -20,6 +20,7 @@ import sys
 from contextlib import contextmanager
 from pathlib import Path
 
+import hydra.core.utils
 import numpy as np
 import pytest
 import torch
@@ -79,6 +80,8 @@ RANGE_CASES = [
     ("env.reward.edge", "wall", "env.reward.edge='wall' is not one of fence, exit"),
     ("radio.load", 2.0, "radio.load=2.0 is outside its range [0, 1]"),
     ("logger.backends", ["csv", "mlflow"], "logger.backends=['csv', 'mlflow'] (element 'mlflow') is not one of"),
+    # torch.set_num_threads(100000) was a MemoryError (103 lines) once the run was built
+    ("num_threads", 100000, "num_threads=100000 is outside its range [1, 4096]"),
 ]
 
 
@@ -162,12 +165,46 @@ def test_a_batch_larger_than_learning_starts_waits_for_one_batch():
         ("agent.lr=nan", "uav-tl: agent.lr=nan is not a finite number"),
         ("agent.batch_size=1000000000", "uav-tl: agent.batch_size=1000000000 is larger than the replay buffer"),
         ("eval.n_pairs=100000000", "eval.n_pairs=100000000 evaluation pairs need about"),
+        ("num_threads=100000", "uav-tl: num_threads=100000 is outside its range [1, 4096]"),
     ],
 )
 def test_the_command_line_says_the_same_in_one_line(tmp_path, monkeypatch, override, message):
     argv = ["+strategy=scratch", "+experiment=smoke", override, f"hydra.run.dir={tmp_path / 'run'}"]
     assert message in single_line(exit_message(monkeypatch, uav_tl.train.main, *argv))
     assert not (tmp_path / "run" / "checkpoint.pt").exists()
+
+
+def no_gpu_but(monkeypatch, n: int) -> None:
+    """This machine seen as one with ``n`` CUDA GPUs (none are used: the device is refused first)."""
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: n > 0)
+    monkeypatch.setattr(torch.cuda, "device_count", lambda: n)
+
+
+DEVICE_CASES = [
+    ("tpu", 0, "uav-tl: device='tpu' is not a device torch knows (available: cpu)"),
+    ("cuda:7", 0, "uav-tl: device='cuda:7' is not on this machine (available: cpu)"),
+    ("cuda:7", 2, "uav-tl: device='cuda:7' is not on this machine (available: cpu, cuda:0, cuda:1)"),
+    ("cuda", 0, "uav-tl: device='cuda' is not on this machine (available: cpu)"),
+]
+
+
+@pytest.mark.parametrize("device, gpus, message", DEVICE_CASES, ids=[f"{d}, {n} GPUs" for d, n, _ in DEVICE_CASES])
+def test_a_device_the_machine_does_not_have_is_refused_before_anything_is_built(
+    tmp_path, monkeypatch, device, gpus, message
+):
+    """``device=tpu`` (a RuntimeError traceback from torch) and ``device=cuda:7`` where there is no
+    such GPU (a traceback once the world was built): one line naming it and what this machine has,
+    from the command line and the Python API, before the run folder is made."""
+    no_gpu_but(monkeypatch, gpus)
+    run_dir = tmp_path / "run"
+    argv = ["+strategy=scratch", "+experiment=smoke", f"device={device}", f"hydra.run.dir={run_dir}"]
+    assert single_line(exit_message(monkeypatch, uav_tl.train.main, *argv)) == message
+    cfg = small_config()
+    cfg.device = device
+    with pytest.raises(ConfigRangeError) as err:
+        Experiment(cfg, run_dir)
+    assert single_line(str(err.value)) == message.removeprefix("uav-tl: ")
+    assert not run_dir.exists()
 
 
 @pytest.mark.parametrize(
@@ -274,6 +311,32 @@ def test_a_run_folder_that_cannot_be_written_is_one_line(tmp_path):
     assert blocker.read_text() == "not a folder"
 
 
+@pytest.mark.parametrize("where", ["/proc/x", "a file", "a file's folder"])
+def test_an_unwritable_run_folder_on_the_command_line_is_one_line(tmp_path, monkeypatch, where):
+    """``hydra.run.dir=/proc/x`` was Hydra's 15-line traceback from its mkdir; the folder is claimed
+    (locked) before Hydra makes or writes it, in one line."""
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    run_dir = {"/proc/x": Path("/proc/x"), "a file": blocker, "a file's folder": blocker / "run"}[where]
+    argv = ["+strategy=scratch", "+experiment=smoke", f"hydra.run.dir={run_dir}"]
+    message = single_line(exit_message(monkeypatch, uav_tl.train.main, *argv))
+    assert message.startswith(f"uav-tl: run folder {run_dir} cannot be written (") and "hydra.run.dir" in message
+    assert blocker.read_text() == "not a folder"
+
+
+def test_a_lock_file_that_cannot_be_written_is_one_line(tmp_path, monkeypatch):
+    """A full disk where the folder exists: the lock file is made but its PID cannot be written."""
+
+    def no_space(*args):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(os, "pwrite", no_space)
+    with pytest.raises(FolderLocked) as err:
+        FolderLock(tmp_path, hint="choose another hydra.run.dir").acquire()
+    message = single_line(str(err.value))
+    assert message == f"run folder {tmp_path} cannot be written (No space left on device); choose another hydra.run.dir"
+
+
 def test_a_read_only_run_folder_is_one_line(tmp_path, monkeypatch):
     real_open = os.open
 
@@ -371,6 +434,37 @@ def full_disk(monkeypatch, when):
     monkeypatch.setattr(atomic, "atomic_write", real)
 
 
+def hydra_on_a_full_disk(monkeypatch) -> None:
+    """Hydra's own writes (its .hydra/*.yaml, hydra.core.utils._save_config) fail with ENOSPC."""
+
+    def no_space(path, mode="r", *args, **kwargs):
+        if any(m in mode for m in "wax+"):
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+        return open(path, mode, *args, **kwargs)
+
+    monkeypatch.setattr(hydra.core.utils, "open", no_space, raising=False)
+
+
+@pytest.mark.parametrize("exists", [True, False], ids=["folder exists", "new folder"])
+def test_a_disk_full_from_the_start_is_one_line_before_hydra_writes(tmp_path, monkeypatch, exists):
+    """A disk 100 % full when the command starts was a 10-line traceback from Hydra's _save_config:
+    the command line writes (and removes) a file of the size of Hydra's first files once it holds
+    the folder's lock, and stops in one line; the folder holds what it held (and the lock file)."""
+    run_dir = tmp_path / "run"
+    if exists:
+        run_dir.mkdir()
+        (run_dir / "notes.txt").write_text("the user's notes\n")
+    before = snapshot(run_dir)
+    hydra_on_a_full_disk(monkeypatch)
+    argv = ["+strategy=scratch", "+experiment=smoke", f"hydra.run.dir={run_dir}"]
+    with full_disk(monkeypatch, lambda p: True):
+        message = single_line(exit_message(monkeypatch, uav_tl.train.main, *argv))
+    assert message.startswith("uav-tl: no space left to write ") and f"run folder {run_dir}" in message, message
+    assert "free some space or choose another hydra.run.dir" in message
+    assert {k: v for k, v in snapshot(run_dir).items() if k != ".lock"} == before
+    FolderLock(run_dir).acquire().release()  # the lock was let go
+
+
 @pytest.mark.slow
 def test_a_full_disk_mid_run_keeps_the_last_good_checkpoint_and_resumes(tmp_path, monkeypatch):
     cfg = small_config(max_episodes=120, checkpoint_every_s=0.0)
@@ -437,6 +531,49 @@ def test_a_corrupt_checkpoint_is_one_line_and_left_alone(tmp_path, damage):
         Experiment(cfg, tmp_path)
     single_line(str(err.value))
     assert ckpt.read_bytes() == data
+
+
+def _without_key(state: dict, path: str) -> None:
+    *parents, leaf = path.split(".")
+    for key in parents:
+        state = state[key]
+    del state[leaf]
+
+
+CHECKPOINT_DAMAGE = [  # a KeyError or TypeError traceback on resume, some once the world was built
+    ("rng", lambda s: _without_key(s, "rng"), "rng is missing"),
+    ("world", lambda s: _without_key(s, "world"), "world is missing"),
+    ("rng.torch", lambda s: _without_key(s, "rng.torch"), "rng.torch is missing"),
+    ("episodes as a string", lambda s: s["counters"].update(episodes="12"), "counters.episodes is a str ('12')"),
+    ("updates as a bool", lambda s: s["counters"].update(updates=True), "counters.updates is a bool (True)"),
+    ("counters as a list", lambda s: s.update(counters=[1, 2]), "counters is a list ([1, 2]), expected dict"),
+    ("agent without its loss", lambda s: _without_key(s, "agent.loss"), "cannot be restored: 'loss' is missing"),
+    # was one line followed by a 55-line dump of the loss module's tensordict
+    (
+        "a Q-network weight of the wrong shape",
+        lambda s: s["agent"]["loss"].update({"value_network_params.module.0.module.trunk.0.weight": torch.zeros(3, 3)}),
+        "cannot be restored: the saved Q-networks do not fit this run's network mlp 33 -> [128, 128] -> 4 "
+        "(value_network_params.module.0.module.trunk.0.weight (3, 3) != (128, 33))",
+    ),
+]
+
+
+@pytest.mark.parametrize("damage, message", [c[1:] for c in CHECKPOINT_DAMAGE], ids=[c[0] for c in CHECKPOINT_DAMAGE])
+def test_a_checkpoint_with_a_part_missing_or_of_the_wrong_type_is_one_line_and_left_alone(tmp_path, damage, message):
+    exp = Experiment(small_config(), tmp_path)
+    exp.save()
+    exp.close()
+    ckpt = tmp_path / "checkpoint.pt"
+    state = torch.load(ckpt, weights_only=True)
+    damage(state)
+    torch.save(state, ckpt)
+    before = snapshot(tmp_path)
+    cfg = small_config()
+    cfg.resume = True
+    with pytest.raises(CheckpointError) as err:
+        Experiment(cfg, tmp_path)
+    assert str(ckpt) in single_line(str(err.value)) and message in str(err.value), str(err.value)
+    assert snapshot(tmp_path) == before
 
 
 # --- a diverging run: it finishes and says so --------------------------------------------------

@@ -321,6 +321,22 @@ def test_oran_uploads_that_do_not_fit_or_claim_the_impossible_are_422(client, li
     assert r.status_code == 201, r.text
 
 
+@pytest.mark.parametrize("network", [{**NET, "hidden": [16]}, {**NET, "obs_dim": 5}])
+def test_dispatched_weights_of_another_shape_are_one_line_when_verified(network):
+    """``deploy`` loads the dispatched weights into the UAV's Q-network: weights of another shape
+    were torch's multi-line "Error(s) in loading state_dict"."""
+    import hashlib
+
+    from uav_tl.oran.deploy import verify_weights
+    from uav_tl.oran.errors import ORANError
+
+    data = safetensors.torch.save(weights(network))
+    with pytest.raises(ORANError) as err:
+        verify_weights(data, hashlib.sha256(data).hexdigest(), NET)
+    assert "the dispatched weights do not fit the network" in one_line(str(err.value))
+    assert verify_weights(data, hashlib.sha256(data).hexdigest(), network).startswith("verified")
+
+
 # 2. O-RAN robustness --------------------------------------------------------------------------
 def _damage(path: Path, how: str) -> None:
     if how == "flipped byte":
@@ -396,6 +412,119 @@ def test_the_service_refuses_to_start_on_a_damaged_database(tmp_path, library, m
     assert path.read_bytes() == damaged  # nothing was written to it
 
 
+def _set_column(index: Path, table: str, column: str, text: str, model_id: str | None = None) -> int:
+    """The row of ``model_id`` (None: the last row of ``table``) with ``text`` in ``column``, as a
+    damaged or hand-edited index holds it; its seq."""
+    import sqlite3
+
+    with sqlite3.connect(index) as conn:
+        if model_id is None:
+            seq = conn.execute(f"SELECT MAX(seq) FROM {table}").fetchone()[0]
+        else:
+            seq = conn.execute(f"SELECT seq FROM {table} WHERE id = ?", (model_id,)).fetchone()[0]
+        conn.execute(f"UPDATE {table} SET {column} = ? WHERE seq = ?", (text, seq))
+    return seq
+
+
+@pytest.mark.parametrize("column", ["features", "network", "extra"])
+def test_an_index_row_whose_json_is_broken_is_one_line_naming_the_row(tmp_path, library, monkeypatch, column):
+    """SQLite's quick_check passes, but a row's JSON column does not parse: listing the library and
+    starting the service were a 55-line JSONDecodeError traceback. One line naming the index, the
+    row and the column; the index is left as it is (for inspection and repair)."""
+    import uvicorn
+
+    from uav_tl.oran.__main__ import main
+
+    victim = library.list(kind="city")[-1]
+    _set_column(library.index_path, "models", column, '{"coverage": 0.3', victim.id)
+    import sqlite3
+
+    with sqlite3.connect(library.index_path) as conn:  # SQLite finds nothing wrong
+        assert conn.execute("PRAGMA quick_check").fetchall() == [("ok",)]
+    damaged = library.index_path.read_bytes()
+    reads = (library.list, lambda: library.get(victim.id), library.similarity_entries, library.check)
+    for read in reads:
+        with pytest.raises(LibraryError) as err:
+            read()
+        message = one_line(str(err.value))
+        assert message.startswith(f"model library index {library.index_path}: model {victim.id} ") and (
+            f"its {column} column is not valid JSON" in message
+        ), message
+    monkeypatch.setattr(uvicorn, "run", lambda *a, **kw: pytest.fail("the service started"))
+    with pytest.raises(SystemExit) as err:
+        main(
+            ["serve", "--library", str(library.root), "--state-dir", str(tmp_path / "s"), "--token", TOKEN, "--no-jobs"]
+        )
+    message = one_line(str(err.value.code))
+    assert message.startswith("uav-tl: model library index ") and victim.id in message and column in message
+    assert library.index_path.read_bytes() == damaged
+
+
+def test_a_history_row_whose_json_is_broken_is_one_line_naming_the_row(library):
+    library.add_history(HistoryRecord(target_city="york", strategy="scratch", run_dir="runs/x"))
+    seq = _set_column(library.index_path, "history", "extra", "not json")
+    with pytest.raises(LibraryError) as err:
+        library.history()
+    message = one_line(str(err.value))
+    assert message.startswith(f"model library index {library.index_path}: history row {seq} ") and (
+        "its extra column is not valid JSON" in message
+    ), message
+
+
+def _set_job_params(path: Path, job_id: str, text: str) -> None:
+    import sqlite3
+
+    with sqlite3.connect(path) as conn:
+        conn.execute("UPDATE jobs SET params = ? WHERE id = ?", (text, job_id))
+
+
+def _raw_jobs(path: Path) -> list:
+    import sqlite3
+
+    with sqlite3.connect(path) as conn:
+        return conn.execute("SELECT * FROM jobs ORDER BY seq").fetchall()
+
+
+def test_a_job_row_whose_params_are_broken_is_listed_as_failed_not_a_500(tmp_path, library):
+    """A jobs row whose params column is not valid JSON made ``GET /non-rt/jobs`` a 500 (and every
+    listing with it). An operator wants the other jobs listed and the broken one shown: it is
+    listed as failed, with no params and an error naming the job store, the job and the column;
+    the row itself is not rewritten by a read."""
+    state = tmp_path / "state"
+    store = JobStore(state / "jobs.sqlite")
+    bad, good = store.submit("tl", {"city": "ottawa"}), store.submit("tl", {"city": "york"})
+    _set_job_params(store.path, bad.id, '{"city": "ottawa"')
+    before = _raw_jobs(store.path)
+    cfg = ORANConfig(library=str(library.root), state_dir=str(state), token=TOKEN, run_jobs=False, freeze_gc=False)
+    with ORAN(cfg) as oran, TestClient(create_app(oran)) as client:
+        r = client.get("/non-rt/jobs")
+        assert r.status_code == 200, r.text
+        listed = {j["id"]: j for j in r.json()}
+        assert listed[good.id]["params"] == {"city": "york"} and listed[good.id]["state"] == "queued"
+        for shown in (listed[bad.id], client.get(f"/non-rt/jobs/{bad.id}").json()):
+            assert shown["state"] == "failed" and shown["params"] == {}
+            error = one_line(shown["error"])
+            assert f"job store {store.path}: job {bad.id} is damaged: its params column is not valid JSON" in error
+        assert client.get("/non-rt/jobs", params={"state": "queued"}).status_code == 200
+    assert _raw_jobs(store.path) == before
+
+
+def test_a_queued_job_whose_params_are_broken_fails_without_running(tmp_path, library):
+    """The job worker claims it and fails it with the same reason, never starting a worker process;
+    its params are left as they were, for inspection."""
+    state = tmp_path / "state"
+    store = JobStore(state / "jobs.sqlite")
+    bad = store.submit("tl", {"city": "ottawa"})
+    _set_job_params(store.path, bad.id, "not json")
+    cfg = ORANConfig(library=str(library.root), state_dir=str(state), token=TOKEN, run_jobs=True, freeze_gc=False)
+    with ORAN(cfg) as oran:
+        job = oran.non_rt.wait(bad.id, timeout=30)
+    assert job.state == "failed" and "its params column is not valid JSON" in one_line(job.error)
+    (row,) = _raw_jobs(store.path)
+    assert row[1:5] == (bad.id, "tl", "failed", "not json")
+    assert not (state / "runs" / bad.id).exists()  # no worker ran
+
+
 def test_the_entry_point_exits_with_one_line_on_a_damaged_database(tmp_path, library):
     state = _state(tmp_path, library)
     _corrupt(state / "jobs.sqlite", "page-corrupted")
@@ -422,6 +551,50 @@ def test_the_entry_point_exits_with_one_line_on_a_damaged_database(tmp_path, lib
     assert out.returncode != 0 and "Traceback" not in out.stderr
     last = out.stderr.strip().splitlines()[-1]
     assert last.startswith("uav-tl: ") and str(state / "jobs.sqlite") in last and "damaged" in last, out.stderr
+
+
+PORT_RANGE = "is not a port number (0 to 65535; 0: any free port)"
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["serve", "--port", "99999"], f"uav-tl: python -m uav_tl.oran serve: argument --port: 99999 {PORT_RANGE}"),
+        (["serve", "--port", "-1"], f"uav-tl: python -m uav_tl.oran serve: argument --port: -1 {PORT_RANGE}"),
+        (["serve", "--port", "http"], f"uav-tl: python -m uav_tl.oran serve: argument --port: 'http' {PORT_RANGE}"),
+        (
+            ["deploy", "--city", "atlantis"],
+            "uav-tl: python -m uav_tl.oran deploy: argument --city: unknown city 'atlantis' (built-in cities: ",
+        ),
+    ],
+    ids=["port 99999", "port -1", "port http", "city atlantis"],
+)
+def test_the_oran_command_line_refuses_a_bad_port_or_city_in_one_line(capsys, monkeypatch, args, message):
+    """``serve --port 99999`` (or -1) was uvicorn's 73-line OverflowError once the service had started,
+    ``deploy --city atlantis`` a 24-line CityError once the RICs were up: argparse refuses them, in
+    one line (no usage block), with its exit status 2, before anything starts."""
+    import uvicorn
+
+    from uav_tl.oran.__main__ import main
+
+    monkeypatch.setattr(uvicorn, "run", lambda *a, **kw: pytest.fail("the service started"))
+    with pytest.raises(SystemExit) as err:
+        main(args)
+    out = capsys.readouterr()
+    assert err.value.code == 2 and out.out == ""
+    assert one_line(out.err.strip()).startswith(message), out.err
+    if "atlantis" in args:
+        assert "york" in out.err and "ottawa" in out.err
+
+
+def test_the_deploy_scenario_names_an_unknown_city_in_one_line(library):
+    """The scenario's own check, for a caller of uav_tl.oran.deploy (not the command line)."""
+    from uav_tl.oran.deploy import deploy
+    from uav_tl.oran.errors import ORANError
+
+    with ORAN(config(library)) as oran, pytest.raises(ORANError) as err:
+        deploy(oran, "atlantis", {}, None, out=lambda line: None)
+    assert "unknown city 'atlantis'; built-in cities: " in one_line(str(err.value))
 
 
 @pytest.fixture
