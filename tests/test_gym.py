@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from uav_tl.cities.catalog import CityConfig, CityError
+from uav_tl.cities.catalog import CityConfig, CityError, build_city
 from uav_tl.env import RewardParams, UserModel, WorldConfig
 from uav_tl.env import render as draw
 from uav_tl.env.config import paper_world
@@ -73,7 +73,8 @@ def test_make_keywords_reach_the_world():
     assert u.cfg.reward == RewardParams(w_r=0.8, edge="exit") and u.cfg.users == UserModel(n_users=5)
     assert u.cfg.explore_starts == 0.0
     # the city's own areas, as UAVWorld.from_city and the command line fly it
-    assert u.launch_area.cx == pytest.approx(163.798, abs=1e-3) and u.target_area.width == 400
+    york = build_city(CityConfig(name="york", source="builtin"))
+    assert u.launch_area == york.launch_area and u.target_area == york.target_area and u.target_area.width == 400
     # reward: a scheme name keeps the other parameters of cfg, a RewardParams replaces them
     assert make(reward="paper", cfg=paper_world()).unwrapped.cfg.reward == paper_world().reward
     assert make(reward="paper").unwrapped.cfg.reward == RewardParams(kind="paper")
