@@ -132,14 +132,13 @@ def test_the_memory_estimate_includes_the_evaluation_in_every_city():
 def test_a_batch_larger_than_learning_starts_waits_for_one_batch():
     """Allowed, by choice: the first update waits for max(learning_starts, batch_size) transitions
     (learning_starts=0: as soon as a batch can be drawn), as AgentConfig documents."""
-    from torchrl.data import Categorical
-
     from uav_tl.agent import make_agent
+    from uav_tl.env import move_spec
 
     cfg = small_config()
     cfg.agent.learning_starts, cfg.agent.batch_size, cfg.agent.n_steps = 0, 64, 1
     assert range_errors(cfg) == []
-    agent = make_agent(cfg.agent, cfg.env, Categorical(4))
+    agent = make_agent(cfg.agent, cfg.env, move_spec())
     dim = agent.network_signature()["obs_dim"]
     rollout = TensorDict(
         {

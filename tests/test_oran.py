@@ -521,17 +521,16 @@ def test_every_registered_network_is_uploaded_and_dispatched(library):
     """The upload schema's network kinds are NETWORKS' (it refused vin, the generalist's network,
     with a 422): a model of each is stored, listed, and dispatched as bytes the UAV loads strictly
     into its Q-network."""
-    from torchrl.data import Categorical
-
     from uav_tl.agent import AgentConfig, make_agent
     from uav_tl.agent.config import NETWORKS
+    from uav_tl.env import move_spec
     from uav_tl.oran.deploy import verify_weights
 
     assert sorted(NETWORK_WORLDS) == sorted(NETWORKS.names())  # a new network gets a row here
     with ORAN(config(library)) as oran, TestClient(create_app(oran)) as client:
         for name, world in NETWORK_WORLDS.items():
             agent_cfg = AgentConfig(network=name, channels=[4], hidden=[16], plan_iterations=5)
-            agent = make_agent(agent_cfg, world, Categorical(4))
+            agent = make_agent(agent_cfg, world, move_spec())
             net, w = agent.network_signature(), agent.network_weights()
             b64 = base64.b64encode(safetensors.torch.save(w)).decode()
             r = client.post(
