@@ -90,6 +90,21 @@ def test_resume_continues_from_the_last_checkpoint(tmp_path):
     assert out["rounds"] == 3 and [p["round"] for p in out["log"]] == [0, 1, 2, 3]
 
 
+def test_a_continual_checkpoint_missing_a_part_is_one_line(tmp_path):
+    """A CL checkpoint is checked against its own layout (not a training run's), in one line."""
+    from uav_tl.training.checkpoint import CheckpointError
+
+    mg_map, new_map = maps()
+    cl = CLConfig(**{**TINY.__dict__, "checkpoint_every_rounds": 1})
+    ContinualLearner(cl, mg_map, new_map, 0.5, weights(0), eval_cfg=EVAL, run_dir=tmp_path).run()
+    path = tmp_path / "cl_checkpoint.pt"
+    state = torch.load(path, weights_only=True)
+    del state["log"]
+    torch.save(state, path)
+    with pytest.raises(CheckpointError, match="cannot be resumed: log is missing$"):
+        ContinualLearner(cl, mg_map, new_map, 0.5, weights(0), eval_cfg=EVAL, run_dir=tmp_path)
+
+
 @pytest.mark.slow
 def test_versions_and_lineage_in_the_library(tmp_path):
     lib = SQLiteLibrary(tmp_path / "lib")

@@ -34,6 +34,17 @@ from uav_tl.training.checkpoint import load_checkpoint, save_checkpoint
 from uav_tl.training.evaluation import EvalConfig, Evaluator
 from uav_tl.training.factory import TrainingLoop, make_run
 
+# what a continual-learning checkpoint holds (key -> the types its value may have), checked on resume
+CL_LAYOUT = {
+    "round": (int,),
+    "log": (list,),
+    "mg": (dict,),
+    "new": (dict,),
+    "episodes": (list, tuple),
+    "rng": (torch.Tensor,),
+    "cl": (dict,),
+}
+
 
 class AggregationError(ValueError):
     """Models that cannot be averaged, or weights that make no sense."""
@@ -219,7 +230,7 @@ class ContinualLearner:
         )
 
     def _load(self) -> None:
-        state = load_checkpoint(self.checkpoint)
+        state = load_checkpoint(self.checkpoint, layout=CL_LAYOUT)
         if state["mg"]["network"] != self.mg.agent.network_signature():
             raise AggregationError(f"{self.checkpoint} holds another network; use a new run folder")
         if {**state["cl"], "rounds": self.cl.rounds} != asdict(self.cl):  # more rounds: fine

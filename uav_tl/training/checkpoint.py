@@ -38,8 +38,12 @@ COUNTERS = {"frames": (int,), "episodes": (int,), "updates": (int,), "evaluation
 RNG = {"torch": (torch.Tensor,), "numpy": (list, tuple), "python": (list, tuple)}
 
 
-def layout_errors(state: dict) -> list[str]:
-    """What a checkpoint's ``state`` lacks or holds with the wrong type, as ``"rng is missing"``."""
+def layout_errors(state: dict, layout: dict | None = None) -> list[str]:
+    """What a checkpoint's ``state`` lacks or holds with the wrong type, as ``"rng is missing"``;
+    ``layout``: key -> the types its value may have (None: a training run's, :data:`LAYOUT`, with
+    its counters and rng checked too)."""
+    if layout is not None:
+        return _part_errors(state, layout)
     errors = _part_errors(state, LAYOUT)
     if errors:
         return errors
@@ -70,7 +74,10 @@ def save_checkpoint(state: dict, path: str | os.PathLike) -> Path:
     return path
 
 
-def load_checkpoint(path: str | os.PathLike, expect_network: dict | None = None) -> dict:
+def load_checkpoint(path: str | os.PathLike, expect_network: dict | None = None, layout: dict | None = None) -> dict:
+    """The checkpoint at ``path``, read without unpickling objects; a :class:`CheckpointError` (one
+    line) if it is not one, lacks a part of ``layout`` (None: a training run's) or holds another
+    network than ``expect_network``."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} does not exist")
@@ -94,7 +101,7 @@ def load_checkpoint(path: str | os.PathLike, expect_network: dict | None = None)
     if not isinstance(state, dict) or state.get("checkpoint_version") != CHECKPOINT_VERSION:
         version = state.get("checkpoint_version") if isinstance(state, dict) else None
         raise CheckpointError(f"checkpoint {path} has version {version}, this library reads {CHECKPOINT_VERSION}")
-    errors = layout_errors(state)
+    errors = layout_errors(state, layout)
     if errors:
         raise CheckpointError(f"checkpoint {path} cannot be resumed: {'; '.join(errors)}")
     if expect_network is not None:
