@@ -9,6 +9,11 @@ database's errors; the city's 256 evaluation pairs; the default world and criter
     k-step lookahead on the prior for k = 1..6, the crop planner on a 15 x 15 crop of the prior, and
     replanning every step on the prior corrected by the UAV's measurements so far (a 50 m kernel,
     and one bias over the whole map);
+  * "always the same model": one correction of the prior (the mapping learner's model of where the
+    prior errs, ``uav_tl.agent.correction``) fitted on the *whole* maps of every city flown here,
+    the city itself included, so no model a library could hold fits better, flown with no learning:
+    Dijkstra, the crop planner and replanning with the measurements on the prior it corrects
+    (``same_model_*``; ``--no-same-model`` leaves them out);
   * the truth's optimum (Dijkstra on the truth), which must pass;
   * the prior-truth gap: the mean cost, flown on the truth, of Dijkstra's route on the prior over
     the truth's optimum: what learning has to win back.
@@ -35,22 +40,60 @@ import time
 import warnings
 
 
-def city_baselines(name: str, prior: str = "analytic", radio=None) -> dict:
-    """Every no-learning baseline of one built-in city on the twin task (see the module's docstring);
-    ``radio``: a :class:`~uav_tl.radio.RadioConfig` (its ``prior_errors``: the site database's errors)."""
+def city_map(name: str, prior: str = "analytic", radio=None):
     from uav_tl.cities.catalog import CityConfig
-    from uav_tl.env import WorldConfig
     from uav_tl.radio import RadioConfig, city_map_for
-    from uav_tl.training.evaluation import EvalConfig, prior_planner_report, task_report
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        cm = city_map_for(CityConfig(name=name, source="builtin"), radio or RadioConfig(), prior)
+        return city_map_for(CityConfig(name=name, source="builtin"), radio or RadioConfig(), prior)
+
+
+def same_model(names: list[str], prior: str, radio, cells_per_city: int = 20_000):
+    """The weights of one correction of the prior fitted on every city's whole map (truth - prior per
+    cell, ``cells_per_city`` of them drawn from each): the strongest "always the same model"."""
+    import numpy as np
+
+    from uav_tl.agent.config import AgentConfig
+    from uav_tl.agent.correction import cell_features, fit_correction
+
+    xs, ys = [], []
+    for name in names:
+        cm = city_map(name, prior, radio)
+        x = cell_features(cm.prior, cm.city.heights if cm.city is not None else None)
+        y = (cm.radio_map.psi - cm.prior.psi).reshape(-1)
+        keep = np.random.default_rng(0).choice(len(x), min(cells_per_city, len(x)), replace=False)
+        xs.append(x[keep])
+        ys.append(y[keep])
+    x = np.concatenate(xs)
+    return fit_correction(x, np.concatenate(ys), np.zeros(1 + 2 * x.shape[1]), AgentConfig().map_ridge)
+
+
+def city_baselines(name: str, prior: str = "analytic", radio=None, same_weights=None) -> dict:
+    """Every no-learning baseline of one built-in city on the twin task (see the module's docstring);
+    ``radio``: a :class:`~uav_tl.radio.RadioConfig` (its ``prior_errors``: the site database's errors);
+    ``same_weights``: the "always the same model" correction (:func:`same_model`; None: left out)."""
+    import dataclasses
+
+    import numpy as np
+
+    from uav_tl.agent.correction import cell_features, design
+    from uav_tl.env import WorldConfig
+    from uav_tl.training.evaluation import EvalConfig, prior_planner_report, task_report
+
+    cm = city_map(name, prior, radio)
     world = WorldConfig()
     task = task_report(cm.radio_map, world, cm.launch_area, cm.target_area, EvalConfig())
     twin = prior_planner_report(cm.radio_map, cm.prior, world, cm.launch_area, cm.target_area, EvalConfig())
     policies = {k: v for k, v in task["policies"].items() if k != "optimum"}
     policies.update(twin["policies"])
+    if same_weights is not None:
+        fix = design(cell_features(cm.prior, cm.city.heights if cm.city is not None else None)) @ same_weights
+        corrected = dataclasses.replace(cm.prior, psi=np.clip(cm.prior.psi + fix.reshape(cm.prior.psi.shape), 0, 1))
+        same = prior_planner_report(
+            cm.radio_map, corrected, world, cm.launch_area, cm.target_area, EvalConfig(), lookahead=()
+        )
+        policies.update({f"same_model_{k.removesuffix('_prior')}": v for k, v in same["policies"].items()})
     return {
         "channel_model": cm.radio_map.provenance.channel_model,
         "prior": prior,
@@ -81,14 +124,17 @@ def main(argv=None) -> dict:
     )
     ap.add_argument("--tilt-deg", type=float, default=errors.tilt_deg, help="radio.prior_errors.tilt_deg")
     ap.add_argument("--out", default=None, help="also write the JSON here")
+    ap.add_argument("--no-same-model", action="store_true", help='leave out "always the same model"')
     args = ap.parse_args(argv)
     radio = RadioConfig()
     radio.prior_errors.azimuth_deg, radio.prior_errors.tilt_bias_deg = args.azimuth_deg, args.tilt_bias_deg
     radio.prior_errors.tilt_deg = args.tilt_deg
 
     per_city, t0 = {}, time.perf_counter()
-    for name in args.cities.split(","):
-        rep = per_city[name] = city_baselines(name, args.prior, radio)
+    names = args.cities.split(",")
+    weights = None if args.no_same_model else same_model(names, args.prior, radio)
+    for name in names:
+        rep = per_city[name] = city_baselines(name, args.prior, radio, weights)
         print(
             f"{name:18s} corr {rep['corr_prior_truth']:+.2f}  outage truth {rep['outage_share_truth']:.2f} prior "
             f"{rep['outage_share_prior']:.2f}  prior/truth gap {rep['prior_truth_gap']:.3f}  best baseline "

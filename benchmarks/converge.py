@@ -52,6 +52,7 @@ VARIANTS: dict[str, dict] = {
     "mapping": {"env": "twin", "agent": "mapping"},
     "mapping_no_optimism": {"env": "twin", "agent": "mapping", "agent.map_optimism": 0.0},
     "mapping_no_correction": {"env": "twin", "agent": "mapping", "agent.map_length_m": 0.0},
+    "mapping_no_refit": {"env": "twin", "agent": "mapping", "agent.map_refit": False},
     "explore25": {"env.explore_starts": 0.25},
     "tau0.002": {"agent.tau": 0.002},
     "lr1e-4": {"agent.lr": 1e-4},

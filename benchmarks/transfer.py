@@ -68,12 +68,18 @@ RECIPES = {  # fine-tuning recipes (FineTuneConfig fields); "guarded" is conf/fi
 }
 
 
+# --task: the task's config groups (the oracle task is the default config; the twin task's learner
+# is the mapping learner, which transfers its model of where the prior errs)
+TASKS = {"oracle": [], "twin": ["env=twin", "agent=mapping"]}
+
+
 def run_one(job: dict) -> dict:
     from uav_tl.cities.catalog import CityConfig
-    from uav_tl.transfer import ExperimentConfig
+    from uav_tl.config import compose_experiment
     from uav_tl.transfer.strategies import run_experiment
 
-    cfg = ExperimentConfig(seed=job["seed"])
+    cfg = compose_experiment(TASKS[job.get("task", "oracle")])
+    cfg.seed = job["seed"]
     cfg.city = CityConfig(name=job["city"], source="builtin")
     cfg.strategy.name = job["strategy"]
     cfg.source = job.get("source")
@@ -85,7 +91,7 @@ def run_one(job: dict) -> dict:
     cfg.train.max_wall_s = job["max_wall_s"]
     if job.get("dip_episodes") and job["strategy"] != "scratch":
         cfg.train.max_episodes, cfg.train.stop_on_convergence = job["dip_episodes"], False
-    if job["strategy"] == "scratch":
+    if job["strategy"] == "scratch" and cfg.agent.algorithm == "ddqn":
         cfg.agent.eps_init = 1.0
     for k, v in RECIPES[job.get("recipe", "paper")].items():
         setattr(cfg.finetune, k, v)
@@ -178,8 +184,8 @@ def matrix(args, out: Path) -> None:
     """The source x target T_adapt matrix (module docstring)."""
     start = time.perf_counter()
     lib = str(out / "library")
-    base = {"library": lib, "out": str(out), "recipe": "guarded"}
-    sources = [*LIBRARY, *NEW_CITIES]
+    base = {"library": lib, "out": str(out), "recipe": "guarded", "task": args.task}
+    sources = args.sources.split(",") if args.sources else [*LIBRARY, *NEW_CITIES]
     targets = [c for c in args.targets.split(",")] if args.targets else sources
     build = [
         {
@@ -372,7 +378,11 @@ def main() -> None:
     ap.add_argument("--out", default=None)
     ap.add_argument("--max-wall-s", type=float, default=120.0, help="per run")
     ap.add_argument("--recipes", default="paper,guarded", help=f"from {', '.join(RECIPES)}")
-    ap.add_argument("--sources", default=",".join(LIBRARY), help="library models to transfer from")
+    ap.add_argument(
+        "--sources",
+        default=None,
+        help="library models to transfer from (default: the library cities; with --matrix, and the new cities)",
+    )
     ap.add_argument("--strategies", default="scratch,sources,mg,selection", help="which runs to make")
     ap.add_argument("--selectable", default="converged", help="strategy.selectable for selection runs")
     ap.add_argument("--tag", default="", help="suffix of the selection/mg run names")
@@ -383,7 +393,14 @@ def main() -> None:
         help="fly transfer runs this many episodes without stopping at convergence (dip measurement)",
     )
     ap.add_argument("--library", default=None, help="reuse a built library (skips building one)")
+    ap.add_argument(
+        "--task",
+        default="oracle",
+        choices=sorted(TASKS),
+        help="oracle: the truth-observed task's DDQN; twin: env=twin agent=mapping (docs/twin.md)",
+    )
     args = ap.parse_args()
+
     out = Path(args.out or tempfile.mkdtemp(prefix="uav-tl-transfer-"))
     if args.matrix:
         if args.library_target_seeds is None:
@@ -392,7 +409,13 @@ def main() -> None:
     lib = args.library or str(out / "library")
     print(f"run folders and library: {out}", flush=True)
     start = time.perf_counter()
-    base = {"library": lib, "out": str(out), "max_wall_s": args.max_wall_s, "dip_episodes": args.dip_episodes}
+    base = {
+        "library": lib,
+        "out": str(out),
+        "max_wall_s": args.max_wall_s,
+        "dip_episodes": args.dip_episodes,
+        "task": args.task,
+    }
     build = [
         {
             **base,
@@ -434,7 +457,7 @@ def main() -> None:
             )
         for recipe in args.recipes.split(","):
             if "sources" in wanted:
-                for c in args.sources.split(","):
+                for c in (args.sources or ",".join(LIBRARY)).split(","):
                     jobs.append(
                         {
                             **base,

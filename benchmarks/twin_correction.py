@@ -6,16 +6,18 @@ prior the policy is shown), leaving that city out:
     truth (G, the prior-truth gap);
   * the prior corrected by a model of the residual (truth - prior) fitted on the *other* task
     cities' whole maps (as if a library held each city's fully measured map): the same figures.
-    Models: ``ridge`` (least squares on per-cell features and their squares) and ``mlp`` (two
-    hidden layers of 64, Adam), over features an operator has for any city: the prior's psi and
+    Models: ``ridge``, the mapping learner's own correction model (``uav_tl.agent.correction``:
+    ridge regression on per-cell features and their squares) and ``mlp`` (two hidden layers of 64,
+    Adam), over the library's features (``uav_tl.agent.correction.FEATURES``: the prior's psi and
     SINR, the prior smoothed at 25 and 50 m, the building height at the cell and around it, the
-    distance to the nearest two sites and the elevation angle to the nearest;
+    nearness of the two nearest sites and the elevation angle to the nearest);
   * per source city: the correction fitted on that one city alone (ridge), applied to the target
     (what a per-city library entry would carry): the best of them in hindsight, the one the paper's
     selection rule picks (the most similar city by its features), and the rank correlation of the
     features' similarity with the correlation each source's correction reaches;
   * optionally (``--mapping-seeds N``), T_adapt of the mapping learner (``agent=mapping``) in the
-    city started from the prior and from the pooled-corrected prior, N seeds each, in the same run.
+    city from scratch and started from the pooled ridge correction (loaded as the run's start model,
+    as a transfer would; the learner refits it on what it measures), N seeds each, in the same run.
 A corrected prior that a planner still fails on means the correction is no shortcut; one that
 shortens the mapping learner's T_adapt is something a transferred model could carry.
 
@@ -41,65 +43,27 @@ import numpy as np
 from scipy.stats import spearmanr
 
 
-def smooth(a: np.ndarray, sigma_cells: float) -> np.ndarray:
-    """A Gaussian blur of ``a`` (separable, edges renormalised)."""
-    r = int(np.ceil(3 * sigma_cells))
-    k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma_cells) ** 2)
-    out, norm = a.astype(np.float64), np.ones_like(a, dtype=np.float64)
-    for axis in (0, 1):
-        out = np.apply_along_axis(lambda v: np.convolve(v, k, mode="same"), axis, out)
-        norm = np.apply_along_axis(lambda v: np.convolve(v, k, mode="same"), axis, norm)
-    return out / norm
-
-
-def cell_features(cm) -> np.ndarray:
-    """[cells, F] features of every cell of a city map that an operator has without measuring."""
-    prior, city = cm.prior, cm.city
-    cell = prior.cell_size
-    psi = prior.psi
-    sinr = np.clip(prior.sinr_db, -20.0, 40.0) / 20.0
-    h = city.heights / max(city.altitude, 1.0)
-    ny, nx = psi.shape
-    ys, xs = np.mgrid[0:ny, 0:nx]
-    px, py = prior.origin[0] + (xs + 0.5) * cell, prior.origin[1] + (ys + 0.5) * cell
-    st = np.asarray(prior.stations, dtype=np.float64).reshape(-1, 3)
-    d = np.sqrt((px[..., None] - st[:, 0]) ** 2 + (py[..., None] - st[:, 1]) ** 2)
-    d.sort(axis=-1)
-    d1, d2 = d[..., 0], d[..., 1] if d.shape[-1] > 1 else d[..., 0]
-    elev = np.arctan2(city.altitude - st[:, 2].mean(), np.maximum(d1, 1.0))
-    feats = [
-        psi,
-        sinr,
-        smooth(psi, 25.0 / cell),
-        smooth(psi, 50.0 / cell),
-        h,
-        smooth(h, 25.0 / cell),
-        smooth((city.heights > 0).astype(float), 25.0 / cell),
-        d1 / 500.0,
-        d2 / 500.0,
-        elev,
-    ]
-    return np.stack([f.reshape(-1) for f in feats], -1)
-
-
 class Ridge:
-    def __init__(self, lam: float = 1e-2):
-        self.lam = lam
-
-    @staticmethod
-    def design(x: np.ndarray) -> np.ndarray:
-        return np.concatenate([np.ones((len(x), 1)), x, x**2], -1)
+    """The library's correction model (``uav_tl.agent.correction``: ridge on the features and their
+    squares, fixed scales), fitted on whole maps."""
 
     def fit(self, x: np.ndarray, y: np.ndarray) -> "Ridge":
-        a = self.design(x)
-        self.mu, self.sd = a.mean(0), a.std(0) + 1e-9
-        self.mu[0], self.sd[0] = 0.0, 1.0
-        z = (a - self.mu) / self.sd
-        self.w = np.linalg.solve(z.T @ z + self.lam * len(z) * np.eye(z.shape[1]), z.T @ y)
+        from uav_tl.agent.config import AgentConfig
+        from uav_tl.agent.correction import fit_correction
+
+        self.w = fit_correction(x, y, np.zeros(1 + 2 * x.shape[1]), AgentConfig().map_ridge)
         return self
 
     def predict(self, x: np.ndarray) -> np.ndarray:
-        return ((self.design(x) - self.mu) / self.sd) @ self.w
+        from uav_tl.agent.correction import design
+
+        return design(x) @ self.w
+
+
+def cell_features(cm) -> np.ndarray:
+    from uav_tl.agent.correction import cell_features as features
+
+    return features(cm.prior, cm.city.heights if cm.city is not None else None)
 
 
 class MLP:
@@ -169,21 +133,22 @@ def corr(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.corrcoef(a.reshape(-1), b.reshape(-1))[0, 1])
 
 
-def mapping_t_adapt(cm, seed: int, max_wall_s: float) -> int | None:
-    """T_adapt of agent=mapping on env=twin in ``cm`` (its prior as given), one seed."""
-    from uav_tl.agent.config import mapping_agent
-    from uav_tl.env.config import twin_world
-    from uav_tl.training import Experiment
-    from uav_tl.transfer import ExperimentConfig
+def mapping_t_adapt(cm, seed: int, max_wall_s: float, start=None) -> int | None:
+    """T_adapt of agent=mapping on env=twin in ``cm`` (its prior as given), one seed; ``start``: the
+    correction weights it starts from (None: none), loaded as a transfer strategy would."""
+    import torch
 
-    cfg = ExperimentConfig()
-    cfg.city.name, cfg.city.source = cm.city.name, "builtin"
-    cfg.env, cfg.agent, cfg.seed = twin_world(), mapping_agent(), seed
+    from uav_tl.config import compose_experiment
+    from uav_tl.training import Experiment
+
+    cfg = compose_experiment(["+strategy=scratch", "env=twin", "agent=mapping", f"city={cm.city.name}"])
+    cfg.seed = seed
     cfg.train.progress, cfg.train.max_wall_s, cfg.train.max_episodes = False, max_wall_s, 100_000
     cfg.logger.backends = ["csv"]
     cfg.library.register, cfg.library.history = "none", False  # a probe: nothing filed, no library opened
+    weights = None if start is None else {"weight": torch.as_tensor(start, dtype=torch.float32)}
     with tempfile.TemporaryDirectory() as run_dir:
-        res = Experiment(cfg, run_dir, city_map=cm).run()
+        res = Experiment(cfg, run_dir, city_map=cm, init_weights=weights, init_label="the pooled correction").run()
     return res["t_adapt_episodes"]
 
 
@@ -201,6 +166,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
     names, models = args.cities.split(","), args.models.split(",")
+    if args.mapping_seeds and "ridge" not in models:
+        ap.error("--mapping-seeds starts the learner from the ridge correction: keep ridge in --models")
     t0 = time.perf_counter()
     maps, data = {}, {}
     with warnings.catch_warnings():
@@ -224,12 +191,13 @@ def main(argv=None) -> dict:
         for model in models:
             xs = np.concatenate([data[m][0][data[m][2]] for m in others])
             ys = np.concatenate([data[m][1][data[m][2]] for m in others])
-            fix = corrected(cm.prior, MODELS[model]().fit(xs, ys).predict(x))
+            fitted = MODELS[model]().fit(xs, ys)
+            fix = corrected(cm.prior, fitted.predict(x))
             row[f"corr_{model}"] = corr(fix.psi, truth)
             row[f"mae_{model}"] = float(np.abs(truth - fix.psi).mean())
             row[f"dijkstra_{model}"] = planner_on(cm, fix)
-            if model == models[0]:
-                pooled = fix
+            if model == "ridge":
+                pooled = fitted.w
         singles = {}
         for m in others:  # one source city's correction (ridge), as a per-city library entry would carry it
             fit = Ridge().fit(data[m][0][data[m][2]], data[m][1][data[m][2]])
@@ -243,10 +211,7 @@ def main(argv=None) -> dict:
         row["rank_corr_similarity_vs_corr"] = float(spearmanr(sim, [singles[m] for m in others])[0])
         if args.mapping_seeds:
             base = [mapping_t_adapt(cm, s, args.max_wall_s) for s in range(args.mapping_seeds)]
-            fixed = [
-                mapping_t_adapt(dataclasses.replace(cm, prior=pooled), s, args.max_wall_s)
-                for s in range(args.mapping_seeds)
-            ]
+            fixed = [mapping_t_adapt(cm, s, args.max_wall_s, start=pooled) for s in range(args.mapping_seeds)]
             row["t_adapt_prior"], row["t_adapt_corrected"] = base, fixed
             ok = [b for b in base if b] and [f for f in fixed if f]
             row["t_adapt_ratio"] = (

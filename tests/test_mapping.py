@@ -126,9 +126,16 @@ def test_it_refuses_what_it_cannot_do_in_one_line(twin_city):
     with pytest.raises(ValueError, match="needs the world it flies in"):
         make_agent(mapping_agent(), twin_world(), spec)
     agent = make_agent(mapping_agent(), twin_world(), spec, observed_map=twin_city.prior)
-    with pytest.raises(ValueError, match="cannot start from M_G: use strategy=scratch"):
-        agent.load_network({}, source="M_G")
-    assert agent.network_weights() == {}  # nothing goes to the library
+    for bad in ({}, {"weight": torch.zeros(5)}, {"0.weight": torch.zeros(4, 8)}):
+        with pytest.raises(ValueError, match="M_G is not a twin correction model") as err:
+            agent.load_network(bad, source="M_G")
+        assert "\n" not in str(err.value)
+    with pytest.raises(ValueError, match="NaN or inf"):
+        agent.load_network({"weight": torch.full((21,), float("nan"))}, source="M_G")
+    # before any flight its model is no correction at all
+    assert torch.equal(agent.network_weights()["weight"], torch.zeros(21))
+    with pytest.raises(ValueError, match="agent.network=twin_correction is the mapping learner's model"):
+        make_agent(AgentConfig(network="twin_correction"), twin_world(), spec)
 
 
 def test_its_policy_reads_only_position_target_and_measurements(twin_city):
@@ -167,7 +174,10 @@ def test_its_policy_reads_only_position_target_and_measurements(twin_city):
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["+strategy=naive"], "learns one city's map, which no other city's model can start: strategy 'naive'"),
+        (
+            ["+strategy=scratch", "agent=ddqn", "agent.network=twin_correction"],
+            "is the mapping learner's model of where the prior errs",
+        ),
         (["+strategy=scratch", "env.measurements=0"], "learns the map from the UAV's measurements"),
         (["+strategy=scratch", "env.obs_mode=crop", "cities=[york,ottawa]"], "learns one city's map: give one city"),
     ],
@@ -175,6 +185,8 @@ def test_its_policy_reads_only_position_target_and_measurements(twin_city):
 def test_the_command_line_refuses_what_it_cannot_do_before_anything_runs(monkeypatch, tmp_path, argv, message):
     run = tmp_path / "run"
     args = ["city=synthetic_a", "env=twin", "agent=mapping", *argv, f"hydra.run.dir={run}"]
+    if "agent=ddqn" in argv:
+        args = [a for a in args if a != "agent=mapping"]
     out = exit_message(monkeypatch, uav_tl.train.main, *args)
     assert message in out and "\n" not in out.strip()
     assert not (run / "results.json").exists()

@@ -68,7 +68,7 @@ def test_signatures_name_their_problem_in_one_line():
         "n_actions": 4,
     }
     for bad, message in [
-        ({"kind": "rnn", "obs_dim": 8}, r"unknown network kind 'rnn' \(available: mlp, cnn, vin\)"),
+        ({"kind": "rnn", "obs_dim": 8}, r"unknown network kind 'rnn' \(available: mlp, cnn, vin, twin_correction\)"),
         ({"kind": "cnn", "obs_dim": 33, "hidden": [8], "n_actions": 4}, "must have exactly the keys"),
         ({"kind": "cnn", "obs_dim": 20, "patch_size": 5, "channels": [4], "hidden": [8], "n_actions": 4}, "obs_mode"),
     ]:

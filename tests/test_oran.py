@@ -514,6 +514,7 @@ NETWORK_WORLDS = {
     "mlp": WorldConfig(),
     "cnn": WorldConfig(obs_mode="patch", patch_size=5),
     "vin": WorldConfig(obs_mode="crop", crop_cells=7, crop_cell_m=20.0),
+    "twin_correction": None,  # the mapping learner's model: no observation of its own
 }
 
 
@@ -523,15 +524,21 @@ def test_every_registered_network_is_uploaded_and_dispatched(library):
     into its Q-network."""
     from uav_tl.agent import AgentConfig, make_agent
     from uav_tl.agent.config import NETWORKS
+    from uav_tl.agent.correction import TwinCorrection
     from uav_tl.env import move_spec
     from uav_tl.oran.deploy import verify_weights
 
     assert sorted(NETWORK_WORLDS) == sorted(NETWORKS.names())  # a new network gets a row here
     with ORAN(config(library)) as oran, TestClient(create_app(oran)) as client:
         for name, world in NETWORK_WORLDS.items():
-            agent_cfg = AgentConfig(network=name, channels=[4], hidden=[16], plan_iterations=5)
-            agent = make_agent(agent_cfg, world, move_spec())
-            net, w = agent.network_signature(), agent.network_weights()
+            if world is None:
+                model = TwinCorrection()
+                model.weight.data.uniform_(-0.1, 0.1)
+                net, w, loads_into = model.signature(), dict(model.state_dict()), "loads into the model"
+            else:
+                agent_cfg = AgentConfig(network=name, channels=[4], hidden=[16], plan_iterations=5)
+                agent = make_agent(agent_cfg, world, move_spec())
+                net, w, loads_into = agent.network_signature(), agent.network_weights(), "loads into the Q-network"
             b64 = base64.b64encode(safetensors.torch.save(w)).decode()
             r = client.post(
                 "/non-rt/library/models", json=_upload(network=net, weights_safetensors_b64=b64), headers=AUTH
@@ -541,17 +548,20 @@ def test_every_registered_network_is_uploaded_and_dispatched(library):
             assert made["network"] == net and library.get(made["id"]).network == net
             r = client.get(f"/near-rt/models/{made['id']}/weights")
             assert r.status_code == 200 and r.headers["x-model-sha256"] == made["weights_sha256"]
-            assert "loads into the Q-network" in verify_weights(r.content, made["weights_sha256"], net)
+            assert loads_into in verify_weights(r.content, made["weights_sha256"], net)
             assert torch.equal(safetensors.torch.load(r.content)[next(iter(w))], w[next(iter(w))])
         for bad, message in (
-            ({**NET, "kind": "transformer"}, "unknown network kind 'transformer' (available: mlp, cnn, vin)"),
+            (
+                {**NET, "kind": "transformer"},
+                "unknown network kind 'transformer' (available: mlp, cnn, vin, twin_correction)",
+            ),
             ({**NET, "kind": "vin"}, "vin network"),  # a registered kind, but not a vin signature
             ({**NET, "depth": {"a": 1}}, "network signature value 'depth'"),
         ):
             r = client.post("/non-rt/library/models", json=_upload(network=bad), headers=AUTH)
             assert r.status_code == 422 and message in r.json()["detail"], r.text
     kinds = client.app.openapi()["components"]["schemas"]["NetworkSignature"]["properties"]["kind"]
-    assert kinds["enum"] == ["mlp", "cnn", "vin"]
+    assert kinds["enum"] == ["mlp", "cnn", "vin", "twin_correction"]
 
 
 # Non-RT RIC jobs ----------------------------------------------------------------------------------

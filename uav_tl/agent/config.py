@@ -29,6 +29,8 @@ NETWORKS: Registry[type[DuelingQ]] = Registry(
         "mlp": "uav_tl.agent.network:DuelingQNetwork",
         "cnn": "uav_tl.agent.network:PatchCnnQNetwork",
         "vin": "uav_tl.agent.network:ValueIterationQNetwork",
+        # not a Q-network: the mapping learner's model of where the prior errs (what it stores and transfers)
+        "twin_correction": "uav_tl.agent.correction:TwinCorrection",
     },
 )
 
@@ -93,10 +95,21 @@ class AgentConfig:
     # route the prior prices too dearly still gets flown and measured (docs/twin.md, "Learners")
     map_optimism: float = bounded(0.3, ge=0, le=1)
     map_shrink: float = bounded(0.5, gt=0)  # measurements near a cell (in Gaussian weight) for half trust
+    # the correction model it stores (uav_tl.agent.correction): ridge regression on the measured cells,
+    # shrunk by this toward the model the run started from (a transferred one, or no correction)
+    map_ridge: float = bounded(0.01, gt=0)
+    # refit that model on the measured cells after every rollout and plan the unmeasured on the prior it
+    # corrects (false: keep the model the run started from, none or a transferred one, and only store a fit)
+    map_refit: bool = True
 
     def world_errors(self, measurements: int, several_cities: bool) -> list[str]:
         """What this learner cannot do in the world asked of it (checked before anything is built)."""
         if self.algorithm not in MAP_LEARNERS:
+            if self.network in MAP_MODELS:
+                return [
+                    f"agent.network={self.network} is the mapping learner's model of where the prior errs, "
+                    f"not a Q-network: use it with agent=mapping, or a Q-network with agent.algorithm={self.algorithm}"
+                ]
             return []
         errors = []
         if measurements < 1:
@@ -122,8 +135,10 @@ class AgentConfig:
         ]
 
 
-# learners that learn one city's map, not a network: nothing of them transfers to another city
+# learners that learn one city's map; what of it transfers is a model of where the prior errs
+# (uav_tl.agent.correction), not a Q-network
 MAP_LEARNERS = ("mapping",)
+MAP_MODELS = ("twin_correction",)  # the NETWORKS entries that are no Q-network
 
 
 def mapping_agent() -> AgentConfig:

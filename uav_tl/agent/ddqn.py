@@ -64,6 +64,9 @@ class DDQNAgent(EpsilonSchedule):
         (``obs_mode=patch``; 0: none), read by networks that see the patch as an image; ``env_cfg``:
         the world's config, for networks that need more of it (``vin``: the crop's spacing)."""
         check_ranges(cfg, "agent.")
+        errors = cfg.world_errors(env_cfg.measurements if env_cfg is not None else 0, several_cities=False)
+        if errors:
+            raise ValueError(errors[0])
         self.cfg, self.device = cfg, torch.device(device)
         self.signature = signature_for(cfg.network, cfg, obs_dim, patch_size, action_spec.space.n, env=env_cfg)
         self.net = build_network(self.signature).to(self.device)

@@ -89,12 +89,14 @@ def network_signature_for(agent_cfg, env_cfg) -> dict:
 
 
 def make_agent(
-    agent_cfg, env_cfg, action_spec: TensorSpec, device: str | torch.device = "cpu", observed_map=None
+    agent_cfg, env_cfg, action_spec: TensorSpec, device: str | torch.device = "cpu", observed_map=None, heights=None
 ) -> Agent:
     """The agent ``agent.algorithm`` names, with the network ``agent.network`` names, for this observation.
-    ``observed_map``: the map the UAV is shown (the prior, or the truth), for an algorithm whose
-    constructor takes it (``mapping`` plans on it); a Q-learner reads it only through its observations."""
+    ``observed_map``: the map the UAV is shown (the prior, or the truth), and ``heights``: the city's
+    building heights on its grid, for an algorithm whose constructor takes them (``mapping`` plans on
+    the map and corrects it from the geometry); a Q-learner reads the map only through its observations."""
     dim, patch = observation_layout(env_cfg)
     cls = AGENTS.get(agent_cfg.algorithm)
-    extra = {"observed_map": observed_map} if "observed_map" in inspect.signature(cls).parameters else {}
+    takes = inspect.signature(cls).parameters
+    extra = {k: v for k, v in (("observed_map", observed_map), ("heights", heights)) if k in takes}
     return cls(agent_cfg, dim, action_spec, device=device, patch_size=patch, env_cfg=env_cfg, **extra)

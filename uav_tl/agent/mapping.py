@@ -19,8 +19,12 @@ truth; the optimism extends that to places a pessimistic prior would keep it fro
 cities the prior mostly under-predicts outage, and T_adapt barely depends on it: docs/twin.md).
 Nothing of the truth reaches it except through the measurements in its observations.
 
-What it learns is one city's map, so it is a per-city learner (``strategy=scratch``): it has no
-network to transfer, store in the model library or average (``docs/twin.md``, "Learners").
+What it learns is one city's map; what of it carries to another city is **how the prior erred**
+there. Its model (its "network", ``network_weights()``) is a :class:`~uav_tl.agent.correction.TwinCorrection`
+fitted on the cells its flights measured (ridge regression of the residual on features an operator
+has for any city, shrunk toward the model it started from), which the model library stores, FedAvg
+averages and a transfer strategy (naive, selection, M_G) loads: a learner started from a
+correction plans on the prior corrected by it (``docs/twin.md``, "Learners").
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from torchrl.data import TensorSpec
 
 from uav_tl.agent.config import AgentConfig
+from uav_tl.agent.correction import TwinCorrection, cell_features, design, fit_correction
 from uav_tl.agent.exploration import EpsilonSchedule, make_explorer
 from uav_tl.env import dynamics as dyn
 from uav_tl.env.planner import OptimalPlanner
@@ -64,6 +69,14 @@ class MapEstimate:
     @property
     def known(self) -> np.ndarray:
         return ~np.isnan(self.measured)
+
+    def set_prior(self, prior_psi: np.ndarray) -> None:
+        """Plan the unmeasured cells on another prior (a corrected one); measurements are kept."""
+        prior = np.clip(np.asarray(prior_psi, np.float64).reshape(-1), 0.0, 1.0)
+        if prior.shape != self.prior.shape:
+            raise ValueError(f"a prior of {prior.size} cells for a map of {self.prior.size}")
+        self.prior = prior
+        self.version += 1
 
     def add(self, cells: np.ndarray, values: np.ndarray) -> int:
         """Fold measurements (flat cell indices, the truth's psi there) in; the number of new cells."""
@@ -162,9 +175,12 @@ class MappingAgent(EpsilonSchedule):
         patch_size: int = 0,
         env_cfg=None,
         observed_map=None,
+        heights=None,
     ):
         """``observed_map``: the map the UAV is shown (the world's prior, or the truth on the oracle
-        task); ``env_cfg``: the world's config (its step, outage weight and measurements)."""
+        task); ``env_cfg``: the world's config (its step, outage weight and measurements);
+        ``heights``: the city's building heights on the map's grid (None: a map without geometry),
+        which the correction model reads."""
         check_ranges(cfg, "agent.")
         if observed_map is None or env_cfg is None:
             raise ValueError("agent.algorithm=mapping plans on one city's map: it needs the world it flies in")
@@ -184,6 +200,12 @@ class MappingAgent(EpsilonSchedule):
         self.estimate = MapEstimate(
             observed_map.psi, observed_map.cell_size, cfg.map_length_m, cfg.map_optimism, cfg.map_shrink
         )
+        self.shown_psi = np.asarray(observed_map.psi, np.float64).reshape(-1)  # the prior as given
+        self.features = cell_features(observed_map, heights)
+        # the model it started from (zeros: none; a transferred or aggregated one), which every refit is
+        # shrunk toward, and its model now (the start refitted on what it measured)
+        self.start = np.zeros(1 + 2 * self.features.shape[1])
+        self.correction = self.start.copy()
         self.planner = OptimalPlanner(observed_map, env_cfg.step_length, env_cfg.reward.w_r)
         self.greedy_actor = RoutePlanner(self.estimate, self.planner)
         # the exploring policy keeps its own rows' routes (it flies other UAVs than the evaluation)
@@ -194,42 +216,81 @@ class MappingAgent(EpsilonSchedule):
 
     @staticmethod
     def signature_for_run(cfg: AgentConfig, env_cfg) -> dict:
-        """What the learner is, for checkpoints: a learned map, with the settings that shape it."""
-        return {
-            "kind": "map",
-            "length_m": float(cfg.map_length_m),
-            "optimism": float(cfg.map_optimism),
-            "shrink": float(cfg.map_shrink),
-        }
+        """What the learner stores, transfers and checks checkpoints against: its correction model
+        (the same in every city, so one city's model loads into another's learner)."""
+        return TwinCorrection.signature_for()
 
     # learning ---------------------------------------------------------------------------
     def learn(self, rollout: TensorDictBase, frames_per_update: int, updates: bool = True) -> list[float]:
-        """Fold the rollout's measurements into the map (``updates`` False: keep it as it is). No
-        gradient steps, so no losses."""
-        if updates:
-            nxt = rollout["next"]
-            pos = nxt["position"].reshape(-1, 2).cpu().numpy().astype(np.float64)
-            psi = nxt["observation"][..., self._measured_at].reshape(-1).cpu().numpy()
-            geo = self.planner.geo
-            on_map = dyn.inside(geo, pos)
-            self.estimate.add(dyn.cell_index(np, geo, pos[on_map]), psi[on_map])
+        """Fold the rollout's measurements into the map and (``agent.map_refit``) refit the correction
+        on every cell measured so far. No gradient steps, so no losses. ``updates`` False (a
+        transferred start's prefill: "store, do not update") withholds nothing here: a measurement is
+        what a replay buffer would store, and the refit is anchored at the model the run started
+        from, so it cannot wipe a transferred model out the way early gradient steps can."""
+        nxt = rollout["next"]
+        pos = nxt["position"].reshape(-1, 2).cpu().numpy().astype(np.float64)
+        psi = nxt["observation"][..., self._measured_at].reshape(-1).cpu().numpy()
+        geo = self.planner.geo
+        on_map = dyn.inside(geo, pos)
+        new = self.estimate.add(dyn.cell_index(np, geo, pos[on_map]), psi[on_map])
+        if new and self.cfg.map_refit:
+            self._apply_correction(self.fitted_correction())
         return []
 
     def on_episodes(self, episodes: int) -> None:
         pass
 
-    # transfer: nothing of it carries to another city -----------------------------------------
+    def set_epsilon_for(self, episodes: int, eps_init: float | None = None) -> float:
+        """Its own schedule whatever ``eps_init`` says: fine-tuning's higher starting epsilon (the
+        paper's 0.5 after a transfer) re-opens a Q-learner's exploration; this learner explores by
+        planning on what it has not measured, and random moves only slow it."""
+        return super().set_epsilon_for(episodes, None)
+
+    # transfer: the model of where the prior errs ------------------------------------------
     def network_signature(self) -> dict:
         return dict(self.signature)
 
+    def fitted_correction(self) -> np.ndarray:
+        """The correction's weights fitted on every cell measured so far (residual = measured psi -
+        the prior as given), shrunk toward the model the learner started from (``agent.map_ridge``)."""
+        known = self.estimate.known
+        residual = self.estimate.measured[known] - self.shown_psi[known]
+        return fit_correction(self.features[known], residual, self.start, self.cfg.map_ridge)
+
     def network_weights(self) -> dict[str, torch.Tensor]:
-        return {}  # a city's measured map is not a model for another city: nothing to store or average
+        """Its model of where the prior errs: the start refitted on what it measured after every
+        rollout (``agent.map_refit``; with the refit off, fitted now). What the model library stores
+        and FedAvg averages; the measured map itself belongs to this city alone."""
+        weight = self.correction if self.cfg.map_refit else self.fitted_correction()
+        return {"weight": torch.as_tensor(weight, dtype=torch.float32)}
 
     def load_network(self, weights: dict[str, torch.Tensor], source: str = "source model") -> None:
-        raise ValueError(
-            f"agent.algorithm=mapping learns one city's map and cannot start from {source}: "
-            "use strategy=scratch (docs/twin.md)"
-        )
+        """Start from ``source``'s correction (a transferred or an aggregated model): the unmeasured
+        cells are planned on the prior it corrects, and later refits are shrunk toward it. What this
+        learner measured stays measured."""
+        self.start = self._checked(weights, source)
+        self._apply_correction(self.start.copy())
+
+    @staticmethod
+    def _checked(weights: dict[str, torch.Tensor], source: str) -> np.ndarray:
+        """``weights`` as a correction's float64 weight vector; ValueError (one line) unless they are one."""
+        try:
+            TwinCorrection().load_state_dict(dict(weights), strict=True)
+        except (RuntimeError, TypeError, ValueError) as err:
+            first = str(err).strip().splitlines()
+            raise ValueError(
+                f"{source} is not a twin correction model ({', '.join(first[1:2] or first[:1]).strip()}): "
+                "agent.algorithm=mapping starts only from another mapping learner's model"
+            ) from None
+        weight = weights["weight"].detach().double().cpu().numpy().reshape(-1).copy()
+        if not np.isfinite(weight).all():
+            raise ValueError(f"{source}: the correction's weights hold NaN or inf")
+        return weight
+
+    def _apply_correction(self, weight: np.ndarray) -> None:
+        """Make ``weight`` the model now: plan the unmeasured cells on the prior as given plus what it predicts."""
+        self.correction = np.asarray(weight, np.float64)
+        self.estimate.set_prior(self.shown_psi + design(self.features) @ self.correction)
 
     def set_trunk_frozen(self, frozen: bool) -> None:
         pass
@@ -243,8 +304,16 @@ class MappingAgent(EpsilonSchedule):
 
     # persistence ------------------------------------------------------------------------
     def state_dict(self) -> dict:
-        return {"network": self.network_signature(), "map": self.estimate.state_dict(), "epsilon": self.epsilon}
+        return {
+            "network": self.network_signature(),
+            "map": self.estimate.state_dict(),
+            "correction_start": torch.from_numpy(self.start.copy()),
+            "correction": torch.from_numpy(self.correction.copy()),
+            "epsilon": self.epsilon,
+        }
 
     def load_state_dict(self, state: dict) -> None:
+        self.start = self._checked({"weight": state["correction_start"]}, "the checkpoint's start model")
+        self._apply_correction(self._checked({"weight": state["correction"]}, "the checkpoint's model"))
         self.estimate.load_state_dict(state["map"])
         self.set_epsilon(float(state["epsilon"]))

@@ -580,6 +580,8 @@ def describe_signature(sig) -> str:
         return "of unknown shape"
     kind = sig.get("kind", "mlp")
     k = sig.get("patch_size")
+    if kind == "twin_correction":
+        return f"twin_correction over {sig.get('n_features')} cell features"
     if kind == "vin":
         return (
             f"vin {sig.get('obs_dim')} ({k}x{k} crop, cost channels {sig.get('channels')}, "

@@ -12,6 +12,12 @@ kept**: they describe its own city's data, which the next local round continues 
 Epsilon decays per round: eps = max(eps_min, eps_init * decay ** round). A run killed midway
 resumes from its last checkpoint (both agents with their buffers, the round, the log); the
 worlds start new episodes.
+
+A learner of one city's map (``agent=mapping``, the twin task) averages its model of where the
+prior errs (:mod:`uav_tl.agent.correction`) the same way. Its model is not its policy: each client
+plans on what it has measured in its own city, so M_G is evaluated in a city as a fresh learner of
+that city started from M_G's weights, with nothing measured (the model flown zero-shot), and the
+clients keep their own exploration (a few random moves) rather than the rounds' epsilon.
 """
 
 from __future__ import annotations
@@ -25,7 +31,8 @@ from typing import Callable, Optional
 import numpy as np
 import torch
 
-from uav_tl.agent import AgentConfig
+from uav_tl.agent import AgentConfig, make_agent
+from uav_tl.agent.config import MAP_LEARNERS
 from uav_tl.continual.config import WEIGHTINGS, CLConfig
 from uav_tl.env import WorldConfig
 from uav_tl.radio import CityMap
@@ -91,7 +98,8 @@ class Client:
         eval_cfg: EvalConfig,
         seed: int,
     ):
-        self.name, self.cl = name, cl
+        self.name, self.cl, self.city_map = name, cl, city_map
+        self.own_exploration = agent_cfg.algorithm in MAP_LEARNERS  # explores by planning on the unmeasured
         parts = make_run(
             city_map, env_cfg, agent_cfg, eval_cfg, num_envs=cl.num_envs, frames_per_env=cl.frames_per_env, seed=seed
         )
@@ -108,7 +116,10 @@ class Client:
 
     def train_episodes(self, n: int, eps: float) -> None:
         """Fly until ``n`` more episodes have finished, updating as in single-city training."""
-        self.agent.set_epsilon(eps)
+        if self.own_exploration:
+            self.agent.set_epsilon_for(self.episodes)
+        else:
+            self.agent.set_epsilon(eps)
         self.loop.train_episodes(n)
 
     def close(self) -> None:
@@ -162,21 +173,40 @@ class ContinualLearner:
             name: Evaluator(cm.radio_map, env_cfg, cm.launch_area, cm.target_area, eval_cfg, prior_map=cm.prior)
             for name, cm in (extra_cities or {}).items()
         }
+        self.env_cfg, self.agent_cfg = env_cfg, agent_cfg
+        self._maps = {"mg_city": mg_city, "new_city": new_city, **(extra_cities or {})}
+        self._fresh: dict = {}  # per city: a learner of one city's map that M_G's weights are loaded into
         self.round = 0
         self.log: list[dict] = []
         self.checkpoint = Path(run_dir) / "cl_checkpoint.pt" if run_dir else None
         if self.checkpoint and self.checkpoint.exists():
             self._load()
 
+    def model_actor(self, city: str):
+        """M_G's greedy policy in ``city`` (``mg_city``, ``new_city`` or an extra city's name): the mg
+        client's, or for a learner of one city's map a fresh learner of that city with M_G's weights."""
+        if self.agent_cfg.algorithm not in MAP_LEARNERS:
+            return self.mg.agent.greedy_actor
+        if city not in self._fresh:
+            cm = self._maps[city]
+            self._fresh[city] = make_agent(
+                self.agent_cfg,
+                self.env_cfg,
+                self.mg.env.action_spec_unbatched,
+                observed_map=cm.observed_map,
+                heights=cm.city.heights if cm.city is not None else None,
+            )
+        self._fresh[city].load_network(self.mg.agent.network_weights(), source="M_G")
+        return self._fresh[city].greedy_actor
+
     def evaluate(self) -> dict:
         """M_G (the mg client's model, which is M_G' right after an aggregation) on every city."""
-        actor = self.mg.agent.greedy_actor
         point = {
             "round": self.round,
-            "mg_city": self.mg.evaluator.evaluate(actor),
-            "new_city": self.new.evaluator.evaluate(actor),
+            "mg_city": self.mg.evaluator.evaluate(self.model_actor("mg_city")),
+            "new_city": self.new.evaluator.evaluate(self.model_actor("new_city")),
         }
-        point.update({name: ev.evaluate(actor) for name, ev in self.extra.items()})
+        point.update({name: ev.evaluate(self.model_actor(name)) for name, ev in self.extra.items()})
         self.log.append(point)
         if self.on_evaluation is not None:
             self.on_evaluation(point)

@@ -17,7 +17,7 @@ from typing import Callable, Optional
 
 import safetensors.torch
 
-from uav_tl.agent.network import build_network, describe_signature
+from uav_tl.agent.network import DuelingQ, build_network, describe_signature
 from uav_tl.cities.catalog import CityConfig, build_city
 from uav_tl.cities.city import CityError
 from uav_tl.library import LibraryError
@@ -62,7 +62,8 @@ def _wait(ric, job: dict, follow: bool, out: Callable[[str], None], poll_s: floa
 
 
 def verify_weights(data: bytes, sha256: str, network: dict) -> str:
-    """Check dispatched bytes as the UAV would: sha256, safetensors, and a strict load into its Q-network."""
+    """Check dispatched bytes as the UAV would: sha256, safetensors, and a strict load into its Q-network
+    (or its mapping learner's correction model)."""
     if hashlib.sha256(data).hexdigest() != sha256:
         raise ORANError("the dispatched weights do not match their sha256")
     tensors = safetensors.torch.load(data)
@@ -71,8 +72,10 @@ def verify_weights(data: bytes, sha256: str, network: dict) -> str:
             check_weights(network, tensors)  # one line, where a strict load would list every tensor
         except LibraryError as err:
             raise ORANError(f"the dispatched {str(err).removeprefix('the ')}") from None
-        build_network(network).load_state_dict(tensors, strict=True)
-        return f"verified; loads into the Q-network {describe_signature(network)}"
+        net = build_network(network)
+        net.load_state_dict(tensors, strict=True)
+        model = "Q-network" if isinstance(net, DuelingQ) else "model"  # twin_correction: the mapping learner's
+        return f"verified; loads into the {model} {describe_signature(network)}"
     return f"verified; {len(tensors)} tensors"
 
 

@@ -414,7 +414,7 @@ class JobOut(BaseModel):
 
 def _registered_network(kind):
     """A network kind registered in :data:`uav_tl.agent.config.NETWORKS` (``agent.network``), when
-    the request is validated: the built-in mlp, cnn and vin, and any a plugin registers."""
+    the request is validated: the built-in mlp, cnn, vin and twin_correction, and any a plugin registers."""
     if not isinstance(kind, str) or kind not in NETWORKS:
         raise ValueError(f"unknown network kind {kind!r} (available: {', '.join(NETWORKS.names())})")
     return kind
@@ -435,8 +435,9 @@ SignatureValue = Union[
 
 
 class NetworkSignature(Strict):
-    """A Q-network's signature (:mod:`uav_tl.agent.network`): its ``kind``, one of the networks
-    registered in ``NETWORKS`` (``mlp``, the default, ``cnn``, ``vin``, and any a plugin adds), and
+    """A model's signature (:mod:`uav_tl.agent.network`): its ``kind``, one of the networks
+    registered in ``NETWORKS`` (the Q-networks ``mlp``, the default, ``cnn``, ``vin``; the mapping
+    learner's ``twin_correction``, :mod:`uav_tl.agent.correction`; and any a plugin adds), and
     what it is built from. The keys of the built-in networks are declared here with their bounds;
     a plugin network's own keys are taken as small numbers, flags, names or lists of sizes. Whether
     the whole describes a network is the network's own check (``from_signature``): a signature that
@@ -447,9 +448,10 @@ class NetworkSignature(Strict):
     kind: Annotated[str, BeforeValidator(_registered_network)] = Field(
         "mlp", json_schema_extra=_network_kinds_schema, description="a registered network (agent.network)"
     )
-    obs_dim: Int(ge=1, le=65_536)
-    hidden: list[Int(ge=1, le=65_536)] = Field(min_length=1, max_length=8)
-    n_actions: Int(ge=1, le=1024)
+    # every Q-network's (twin_correction, the mapping learner's model, has none of them)
+    obs_dim: Optional[Int(ge=1, le=65_536)] = None
+    hidden: Optional[list[Int(ge=1, le=65_536)]] = Field(None, min_length=1, max_length=8)
+    n_actions: Optional[Int(ge=1, le=1024)] = None
     patch_size: Optional[Int(ge=1, le=64)] = Field(None, description="cnn, vin: side of the map patch or crop")
     channels: Optional[list[Int(ge=1, le=1024)]] = Field(None, min_length=1, max_length=8, description="cnn, vin")
     in_channels: Optional[Int(ge=1, le=64)] = Field(
@@ -459,6 +461,7 @@ class NetworkSignature(Strict):
     cell_m: Optional[Number(gt=0, le=10_000)] = Field(None, description="vin: metres between the crop's points")
     scalars: Optional[Int(ge=1, le=1024)] = Field(None, description="vin: scalar features before the crop")
     position_features: Optional[Int(ge=0, le=64)] = Field(None, description="vin: position wavelengths")
+    n_features: Optional[Int(ge=1, le=64)] = Field(None, description="twin_correction: per-cell features")
 
     @model_validator(mode="after")
     def _plugin_keys_are_small(self) -> "NetworkSignature":

@@ -110,10 +110,13 @@ def make_run(
             prior_map=city_map.prior,
         )
         evaluator = Evaluator(city_map.radio_map, env_cfg, launch, target, eval_cfg, prior_map=city_map.prior)
-    observed = None
-    if not isinstance(city_map, dict):  # the map the UAV is shown, for a learner that plans on it
-        observed = city_map.prior if city_map.prior is not None else city_map.radio_map
-    agent = make_agent(agent_cfg, env_cfg, env.action_spec_unbatched, device=device, observed_map=observed)
+    observed = heights = None
+    if not isinstance(city_map, dict):  # the map the UAV is shown and the geometry, for a learner that plans
+        observed = city_map.observed_map
+        heights = city_map.city.heights if city_map.city is not None else None
+    agent = make_agent(
+        agent_cfg, env_cfg, env.action_spec_unbatched, device=device, observed_map=observed, heights=heights
+    )
     collector = Collector(
         env,
         agent.policy,

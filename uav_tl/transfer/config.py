@@ -8,7 +8,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Optional
 
-from uav_tl.agent.config import MAP_LEARNERS
 from uav_tl.ranges import bounded
 from uav_tl.registry import Registry
 from uav_tl.training.config import RunConfig
@@ -128,10 +127,5 @@ class ExperimentConfig(RunConfig):
             errors.append(
                 f"strategy {self.strategy.name!r} picks a model by the run's one city; a run over cities=[...] "
                 f"uses another strategy ({', '.join(others)})"
-            )
-        if self.agent.algorithm in MAP_LEARNERS and needs_library(self.strategy.name):
-            errors.append(
-                f"agent.algorithm={self.agent.algorithm} learns one city's map, which no other city's model can "
-                f"start: strategy {self.strategy.name!r} transfers one; use strategy={strategy_for('nothing')}"
             )
         return errors
