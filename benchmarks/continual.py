@@ -11,6 +11,10 @@ default fine-tuning and a ``--budget`` of 6 000 episodes (as ``benchmarks/transf
 itself, transferred in the same run.
 
     python benchmarks/continual.py --library /tmp/transfer-matrix/library --seeds 3
+    python benchmarks/continual.py --library /tmp/transfer-matrix-twin/library --seeds 3  # the twin task
+
+The task is M_G's: its library entry's stored world and learner (``benchmarks/transfer.py --matrix
+--task twin`` builds a library of the twin task's mapping learners).
 """
 
 from __future__ import annotations
@@ -64,12 +68,15 @@ def fold(lib_path: str, weighting: str, rounds: int, seed: int, out: str) -> lis
 
 def transfer(job: dict) -> dict:
     from uav_tl.cities.catalog import CityConfig
+    from uav_tl.continual.rapp import training_setup_of
     from uav_tl.library import SQLiteLibrary
     from uav_tl.training import Experiment
     from uav_tl.transfer import ExperimentConfig
 
     cfg = ExperimentConfig(seed=job["seed"])
     cfg.city = CityConfig(name=job["target"], source="builtin")
+    # the world and learner M_G was trained with (the oracle task's DDQN, or the twin task's mapping learner)
+    cfg.env, cfg.agent = training_setup_of(SQLiteLibrary(job["library"]).get(job["id"]))
     cfg.strategy.name = "mg"
     cfg.train.max_episodes, cfg.train.progress, cfg.train.max_wall_s = job["budget"], False, 600.0
     weights = SQLiteLibrary(job["library"]).load_weights(job["id"])

@@ -226,15 +226,15 @@ def make_library(root: str) -> bytes:
     import safetensors.torch
     import torch
 
-    from uav_tl.agent.network import DuelingQNetwork
+    from uav_tl.agent import AgentConfig, network_signature_for
+    from uav_tl.agent.network import build_network
     from uav_tl.cities import PAPER_CITIES
     from uav_tl.env import WorldConfig
-    from uav_tl.env.dynamics import obs_dim
     from uav_tl.library import ModelEntry, SQLiteLibrary
 
-    net = {"obs_dim": obs_dim(WorldConfig().obs_mode, WorldConfig().patch_size), "hidden": [128, 128], "n_actions": 4}
+    net = network_signature_for(AgentConfig(), WorldConfig())  # the default run's network
     torch.manual_seed(0)
-    weights = DuelingQNetwork(net["obs_dim"], net["n_actions"]).state_dict()
+    weights = build_network(net).state_dict()
     lib = SQLiteLibrary(root)
     for city, kind in (("birmingham", "city"), ("manchester", "city"), ("london", "city"), ("rosslyn", "city")):
         lib.add(ModelEntry(city=city, kind=kind, features=PAPER_CITIES[city].as_dict(), network=net), weights)

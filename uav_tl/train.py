@@ -22,12 +22,14 @@ from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.errors import HydraException
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf, open_dict, read_write
 from omegaconf.errors import OmegaConfBaseException
 
 from uav_tl import CONF_DIR
-from uav_tl.atomic import StorageError, write_bytes
+from uav_tl.atomic import StorageError, write_bytes, write_text
 from uav_tl.cli.config_errors import composed, load_plugins_or_exit
 from uav_tl.cli.hydra_compat import share_config_store
 from uav_tl.cli.version import exit_on_version
@@ -110,7 +112,6 @@ def check_config(cfg: DictConfig) -> None:
 
 def run(cfg: DictConfig) -> dict:
     # heavy imports after Hydra has parsed the command line
-    from uav_tl.atomic import StorageError, write_text
     from uav_tl.library import LibraryError, LibraryMissing
     from uav_tl.radio import RadioMapError
     from uav_tl.sionna_runtime import RayTracerUnavailable
@@ -238,9 +239,6 @@ NAMED_BY = ("city.name", "strategy.name")
 def sweep_name_error(argv: list[str]) -> str | None:
     """A multirun's (``-m``) values of :data:`NAMED_BY` that are not safe names, in one line (None:
     none); each job's config is checked in full when it starts, but Hydra creates its folder first."""
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-    from hydra.errors import HydraException
-
     try:
         overrides = OverridesParser.create().parse_overrides([a for a in argv if not a.startswith("-")])
     except HydraException:

@@ -17,22 +17,30 @@ from uav_tl.registry import Registry
 if TYPE_CHECKING:
     from uav_tl.agent.network import DuelingQ
 
-# agent.algorithm -> a class implementing uav_tl.agent.Agent
+# agent.algorithm -> a class implementing uav_tl.agent.Agent. Trait learns="map": a learner of one
+# city's map (its model is not its policy; it explores by planning on what it has not measured)
 AGENTS: Registry = Registry(
     "agent algorithm",
     {"ddqn": "uav_tl.agent.ddqn:DDQNAgent", "mapping": "uav_tl.agent.mapping:MappingAgent"},
+    traits={"mapping": {"learns": "map"}},
 )
-# agent.network -> a DuelingQ subclass (uav_tl.agent.network)
+# agent.network -> a DuelingQ subclass (uav_tl.agent.network), or (trait q_network=False) another model a
+# library entry can hold: the mapping learner's model of where the prior errs, what it stores and transfers
 NETWORKS: Registry[type[DuelingQ]] = Registry(
     "network",
     {
         "mlp": "uav_tl.agent.network:DuelingQNetwork",
         "cnn": "uav_tl.agent.network:PatchCnnQNetwork",
         "vin": "uav_tl.agent.network:ValueIterationQNetwork",
-        # not a Q-network: the mapping learner's model of where the prior errs (what it stores and transfers)
         "twin_correction": "uav_tl.agent.correction:TwinCorrection",
     },
+    traits={"twin_correction": {"q_network": False}},
 )
+
+
+def learns_one_map(algorithm: str) -> bool:
+    """Whether ``agent.algorithm`` learns one city's map (its registry trait ``learns="map"``)."""
+    return algorithm in AGENTS and AGENTS.traits(algorithm).get("learns") == "map"
 
 
 @dataclass
@@ -104,8 +112,8 @@ class AgentConfig:
 
     def world_errors(self, measurements: int, several_cities: bool) -> list[str]:
         """What this learner cannot do in the world asked of it (checked before anything is built)."""
-        if self.algorithm not in MAP_LEARNERS:
-            if self.network in MAP_MODELS:
+        if not learns_one_map(self.algorithm):
+            if self.network in NETWORKS and NETWORKS.traits(self.network).get("q_network") is False:
                 return [
                     f"agent.network={self.network} is the mapping learner's model of where the prior errs, "
                     f"not a Q-network: use it with agent=mapping, or a Q-network with agent.algorithm={self.algorithm}"
@@ -133,12 +141,6 @@ class AgentConfig:
             for key in ("batch_size", "learning_starts")
             if getattr(self, key) > self.buffer_size
         ]
-
-
-# learners that learn one city's map; what of it transfers is a model of where the prior errs
-# (uav_tl.agent.correction), not a Q-network
-MAP_LEARNERS = ("mapping",)
-MAP_MODELS = ("twin_correction",)  # the NETWORKS entries that are no Q-network
 
 
 def mapping_agent() -> AgentConfig:

@@ -188,14 +188,7 @@ class MappingAgent(EpsilonSchedule):
         if errors:
             raise ValueError(errors[0])
         self.cfg, self.env_cfg, self.device = cfg, env_cfg, torch.device(device)
-        scalars, _, _ = dyn.obs_layout(
-            env_cfg.obs_mode,
-            env_cfg.patch_size,
-            env_cfg.crop_cells,
-            env_cfg.crop_coarse_m,
-            env_cfg.measurements,
-            env_cfg.position_features,
-        )
+        scalars, _, _ = dyn.obs_layout_of(env_cfg)
         self._measured_at = scalars - env_cfg.measurements  # the newest measurement's feature
         self.estimate = MapEstimate(
             observed_map.psi, observed_map.cell_size, cfg.map_length_m, cfg.map_optimism, cfg.map_shrink

@@ -19,7 +19,8 @@ from typing import Optional
 from uav_tl.agent import AgentConfig, describe_signature, network_signature_for
 from uav_tl.cities import CityFeatures
 from uav_tl.cities.catalog import CityConfig, build_city
-from uav_tl.continual.fedavg import CLConfig, ContinualLearner
+from uav_tl.continual.config import CLConfig
+from uav_tl.continual.fedavg import ContinualLearner
 from uav_tl.dataclass_dict import dataclass_from
 from uav_tl.env import WorldConfig
 from uav_tl.library import BUILD_HINT, LibraryMissing, ModelEntry, ModelStore, open_library, same_network

@@ -92,6 +92,19 @@ def obs_dim(*layout, **named) -> int:
     return scalars + channels * k * k
 
 
+def obs_layout_of(cfg) -> tuple[int, int, int]:
+    """:func:`obs_layout` of a :class:`~uav_tl.env.config.WorldConfig`: (scalar features, image
+    channels, image side)."""
+    return obs_layout(
+        cfg.obs_mode,
+        cfg.patch_size,
+        cfg.crop_cells,
+        cfg.crop_coarse_m,
+        cfg.measurements,
+        cfg.position_features,
+    )
+
+
 def obs_dim_of(cfg) -> int:
     """Features per observation of a :class:`~uav_tl.env.config.WorldConfig`."""
     return obs_dim(

@@ -78,7 +78,7 @@ def _in_range(cfg, what: str) -> None:
 
 
 def tl_config(params: dict, library_root: Optional[str] = None):
-    """The :class:`~uav_tl.training.ExperimentConfig` of a TL job: what
+    """The :class:`~uav_tl.transfer.ExperimentConfig` of a TL job: what
     ``python -m uav_tl.train +strategy=<strategy> city=<city>`` runs (the same YAML groups, so the
     same budget and recipe), then the job's budget and overrides."""
     overrides = dict(params.get("overrides") or {})

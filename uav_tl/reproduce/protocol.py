@@ -40,8 +40,6 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable, Optional
 
-from hydra import compose, initialize_config_dir
-from hydra.core.global_hydra import GlobalHydra
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.errors import HydraException
 from omegaconf import OmegaConf
@@ -51,7 +49,7 @@ from tqdm import tqdm
 from uav_tl import CONF_DIR
 from uav_tl.atomic import write_text
 from uav_tl.cities.catalog import CityConfig, build_city, builtin_names
-from uav_tl.config import register_configs
+from uav_tl.config import compose_config
 from uav_tl.library import GENERALIST_CITY, SQLiteLibrary
 from uav_tl.ranges import range_errors
 from uav_tl.reproduce.config import SLURM_SETTINGS, SUBMITIT_SETTINGS, ProtocolExperiment, ReproduceConfig
@@ -110,11 +108,7 @@ def git_commit() -> Optional[str]:
 
 def compose_training_config(overrides: list[str]):
     """The resolved training config ``python -m uav_tl.train <overrides>`` would run."""
-    register_configs()
-    if GlobalHydra.instance().is_initialized():
-        return compose(config_name="config", overrides=overrides)
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        return compose(config_name="config", overrides=overrides)
+    return compose_config("config", overrides)
 
 
 @functools.lru_cache(maxsize=None)
@@ -334,11 +328,7 @@ class Protocol:
                 raise ProtocolError(f"launcher.overrides: {o!r} would be a sweep; quote the value: {key}='{value}'")
         overrides = ["run=check", "runs_dir=check", *self.launcher_args("check", "check", 1, 1)]
         try:
-            if GlobalHydra.instance().is_initialized():  # inside the reproduce command
-                compose(config_name="reproduce_worker", overrides=overrides, return_hydra_config=True)
-            else:
-                with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-                    compose(config_name="reproduce_worker", overrides=overrides, return_hydra_config=True)
+            compose_config("reproduce_worker", overrides, return_hydra_config=True)
         except (HydraException, OmegaConfBaseException) as err:
             lines = [line.strip().rstrip(".") for e in (err, err.__cause__) for line in str(e or "").splitlines()]
             detail = "; ".join(dict.fromkeys(line for line in lines if line))  # the cause names the key

@@ -20,7 +20,7 @@ from uav_tl.cities.catalog import CityConfig, city_arg_config, city_config_error
 from uav_tl.cities.city import CityError
 from uav_tl.cities.osm import is_osm_file, osm_city_name
 from uav_tl.env.config import WorldConfig
-from uav_tl.env.dynamics import obs_dim_of, obs_layout
+from uav_tl.env.dynamics import obs_dim_of, obs_layout_of
 from uav_tl.radio.config import RadioConfig
 from uav_tl.ranges import available_memory_bytes, bounded, gib
 from uav_tl.registry import Registry
@@ -216,9 +216,7 @@ def evaluation_memory_bytes(cfg: RunConfig) -> int:
     and the Q-network's activations for one city's pairs (float32: twice the hidden layers, and
     for an observation with an image, twice its pixels times the convolutions' channels)."""
     env, agent = cfg.env, cfg.agent
-    _, channels, side = obs_layout(
-        env.obs_mode, env.patch_size, env.crop_cells, env.crop_coarse_m, env.measurements, env.position_features
-    )
+    _, channels, side = obs_layout_of(env)
     image = side * side * sum(agent.channels) if channels else 0
     per_pair_state = 4 * EVAL_OBS_COPIES * obs_dim_of(env) + EVAL_PAIR_BYTES
     per_pair_activations = 4 * 2 * (sum(agent.hidden) + image)
