@@ -49,37 +49,24 @@ def city_map(name: str, prior: str = "analytic", radio=None):
         return city_map_for(CityConfig(name=name, source="builtin"), radio or RadioConfig(), prior)
 
 
-def same_model(names: list[str], prior: str, radio, cells_per_city: int = 20_000):
-    """The weights of one correction of the prior fitted on every city's whole map (truth - prior per
-    cell, ``cells_per_city`` of them drawn from each): the strongest "always the same model"."""
-    import numpy as np
-
+def same_model(names: list[str], prior: str, radio):
+    """The strongest "always the same model": one correction fitted on every city's whole map."""
     from uav_tl.agent.config import AgentConfig
-    from uav_tl.agent.correction import cell_features, fit_correction
+    from uav_tl.agent.correction import fit_on_maps
 
-    xs, ys = [], []
-    for name in names:
-        cm = city_map(name, prior, radio)
-        x = cell_features(cm.prior, cm.city.heights if cm.city is not None else None)
-        y = (cm.radio_map.psi - cm.prior.psi).reshape(-1)
-        keep = np.random.default_rng(0).choice(len(x), min(cells_per_city, len(x)), replace=False)
-        xs.append(x[keep])
-        ys.append(y[keep])
-    x = np.concatenate(xs)
-    return fit_correction(x, np.concatenate(ys), np.zeros(1 + 2 * x.shape[1]), AgentConfig().map_ridge)
+    maps = (city_map(n, prior, radio) for n in names)
+    return fit_on_maps(
+        ((cm.prior, cm.city.heights if cm.city is not None else None, cm.radio_map) for cm in maps),
+        AgentConfig().map_ridge,
+    )
 
 
 def city_baselines(name: str, prior: str = "analytic", radio=None, same_weights=None) -> dict:
     """Every no-learning baseline of one built-in city on the twin task (see the module's docstring);
     ``radio``: a :class:`~uav_tl.radio.RadioConfig` (its ``prior_errors``: the site database's errors);
     ``same_weights``: the "always the same model" correction (:func:`same_model`; None: left out)."""
-    import dataclasses
-
-    import numpy as np
-
-    from uav_tl.agent.correction import cell_features, design
     from uav_tl.env import WorldConfig
-    from uav_tl.training.evaluation import EvalConfig, prior_planner_report, task_report
+    from uav_tl.training.evaluation import EvalConfig, prior_planner_report, same_model_report, task_report
 
     cm = city_map(name, prior, radio)
     world = WorldConfig()
@@ -88,13 +75,13 @@ def city_baselines(name: str, prior: str = "analytic", radio=None, same_weights=
     policies = {k: v for k, v in task["policies"].items() if k != "optimum"}
     policies.update(twin["policies"])
     if same_weights is not None:
-        fix = design(cell_features(cm.prior, cm.city.heights if cm.city is not None else None)) @ same_weights
-        corrected = dataclasses.replace(cm.prior, psi=np.clip(cm.prior.psi + fix.reshape(cm.prior.psi.shape), 0, 1))
-        same = prior_planner_report(
-            cm.radio_map, corrected, world, cm.launch_area, cm.target_area, EvalConfig(), lookahead=()
+        heights = cm.city.heights if cm.city is not None else None
+        same = same_model_report(
+            cm.radio_map, cm.prior, heights, same_weights, world, cm.launch_area, cm.target_area, EvalConfig()
         )
-        policies.update({f"same_model_{k.removesuffix('_prior')}": v for k, v in same["policies"].items()})
+        policies.update(same["policies"])
     return {
+        **({"corr_same_model_truth": same["corr_same_model_truth"]} if same_weights is not None else {}),
         "channel_model": cm.radio_map.provenance.channel_model,
         "prior": prior,
         **{k: twin[k] for k in ("corr_prior_truth", "outage_share_truth", "outage_share_prior", "mean_abs_psi_error")},

@@ -30,7 +30,15 @@ def test_list_shows_how_much_the_map_matters(capsys):
     main(["list"])
     lines = capsys.readouterr().out.splitlines()
     header = lines[0].split()
-    twin = ("corr_prior", "outage_prior", "prior_gap", "best_prior_planner_G", "prior_passing")
+    twin = (
+        "corr_prior",
+        "outage_prior",
+        "prior_gap",
+        "best_prior_planner_G",
+        "prior_passing",
+        "same_model_G",
+        "same_model_passing",
+    )
     for col in (
         "outage_share",
         "map_gap",
@@ -50,6 +58,8 @@ def test_list_shows_how_much_the_map_matters(capsys):
         # the twin task (docs/twin.md): no planner on the default prior meets the criterion, and
         # planning on it leaves at least 5 % of the cost to win back
         assert got["prior_passing"] == "0" and float(got["prior_gap"]) >= 1.05, name
+        # nor does "always the same model": the prior corrected by one model fitted on every city's map
+        assert got["same_model_passing"] == "0" and float(got["same_model_G"]) < 0.5, name
     assert any(ln.startswith(f"{n} is not a task city") for n in NOT_TASK_CITIES for ln in lines)
 
 

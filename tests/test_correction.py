@@ -183,3 +183,19 @@ def test_continual_learning_averages_corrections_and_flies_m_g_zero_shot_in_each
         prior_map=new_map.prior,
     )
     assert out["log"][-1]["new_city"]["gain_share"] == pytest.approx(ev.evaluate(fresh.greedy_actor)["gain_share"])
+
+
+def test_the_same_model_fitted_on_whole_maps_corrects_a_prior_it_was_fitted_on(twin_city, heights):
+    """fit_on_maps / corrected_prior, what "always the same model" flies: on a truth that is the prior
+    plus a residual the features explain, the correction fitted on that map recovers the truth."""
+    from uav_tl.agent.correction import corrected_prior, fit_on_maps
+
+    x = cell_features(twin_city.prior, heights)
+    w_true = np.zeros(1 + 2 * len(FEATURES))
+    w_true[0], w_true[1 + FEATURES.index("height")] = 0.05, 0.2
+    psi = np.clip(twin_city.prior.psi.reshape(-1) + design(x) @ w_true, 0, 1).reshape(twin_city.prior.psi.shape)
+    truth = dataclasses.replace(twin_city.prior, psi=psi)
+    w = fit_on_maps([(twin_city.prior, heights, truth)], ridge=1e-9, cells_per_city=10**9)
+    fixed = corrected_prior(twin_city.prior, heights, w)
+    assert np.abs(fixed.psi - psi).mean() < 1e-3  # the truth's clipping at 1 is the only misfit
+    assert fixed.psi.shape == twin_city.prior.psi.shape and fixed.cell_size == twin_city.prior.cell_size

@@ -21,6 +21,8 @@ carries.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import torch
 from scipy.ndimage import gaussian_filter
@@ -147,3 +149,26 @@ class TwinCorrection(nn.Module):
                 f"'n_features': {len(FEATURES)}}}"
             )
         return cls(n)
+
+
+def fit_on_maps(maps, ridge: float, cells_per_city: int = 20_000, seed: int = 0) -> np.ndarray:
+    """One correction fitted on whole maps: ``maps`` yields (prior, heights or None, truth) per city,
+    and ``cells_per_city`` cells of each (drawn with ``seed``) enter the fit. With every task city's
+    map, the city flown included, it is the strongest "always the same model" a library could hold
+    (the no-learning baseline ``uav_tl.training.evaluation.same_model_report`` flies it)."""
+    xs, ys = [], []
+    for prior, heights, truth in maps:
+        x = cell_features(prior, heights)
+        y = (np.asarray(truth.psi, np.float64) - np.asarray(prior.psi, np.float64)).reshape(-1)
+        keep = np.random.default_rng(seed).choice(len(x), min(cells_per_city, len(x)), replace=False)
+        xs.append(x[keep])
+        ys.append(y[keep])
+    x = np.concatenate(xs)
+    return fit_correction(x, np.concatenate(ys), np.zeros(1 + 2 * x.shape[1]), ridge)
+
+
+def corrected_prior(prior, heights, weight: np.ndarray):
+    """``prior`` (a RadioMap) with the correction ``weight`` added to its psi (clipped to [0, 1])."""
+    fix = design(cell_features(prior, heights)) @ np.asarray(weight, np.float64)
+    psi = np.clip(np.asarray(prior.psi, np.float64) + fix.reshape(prior.psi.shape), 0.0, 1.0)
+    return dataclasses.replace(prior, psi=psi)

@@ -66,6 +66,9 @@ PRIOR_COLUMNS = [  # the twin task's: the prior the policy is shown (--prior), a
     ("prior_gap", 11),
     ("best_prior_planner_G", 22),
     ("prior_passing", 15),
+    # "always the same model": the prior corrected by one model fitted on every task city's whole map
+    ("same_model_G", 14),
+    ("same_model_passing", 20),
 ]
 
 
@@ -178,16 +181,40 @@ def _shipped(city: City, radio: RadioConfig):
     return shipped_gain_map(city, map_key(city, RAYTRACE_MODEL, radio, with_versions=False))
 
 
-def _task_columns(city: City, radio: RadioConfig, shipped, prior: str = "truth") -> dict:
+def _task_maps(city: City, radio: RadioConfig, shipped, prior: str):
+    """The city's true map (its shipped gain map when there is one, else made as a run makes it)
+    and its prior ``prior`` (None for ``truth``)."""
+    from uav_tl.radio.builder import prior_map, radio_map_from_gain
+
+    rm = radio_map_from_gain(shipped, city, radio) if shipped is not None else city_radio_map(city, radio)
+    return rm, None if prior == "truth" else prior_map(prior, CityConfig(name=city.name), city, rm, radio)
+
+
+def _same_model(radio: RadioConfig, prior: str):
+    """The "always the same model" correction: fitted on every task city's whole map."""
+    from uav_tl.agent.config import AgentConfig
+    from uav_tl.agent.correction import fit_on_maps
+    from uav_tl.cities.catalog import task_city_names
+
+    def maps():
+        for name in task_city_names():
+            city = _city(name)
+            rm, pm = _task_maps(city, radio, _shipped(city, radio), prior)
+            yield pm, city.heights, rm
+
+    return fit_on_maps(maps(), AgentConfig().map_ridge)
+
+
+def _task_columns(city: City, radio: RadioConfig, shipped, prior: str = "truth", same_weight=None) -> dict:
     """How much the map matters in this city's task (uav_tl.training.evaluation.task_report), on its
     shipped gain map when there is one (else the map is made as a run would make it); with ``prior``
     (an ``env.prior`` other than ``truth``) also how far that prior is from the map and whether
-    planning on it, with no learning, meets the criterion (``prior_planner_report``)."""
+    planning on it, with no learning, meets the criterion (``prior_planner_report``), and, given
+    ``same_weight``, planning on it corrected by "always the same model" (``same_model_report``)."""
     from uav_tl.env import WorldConfig
-    from uav_tl.radio.builder import prior_map, radio_map_from_gain
-    from uav_tl.training.evaluation import EvalConfig, prior_planner_report, task_report
+    from uav_tl.training.evaluation import EvalConfig, prior_planner_report, same_model_report, task_report
 
-    rm = radio_map_from_gain(shipped, city, radio) if shipped is not None else city_radio_map(city, radio)
+    rm, pm = _task_maps(city, radio, shipped, prior)
     rep = task_report(rm, WorldConfig(), city.launch_area, city.target_area, EvalConfig())
     blind = {k: v for k, v in rep["policies"].items() if k != "optimum"}
     best = max(blind, key=lambda k: blind[k]["gain_share"])
@@ -202,8 +229,16 @@ def _task_columns(city: City, radio: RadioConfig, shipped, prior: str = "truth")
     }
     if prior == "truth":
         return out
-    pm = prior_map(prior, CityConfig(name=city.name), city, rm, radio)
     twin = prior_planner_report(rm, pm, WorldConfig(), city.launch_area, city.target_area, EvalConfig())
+    if same_weight is not None:
+        same = same_model_report(
+            rm, pm, city.heights, same_weight, WorldConfig(), city.launch_area, city.target_area, EvalConfig()
+        )
+        out.update(
+            same_model_G=same["best_same_model_planner_gain_share"],
+            same_model_passing=same["same_model_passing"],
+            same_model=same,
+        )
     return {
         **out,
         "prior": prior,
@@ -222,6 +257,10 @@ def cmd_list(args) -> None:
 
     radio = RadioConfig()
     rows = []
+    same = None
+    if not args.features_only and args.prior != "truth":
+        same = _same_model(radio, args.prior)
+        print("[uav-tl] the same-model correction fitted on every task city's map", file=sys.stderr, flush=True)
     for name in builtin_names():
         city = _city(name)
         shipped = _shipped(city, radio)
@@ -230,7 +269,7 @@ def cmd_list(args) -> None:
             if name in NOT_TASK_CITIES:
                 row["not_a_task_city"] = NOT_TASK_CITIES[name]
             else:
-                row.update(_task_columns(city, radio, shipped, args.prior))
+                row.update(_task_columns(city, radio, shipped, args.prior, same))
                 print(f"[uav-tl] {name}: task columns done", file=sys.stderr, flush=True)
         rows.append(row)
     if args.json:
@@ -251,7 +290,7 @@ def cmd_list(args) -> None:
                 else f"{v:.3f}"
                 if c in ("coverage", "map_gap", "prior_gap")
                 else f"{v:+.2f}"
-                if c in ("best_blind_G", "best_prior_planner_G", "corr_prior")
+                if c in ("best_blind_G", "best_prior_planner_G", "corr_prior", "same_model_G")
                 else f"{v:.2f}"
                 if isinstance(v, float)
                 else ("yes" if v is True else "no" if v is False else str(v))
@@ -275,7 +314,9 @@ def cmd_list(args) -> None:
             "outage share; prior_gap = mean truth cost of Dijkstra's route on the prior / the optimum (>= 1.05: "
             "learning has that much to win back); best_prior_planner_G = the best G of the planners over the "
             "prior (Dijkstra, 1..6-step lookahead, the crop planner, replanning with the measurements); "
-            "prior_passing = how many of them meet the criterion (must be 0)"
+            "prior_passing = how many of them meet the criterion (must be 0); same_model_G, same_model_passing: "
+            "the same for Dijkstra, the crop planner and replanning on the prior corrected by one model of where "
+            "it errs fitted on every task city's whole map (always the same model; must be 0)"
         )
         for name, why in NOT_TASK_CITIES.items():
             print(f"{name} is not a task city: {why}")

@@ -27,6 +27,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 
+from uav_tl.agent.correction import corrected_prior
 from uav_tl.agent.network import crop_planner
 from uav_tl.env.baselines import (
     BLIND_POLICIES,
@@ -267,6 +268,35 @@ def prior_planner_report(
     out["best_prior_planner_gain_share"] = out["policies"][out["best_prior_planner"]]["gain_share"]
     out["prior_planners_passing"] = sum(v["passes"] for v in out["policies"].values())
     return out
+
+
+def same_model_report(
+    radio_map: RadioMap,
+    prior_map: RadioMap,
+    heights,
+    weight: np.ndarray,
+    world: WorldConfig,
+    launch: Area,
+    target: Area,
+    cfg: EvalConfig,
+) -> dict:
+    """ "Always the same model" with no learning: the prior corrected by one correction model
+    ``weight`` (:mod:`uav_tl.agent.correction`, e.g. :func:`~uav_tl.agent.correction.fit_on_maps`
+    over every task city), flown on the truth by the planners of :func:`prior_planner_report` but
+    the lookahead: ``same_model_dijkstra``, ``same_model_replan_measured_{50m,global}`` and
+    ``same_model_crop_planner``; plus ``corr_same_model_truth``, ``best_same_model_planner``, its
+    ``..._gain_share`` and ``same_model_passing``."""
+    fixed = corrected_prior(prior_map, heights, weight)
+    rep = prior_planner_report(radio_map, fixed, world, launch, target, cfg, lookahead=())
+    policies = {f"same_model_{k.removesuffix('_prior')}": v for k, v in rep["policies"].items()}
+    best = max(policies, key=lambda k: policies[k]["gain_share"])
+    return {
+        "corr_same_model_truth": rep["corr_prior_truth"],
+        "policies": policies,
+        "best_same_model_planner": best,
+        "best_same_model_planner_gain_share": policies[best]["gain_share"],
+        "same_model_passing": sum(v["passes"] for v in policies.values()),
+    }
 
 
 class CitiesEvaluator:
