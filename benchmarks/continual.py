@@ -72,6 +72,7 @@ def transfer(job: dict) -> dict:
     from uav_tl.library import SQLiteLibrary
     from uav_tl.training import Experiment
     from uav_tl.transfer import ExperimentConfig
+    from uav_tl.transfer.finetune import FineTune
 
     cfg = ExperimentConfig(seed=job["seed"])
     cfg.city = CityConfig(name=job["target"], source="builtin")
@@ -80,7 +81,13 @@ def transfer(job: dict) -> dict:
     cfg.strategy.name = "mg"
     cfg.train.max_episodes, cfg.train.progress, cfg.train.max_wall_s = job["budget"], False, 600.0
     weights = SQLiteLibrary(job["library"]).load_weights(job["id"])
-    r = Experiment(cfg, Path(job["out"]) / job["name"], init_weights=weights, source={"label": job["name"]}).run()
+    r = Experiment(
+        cfg,
+        Path(job["out"]) / job["name"],
+        callbacks=[FineTune(cfg.finetune)],  # the library's default fine-tuning, zero-shot evaluation first
+        init_weights=weights,
+        init_label=job["label"],
+    ).run()
     dip = r["finetune_dip"] or {}
     return {
         "name": job["name"],

@@ -1,7 +1,8 @@
 # The model-based per-city learner of the twin task (uav_tl.agent.mapping, docs/twin.md "Learners"):
 # it learns the city's true map from the UAV's measurements, starting from the prior it is shown, and
-# flies the cheapest route on what it has learned. Needs env.measurements >= 1 (env=twin) and one city
-# (strategy=scratch). Its settings are declared in uav_tl.agent.AgentConfig (map_*, eps_*).
+# flies the cheapest route on what it has learned. Needs env.measurements >= 1 (env=twin) and one city.
+# What it stores and transfers (naive, selection, mg, continual learning) is its model of where the
+# prior errs (uav_tl.agent.correction). Its settings are declared in uav_tl.agent.AgentConfig (map_*, eps_*).
 defaults:
   - ddqn
   - _self_
