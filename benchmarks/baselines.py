@@ -56,7 +56,7 @@ def same_model(names: list[str], prior: str, radio):
 
     maps = (city_map(n, prior, radio) for n in names)
     return fit_on_maps(
-        ((cm.prior, cm.city.heights if cm.city is not None else None, cm.radio_map) for cm in maps),
+        ((cm.prior, cm.heights, cm.radio_map) for cm in maps),
         AgentConfig().map_ridge,
     )
 
@@ -75,9 +75,8 @@ def city_baselines(name: str, prior: str = "analytic", radio=None, same_weights=
     policies = {k: v for k, v in task["policies"].items() if k != "optimum"}
     policies.update(twin["policies"])
     if same_weights is not None:
-        heights = cm.city.heights if cm.city is not None else None
         same = same_model_report(
-            cm.radio_map, cm.prior, heights, same_weights, world, cm.launch_area, cm.target_area, EvalConfig()
+            cm.radio_map, cm.prior, cm.heights, same_weights, world, cm.launch_area, cm.target_area, EvalConfig()
         )
         policies.update(same["policies"])
     return {

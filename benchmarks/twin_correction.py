@@ -63,7 +63,7 @@ class Ridge:
 def cell_features(cm) -> np.ndarray:
     from uav_tl.agent.correction import cell_features as features
 
-    return features(cm.prior, cm.city.heights if cm.city is not None else None)
+    return features(cm.prior, cm.heights)
 
 
 class MLP:

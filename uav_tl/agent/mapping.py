@@ -195,6 +195,7 @@ class MappingAgent(EpsilonSchedule):
         )
         self.shown_psi = np.asarray(observed_map.psi, np.float64).reshape(-1)  # the prior as given
         self.features = cell_features(observed_map, heights)
+        self._design = design(self.features)  # every cell's regression terms, for the prediction after each refit
         # the model it started from (zeros: none; a transferred or aggregated one), which every refit is
         # shrunk toward, and its model now (the start refitted on what it measured)
         self.start = np.zeros(1 + 2 * self.features.shape[1])
@@ -283,7 +284,7 @@ class MappingAgent(EpsilonSchedule):
     def _apply_correction(self, weight: np.ndarray) -> None:
         """Make ``weight`` the model now: plan the unmeasured cells on the prior as given plus what it predicts."""
         self.correction = np.asarray(weight, np.float64)
-        self.estimate.set_prior(self.shown_psi + design(self.features) @ self.correction)
+        self.estimate.set_prior(self.shown_psi + self._design @ self.correction)
 
     def set_trunk_frozen(self, frozen: bool) -> None:
         pass

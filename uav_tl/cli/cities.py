@@ -190,31 +190,32 @@ def _task_maps(city: City, radio: RadioConfig, shipped, prior: str):
     return rm, None if prior == "truth" else prior_map(prior, CityConfig(name=city.name), city, rm, radio)
 
 
-def _same_model(radio: RadioConfig, prior: str):
-    """The "always the same model" correction: fitted on every task city's whole map."""
+def _same_model(radio: RadioConfig, prior: str) -> tuple:
+    """The "always the same model" correction, fitted on every task city's whole map, and those
+    maps (name -> (truth, prior)), which the cities' rows then reuse."""
     from uav_tl.agent.config import AgentConfig
     from uav_tl.agent.correction import fit_on_maps
     from uav_tl.cities.catalog import task_city_names
 
-    def maps():
-        for name in task_city_names():
-            city = _city(name)
-            rm, pm = _task_maps(city, radio, _shipped(city, radio), prior)
-            yield pm, city.heights, rm
+    maps, fit = {}, []
+    for name in task_city_names():
+        city = _city(name)
+        rm, pm = maps[name] = _task_maps(city, radio, _shipped(city, radio), prior)
+        fit.append((pm, city.heights, rm))
+    return fit_on_maps(fit, AgentConfig().map_ridge), maps
 
-    return fit_on_maps(maps(), AgentConfig().map_ridge)
 
-
-def _task_columns(city: City, radio: RadioConfig, shipped, prior: str = "truth", same_weight=None) -> dict:
+def _task_columns(city: City, radio: RadioConfig, shipped, prior: str = "truth", same_weight=None, maps=None) -> dict:
     """How much the map matters in this city's task (uav_tl.training.evaluation.task_report), on its
     shipped gain map when there is one (else the map is made as a run would make it); with ``prior``
     (an ``env.prior`` other than ``truth``) also how far that prior is from the map and whether
     planning on it, with no learning, meets the criterion (``prior_planner_report``), and, given
-    ``same_weight``, planning on it corrected by "always the same model" (``same_model_report``)."""
+    ``same_weight``, planning on it corrected by "always the same model" (``same_model_report``).
+    ``maps``: the city's (truth, prior) if already made (:func:`_task_maps`)."""
     from uav_tl.env import WorldConfig
     from uav_tl.training.evaluation import EvalConfig, prior_planner_report, same_model_report, task_report
 
-    rm, pm = _task_maps(city, radio, shipped, prior)
+    rm, pm = maps or _task_maps(city, radio, shipped, prior)
     rep = task_report(rm, WorldConfig(), city.launch_area, city.target_area, EvalConfig())
     blind = {k: v for k, v in rep["policies"].items() if k != "optimum"}
     best = max(blind, key=lambda k: blind[k]["gain_share"])
@@ -257,9 +258,9 @@ def cmd_list(args) -> None:
 
     radio = RadioConfig()
     rows = []
-    same = None
+    same, maps = None, {}
     if not args.features_only and args.prior != "truth":
-        same = _same_model(radio, args.prior)
+        same, maps = _same_model(radio, args.prior)
         print("[uav-tl] the same-model correction fitted on every task city's map", file=sys.stderr, flush=True)
     for name in builtin_names():
         city = _city(name)
@@ -269,7 +270,7 @@ def cmd_list(args) -> None:
             if name in NOT_TASK_CITIES:
                 row["not_a_task_city"] = NOT_TASK_CITIES[name]
             else:
-                row.update(_task_columns(city, radio, shipped, args.prior, same))
+                row.update(_task_columns(city, radio, shipped, args.prior, same, maps.get(name)))
                 print(f"[uav-tl] {name}: task columns done", file=sys.stderr, flush=True)
         rows.append(row)
     if args.json:

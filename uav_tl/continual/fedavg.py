@@ -98,7 +98,7 @@ class Client:
         eval_cfg: EvalConfig,
         seed: int,
     ):
-        self.name, self.cl, self.city_map = name, cl, city_map
+        self.name, self.cl = name, cl
         self.own_exploration = learns_one_map(agent_cfg.algorithm)  # explores by planning on the unmeasured
         parts = make_run(
             city_map, env_cfg, agent_cfg, eval_cfg, num_envs=cl.num_envs, frames_per_env=cl.frames_per_env, seed=seed
@@ -194,7 +194,7 @@ class ContinualLearner:
                 self.env_cfg,
                 self.mg.env.action_spec_unbatched,
                 observed_map=cm.observed_map,
-                heights=cm.city.heights if cm.city is not None else None,
+                heights=cm.heights,
             )
         self._fresh[city].load_network(self.mg.agent.network_weights(), source="M_G")
         return self._fresh[city].greedy_actor

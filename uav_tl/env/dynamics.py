@@ -107,14 +107,8 @@ def obs_layout_of(cfg) -> tuple[int, int, int]:
 
 def obs_dim_of(cfg) -> int:
     """Features per observation of a :class:`~uav_tl.env.config.WorldConfig`."""
-    return obs_dim(
-        cfg.obs_mode,
-        cfg.patch_size,
-        cfg.crop_cells,
-        cfg.crop_coarse_m,
-        cfg.measurements,
-        cfg.position_features,
-    )
+    scalars, channels, k = obs_layout_of(cfg)
+    return scalars + channels * k * k
 
 
 POSITION_WAVELENGTHS_M = (40.0, 5120.0)  # the shortest and the longest wavelength of position_encoding

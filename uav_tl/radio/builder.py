@@ -383,6 +383,11 @@ class CityMap:
         """The map a policy is shown: the prior, or the truth where there is none (an oracle)."""
         return self.radio_map if self.prior is None else self.prior
 
+    @property
+    def heights(self) -> Optional[np.ndarray]:
+        """The building heights on the map's grid, or None for a source without geometry."""
+        return None if self.city is None else self.city.heights
+
     def with_prior(self, name: str, city_cfg, radio: Optional[RadioConfig] = None) -> "CityMap":
         """This city map with the prior ``name`` (an ``env.prior``) made for it (``truth``: none)."""
         radio = radio or RadioConfig()

@@ -113,7 +113,7 @@ def make_run(
     observed = heights = None
     if not isinstance(city_map, dict):  # the map the UAV is shown and the geometry, for a learner that plans
         observed = city_map.observed_map
-        heights = city_map.city.heights if city_map.city is not None else None
+        heights = city_map.heights
     agent = make_agent(
         agent_cfg, env_cfg, env.action_spec_unbatched, device=device, observed_map=observed, heights=heights
     )
