@@ -24,6 +24,13 @@ not measure learning there.
     python benchmarks/baselines.py --cities york,etoile --out /tmp/baselines.json
     python benchmarks/baselines.py --cities etoile,munich,florence --tilt-bias-deg 0 --azimuth-deg 0
                                                             # the analytic prior without database errors
+    python benchmarks/baselines.py --prior raytraced --no-same-model --out baselines_raytraced.json
+                                                            # the ray-traced digital twin (docs/twin-raytraced.md)
+
+Per city it also records how the prior was made: ``prior_build_s`` (the seconds it took to make,
+when made in this run; else the recorded tracing time of the cached map, ``prior_from`` says which),
+``prior_no_ray_fraction`` (ray-traced priors: the share of station-cell pairs no ray reached) and,
+for the ray-traced twin, what its errors changed (``prior_twin``).
 
 Last line: one JSON object with ``per_city`` entries and the top-level figures
 ``baselines_passing`` (how many (city, no-learning baseline) pairs meet the criterion; must be 0)
@@ -35,6 +42,7 @@ with their list ``baselines_passing_pairs``, ``optimum_failing`` (must be 0),
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import time
 import warnings
@@ -68,7 +76,11 @@ def city_baselines(name: str, prior: str = "analytic", radio=None, same_weights=
     from uav_tl.env import WorldConfig
     from uav_tl.training.evaluation import EvalConfig, prior_planner_report, same_model_report, task_report
 
+    t0 = time.perf_counter()
     cm = city_map(name, prior, radio)
+    made_s = time.perf_counter() - t0
+    gm_info = cm.prior.extra.get("gain_map", {}) if cm.prior is not None else {}
+    made_now = gm_info.get("origin") in ("traced now", "computed now")
     world = WorldConfig()
     task = task_report(cm.radio_map, world, cm.launch_area, cm.target_area, EvalConfig())
     twin = prior_planner_report(cm.radio_map, cm.prior, world, cm.launch_area, cm.target_area, EvalConfig())
@@ -83,6 +95,10 @@ def city_baselines(name: str, prior: str = "analytic", radio=None, same_weights=
         **({"corr_same_model_truth": same["corr_same_model_truth"]} if same_weights is not None else {}),
         "channel_model": cm.radio_map.provenance.channel_model,
         "prior": prior,
+        "prior_from": gm_info.get("origin"),
+        "prior_build_s": round(made_s if made_now or "seconds" not in gm_info else float(gm_info["seconds"]), 1),
+        "prior_no_ray_fraction": cm.prior.extra.get("no_ray_fraction") if cm.prior is not None else None,
+        **({"prior_twin": gm_info["twin"]} if "twin" in gm_info else {}),
         **{k: twin[k] for k in ("corr_prior_truth", "outage_share_truth", "outage_share_prior", "mean_abs_psi_error")},
         "map_gap": task["map_gap"],
         "prior_truth_gap": twin["prior_truth_gap"],
@@ -122,7 +138,8 @@ def main(argv=None) -> dict:
     for name in names:
         rep = per_city[name] = city_baselines(name, args.prior, radio, weights)
         print(
-            f"{name:18s} corr {rep['corr_prior_truth']:+.2f}  outage truth {rep['outage_share_truth']:.2f} prior "
+            f"{name:18s} prior {rep['prior_build_s']:.0f} s ({rep['prior_from']})"
+            f"  corr {rep['corr_prior_truth']:+.2f}  outage truth {rep['outage_share_truth']:.2f} prior "
             f"{rep['outage_share_prior']:.2f}  prior/truth gap {rep['prior_truth_gap']:.3f}  best baseline "
             f"{rep['best_baseline']} G {rep['best_baseline_G']:+.2f}  passing {rep['baselines_passing'] or 'none'}"
             f"  optimum {'passes' if rep['optimum']['passes'] else 'FAILS'}",
@@ -137,6 +154,7 @@ def main(argv=None) -> dict:
             "tilt_bias_deg": args.tilt_bias_deg,
             "tilt_deg": args.tilt_deg,
         },
+        **({"twin_errors": dataclasses.asdict(radio.twin_errors)} if args.prior == "raytraced" else {}),
         "n_cities": len(per_city),
         "baselines_passing": len(pairs),
         "baselines_passing_pairs": pairs,

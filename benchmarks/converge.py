@@ -1,7 +1,9 @@
 """Scratch training to convergence, per city and per variant, several seeds.
 
-What it compares: the library's default learner (the fenced map edge, the ``patch`` observation,
-lr 3e-4) trained from scratch in each built-in city, against variants that change one thing:
+What it compares: the oracle task's double DQN (``default``: ``env=task agent=ddqn``, the fenced
+map edge, the ``patch`` observation of the true map, lr 3e-4) trained from scratch in each built-in
+city, against variants that change one thing (the ``twin`` and ``mapping*`` variants: the twin
+task, the training runs' default since 2026-12-22, with the DDQN or the mapping learner):
   * ``relative``   the position-only observation (no radio information in the input),
   * ``exit``       the paper's map edge (leaving ends the episode with the exit penalty),
   * ``lr1e-3``     the previous learning rate,
@@ -36,7 +38,8 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
 from pathlib import Path
 
-# dotted overrides of ExperimentConfig on top of the library defaults
+# dotted overrides on top of the oracle task's double DQN (env=task agent=ddqn: what every variant but
+# the twin task's was measured on; the training runs' default is now the twin task's mapping learner)
 VARIANTS: dict[str, dict] = {
     "default": {},
     "relative": {"env.obs_mode": "relative"},
@@ -94,15 +97,16 @@ PROTOCOL_EXTRA_SEEDS = ("york", "ottawa", "beijing")
 
 
 def configure(city: str, variant: str, seed: int):
+    from uav_tl.agent import AgentConfig
     from uav_tl.agent.config import mapping_agent
     from uav_tl.cities.catalog import CityConfig
-    from uav_tl.env.config import paper_world, twin_world
+    from uav_tl.env.config import WorldConfig, paper_world, twin_world
     from uav_tl.transfer import ExperimentConfig
 
     # whole config groups a variant may name: their Python twins (tests/test_task.py checks each
     # equals its Hydra option)
     groups = {("env", "paper"): paper_world, ("env", "twin"): twin_world, ("agent", "mapping"): mapping_agent}
-    cfg = ExperimentConfig(seed=seed)
+    cfg = ExperimentConfig(seed=seed, env=WorldConfig(), agent=AgentConfig())
     cfg.city = CityConfig(name=city, source="builtin")
     for path, value in overrides(variant).items():
         if (path, value) in groups:

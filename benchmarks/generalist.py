@@ -1,25 +1,31 @@
-"""The map-aware generalist on cities it never trained in, against model selection and scratch.
+"""The generalist on cities it never trained in, against model selection and scratch.
+
+The generalist is trained over ``--train-cities`` at once in one batched world
+(``+strategy=scratch +experiment=<--experiment>``): on the twin task (``generalist``, the default)
+the mapping learner with one model of where the prior errs, fitted on every city's measurements
+(docs/twin.md, "The generalist"); on the oracle task (``--experiment generalist_oracle``) the crop
+observation and the planning Q-network ``agent=vin`` (``--generalist-agent cnn`` for the
+convolutional network, which changes the generalist's arms only; docs/generalist.md).
 
 Compares, on each held-out city and for each seed:
-* **generalist, zero-shot**: the generalist of that seed (the crop observation and the planning
-  Q-network ``agent=vin``, trained over ``--train-cities`` at once in one batched world:
-  ``+strategy=scratch +experiment=generalist``; ``--generalist-agent cnn`` for the convolutional
-  network, which changes the generalist's arms only)
-  flown greedily with no fine-tuning on the city's fixed evaluation pairs: success, G, and whether it
-  meets the convergence criterion (T_adapt = 0: a frozen greedy policy on fixed pairs scores the same
-  at every evaluation of the window);
+* **generalist, zero-shot**: the generalist of that seed flown greedily with no fine-tuning on the
+  city's fixed evaluation pairs (the mapping learner: a fresh learner of the city with the
+  generalist's model and nothing measured): success, G, and whether it meets the convergence
+  criterion (T_adapt = 0: a frozen greedy policy on fixed pairs scores the same at every evaluation
+  of the window);
 * **generalist, fine-tuned** (``+strategy=generalist``): T_adapt when training goes on from it;
 * **selection** (``+strategy=selection``): the paper's method, the most similar library city's model
   (scratch models of the same training cities, seed 0, plus M_G) fine-tuned: its zero-shot and T_adapt;
 * **scratch** (``+strategy=scratch``): T_adapt from random weights;
 * **scratch_crop** (optional, ``--arms ...,scratch_crop``): scratch with the generalist's
-  observation and network (``env=crop agent=<--generalist-agent>``), what starting from the
-  generalist saves.
+  observation and network (``env=twin_crop``, or ``env=crop agent=<--generalist-agent>``), what
+  starting from the generalist saves.
 For context each city's best map-blind policy's G is given (the criterion must reject it: it does on
 every held-out city of the default set), and the **crop planner**'s (``uav_tl.agent.crop_planner``):
 the world's own costs planned over what the crop shows, with no learning, the reference of what a
 policy of the generalist's observation can reach; and the generalist's network with its initial
-weights (``untrained_network``: the architecture before any learning, which must fail). Means come
+weights (``untrained_network``: the architecture before any learning, which must fail); on the twin
+task also the best no-learning planner on the prior (``best_prior_planner``). Means come
 with 95 % Student-t intervals over the seeds; a run that never converged counts as its budget in
 the T_adapt means and is counted apart.
 
@@ -36,8 +42,10 @@ next to the cost of the per-city library that selection needs.
 
 The last line is one JSON object: ``heldout_zero_shot_converged`` (held-out cities where the
 generalist meets the criterion zero-shot for at least half of the seeds), ``heldout_cities``,
-``median_heldout_G`` (median over the held-out cities of the mean zero-shot G over seeds), and
-``cities``: per held-out city, per arm, success, G and T_adapt with their intervals.
+``median_heldout_G`` (median over the held-out cities of the mean zero-shot G over seeds),
+``median_heldout_G_minus_prior_planner`` (on the twin task: the median over the held-out cities of
+that G minus the best no-learning planner's G on the prior; has the generalist learnt how the twin
+errs?), and ``cities``: per held-out city, per arm, success, G and T_adapt with their intervals.
 """
 
 from __future__ import annotations
@@ -81,7 +89,7 @@ BUDGETS = {
     "scratch": B["scratch"],
     "scratch_crop": B["scratch"],
 }
-STRATEGY = {"scratch_crop": ["+strategy=scratch", "env=crop"]}  # an arm's strategy, if not its name (+ its agent)
+STRATEGY = {"scratch_crop": ["+strategy=scratch"]}  # an arm's strategy, if not its name (+ its world and agent)
 
 
 def city_name(arg: str) -> str:
@@ -187,28 +195,33 @@ def generalists(
     }
 
 
-def generalist_network(train_cities: list[str], extra: list[str]) -> dict:
+def generalist_network(experiment: str, extra: list[str]) -> dict:
     """The network signature of the generalist that step 1 trains (its config, composed as the run's)."""
     from uav_tl.agent.interface import network_signature_for
     from uav_tl.agent.network import canonical_signature
     from uav_tl.config import compose_experiment
 
-    cfg = compose_experiment(["+strategy=scratch", "+experiment=generalist", *extra])
+    cfg = compose_experiment(["+strategy=scratch", f"+experiment={experiment}", *extra])
     return canonical_signature(network_signature_for(cfg.agent, cfg.env))
 
 
-def references(cm, extra: list[str]) -> dict:
-    """Two references on a city (``cm``), each its success, G and the criterion, for the generalist's
-    config (composed as the run's):
+def references(cm, extra: list[str], experiment: str = "generalist") -> dict:
+    """The no-learning references on a city (``cm``, built with the prior the generalist observes),
+    each its success, G and the criterion, for the generalist's config (composed as the run's):
 
     * ``crop_planner``: the crop planner on the crop the generalist observes (without its coarse
-      view); None where it cannot plan (a crop whose points are not one move apart);
-    * ``untrained_network``: the generalist's network with its initial weights (seed 0), what the
-      architecture does before it learns anything (the planning network's initial costs are all
-      equal, so it flies a shortest path, blind to the map).
+      view: on the twin task the crop of the prior); None where it cannot plan (a crop whose points
+      are not one move apart);
+    * ``untrained_network``: the generalist before any learning: a Q-network with its initial weights
+      (seed 0; the planning network's initial costs are all equal, so it flies a shortest path,
+      blind to the map), or a mapping learner with no correction and nothing measured (Dijkstra on
+      the optimistic prior);
+    * ``best_prior_planner`` (the twin task only): the best of the twin's no-learning planners on the
+      prior (:func:`~uav_tl.training.evaluation.prior_planner_report`: Dijkstra, k-step lookahead for
+      k = 1..6, the crop planner and replanning with the measurements), with its name.
 
-    Both fly the same evaluation pairs; one :class:`Evaluator` (its optimum and map-blind costs)
-    serves both where their world configs are the same."""
+    All fly the same evaluation pairs on the truth; one :class:`Evaluator` (its optimum and
+    map-blind costs) serves those whose world configs are the same."""
     from dataclasses import replace
 
     import torch
@@ -217,14 +230,16 @@ def references(cm, extra: list[str]) -> dict:
     from uav_tl.agent import make_agent
     from uav_tl.agent.network import SignatureError, crop_planner
     from uav_tl.config import compose_experiment
-    from uav_tl.env import move_spec
+    from uav_tl.env import WorldConfig, move_spec
     from uav_tl.training.config import EvalConfig
-    from uav_tl.training.evaluation import Evaluator
+    from uav_tl.training.evaluation import Evaluator, prior_planner_report
 
-    cfg = compose_experiment(["+strategy=scratch", "+experiment=generalist", *extra])
+    cfg = compose_experiment(["+strategy=scratch", f"+experiment={experiment}", *extra])
     torch.manual_seed(0)
-    untrained = make_agent(cfg.agent, cfg.env, move_spec()).greedy_actor
-    plan_env = replace(cfg.env, crop_coarse_m=0.0)
+    untrained = make_agent(
+        cfg.agent, cfg.env, move_spec(), observed_map=cm.observed_map, heights=cm.heights
+    ).greedy_actor
+    plan_env = replace(cfg.env, crop_coarse_m=0.0, measurements=0)
     try:
         planner = QValueActor(crop_planner(plan_env), in_keys=["observation"], spec=move_spec())
     except SignatureError:
@@ -234,15 +249,27 @@ def references(cm, extra: list[str]) -> dict:
     def score(env, actor) -> dict:
         ev = next((e for e in evaluators if e.world == env), None)
         if ev is None:
-            ev = Evaluator(cm.radio_map, env, cm.launch_area, cm.target_area, EvalConfig())
+            ev = Evaluator(cm.radio_map, env, cm.launch_area, cm.target_area, EvalConfig(), prior_map=cm.prior)
             evaluators.append(ev)
         m = ev.evaluate(actor)
         return {"success": m["success_rate"], "G": m["gain_share"], "passes": ev.meets_criterion(m)}
 
-    return {
+    out = {
         "crop_planner": None if planner is None else score(plan_env, planner),
         "untrained_network": score(cfg.env, untrained),
+        "best_prior_planner": None,
     }
+    if cfg.env.prior != "truth":
+        rep = prior_planner_report(cm.radio_map, cm.prior, WorldConfig(), cm.launch_area, cm.target_area, EvalConfig())
+        best = rep["policies"][rep["best_prior_planner"]]
+        out["best_prior_planner"] = {
+            "name": rep["best_prior_planner"],
+            "success": best["success_rate"],
+            "G": best["gain_share"],
+            "passes": best["passes"],
+            "planners_passing": rep["prior_planners_passing"],
+        }
+    return out
 
 
 def run_results(path: Path) -> dict | None:
@@ -280,10 +307,17 @@ def main() -> None:
     ap.add_argument("--generalist-wall-s", type=float, default=0.0, help="wall-clock budget per generalist (0: none)")
     ap.add_argument("--generalist-episodes", type=int, default=B["generalist"])
     ap.add_argument(
+        "--experiment",
+        default="generalist",
+        choices=("generalist", "generalist_oracle"),
+        help="the generalist's training: the twin task's mapping learner over the cities (generalist, the "
+        "default) or the oracle task's planning Q-network (generalist_oracle: env=crop agent=vin)",
+    )
+    ap.add_argument(
         "--generalist-agent",
-        default="vin",
-        help="the generalist's agent option (vin | cnn): its training, zero-shot, fine-tuning and scratch_crop "
-        "runs; selection and scratch keep theirs",
+        default=None,
+        help="the generalist's agent option (the oracle's: vin | cnn): its training, zero-shot, fine-tuning and "
+        "scratch_crop runs; selection and scratch keep theirs (default: the experiment's own)",
     )
     ap.add_argument("--jobs", type=int, default=2, help="training runs at a time")
     ap.add_argument("--quick", action="store_true", help="tiny budgets and two seeds: checks the pipeline only")
@@ -301,7 +335,13 @@ def main() -> None:
         sys.exit(f"unknown arm(s) {', '.join(unknown)}; choose from {', '.join(ARMS)}")
     budgets = dict(BUDGETS)
     extra = list(args.overrides)
-    own = [f"agent={args.generalist_agent}"]  # the generalist's arms only (before extra: -- agent=... wins)
+    # the generalist's arms only (before extra: -- agent=... wins); the oracle's generalist is fine-tuned,
+    # and scratch_crop trained, with the oracle's observation (the twin task's are the default runs')
+    own = [f"agent={args.generalist_agent}"] if args.generalist_agent else []
+    oracle = args.experiment == "generalist_oracle"
+    if oracle:
+        own = ["env=crop", *(own or ["agent=vin"])]
+    crop = ["env=crop" if oracle else "env=twin_crop"]  # scratch_crop's world: the generalist's observation
     if args.quick:
         seeds = seeds[:2]
         budgets = {arm: 200 for arm in BUDGETS}
@@ -313,13 +353,21 @@ def main() -> None:
     # 1. the generalists, one per seed, over the training cities (each a resumable training run)
     episodes = 300 if args.quick else args.generalist_episodes
     # the generalists of this budget and network, and their fine-tuning runs, in folders of their own
-    network = generalist_network(args.train_cities, own + extra)
+    network = generalist_network(args.experiment, own + extra)
+    from uav_tl.config import compose_experiment
+
+    prior = compose_experiment(["+strategy=scratch", f"+experiment={args.experiment}", *own, *extra]).env.prior
     net_tag = hashlib.sha1(json.dumps(network, sort_keys=True).encode()).hexdigest()[:8]
     folders = {"generalist": f"generalist-ep{episodes}-{net_tag}", "scratch_crop": f"scratch_crop-{net_tag}"}
 
     def gen_overrides(seed: int) -> list[str]:
         return (
-            ["+strategy=scratch", "+experiment=generalist", f"cities=[{','.join(args.train_cities)}]", f"seed={seed}"]
+            [
+                "+strategy=scratch",
+                f"+experiment={args.experiment}",
+                f"cities=[{','.join(args.train_cities)}]",
+                f"seed={seed}",
+            ]
             + [
                 f"library.path={lib_path}",
                 f"train.max_episodes={episodes}",
@@ -367,14 +415,14 @@ def main() -> None:
     blind: dict[str, dict] = {}
     for arg in args.heldout:
         name = city_name(arg)
-        cm = city_map_for(city_arg_config(arg))
+        cm = city_map_for(city_arg_config(arg), prior=prior)
         report = task_report(cm.radio_map, WorldConfig(), cm.launch_area, cm.target_area, EvalConfig())
         blind[name] = {
             "map_gap": report["map_gap"],
             "best_blind_G": report["best_blind_gain_share"],
             "blind_policies_passing": report["blind_policies_passing"],
             "optimum_passes": report["policies"]["optimum"]["passes"],
-            **references(cm, own + extra),
+            **references(cm, own + extra, args.experiment),
         }
         zero[name] = {}
         for seed, entry in sorted(gens.items()):
@@ -399,6 +447,8 @@ def main() -> None:
                 ov += ["library.register=none", f"train.max_episodes={budgets[arm]}", "train.progress=false"]
                 if arm == "generalist":
                     ov.append(f"source_id={gens[seed].id}")
+                if arm == "scratch_crop":
+                    ov += crop
                 if arm in ("generalist", "scratch_crop"):
                     ov += own
                 jobs.append((ov + extra, run_dir, out / "logs" / arm / f"{city_name(arg)}-seed{seed}.log"))
@@ -457,12 +507,20 @@ def main() -> None:
 
     gen_cost = cost(gens.values())
     mean_g = [cities[n]["generalist_zero_shot"]["G"]["mean"] for n in cities]
+    # the twin task: how far the generalist's zero-shot G is above the best planner on the prior
+    for row in cities.values():
+        best = row["task"]["best_prior_planner"]
+        g = row["generalist_zero_shot"]["G"]["mean"]
+        row["G_minus_prior_planner"] = None if best is None or not gens else g - best["G"]
+    over_prior = [r["G_minus_prior_planner"] for r in cities.values() if r["G_minus_prior_planner"] is not None]
     passing = [n for n in cities if 2 * cities[n]["generalist_zero_shot"]["meets_criterion_seeds"] >= max(1, len(gens))]
     summary = {
         "heldout_zero_shot_converged": len(passing) if gens else 0,
         "heldout_cities": len(cities),
         "heldout_city_names": list(cities),
         "median_heldout_G": statistics.median(mean_g) if gens and mean_g else None,
+        "median_heldout_G_minus_prior_planner": statistics.median(over_prior) if over_prior else None,
+        "experiment": args.experiment,
         "generalist_seeds": sorted(gens),
         "generalist_episodes": episodes,
         "generalist_ids": {s: e.id for s, e in gens.items()},

@@ -70,7 +70,7 @@ RECIPES = {  # fine-tuning recipes (FineTuneConfig fields); "guarded" is conf/fi
 
 # --task: the task's config groups (the oracle task is the default config; the twin task's learner
 # is the mapping learner, which transfers its model of where the prior errs)
-TASKS = {"oracle": [], "twin": ["env=twin", "agent=mapping"]}
+TASKS = {"oracle": ["env=oracle", "agent=ddqn"], "twin": ["env=twin", "agent=mapping"]}
 
 
 def run_one(job: dict) -> dict:

@@ -4,8 +4,8 @@ defaults:
   - uav_tl_schema
   - city: synthetic_a
   - radio: auto
-  - env: task
-  - agent: ddqn
+  - env: twin  # the twin task (docs/twin.md); env=oracle shows the policy the true map
+  - agent: mapping  # the twin task's per-city learner; agent=ddqn the TorchRL double DQN
   - logger: csv
   - finetune: guarded
   - _self_

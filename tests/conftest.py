@@ -42,12 +42,16 @@ def flat_map():
 
 
 def small_config(**train):
-    """An ExperimentConfig for a quick run on a 480 m x 320 m procedural map."""
+    """An ExperimentConfig for a quick run of the double DQN on the oracle task (``env=task
+    agent=ddqn``: the world and the learner most tests exercise; the twin task's own tests set
+    ``twin_world()`` and ``mapping_agent()``) on a 480 m x 320 m procedural map."""
+    from uav_tl.agent import AgentConfig
     from uav_tl.cities import Area
     from uav_tl.cities.catalog import CityConfig
+    from uav_tl.env import WorldConfig
     from uav_tl.transfer import ExperimentConfig
 
-    cfg = ExperimentConfig()
+    cfg = ExperimentConfig(env=WorldConfig(), agent=AgentConfig())
     cfg.city = CityConfig(
         name="synthetic_small",
         width_m=480,

@@ -611,7 +611,10 @@ def test_a_diverging_command_line_run_exits_0_and_is_not_registered(tmp_path, mo
 
     run_dir = tmp_path / "run"
     monkeypatch.setattr(
-        sys, "argv", ["uav-tl", "+strategy=scratch", "+experiment=smoke", "agent.lr=1e6", f"hydra.run.dir={run_dir}"]
+        sys,
+        "argv",
+        ["uav-tl", "+strategy=scratch", "+experiment=smoke", "env=oracle", "agent=ddqn", "agent.lr=1e6"]
+        + [f"hydra.run.dir={run_dir}"],
     )
     uav_tl.train.main()  # returns: exit status 0
     out = capsys.readouterr().out

@@ -68,10 +68,13 @@ def test_the_crop_planner_reference_plans_on_the_generalists_crop(bench):
     from uav_tl.radio import city_map_for
 
     cm = city_map_for(CityConfig(name="york", source="builtin"))
-    ref = bench.references(cm, [])["crop_planner"]
+    oracle = "generalist_oracle"
+    ref = bench.references(cm, [], oracle)["crop_planner"]
     assert set(ref) == {"success", "G", "passes"} and ref["passes"] and ref["G"] > 0.5
-    assert bench.references(cm, ["agent=cnn", "env.crop_coarse_m=80"])["crop_planner"] == ref
-    assert bench.references(cm, ["agent=cnn", "env.crop_cell_m=10", "env.crop_cells=31"])["crop_planner"] is None
+    assert bench.references(cm, ["agent=cnn", "env.crop_coarse_m=80"], oracle)["crop_planner"] == ref
+    assert (
+        bench.references(cm, ["agent=cnn", "env.crop_cell_m=10", "env.crop_cells=31"], oracle)["crop_planner"] is None
+    )
 
 
 def test_the_untrained_network_is_a_baseline_the_criterion_rejects(bench):
@@ -80,5 +83,19 @@ def test_the_untrained_network_is_a_baseline_the_criterion_rejects(bench):
     from uav_tl.radio import city_map_for
 
     cm = city_map_for(CityConfig(name="york", source="builtin"))
-    ref = bench.references(cm, [])["untrained_network"]
+    ref = bench.references(cm, [], "generalist_oracle")["untrained_network"]
     assert ref["success"] == 1.0 and not ref["passes"] and ref["G"] < 0.2
+
+
+def test_on_the_twin_task_every_reference_fails_and_the_best_prior_planner_is_named(bench):
+    """The twin generalist's references: the crop planner on the prior's crop, the mapping learner
+    before it learnt anything, and the best of the twin's no-learning planners: none passes."""
+    from uav_tl.cities.catalog import CityConfig
+    from uav_tl.radio import city_map_for
+
+    cm = city_map_for(CityConfig(name="york", source="builtin"), prior="analytic")
+    ref = bench.references(cm, [])
+    assert not ref["crop_planner"]["passes"] and not ref["untrained_network"]["passes"]
+    best = ref["best_prior_planner"]
+    assert not best["passes"] and best["planners_passing"] == 0 and best["G"] < 0.5
+    assert best["G"] >= ref["crop_planner"]["G"] - 1e-9  # the crop planner on the prior is one of them

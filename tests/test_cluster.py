@@ -110,7 +110,7 @@ def test_a_training_multirun_through_submitit_local(tmp_path):
         run = sweep / f"synthetic_small-scratch-seed{seed}"
         res = json.loads((run / "results.json").read_text())
         assert (res["seed"], res["strategy"], res["city"]) == (seed, "scratch", "synthetic_small")
-        assert res["counters"]["episodes"] >= 40 and res["counters"]["updates"] > 0
+        assert res["counters"]["episodes"] >= 40  # the default learner (agent=mapping) takes no gradient steps
         assert res["counters"]["evaluations"] >= 2 and res["curve"], res["counters"]
         assert (run / "checkpoint.pt").is_file() and (run / "config.resolved.yaml").is_file()
     # one submitit job per run, each with its log and its pickled result, in the sweep folder
@@ -194,7 +194,7 @@ def test_the_reproduction_through_submitit_local_stops_when_killed_and_resumes(t
     assert len(results) == 5, results  # rosslyn, M_G; beijing: scratch, from rosslyn, from M_G
     for path in results:
         res = json.loads(path.read_text())
-        assert res["counters"]["episodes"] >= 60 and res["counters"]["updates"] > 0, path
+        assert res["counters"]["episodes"] >= 60 and res["counters"]["evaluations"] >= 2, path
     assert len(submitit_jobs(runs)) >= 5  # every run of the second try was a submitit job
     assert (out / "report.md").is_file() and "## Experiment `paper`" in (out / "report.md").read_text()
     progress = json.loads((out / "progress.json").read_text())

@@ -19,8 +19,10 @@ from omegaconf import OmegaConf
 import uav_tl.continual.__main__  # noqa: F401  (registers the continual schema)
 import uav_tl.reproduce.__main__  # noqa: F401  (registers the reproduction's schema)
 from uav_tl import CONF_DIR
+from uav_tl.agent.config import AgentConfig
 from uav_tl.config import compose_experiment
 from uav_tl.continual.config import CLConfig
+from uav_tl.env.config import WorldConfig
 from uav_tl.oran.__main__ import QUICK_CL
 from uav_tl.reproduce.config import PresetConfig
 from uav_tl.training.config import BUDGETS, TrainConfig
@@ -28,17 +30,16 @@ from uav_tl.transfer import STRATEGIES, ExperimentConfig
 from uav_tl.transfer.config import strategy_for
 
 # each group's default option in conf/config.yaml, and the field of ExperimentConfig it fills
-DEFAULT_OPTIONS = {"agent": "ddqn", "env": "task", "radio": "auto", "logger": "csv", "finetune": "guarded"}
+DEFAULT_OPTIONS = {"agent": "mapping", "env": "twin", "radio": "auto", "logger": "csv", "finetune": "guarded"}
 # every strategy trains with a transfer's budget but the one that starts from nothing
 STRATEGY_BUDGETS = {
     name: BUDGETS["scratch" if name == strategy_for("nothing") else "transfer"] for name in STRATEGIES.names()
 }
 
 
-def generalist_world_and_agent(cfg: ExperimentConfig) -> None:
-    """What ``env=crop`` and ``agent=vin`` change (the generalist's strategy and training select them)."""
+def crop_world(cfg: ExperimentConfig) -> None:
+    """What ``env=twin_crop`` changes of the default world (the twin generalist's training selects it)."""
     cfg.env.obs_mode, cfg.env.crop_cells, cfg.env.crop_cell_m = "crop", 15, 20.0
-    cfg.agent.network, cfg.agent.channels, cfg.agent.hidden = "vin", [16, 16], [64, 64]
 
 
 def options(group: str) -> list[str]:
@@ -67,8 +68,6 @@ def test_a_command_line_is_the_python_config_with_its_strategy(strategy):
     python = ExperimentConfig()
     python.city, python.strategy = composed.city, composed.strategy
     python.train.max_episodes = STRATEGY_BUDGETS[strategy]
-    if strategy == strategy_for("generalist"):
-        generalist_world_and_agent(python)
     assert asdict(composed) == asdict(python)
     assert composed.strategy.name == strategy
 
@@ -88,11 +87,22 @@ def test_the_generalist_training_is_the_python_config_with_what_it_says():
     composed = compose_experiment(["+strategy=scratch", "+experiment=generalist"])
     python = ExperimentConfig()
     python.city, python.strategy = composed.city, composed.strategy  # the default city, as the file gives it
-    python.agent.eps_init = 1.0
-    generalist_world_and_agent(python)
+    crop_world(python)
     python.cities = ["birmingham", "manchester", "london", "rosslyn"]
     python.library.register = "generalist"
-    python.agent.eps_decay = 0.9995
+    python.train.max_episodes, python.train.progress_every_s = BUDGETS["generalist"], 30.0
+    assert asdict(composed) == asdict(python)
+
+
+def test_the_oracle_generalist_training_is_the_python_config_with_what_it_says():
+    composed = compose_experiment(["+strategy=scratch", "+experiment=generalist_oracle"])
+    python = ExperimentConfig(env=WorldConfig(), agent=AgentConfig())  # env=crop's task, agent=vin's ddqn
+    python.city, python.strategy = composed.city, composed.strategy
+    crop_world(python)
+    python.agent.network, python.agent.channels, python.agent.hidden = "vin", [16, 16], [64, 64]
+    python.agent.eps_init, python.agent.eps_decay = 1.0, 0.9995
+    python.cities = ["birmingham", "manchester", "london", "rosslyn"]
+    python.library.register = "generalist"
     python.train.max_episodes, python.train.progress_every_s = BUDGETS["generalist"], 30.0
     python.eval.every_episodes, python.eval.window_episodes, python.eval.n_pairs = 500, 1000, 128
     assert asdict(composed) == asdict(python)

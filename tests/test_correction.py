@@ -90,13 +90,13 @@ def test_a_learner_stores_what_it_measured_and_another_city_starts_from_it(tmp_p
     check_weights(agent.network_signature(), weights)  # what the model library takes
     known = agent.estimate.known
     residual = twin_city.radio_map.psi.reshape(-1)[known] - twin_city.prior.psi.reshape(-1)[known]
-    fitted = design(agent.features[known]) @ weights["weight"].double().numpy()
+    fitted = design(agent.features[0][known]) @ weights["weight"].double().numpy()
     assert np.mean((fitted - residual) ** 2) < np.mean(residual**2)  # it explains some of what it measured
     # refit after every rollout: the unmeasured cells are planned on the prior it corrects
     unknown = ~known
     np.testing.assert_allclose(
         agent.estimate.prior[unknown],
-        np.clip(agent.shown_psi + design(agent.features) @ weights["weight"].double().numpy(), 0, 1)[unknown],
+        np.clip(agent.shown_psi[0] + design(agent.features[0]) @ weights["weight"].double().numpy(), 0, 1)[unknown],
         atol=1e-5,
     )
     other_cfg = dataclasses.replace(cfg.city, name="synthetic_other", map_seed=5)
@@ -104,7 +104,9 @@ def test_a_learner_stores_what_it_measured_and_another_city_starts_from_it(tmp_p
     fresh = make_agent(mapping_agent(), twin_world(), move_spec(), observed_map=other.prior)
     np.testing.assert_allclose(fresh.estimate.prior, other.prior.psi.reshape(-1), atol=1e-6)  # no model: as given
     fresh.load_network(weights, source="synthetic_small's model")
-    expected = np.clip(other.prior.psi.reshape(-1) + design(fresh.features) @ weights["weight"].double().numpy(), 0, 1)
+    expected = np.clip(
+        other.prior.psi.reshape(-1) + design(fresh.features[0]) @ weights["weight"].double().numpy(), 0, 1
+    )
     np.testing.assert_allclose(fresh.estimate.prior, expected, atol=1e-6)
     assert not fresh.estimate.known.any()  # another city's model, none of its measurements
     torch.testing.assert_close(fresh.network_weights()["weight"], weights["weight"])  # nothing measured: the start

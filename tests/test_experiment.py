@@ -144,6 +144,8 @@ def test_a_run_killed_at_a_random_moment_resumes_exactly(tmp_path):
         "uav_tl.train",
         "+strategy=scratch",
         "+experiment=smoke",
+        "env=oracle",
+        "agent=ddqn",  # the double DQN: its replay buffer, optimiser and target network resume too
         "train.max_episodes=400",
         "eval.every_episodes=25",
         "eval.window_episodes=50",

@@ -212,9 +212,11 @@ def test_hydra_composes_the_generalist_strategy_and_its_training():
     with initialize_config_dir(str(CONF_DIR), version_base="1.3"):
         use = compose("config", ["+strategy=generalist", "city=florence"])
         train = compose("config", ["+strategy=scratch", "+experiment=generalist"])
-    for cfg in (use, train):
-        assert cfg.env.obs_mode == "crop" and cfg.agent.network == "vin"
-        assert (cfg.env.crop_cells, cfg.env.crop_cell_m, cfg.env.crop_coarse_m) == (15, 20.0, 0.0)
+    # on the twin task (the default) the generalist is a mapping learner over the crop, fine-tuned by
+    # one of the city it flies (the patch: it observes its position there); the oracle's (vin) by name
+    assert use.env.obs_mode == "patch" and use.agent.algorithm == "mapping" and use.env.prior == "analytic"
+    assert train.env.obs_mode == "crop" and train.agent.algorithm == "mapping" and train.env.measurements == 4
+    assert (train.env.crop_cells, train.env.crop_cell_m, train.env.crop_coarse_m) == (15, 20.0, 0.0)
     assert use.strategy.name == "generalist" and list(use.cities) == []
     assert list(train.cities) == ["birmingham", "manchester", "london", "rosslyn"]
     assert train.library.register == "generalist"

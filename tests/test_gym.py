@@ -227,6 +227,19 @@ def test_import_uav_tl_env_registers_the_id():
     assert (spec.entry_point, spec.max_episode_steps) == (GYM_ENTRY_POINT, GYM_MAX_EPISODE_STEPS)
 
 
+def test_the_twin_id_is_the_same_env_on_the_twin_task():
+    """``uav_tl/RadioMapTwin-v0``: the policy is shown the prior and its last four measurements of the
+    truth; the costs are the truth's. A keyword still reaches the world."""
+    import uav_tl.env
+
+    env = gym.make("uav_tl/RadioMapTwin-v0", city="synthetic_a")
+    w = env.unwrapped.cfg
+    assert (w.prior, w.measurements) == (uav_tl.env.twin_world().prior, uav_tl.env.twin_world().measurements)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (33 + 4,)
+    assert gym.make("uav_tl/RadioMapTwin-v0", city="synthetic_a", measurements=2).unwrapped.cfg.measurements == 2
+
+
 def test_nothing_registers_the_id_behind_the_users_back():
     """No ``.pth`` file and no import hook: a fresh interpreter that imports gymnasium knows no
     uav_tl id, and interpreter start imported nothing of uav_tl."""

@@ -1,15 +1,19 @@
-"""The DDQN learns the task: a scratch run with the library defaults on the paper-sized map meets the
-criterion (success >= 95 % and G >= 0.5 over a 150-episode window), which no map-blind policy does."""
+"""The DDQN learns the oracle task: a scratch run with its defaults on the paper-sized map meets the
+criterion (success >= 95 % and G >= 0.5 over a 150-episode window), which no map-blind policy does.
+(The twin task's learner, the training runs' default: tests/test_mapping.py.)"""
 
 import pytest
 
+from uav_tl.agent import AgentConfig
+from uav_tl.env import WorldConfig
 from uav_tl.training import Experiment
 from uav_tl.transfer import ExperimentConfig
 
 
 @pytest.mark.slow
 def test_scratch_training_converges(tmp_path):
-    cfg = ExperimentConfig(seed=0)  # synthetic_a: 960 m x 630 m, the library defaults
+    # synthetic_a: 960 m x 630 m; env=oracle agent=ddqn with their defaults
+    cfg = ExperimentConfig(seed=0, env=WorldConfig(), agent=AgentConfig())
     cfg.train.max_episodes = 20000
     cfg.train.progress = False
     cfg.eval.n_pairs = 128

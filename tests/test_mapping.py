@@ -171,6 +171,37 @@ def test_its_policy_reads_only_position_target_and_measurements(twin_city):
     assert torch.equal(agent.policy(td.clone())["action"], agent.greedy_actor(td.clone())["action"])  # eps 0
 
 
+def test_over_several_cities_it_keeps_a_map_each_and_one_model_fitted_on_all(tmp_path):
+    """A generalist of the twin task: one learner over two cities in one batched world. Each city's
+    measurements go into that city's map only, the one correction is fitted on both cities' measured
+    cells, each city's evaluation flies that city's planner, and a resumed run believes what it did."""
+    from test_generalist import city_yaml
+
+    from uav_tl.agent.correction import fit_correction
+
+    cfg = twin_run(tmp_path, max_episodes=120)
+    cfg.env = dataclasses.replace(cfg.env, obs_mode="crop", crop_cells=15, crop_cell_m=20.0)
+    cfg.cities = [city_yaml(tmp_path, "town_a", 1), city_yaml(tmp_path, "town_b", 2)]
+    cfg.radio.channel = "analytic"
+    exp = Experiment(cfg, tmp_path / "gen")
+    agent = exp.agent
+    results = exp.run()
+    assert len(agent.estimates) == 2 and all(e.known.sum() > 20 for e in agent.estimates)
+    truths = [m.psi.reshape(-1) for m in exp.env.radio_maps]
+    for est, truth in zip(agent.estimates, truths):  # each map holds its own city's truth
+        np.testing.assert_allclose(est.measured[est.known], truth[est.known], atol=1e-6)
+
+    feats = np.concatenate([f[e.known] for f, e in zip(agent.features, agent.estimates)])
+    resid = np.concatenate([e.measured[e.known] - p[e.known] for e, p in zip(agent.estimates, agent.shown_psi)])
+    np.testing.assert_allclose(agent.correction, fit_correction(feats, resid, agent.start, cfg.agent.map_ridge))
+    assert set(results["final"]["cities"]) == {"town_a", "town_b"}
+    assert agent.greedy_actor.for_city(1).estimates == [agent.estimates[1]]
+    again = Experiment(dataclasses.replace(cfg, resume=True), tmp_path / "gen")
+    for e1, e2 in zip(agent.estimates, again.agent.estimates):
+        np.testing.assert_array_equal(e1.measured, e2.measured)
+    again.close()
+
+
 @pytest.mark.parametrize(
     "argv, message",
     [
@@ -179,7 +210,10 @@ def test_its_policy_reads_only_position_target_and_measurements(twin_city):
             "is the mapping learner's model of where the prior errs",
         ),
         (["+strategy=scratch", "env.measurements=0"], "learns the map from the UAV's measurements"),
-        (["+strategy=scratch", "env.obs_mode=crop", "cities=[york,ottawa]"], "learns one city's map: give one city"),
+        (
+            ["+strategy=scratch", "cities=[york,ottawa]", "library.register=none"],
+            "observes with env.obs_mode=crop only",
+        ),
     ],
 )
 def test_the_command_line_refuses_what_it_cannot_do_before_anything_runs(monkeypatch, tmp_path, argv, message):

@@ -20,6 +20,8 @@ import torch
 from fastapi.testclient import TestClient
 from hypothesis import HealthCheck, settings
 
+from uav_tl.agent import AgentConfig
+from uav_tl.agent.correction import TwinCorrection
 from uav_tl.agent.network import DuelingQNetwork
 from uav_tl.cities import PAPER_CITIES
 from uav_tl.env import WorldConfig
@@ -79,6 +81,24 @@ def library(tmp_path):
     return lib
 
 
+@pytest.fixture
+def twin_library(tmp_path):
+    """A library of the twin task's models (the mapping learner's corrections), which the default TL
+    job fine-tunes: the library the O-RAN deployment of the twin task runs on."""
+    lib = SQLiteLibrary(tmp_path / "twin_lib")
+    for i, c in enumerate((*LIBRARY_CITIES, "synthetic_average")):
+        torch.manual_seed(i)
+        entry = ModelEntry(
+            city=c,
+            kind="fallback" if c == "synthetic_average" else "city",
+            features=PAPER_CITIES.get(c, PAPER_CITIES["york"]).as_dict(),
+            t_adapt_episodes=100,
+            network=TwinCorrection.signature_for(),
+        )
+        lib.add(entry, {"weight": 0.01 * torch.randn(TwinCorrection().weight.numel())})
+    return lib
+
+
 def config(lib, **kw):
     return ORANConfig(library=str(lib.root), token=TOKEN, run_jobs=False, **kw)
 
@@ -106,7 +126,8 @@ def decide(client, city="york", features=None, **kw):
 
 
 def selection_cfg(city, **strategy):
-    cfg = ExperimentConfig()
+    """+strategy=selection of the double DQN on the oracle task: the network the fixture library holds."""
+    cfg = ExperimentConfig(env=WorldConfig(), agent=AgentConfig())
     cfg.city.name, cfg.city.source, cfg.strategy.name = city, "builtin", "selection"
     for k, v in strategy.items():
         setattr(cfg.strategy, k, v)
@@ -590,11 +611,12 @@ def test_job_store_recovery_after_a_restart(tmp_path):
 
 
 @pytest.mark.slow
-def test_deploy_over_http(library, capsys):
+def test_deploy_over_http(twin_library, capsys):
     """The whole scenario against a uvicorn thread with job worker processes: decision, TL job,
     dispatch, CL job (tiny budgets). ``python -m uav_tl.oran deploy`` runs the same against ORAN."""
     from uav_tl.oran.deploy import deploy
 
+    library = twin_library
     with (
         ORAN(ORANConfig(library=str(library.root), token=TOKEN, run_jobs=True)) as oran,
         BackgroundServer(create_app(oran)) as url,
@@ -609,7 +631,7 @@ def test_deploy_over_http(library, capsys):
         "3 TL job",
         "4 model dispatched",
         "5 CL job",
-        "loads into the Q-network",
+        "loads into the model",
         "M_G v1 -> v2",
         "total",
     ):
@@ -668,9 +690,10 @@ def _until(what, timeout=60.0):
 
 
 @pytest.mark.slow
-def test_restart_of_a_real_server_while_jobs_run_and_wait(library, tmp_path):
+def test_restart_of_a_real_server_while_jobs_run_and_wait(twin_library, tmp_path):
     """uvicorn in a subprocess on a free loopback port: kill -9 it while a TL job runs and a CL job
     waits; the next server retries the TL job and runs the CL job; then it stops cleanly."""
+    library = twin_library
     state, port = tmp_path / "state", _free_port()
     with open(tmp_path / "server1.log", "w") as log1:
         server, ric = _serve(library.root, state, port, log1)
@@ -700,7 +723,8 @@ def test_restart_of_a_real_server_while_jobs_run_and_wait(library, tmp_path):
             d = ric.decide("york", PAPER_CITIES["york"])  # the new (unconverged) ottawa model is a candidate now
             assert made["id"] in {s["id"] for s in d["scores"]} and d["selectable"] == "all"
             sent = ric.model_weights(made["id"])
-            assert sent.sha256 == library.get(made["id"]).weights_sha256 and len(sent.data) > 1000
+            assert sent.sha256 == library.get(made["id"]).weights_sha256
+            TwinCorrection().load_state_dict(safetensors.torch.load(sent.data))  # the UAV can load it
             with pytest.raises(Exception, match="HTTP 401"):
                 RICClient(ric.url).put_policy(SEL, "p", {"tau": 0.5})
         finally:
@@ -831,11 +855,8 @@ def test_serve_stays_on_loopback_unless_told(library, monkeypatch, capsys):
 
 
 def test_a_tl_job_from_a_given_model_takes_the_recipe_of_its_kind(ric, library):
-    """A job naming its source model fine-tunes it as one transfer; a generalist, with its own crop
-    observation and planning network (the recipe of +strategy=generalist), so that its weights fit."""
-    from uav_tl.agent import AgentConfig, make_agent
-    from uav_tl.config import compose_experiment
-    from uav_tl.env import move_spec
+    """A job naming its source model fine-tunes it as one transfer; a generalist with the recipe of
+    +strategy=generalist (on the twin task, the default: the mapping learner, whose model it is)."""
     from uav_tl.oran.rapps import tl_config
 
     city_model = library.list(kind="city")[0]
@@ -843,23 +864,20 @@ def test_a_tl_job_from_a_given_model_takes_the_recipe_of_its_kind(ric, library):
     assert p["strategy"] == "transfer" and p["decision"] == {"forced_source_id": city_model.id}
     assert tl_config(p).strategy.name == "transfer"
 
-    env = compose_experiment(["+strategy=generalist", "city=ottawa"]).env
-    vin = make_agent(AgentConfig(network="vin", channels=[4], hidden=[8]), env, move_spec())
-    f = PAPER_CITIES["york"].as_dict()
     gen = library.add(
         ModelEntry(
             city="generalist",
             kind="generalist",
-            features=f,
-            network=vin.network_signature(),
+            features=PAPER_CITIES["york"].as_dict(),
+            network=TwinCorrection.signature_for(),
             extra={"train_cities": ["york", "london"]},
         ),
-        vin.network_weights(),
+        TwinCorrection().state_dict(),
     )
     p = ric.submit_tl(city="ottawa", source_id=gen.id, episodes=10)["params"]
     assert p["strategy"] == "generalist" and p["source_id"] == gen.id
     cfg = tl_config(p)
-    assert cfg.strategy.name == "generalist" and cfg.agent.network == "vin" and cfg.env.obs_mode == "crop"
+    assert cfg.strategy.name == "generalist" and cfg.agent.algorithm == "mapping" and cfg.env.prior == "analytic"
 
 
 def test_job_params_are_stored_resolved(ric):
@@ -929,24 +947,21 @@ def test_the_generalist_fallback_rule_serves_a_generalist_that_never_saw_the_cit
     from uav_tl.env import move_spec
     from uav_tl.oran.rapps import tl_config
 
-    cfg = compose_experiment(["+strategy=generalist"])
-    vin = make_agent(cfg.agent, cfg.env, move_spec())
-    cnn = make_agent(AgentConfig(network="cnn", channels=[4], hidden=[8]), cfg.env, move_spec())
+    crop = compose_experiment(["+strategy=generalist", "env=crop", "agent=vin"]).env
+    twin = (TwinCorrection.signature_for(), TwinCorrection().state_dict())  # what +strategy=generalist builds
+    cnn = make_agent(AgentConfig(network="cnn", channels=[4], hidden=[8]), crop, move_spec())
     f = PAPER_CITIES["york"].as_dict()
 
-    def generalist(agent, cities):
+    def generalist(model, cities):
+        network, weights = model
         entry = ModelEntry(
-            city="generalist",
-            kind="generalist",
-            features=f,
-            network=agent.network_signature(),
-            extra={"train_cities": cities},
+            city="generalist", kind="generalist", features=f, network=network, extra={"train_cities": cities}
         )
-        return library.add(entry, agent.network_weights())
+        return library.add(entry, weights)
 
-    held_out = generalist(vin, ["london", "beijing"])
-    newer = generalist(vin, ["york", "london"])  # newer, but it trained in york
-    generalist(cnn, ["london"])  # newest, but not the network a generalist TL job builds
+    held_out = generalist(twin, ["london", "beijing"])
+    newer = generalist(twin, ["york", "london"])  # newer, but it trained in york
+    generalist((cnn.network_signature(), cnn.network_weights()), ["london"])  # newest, not the network a TL job builds
     body = {"tau": 1.0, "weights": {"height": 1, "coverage": 1, "uav_altitude": 1, "map_size": 1, "stations": 1}}
     with ORAN(config(library)) as ric:
         ric.put_policy(SEL, "gen", {**body, "fallback": "generalist"})
@@ -954,7 +969,7 @@ def test_the_generalist_fallback_rule_serves_a_generalist_that_never_saw_the_cit
         assert d["outcome"] == "generalist" and d["fallback"] and d["model"]["id"] == held_out.id
         p = ric.submit_tl(city="york", decision_id=d["decision_id"], episodes=10)["params"]
         assert p["strategy"] == "generalist" and p["source_id"] == held_out.id
-        assert tl_config(p).agent.network == "vin"
+        assert tl_config(p).agent.algorithm == "mapping"
         assert ric.decide("ottawa", PAPER_CITIES["ottawa"])["model"]["id"] == newer.id  # the newest held out
         assert ric.decide("london", PAPER_CITIES["london"])["outcome"] == "fallback"  # both trained there: M_G
         ric.put_policy(SEL, "gen", {**body, "fallback": "mg"})

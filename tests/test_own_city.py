@@ -129,10 +129,23 @@ def test_show_warns_about_lost_buildings_and_clipped_footprints(tmp_path, capsys
 
 def test_show_task_says_whether_the_map_decides_the_path(capsys, tmp_path, monkeypatch):
     monkeypatch.setenv("UAV_TL_CACHE", str(tmp_path / "cache"))
-    cities_main(["show", str(EXTRACT), "--task", "--channel", "analytic", "--json"])
+    cities_main(["show", str(EXTRACT), "--task", "--channel", "analytic", "--json", "--no-same-model"])
     task = json.loads(capsys.readouterr().out)["task"]
     assert set(task) >= {"outage_share", "map_gap", "best_blind_G", "blind_passing", "optimum_passes"}
     assert task["optimum_passes"] is True and 0 <= task["blind_passing"] <= 4
+    assert {"corr_prior", "prior_gap", "prior_passing"} <= set(task) and "same_model_G" not in task
+
+
+@pytest.mark.slow
+def test_show_task_flies_always_the_same_model_too(capsys):
+    """By default ``show --task`` also flies "always the same model" (fitted on every task city's
+    whole true map) on the city's prior, as ``cities list`` does: a line, and its columns."""
+    cities_main(["show", str(EXTRACT), "--task", "--channel", "analytic"])
+    out = capsys.readouterr().out
+    assert "always the same model" in out
+    cities_main(["show", str(EXTRACT), "--task", "--channel", "analytic", "--json"])
+    task = json.loads(capsys.readouterr().out)["task"]
+    assert 0 <= task["same_model_passing"] <= 4 and -2 < task["same_model_G"] < 1
 
 
 def test_render_and_build_take_a_file(tmp_path, monkeypatch, capsys):

@@ -123,7 +123,7 @@ def test_a_new_strategy(scratch_registries, tmp_path):
         return entry, {"rule": "nearest altitude"}
 
     STRATEGIES.register("altitude", same_altitude)
-    cfg = ExperimentConfig()
+    cfg = ExperimentConfig(env=WorldConfig(), agent=AgentConfig())  # the double DQN on the oracle task
     cfg.strategy.name = "altitude"
     check_ranges(cfg)  # the schema accepts the registered name
     cfg.city.name = "york"

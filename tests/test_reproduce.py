@@ -213,7 +213,7 @@ def test_the_generalist_is_planned_beside_the_other_runs(tmp_path):
     cfg = gen.config
     assert gen.label == "generalist" and gen.cities == ["munich", "etoile"]
     assert cfg["cities"] == ["munich", "etoile"] and cfg["library"]["register"] == "generalist"
-    assert cfg["env"]["obs_mode"] == "crop" and cfg["agent"]["network"] == "vin"
+    assert cfg["env"]["obs_mode"] == "crop" and cfg["agent"]["algorithm"] == "mapping"  # the twin task's generalist
     assert cfg["train"]["max_episodes"] == on_p.preset.generalist_episodes == 60
     assert cfg["library"]["path"] == str(on.library_path)
     assert on_p.planned_total() == off_p.planned_total() + 1 + 2  # the generalist, and one run per seed
@@ -240,7 +240,8 @@ def test_the_generalist_is_planned_beside_the_other_runs(tmp_path):
     ]
     c = runs[0].config
     assert c["city"]["name"] == "florence" and c["source_id"] == "id-gen" and c["cities"] == []
-    assert c["env"]["obs_mode"] == "crop" and c["library"]["history"] is False
+    # fine-tuned by the new city's own learner (the twin task's: the patch and its position)
+    assert c["agent"]["algorithm"] == "mapping" and c["library"]["history"] is False
     assert c["train"]["max_episodes"] == on_p.preset.transfer_episodes
 
 

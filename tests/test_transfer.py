@@ -51,7 +51,8 @@ def library(tmp_path):
 
 
 def cfg_for(city, strategy, **kw):
-    cfg = ExperimentConfig()
+    """The double DQN on the oracle task (the network of the tests' library entries)."""
+    cfg = ExperimentConfig(env=WorldConfig(), agent=AgentConfig())
     cfg.city.name, cfg.city.source = city, "builtin"
     cfg.strategy.name = strategy
     for k, v in kw.items():

@@ -171,7 +171,7 @@ def test_a_vin_learns_and_goes_through_the_dispatch_check_and_federated_averagin
 def test_the_generalist_experiment_plans():
     from uav_tl.config import compose_experiment
 
-    cfg = compose_experiment(["+strategy=scratch", "+experiment=generalist"])
+    cfg = compose_experiment(["+strategy=scratch", "+experiment=generalist_oracle"])
     assert cfg.agent.network == "vin" and cfg.env.obs_mode == "crop"
     assert isinstance(build_network(network_signature_for(cfg.agent, cfg.env)), ValueIterationQNetwork)
 

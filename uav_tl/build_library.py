@@ -15,9 +15,11 @@ T_adapt, or failed with its log), and the command exits non-zero if any run fail
 resumable: a (city, seed) already in the library is skipped, and a run killed midway resumes from
 its checkpoint. Extra Hydra overrides follow ``--``.
 
-``--generalist`` trains, instead, one generalist per seed: a map-aware policy (``env=crop``,
-``agent=vin``) over all the given cities at once (``+experiment=generalist cities=[...]``),
-registered as kind "generalist" (``+strategy=generalist`` starts from it; docs/generalist.md).
+``--generalist`` trains, instead, one generalist per seed over all the given cities at once
+(``+experiment=generalist cities=[...]``: on the twin task one mapping learner with one model of
+where the prior errs, docs/twin.md), registered as kind "generalist" (``+strategy=generalist``
+starts from it). The oracle task's generalist is a training run of its own
+(``python -m uav_tl.train +strategy=scratch +experiment=generalist_oracle``, docs/generalist.md).
 """
 
 from __future__ import annotations
@@ -30,10 +32,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from uav_tl import CONF_DIR
+from uav_tl.agent.interface import network_signature_for
 from uav_tl.cities.catalog import LIBRARY_CITIES
 from uav_tl.cities.osm import is_osm_file, osm_city_name
 from uav_tl.cli.version import version_line
-from uav_tl.library import open_library
+from uav_tl.config import compose_experiment
+from uav_tl.library import of_network, open_library
 
 MG_CITY = "synthetic_average"
 CITY_CONF_DIR = CONF_DIR / "city"  # the training runs' city=<name>
@@ -137,41 +141,54 @@ def run_report(root: str, register: str, city: str, seed: int, registered: bool)
     return False, f"{city} seed {seed}: FAILED, the run did not finish ({where})"
 
 
-def generalist_run(cities: list[CityArg], seed: int, root: str, progress_s: float, extra: list[str]) -> int:
-    """One generalist training run over ``cities`` (resumed if its folder holds a checkpoint)."""
+def generalist_run(
+    cities: list[CityArg], seed: int, root: str, progress_s: float, extra: list[str], experiment: str = "generalist"
+) -> int:
+    """One generalist training run over ``cities`` (resumed if its folder holds a checkpoint):
+    ``+experiment=<experiment>``, the twin task's (``generalist``) or the oracle task's."""
     names = [c.osm_file or c.name for c in cities]
     cmd = [
         sys.executable,
         "-m",
         "uav_tl.train",
         "+strategy=scratch",
-        "+experiment=generalist",
+        f"+experiment={experiment}",
         f"cities=[{','.join(names)}]",
         f"seed={seed}",
         f"library.path={root}",
         "resume=true",
         f"train.progress_every_s={progress_s}",
-        f"hydra.run.dir={generalist_dir(root, seed)}",
+        f"hydra.run.dir={generalist_dir(root, seed, experiment)}",
         *extra,
     ]
     print("[build_library] " + " ".join(cmd), flush=True)
     return subprocess.call(cmd)
 
 
-def generalist_dir(root: str, seed: int) -> Path:
-    return Path(root) / "runs" / "generalist" / f"seed{seed}"
+def generalist_dir(root: str, seed: int, experiment: str = "generalist") -> Path:
+    return Path(root) / "runs" / experiment / f"seed{seed}"
 
 
-def generalists_over(library, names: list[str]) -> dict[int, object]:
-    """The library's generalists trained over exactly the cities ``names`` (in that order), the
-    newest of each seed."""
-    return {e.seed: e for e in library.list(kind="generalist") if e.extra.get("train_cities") == names}
+def generalists_over(library, names: list[str], network: dict | None = None) -> dict[int, object]:
+    """The library's generalists trained over exactly the cities ``names`` (in that order), of
+    ``network`` (None: any), the newest of each seed."""
+    entries = of_network(library.list(kind="generalist"), network)
+    return {e.seed: e for e in entries if e.extra.get("train_cities") == names}
 
 
-def build_generalists(library, cities: list[CityArg], seeds: list[int], progress_s: float, extra: list[str]) -> int:
+def build_generalists(
+    library,
+    cities: list[CityArg],
+    seeds: list[int],
+    progress_s: float,
+    extra: list[str],
+    experiment: str = "generalist",
+) -> int:
     """Train the generalists of ``seeds`` over ``cities`` not in the library yet; the number that failed."""
     names = [c.name for c in cities]
-    todo = [s for s in seeds if s not in generalists_over(library, names)]
+    cfg = compose_experiment(["+strategy=scratch", f"+experiment={experiment}", *extra])
+    network = network_signature_for(cfg.agent, cfg.env)  # the twin task's and the oracle's are not the same
+    todo = [s for s in seeds if s not in generalists_over(library, names, network)]
     root = str(library.root)
     print(
         f"[build_library] library {root}: {len(todo)} generalist run(s) over {', '.join(names)} to train; "
@@ -179,12 +196,12 @@ def build_generalists(library, cities: list[CityArg], seeds: list[int], progress
         flush=True,
     )
     for seed in todo:
-        generalist_run(cities, seed, root, progress_s, extra)
+        generalist_run(cities, seed, root, progress_s, extra, experiment)
     library = open_library(root)
-    done = generalists_over(library, names)
+    done = generalists_over(library, names, network)
     failed = 0
     for seed in todo:
-        results = generalist_dir(root, seed) / "results.json"
+        results = generalist_dir(root, seed, experiment) / "results.json"
         if seed in done and results.is_file():
             r = json.loads(results.read_text())
             t = r.get("t_adapt_episodes")
@@ -196,7 +213,9 @@ def build_generalists(library, cities: list[CityArg], seeds: list[int], progress
             print(f"[build_library] generalist seed {seed}: registered; {how} ({r['counters']['episodes']} episodes)")
         else:
             failed += 1
-            print(f"[build_library] generalist seed {seed}: FAILED (run folder {generalist_dir(root, seed)})")
+            print(
+                f"[build_library] generalist seed {seed}: FAILED (run folder {generalist_dir(root, seed, experiment)})"
+            )
     print(f"[build_library] now {len(library.list(kind='generalist'))} generalist(s)", flush=True)
     return failed
 
@@ -219,7 +238,13 @@ def main(argv=None) -> None:
     ap.add_argument(
         "--generalist",
         action="store_true",
-        help="instead: one map-aware generalist per seed over all the cities (+experiment=generalist)",
+        help="instead: one generalist per seed over all the cities (+experiment=generalist)",
+    )
+    ap.add_argument(
+        "--generalist-experiment",
+        default="generalist",
+        choices=("generalist", "generalist_oracle"),
+        help="with --generalist: the twin task's generalist (the default) or the oracle task's (env=crop agent=vin)",
     )
     ap.add_argument("--progress-every", type=float, default=30.0, help="seconds between a run's progress lines")
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -230,7 +255,8 @@ def main(argv=None) -> None:
     by_name = {c.name: c for c in cities}
     library = open_library(args.library)
     if args.generalist:
-        sys.exit(1 if build_generalists(library, cities, seeds, args.progress_every, extra) else 0)
+        failed = build_generalists(library, cities, seeds, args.progress_every, extra, args.generalist_experiment)
+        sys.exit(1 if failed else 0)
     root = str(library.root)
     todo = pending(library, list(by_name), seeds, "city")
     mg_todo = [] if args.no_mg else pending(library, [MG_CITY], seeds, "fallback")

@@ -19,13 +19,24 @@ from hydra.core.global_hydra import GlobalHydra
 from omegaconf import DictConfig, OmegaConf
 
 from uav_tl import CONF_DIR
+from uav_tl.agent.config import AgentConfig
+from uav_tl.env.config import WorldConfig
 from uav_tl.transfer.config import ExperimentConfig
 
 SCHEMA_NAME = "uav_tl_schema"
 
 
+# the options every YAML option of a group starts from (BenchMARL's ``<name>_config`` nodes): the
+# dataclass's own defaults, so that an option whose group's schema default is another one (the
+# schema's world is the twin task's, its agent the mapping learner) still states only what it changes
+BASE_OPTIONS = {("env", "world_config"): WorldConfig, ("agent", "ddqn_config"): AgentConfig}
+
+
 def register_configs() -> None:
-    ConfigStore.instance().store(name=SCHEMA_NAME, node=ExperimentConfig)
+    cs = ConfigStore.instance()
+    cs.store(name=SCHEMA_NAME, node=ExperimentConfig)
+    for (group, name), node in BASE_OPTIONS.items():
+        cs.store(group=group, name=name, node=node)
 
 
 def compose_config(

@@ -1,26 +1,22 @@
 # @package _global_
-# Train a generalist: one map-aware policy (the crop observation and the planning Q-network, agent=vin)
-# over several cities in one batched world, each UAV's city drawn per episode, evaluated in every city;
-# converged when the criterion holds in all of them. Registered in the library as kind "generalist".
-# agent=cnn trains the convolutional network instead (it did not converge: docs/generalist.md).
+# Train a generalist of the twin task (docs/twin.md, "The generalist"): one mapping learner over several
+# cities in one batched world (env=twin_crop: no absolute position), each UAV's city drawn per episode,
+# evaluated in every city; converged when the criterion holds in all of them. It keeps a measured map
+# per city and ONE model of where the prior errs (uav_tl.agent.correction), refitted on every city's
+# measured cells: that model is what it is, registered in the library as kind "generalist", flown
+# zero-shot and fine-tuned in a city it never flew (+strategy=generalist).
 #   python -m uav_tl.train +strategy=scratch +experiment=generalist                  # the paper's library
 #   python -m uav_tl.train +strategy=scratch +experiment=generalist 'cities=[munich,etoile,san_francisco]'
+# The oracle task's generalist (the planning Q-network on the true map's crop) is +experiment=generalist_oracle.
 defaults:
-  - override /env: crop
-  - override /agent: vin
+  - override /env: twin_crop
+  - override /agent: mapping
 cities: [birmingham, manchester, london, rosslyn]
 library:
   register: generalist
-agent:
-  eps_init: 1.0
-  eps_decay: 0.9995  # per finished episode: several cities take more episodes than one
 train:
   max_episodes: ${uav_tl.budget:generalist}  # BUDGETS in uav_tl/training/config.py
   progress_every_s: 30
-eval:
-  every_episodes: 500
-  window_episodes: 1000
-  n_pairs: 128
 hydra:
   run:
     dir: outputs/generalist/${strategy.name}/seed${seed}/${now:%Y-%m-%d_%H-%M-%S}

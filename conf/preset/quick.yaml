@@ -1,10 +1,11 @@
-# The README's main job: the paper's protocol on the twins of its cities in under 30 minutes on
-# 2 CPU cores. Runs stop at convergence; the budgets are the new task's (BUDGETS in
+# The README's main job: the paper's protocol on the twins of its cities, on the twin task (the
+# training runs' default: the UAV plans on the operator's prior and flies the ray-traced truth), in
+# under 30 minutes on 2 CPU cores. Runs stop at convergence; the budgets are uav-tl's (BUDGETS in
 # uav_tl/training/config.py, PresetConfig's defaults). To fit, each new city is fine-tuned only from
 # the models selection and naive transfer pick and from M_G (sources: decided; the full source x
-# target matrix is the transfer benchmark), with 3 seeds, and CL folds with cl=quick's rounds. The real-geometry experiment is
-# preset=real. The generalist (minutes to train, plus its fine-tuning runs) is off here, on in
-# preset=real and preset=paper (or add preset.experiments.paper.generalist=true).
+# target matrix is the transfer benchmark), with 3 seeds, and CL folds with cl=quick's rounds. The
+# generalist (one mapping learner over the four library cities) is trained and fine-tuned in each
+# new city: the report's generalist row. The real-geometry experiment is preset=real.
 defaults:
   - /cl@cl: quick  # the one quick continual-learning setting (conf/cl/quick.yaml)
   - _self_
@@ -21,4 +22,4 @@ experiments:
     new_cities: [york, ottawa, beijing]
     seeds: [0, 1, 2]
     continual: true
-    generalist: false
+    generalist: true

@@ -38,8 +38,10 @@ NETWORKS: Registry[type[DuelingQ]] = Registry(
 )
 
 
-def learns_one_map(algorithm: str) -> bool:
-    """Whether ``agent.algorithm`` learns one city's map (its registry trait ``learns="map"``)."""
+def learns_maps(algorithm: str) -> bool:
+    """Whether ``agent.algorithm`` learns the maps it flies from the UAV's measurements (its
+    registry trait ``learns="map"``): it is built with the maps it is shown, and what it stores and
+    transfers is not a Q-network."""
     return algorithm in AGENTS and AGENTS.traits(algorithm).get("learns") == "map"
 
 
@@ -110,24 +112,21 @@ class AgentConfig:
     # corrects (false: keep the model the run started from, none or a transferred one, and only store a fit)
     map_refit: bool = True
 
-    def world_errors(self, measurements: int, several_cities: bool) -> list[str]:
+    def world_errors(self, measurements: int) -> list[str]:
         """What this learner cannot do in the world asked of it (checked before anything is built)."""
-        if not learns_one_map(self.algorithm):
+        if not learns_maps(self.algorithm):
             if self.network in NETWORKS and NETWORKS.traits(self.network).get("q_network") is False:
                 return [
                     f"agent.network={self.network} is the mapping learner's model of where the prior errs, "
                     f"not a Q-network: use it with agent=mapping, or a Q-network with agent.algorithm={self.algorithm}"
                 ]
             return []
-        errors = []
         if measurements < 1:
-            errors.append(
+            return [
                 f"agent.algorithm={self.algorithm} learns the map from the UAV's measurements: "
                 "set env.measurements >= 1 (env=twin measures 4)"
-            )
-        if several_cities:
-            errors.append(f"agent.algorithm={self.algorithm} learns one city's map: give one city, not cities=[...]")
-        return errors
+            ]
+        return []
 
     def range_errors(self) -> list[str]:
         """What fits the ranges setting by setting but never lets the agent learn: a batch or a

@@ -64,7 +64,7 @@ class DDQNAgent(EpsilonSchedule):
         (``obs_mode=patch``; 0: none), read by networks that see the patch as an image; ``env_cfg``:
         the world's config, for networks that need more of it (``vin``: the crop's spacing)."""
         check_ranges(cfg, "agent.")
-        errors = cfg.world_errors(env_cfg.measurements if env_cfg is not None else 0, several_cities=False)
+        errors = cfg.world_errors(env_cfg.measurements if env_cfg is not None else 0)
         if errors:
             raise ValueError(errors[0])
         self.cfg, self.device = cfg, torch.device(device)

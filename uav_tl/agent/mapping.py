@@ -2,7 +2,8 @@
 the UAV measures, and flies the cheapest route on what it has learned (``agent.algorithm=mapping``).
 
 The UAV is given the operator's prior of the map (``env.prior``) and measures the truth's psi of
-every cell it flies through (``env.measurements``). The learner keeps, for one city:
+every cell it flies through (``env.measurements``). The learner keeps, for each city it flies (one;
+several for a generalist, which shares one correction model between them):
 
 * the **measured map**: the truth's psi of every cell some training flight has measured (the map
   is static, so one measurement of a cell is its value);
@@ -19,7 +20,7 @@ truth; the optimism extends that to places a pessimistic prior would keep it fro
 cities the prior mostly under-predicts outage, and T_adapt barely depends on it: docs/twin.md).
 Nothing of the truth reaches it except through the measurements in its observations.
 
-What it learns is one city's map; what of it carries to another city is **how the prior erred**
+What it learns is each city's map; what of it carries to another city is **how the prior erred**
 there. Its model (its "network", ``network_weights()``) is a :class:`~uav_tl.agent.correction.TwinCorrection`
 fitted on the cells its flights measured (ridge regression of the residual on features an operator
 has for any city, shrunk toward the model it started from), which the model library stores, FedAvg
@@ -118,53 +119,89 @@ class MapEstimate:
 
 class RoutePlanner(TensorDictModuleBase):
     """Greedy on the exact cost-to-go of a :class:`MapEstimate` to each row's target: reads
-    ``position`` and ``target``, writes ``action``. The cost-to-go of a target is one Dijkstra,
-    kept per row until the row's target or the estimate changes; choosing the moves is batched."""
+    ``position`` and ``target`` (and ``city_index`` over several cities), writes ``action``. The
+    cost-to-go of a target is one Dijkstra, kept per row until the row's target, city or estimate
+    changes; choosing the moves is batched (one pass per city, none per UAV).
 
-    in_keys = ["position", "target"]
+    ``estimates`` and ``planners``: one per city, in the world's order (one: a city's learner);
+    :meth:`for_city` is the planner of one of them, which the evaluation of each city flies."""
+
     out_keys = ["action"]
 
-    def __init__(self, estimate: MapEstimate, planner: OptimalPlanner):
+    def __init__(self, estimates: list[MapEstimate], planners: list[OptimalPlanner]):
         super().__init__()
-        self.estimate, self.planner = estimate, planner
-        self._version = -1
-        self._step_cost = None
-        self._rows: dict = {"targets": None, "ctg": None, "version": None}
+        if len(estimates) != len(planners) or not estimates:
+            raise ValueError("a route planner needs one planner per estimate")
+        self.estimates, self.planners = list(estimates), list(planners)
+        self.k = len(estimates)
+        self.in_keys = ["position", "target"] + (["city_index"] if self.k > 1 else [])
+        self._version = [-1] * self.k
+        self._step_cost: list = [None] * self.k
+        self._cells = max(e.prior.size for e in self.estimates)
+        self._rows: dict = {"targets": None, "ctg": None, "version": None, "city": None}
         self._moves = np.asarray(dyn.MOVES)
+        self._single: dict[int, "RoutePlanner"] = {}
+
+    def for_city(self, city: int) -> "RoutePlanner":
+        """The greedy planner of city ``city`` alone (the same estimate: it sees every measurement)."""
+        if self.k == 1:
+            return self
+        if city not in self._single:
+            p = self.planners[city]
+            self._single[city] = RoutePlanner([self.estimates[city]], [OptimalPlanner(p.map, p.step, p.w_r)])
+        return self._single[city]
 
     def _refresh(self) -> None:
-        if self._version != self.estimate.version:
-            psi = self.estimate.psi()
-            self.planner.set_psi(psi)
-            self._step_cost = 1.0 + self.planner.w_r * psi
-            self._version = self.estimate.version
+        for c, (est, planner) in enumerate(zip(self.estimates, self.planners)):
+            if self._version[c] != est.version:
+                psi = est.psi()
+                planner.set_psi(psi)
+                self._step_cost[c] = 1.0 + planner.w_r * psi
+                self._version[c] = est.version
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         self._refresh()
         pos = td["position"].detach().cpu().numpy().astype(np.float64).reshape(-1, 2)
         tgt = td["target"].detach().cpu().numpy().astype(np.float64).reshape(-1, 2)
         n, rows = len(pos), self._rows
+        if self.k > 1:
+            city = td["city_index"].detach().cpu().numpy().astype(np.int64).reshape(-1)
+        else:
+            city = np.zeros(n, np.int64)
         if rows["ctg"] is None or rows["ctg"].shape[0] != n:
             rows.update(
-                targets=np.full((n, 2), np.nan), ctg=np.zeros((n, self._step_cost.size)), version=np.full(n, -1)
+                targets=np.full((n, 2), np.nan),
+                ctg=np.zeros((n, self._cells)),
+                version=np.full(n, -1),
+                city=np.full(n, -1),
             )
-        stale = np.flatnonzero((rows["targets"] != tgt).any(-1) | (rows["version"] != self._version))
-        for i in stale:  # one C-level Dijkstra per new target (or per row once the estimate changed)
-            rows["ctg"][i] = self.planner.cost_to_go(tgt[i])
-        rows["targets"][stale], rows["version"][stale] = tgt[stale], self._version
-        geo, scores = self.planner.geo, np.full((n, len(self._moves)), np.inf)
-        for a, mv in enumerate(self._moves):
-            nxt = pos + mv * geo.step
-            idx = dyn.cell_index(np, geo, nxt)
-            score = self._step_cost[idx] + rows["ctg"][np.arange(n), idx]
-            scores[:, a] = np.where(dyn.inside(geo, nxt), score, np.inf)
+        version = np.asarray(self._version)[city]
+        stale = np.flatnonzero((rows["targets"] != tgt).any(-1) | (rows["version"] != version) | (rows["city"] != city))
+        for i in stale:  # one C-level Dijkstra per new target (or per row once its estimate changed)
+            ctg = self.planners[city[i]].cost_to_go(tgt[i])
+            rows["ctg"][i, : ctg.size] = ctg
+        rows["targets"][stale], rows["version"][stale], rows["city"][stale] = tgt[stale], version[stale], city[stale]
+        scores = np.full((n, len(self._moves)), np.inf)
+        for c in np.unique(city):
+            r = np.flatnonzero(city == c)
+            geo, step_cost = self.planners[c].geo, self._step_cost[c]
+            for a, mv in enumerate(self._moves):
+                nxt = pos[r] + mv * geo.step
+                idx = dyn.cell_index(np, geo, nxt)
+                score = step_cost[idx] + rows["ctg"][r, idx]
+                scores[r, a] = np.where(dyn.inside(geo, nxt), score, np.inf)
         action = torch.as_tensor(scores.argmin(1), dtype=torch.int64, device=td["position"].device)
         td.set("action", action.reshape(td["position"].shape[:-1]))
         return td
 
 
 class MappingAgent(EpsilonSchedule):
-    """The :class:`~uav_tl.agent.Agent` of ``agent.algorithm=mapping`` (module docstring)."""
+    """The :class:`~uav_tl.agent.Agent` of ``agent.algorithm=mapping`` (module docstring).
+
+    Over several cities at once (a :class:`~uav_tl.env.MultiCityWorld`: a generalist) it keeps one
+    measured map per city and **one** correction model, refitted on the measured cells of every
+    city: what it learns to carry to a city it never flew is how the prior errs, from the features
+    an operator has for any city (no position of any map's cells)."""
 
     def __init__(
         self,
@@ -178,35 +215,51 @@ class MappingAgent(EpsilonSchedule):
         heights=None,
     ):
         """``observed_map``: the map the UAV is shown (the world's prior, or the truth on the oracle
-        task); ``env_cfg``: the world's config (its step, outage weight and measurements);
-        ``heights``: the city's building heights on the map's grid (None: a map without geometry),
-        which the correction model reads."""
+        task), or a list of them, one per city in the world's order (a world of several cities);
+        ``env_cfg``: the world's config (its step, outage weight and measurements); ``heights``:
+        the city's building heights on the map's grid (None: a map without geometry), which the
+        correction model reads, or a list like ``observed_map``'s."""
         check_ranges(cfg, "agent.")
         if observed_map is None or env_cfg is None:
-            raise ValueError("agent.algorithm=mapping plans on one city's map: it needs the world it flies in")
-        errors = cfg.world_errors(env_cfg.measurements, several_cities=False)
+            raise ValueError("agent.algorithm=mapping plans on the cities' maps: it needs the world it flies in")
+        maps = list(observed_map) if isinstance(observed_map, (list, tuple)) else [observed_map]
+        heights = list(heights) if isinstance(heights, (list, tuple)) else [heights] * len(maps)
+        if len(heights) != len(maps) or not maps:
+            raise ValueError(f"{len(maps)} maps and {len(heights)} height maps: give one of each per city")
+        errors = cfg.world_errors(env_cfg.measurements)
         if errors:
             raise ValueError(errors[0])
         self.cfg, self.env_cfg, self.device = cfg, env_cfg, torch.device(device)
         scalars, _, _ = dyn.obs_layout_of(env_cfg)
         self._measured_at = scalars - env_cfg.measurements  # the newest measurement's feature
-        self.estimate = MapEstimate(
-            observed_map.psi, observed_map.cell_size, cfg.map_length_m, cfg.map_optimism, cfg.map_shrink
-        )
-        self.shown_psi = np.asarray(observed_map.psi, np.float64).reshape(-1)  # the prior as given
-        self.features = cell_features(observed_map, heights)
-        self._design = design(self.features)  # every cell's regression terms, for the prediction after each refit
+        self.estimates = [
+            MapEstimate(m.psi, m.cell_size, cfg.map_length_m, cfg.map_optimism, cfg.map_shrink) for m in maps
+        ]
+        self.shown_psi = [np.asarray(m.psi, np.float64).reshape(-1) for m in maps]  # the priors as given
+        self.features = [cell_features(m, h) for m, h in zip(maps, heights)]
+        # every cell's regression terms, for the prediction after each refit
+        self._design = [design(f) for f in self.features]
         # the model it started from (zeros: none; a transferred or aggregated one), which every refit is
         # shrunk toward, and its model now (the start refitted on what it measured)
-        self.start = np.zeros(1 + 2 * self.features.shape[1])
+        self.start = np.zeros(1 + 2 * self.features[0].shape[1])
         self.correction = self.start.copy()
-        self.planner = OptimalPlanner(observed_map, env_cfg.step_length, env_cfg.reward.w_r)
-        self.greedy_actor = RoutePlanner(self.estimate, self.planner)
+        step, w_r = env_cfg.step_length, env_cfg.reward.w_r
+        self.planners = [OptimalPlanner(m, step, w_r) for m in maps]
+        self.greedy_actor = RoutePlanner(self.estimates, self.planners)
         # the exploring policy keeps its own rows' routes (it flies other UAVs than the evaluation)
-        self.actor = RoutePlanner(self.estimate, OptimalPlanner(observed_map, env_cfg.step_length, env_cfg.reward.w_r))
+        self.actor = RoutePlanner(self.estimates, [OptimalPlanner(m, step, w_r) for m in maps])
         self.explorer = make_explorer(cfg, action_spec)
         self.policy = TensorDictSequential(self.actor, self.explorer)
         self.signature = self.signature_for_run(cfg, env_cfg)
+
+    @property
+    def estimate(self) -> MapEstimate:
+        """The first (a city's learner: its only) city's estimate."""
+        return self.estimates[0]
+
+    @property
+    def planner(self) -> OptimalPlanner:
+        return self.planners[0]
 
     @staticmethod
     def signature_for_run(cfg: AgentConfig, env_cfg) -> dict:
@@ -224,9 +277,16 @@ class MappingAgent(EpsilonSchedule):
         nxt = rollout["next"]
         pos = nxt["position"].reshape(-1, 2).cpu().numpy().astype(np.float64)
         psi = nxt["observation"][..., self._measured_at].reshape(-1).cpu().numpy()
-        geo = self.planner.geo
-        on_map = dyn.inside(geo, pos)
-        new = self.estimate.add(dyn.cell_index(np, geo, pos[on_map]), psi[on_map])
+        if len(self.estimates) > 1:
+            city = nxt["city_index"].reshape(-1).cpu().numpy().astype(np.int64)
+        else:
+            city = np.zeros(len(pos), np.int64)
+        new = 0
+        for c in np.unique(city):
+            geo = self.planners[c].geo
+            rows = city == c
+            on_map = rows & dyn.inside(geo, pos)
+            new += self.estimates[c].add(dyn.cell_index(np, geo, pos[on_map]), psi[on_map])
         if new and self.cfg.map_refit:
             self._apply_correction(self.fitted_correction())
         return []
@@ -245,11 +305,15 @@ class MappingAgent(EpsilonSchedule):
         return dict(self.signature)
 
     def fitted_correction(self) -> np.ndarray:
-        """The correction's weights fitted on every cell measured so far (residual = measured psi -
-        the prior as given), shrunk toward the model the learner started from (``agent.map_ridge``)."""
-        known = self.estimate.known
-        residual = self.estimate.measured[known] - self.shown_psi[known]
-        return fit_correction(self.features[known], residual, self.start, self.cfg.map_ridge)
+        """The correction's weights fitted on every cell measured so far, in every city (residual =
+        measured psi - the prior as given), shrunk toward the model the learner started from
+        (``agent.map_ridge``)."""
+        features, residual = [], []
+        for est, shown, feat in zip(self.estimates, self.shown_psi, self.features):
+            known = est.known
+            features.append(feat[known])
+            residual.append(est.measured[known] - shown[known])
+        return fit_correction(np.concatenate(features), np.concatenate(residual), self.start, self.cfg.map_ridge)
 
     def network_weights(self) -> dict[str, torch.Tensor]:
         """Its model of where the prior errs: the start refitted on what it measured after every
@@ -284,7 +348,8 @@ class MappingAgent(EpsilonSchedule):
     def _apply_correction(self, weight: np.ndarray) -> None:
         """Make ``weight`` the model now: plan the unmeasured cells on the prior as given plus what it predicts."""
         self.correction = np.asarray(weight, np.float64)
-        self.estimate.set_prior(self.shown_psi + self._design @ self.correction)
+        for est, shown, terms in zip(self.estimates, self.shown_psi, self._design):
+            est.set_prior(shown + terms @ self.correction)
 
     def set_trunk_frozen(self, frozen: bool) -> None:
         pass
@@ -294,13 +359,13 @@ class MappingAgent(EpsilonSchedule):
 
     @property
     def cells_measured(self) -> int:
-        return int(self.estimate.known.sum())
+        return int(sum(e.known.sum() for e in self.estimates))
 
     # persistence ------------------------------------------------------------------------
     def state_dict(self) -> dict:
         return {
             "network": self.network_signature(),
-            "map": self.estimate.state_dict(),
+            "maps": [e.state_dict() for e in self.estimates],
             "correction_start": torch.from_numpy(self.start.copy()),
             "correction": torch.from_numpy(self.correction.copy()),
             "epsilon": self.epsilon,
@@ -309,5 +374,12 @@ class MappingAgent(EpsilonSchedule):
     def load_state_dict(self, state: dict) -> None:
         self.start = self._checked({"weight": state["correction_start"]}, "the checkpoint's start model")
         self._apply_correction(self._checked({"weight": state["correction"]}, "the checkpoint's model"))
-        self.estimate.load_state_dict(state["map"])
+        maps = state["maps"]
+        if len(maps) != len(self.estimates):
+            raise ValueError(
+                f"the checkpoint holds the maps of {len(maps)} cities, this run flies {len(self.estimates)}: "
+                "a mapping learner resumes only over its own cities"
+            )
+        for est, m in zip(self.estimates, maps):
+            est.load_state_dict(m)
         self.set_epsilon(float(state["epsilon"]))

@@ -7,17 +7,22 @@ height above ground = first hit - ground hit. A separate ground-only scene is ne
 ground shapes are picked by name (:data:`SCENE_GROUND_SHAPES`, read from the scene XMLs).
 
 Measuring needs the ray tracer (:mod:`uav_tl.radio.raytrace`); the project ships the measured
-cities as files (:meth:`City.save`). Importing this module imports no sionna/mitsuba/drjit.
+cities as files (:meth:`City.save`). The scenes' buildings (their meshes grouped by name, with
+base, height and plan area: :func:`scene_buildings`) are read from the PLY files without it, for
+the digital twin of the ray-traced prior (:mod:`uav_tl.radio.twin`). Importing this module
+imports no sionna/mitsuba/drjit.
 """
 
 from __future__ import annotations
 
 import importlib.util
 import xml.etree.ElementTree as ET
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
 import numpy as np
+from shapely.geometry import MultiPoint
 
 from uav_tl.cities.city import City, CityError, place_stations
 from uav_tl.cities.geometry import Window
@@ -94,6 +99,63 @@ def scene_shapes(scene_name: str, ground_only: bool = False) -> list[tuple[str, 
     if missing:
         raise CityError(f"scene {scene_name!r}: ground shapes {sorted(missing)} not found in {path}")
     return shapes
+
+
+PLY_TYPES = {"char": "i1", "uchar": "u1", "short": "<i2", "ushort": "<u2", "int": "<i4", "uint": "<u4"}
+PLY_TYPES.update({"float": "<f4", "double": "<f8", "float32": "<f4", "float64": "<f8", "int32": "<i4", "uint8": "u1"})
+
+
+def ply_vertices(path: str | Path) -> np.ndarray:
+    """The vertices [V, 3] (x, y, z metres) of a binary little-endian PLY mesh whose first element is
+    its vertices (as in every built-in scene)."""
+    data = Path(path).read_bytes()
+    end = data.find(b"end_header\n")
+    if not data.startswith(b"ply") or end < 0:
+        raise CityError(f"{path}: not a PLY mesh")
+    header = data[:end].decode("ascii", "replace").splitlines()
+    if "format binary_little_endian 1.0" not in header:
+        raise CityError(f"{path}: only binary little-endian PLY meshes are read")
+    elements = [line.split() for line in header if line.startswith(("element", "property"))]
+    if not elements or elements[0][:2] != ["element", "vertex"]:
+        raise CityError(f"{path}: the PLY mesh does not start with its vertices")
+    props = []
+    for fields in elements[1:]:
+        if fields[0] == "element":
+            break
+        if fields[1] == "list" or fields[1] not in PLY_TYPES:
+            raise CityError(f"{path}: unexpected vertex property {' '.join(fields)}")
+        props.append((fields[2], PLY_TYPES[fields[1]]))
+    v = np.frombuffer(data, dtype=np.dtype(props), count=int(elements[0][2]), offset=end + len(b"end_header\n"))
+    return np.column_stack([v["x"], v["y"], v["z"]]).astype(np.float64)
+
+
+@dataclass(frozen=True)
+class SceneBuilding:
+    """One building of a built-in scene: the shapes (meshes) it is made of, its base and height
+    (lowest and highest vertex) and its plan area (the convex hull of its vertices seen from above)."""
+
+    name: str
+    shape_ids: tuple[str, ...]
+    base_m: float
+    height_m: float
+    plan_area_m2: float
+
+
+def scene_buildings(scene_name: str) -> list[SceneBuilding]:
+    """The buildings of a built-in scene, in the order of its XML: its non-ground shapes grouped by
+    the name before their last ``-`` (``mesh-Altes_Rathaus-itu_marble`` and ``-itu_metal`` are one
+    building, ``mesh-element_001-wall`` and ``-roof`` another), measured from their PLY meshes."""
+    groups: dict[str, list[tuple[str, str]]] = {}
+    for sid, filename, is_ground in scene_shapes(scene_name):
+        if not is_ground:
+            groups.setdefault(sid.removeprefix("mesh-").rsplit("-", 1)[0], []).append((sid, filename))
+    out = []
+    for name, shapes in groups.items():
+        v = np.vstack([ply_vertices(fn) for _, fn in shapes])
+        z0, z1 = float(v[:, 2].min()), float(v[:, 2].max())
+        area = float(MultiPoint(v[:, :2]).convex_hull.area)
+        out.append(SceneBuilding(name, tuple(sid for sid, _ in shapes), z0, z1 - z0, area))
+    return out
 
 
 def _load(scene_name: str, ground_only: bool):

@@ -141,8 +141,12 @@ def cmd_show(args) -> None:
     summary = import_summary(city)
     if args.task:  # the radio map, and whether the map decides the path here
         radio = RadioConfig(channel=args.channel)
-        task = _task_columns(city, radio, _shipped(city, radio) if args.channel != "analytic" else None, args.prior)
-        summary["task"] = {k: v for k, v in task.items() if k not in ("task", "twin")}
+        same = None
+        if args.prior != "truth" and not args.no_same_model:  # fitted on every task city's whole true map
+            same, _ = _same_model(RadioConfig(), args.prior)
+        shipped = _shipped(city, radio) if args.channel != "analytic" else None
+        task = _task_columns(city, radio, shipped, args.prior, same_weight=same)
+        summary["task"] = {k: v for k, v in task.items() if k not in ("task", "twin", "same_model")}
     if args.json:
         print(json.dumps(summary, indent=2))
         return
@@ -166,7 +170,12 @@ def cmd_show(args) -> None:
                 f"{t['best_prior_planner']} (G {t['best_prior_planner_G']:+.2f}), {t['prior_passing']} planners "
                 "on the prior meet the criterion"
             )
-            if t["prior_passing"] or t["prior_gap"] < 1.05:
+            if "same_model_G" in t:
+                lines.append(
+                    f"  always the same model (one correction fitted on every task city's whole map): best planner "
+                    f"G {t['same_model_G']:+.2f}, {t['same_model_passing']} of its planners meet the criterion"
+                )
+            if t["prior_passing"] or t.get("same_model_passing") or t["prior_gap"] < 1.05:
                 lines.append(
                     "warning: planning on the prior, with no learning, meets the criterion here (or leaves under "
                     "5 % of the cost to win back): learning is not what a run's T_adapt measures (docs/task.md)"
@@ -437,6 +446,11 @@ def main(argv=None) -> None:
     p.add_argument("--task", action="store_true", help="also make its radio map and check how much the map matters")
     p.add_argument("--channel", default="auto", choices=("auto", "raytrace", "analytic"))
     p.add_argument("--prior", default="analytic", help="with --task: the twin task's prior (env.prior; truth: none)")
+    p.add_argument(
+        "--no-same-model",
+        action="store_true",
+        help='with --task: leave out "always the same model" (it makes every task city\'s maps to fit it)',
+    )
     own_settings(p)
     p.set_defaults(func=cmd_show)
     p = sub.add_parser("render", help="PNG figures of a city's heights, SINR and outage maps")

@@ -32,7 +32,7 @@ import numpy as np
 import torch
 
 from uav_tl.agent import AgentConfig, make_agent
-from uav_tl.agent.config import learns_one_map
+from uav_tl.agent.config import learns_maps
 from uav_tl.continual.config import WEIGHTINGS, CLConfig
 from uav_tl.env import WorldConfig
 from uav_tl.radio import CityMap
@@ -99,7 +99,7 @@ class Client:
         seed: int,
     ):
         self.name, self.cl = name, cl
-        self.own_exploration = learns_one_map(agent_cfg.algorithm)  # explores by planning on the unmeasured
+        self.own_exploration = learns_maps(agent_cfg.algorithm)  # explores by planning on the unmeasured
         parts = make_run(
             city_map, env_cfg, agent_cfg, eval_cfg, num_envs=cl.num_envs, frames_per_env=cl.frames_per_env, seed=seed
         )
@@ -185,7 +185,7 @@ class ContinualLearner:
     def model_actor(self, city: str):
         """M_G's greedy policy in ``city`` (``mg_city``, ``new_city`` or an extra city's name): the mg
         client's, or for a learner of one city's map a fresh learner of that city with M_G's weights."""
-        if not learns_one_map(self.agent_cfg.algorithm):
+        if not learns_maps(self.agent_cfg.algorithm):
             return self.mg.agent.greedy_actor
         if city not in self._fresh:
             cm = self._maps[city]

@@ -25,6 +25,7 @@ from uav_tl.dataclass_dict import dataclass_from
 from uav_tl.env import WorldConfig
 from uav_tl.library import BUILD_HINT, LibraryMissing, ModelEntry, ModelStore, open_library, same_network
 from uav_tl.radio import RadioConfig, city_map_for
+from uav_tl.training.config import RunConfig
 from uav_tl.transfer.similarity import Normalisers, SimilarityWeights, similarity
 
 
@@ -39,11 +40,15 @@ def similarity_to_mg(
 
 
 def training_setup_of(entry: ModelEntry) -> tuple[WorldConfig, AgentConfig]:
-    """The world and agent settings a library model was trained with (its stored config; the
-    defaults where it stores none), checked against the network the entry declares."""
+    """The world and agent settings a library model was trained with (its stored config; where it
+    stores none, the defaults of the task whose network it declares: a training run's, the twin
+    task's mapping learner, or the oracle task's DDQN), checked against the network the entry declares."""
     stored = entry.config if isinstance(entry.config, dict) else {}
-    env = dataclass_from(WorldConfig, stored.get("env")) if isinstance(stored.get("env"), dict) else WorldConfig()
-    agent = dataclass_from(AgentConfig, stored.get("agent")) if isinstance(stored.get("agent"), dict) else AgentConfig()
+    defaults = [(RunConfig().env, RunConfig().agent), (WorldConfig(), AgentConfig())]  # twin, then oracle
+    if entry.network:
+        defaults.sort(key=lambda d: not same_network(entry, network_signature_for(d[1], d[0])))
+    env = dataclass_from(WorldConfig, stored["env"]) if isinstance(stored.get("env"), dict) else defaults[0][0]
+    agent = dataclass_from(AgentConfig, stored["agent"]) if isinstance(stored.get("agent"), dict) else defaults[0][1]
     built = network_signature_for(agent, env)
     if entry.network and not same_network(entry, built):
         raise LibraryMissing(

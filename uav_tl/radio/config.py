@@ -30,6 +30,7 @@ PRIORS: Registry = Registry(
     {
         "truth": "uav_tl.radio.twin:truth_prior",
         "analytic": "uav_tl.radio.twin:analytic_prior",
+        "raytraced": "uav_tl.radio.twin:raytraced_prior",
     },
 )
 PATTERNS = ("tr38901", "hw_dipole")  # element patterns of a sector panel (uav_tl.radio.antenna)
@@ -66,8 +67,8 @@ class AntennaConfig:
 
 @dataclass
 class PriorErrors:
-    """How the operator's site database, which the analytic prior plans with (``env.prior=analytic``,
-    :mod:`uav_tl.radio.twin`), differs from the network as built (typed config behind
+    """How the operator's site database, which the priors plan with (``env.prior=analytic`` and
+    ``raytraced``, :mod:`uav_tl.radio.twin`), differs from the network as built (typed config behind
     ``radio.prior_errors``): every sector of a site turned by the same error, drawn uniformly within
     +/- ``azimuth_deg`` per site, and every panel's down-tilt off by ``tilt_bias_deg`` (a mechanical
     pitch; negative: tilted up) at every site
@@ -77,6 +78,36 @@ class PriorErrors:
     azimuth_deg: float = bounded(5.0, ge=0, le=180)
     tilt_bias_deg: float = bounded(-2.0, ge=-30, le=30)
     tilt_deg: float = bounded(0.0, ge=0, le=30)
+    seed: int = bounded(0, ge=0)
+
+
+@dataclass
+class TwinErrors:
+    """How the operator's digital twin of a city, which the ray-traced prior is traced in
+    (``env.prior=raytraced``, :mod:`uav_tl.radio.twin`), differs from the city as built, and how
+    coarsely it is traced (typed config behind ``radio.twin_errors``; docs/twin-raytraced.md):
+
+    * buildings with a plan area under ``min_footprint_m2`` are not in the twin (sheds, garages,
+      kiosks: the structures open building data and cadastres miss first);
+    * a share ``untagged_share`` of the buildings, drawn per building, carry no height in the twin's
+      data and stand ``default_height_m`` tall (an OpenStreetMap importer's default for a building
+      without ``height`` or ``building:levels``: 3 storeys of 3 m);
+    * the others are known in whole storeys: their height rounded to a multiple of ``level_height_m``
+      (at least one storey), as a height derived from ``building:levels`` is;
+    * ``generic_material``: every surface, the ground included, is one ITU-R P.2040 concrete (the truth's
+      ground is medium-dry ground);
+    * ``samples_per_tx`` rays per transmitter, with no top-up where rays are missing (the truth shoots
+      more and tops up: :class:`RadioConfig`).
+
+    Drawn per city from ``seed`` and the city's name, so every run sees the same twin. The antennas
+    are the site database's (:class:`PriorErrors`), as for the analytic prior."""
+
+    min_footprint_m2: float = bounded(50.0, ge=0)
+    untagged_share: float = bounded(0.5, ge=0, le=1)
+    default_height_m: float = bounded(9.0, gt=0)
+    level_height_m: float = bounded(3.0, gt=0)
+    generic_material: bool = True
+    samples_per_tx: int = bounded(3_000_000, ge=1)
     seed: int = bounded(0, ge=0)
 
 
@@ -100,7 +131,8 @@ class RadioConfig:
     load: float = bounded(1.0, ge=0, le=1)  # share of the interferers' resources in use (1: full buffer)
     cache_dir: Optional[str] = None  # None: $UAV_TL_CACHE or ~/.cache/uav-tl/radio-maps
     antenna: AntennaConfig = field(default_factory=AntennaConfig)  # sectorised sites (uav_tl.radio.antenna)
-    prior_errors: PriorErrors = field(default_factory=PriorErrors)  # the analytic prior's site database
+    prior_errors: PriorErrors = field(default_factory=PriorErrors)  # the priors' site database (analytic, raytraced)
+    twin_errors: TwinErrors = field(default_factory=TwinErrors)  # the ray-traced prior's digital twin
 
     def validate(self) -> None:
         check_ranges(self, "radio.")

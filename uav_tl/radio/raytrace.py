@@ -6,7 +6,9 @@ returns the path gain on the city's window grid, ``[K, ny, nx]`` indexed ``[iy, 
 ``tests/test_raytrace.py``).
 
 Scene: ``city.scene`` names one of Sionna's built-in scenes (:mod:`uav_tl.cities.sionna_scenes`);
-otherwise ``city.buildings`` are extruded into one closed PLY mesh plus a ground rectangle.
+otherwise ``city.buildings`` are extruded into one closed PLY mesh plus a ground rectangle. A
+built-in scene can be traced as a digital twin has it (:class:`SceneEdits`: shapes left out, shapes
+stretched vertically; the ray-traced prior, :mod:`uav_tl.radio.twin`).
 
 Materials: Sionna's ITU materials are undefined below 1 GHz, so every surface gets an explicit
 radio material: buildings concrete, ground medium-dry ground, with the ITU-R P.2040 formulas
@@ -48,6 +50,7 @@ __all__ = [
     "MEDIUM_DRY_GROUND",
     "MaterialModel",
     "RayTracerUnavailable",
+    "SceneEdits",
     "TraceResult",
     "builtin_scene_xml",
     "extrude_buildings",
@@ -241,24 +244,63 @@ def extruded_scene_xml(
     return path
 
 
-def builtin_scene_xml(scene_name: str, materials: dict[str, tuple[float, float]], ground_only: bool = False) -> str:
+@dataclass(frozen=True)
+class SceneEdits:
+    """A built-in scene as a digital twin holds it: the shapes it lacks (``dropped``, shape ids), and
+    shapes whose height it has wrong (``stretched``: shape id -> (base z m, factor), every vertex's
+    height above the base multiplied by the factor: the same footprint, another height)."""
+
+    dropped: frozenset = frozenset()
+    stretched: dict = field(default_factory=dict)
+
+    def summary(self) -> dict:
+        return {"shapes_dropped": len(self.dropped), "shapes_stretched": len(self.stretched)}
+
+
+def _stretch_element(base_z: float, factor: float) -> ET.Element:
+    """Mitsuba's ``to_world`` of a vertical stretch about z = ``base_z``: z' = base + factor (z - base)."""
+    transform = ET.Element("transform", {"name": "to_world"})
+    m = [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, factor, base_z * (1.0 - factor), 0, 0, 0, 1]
+    ET.SubElement(transform, "matrix", {"value": " ".join(repr(float(v)) for v in m)})
+    return transform
+
+
+def builtin_scene_xml(
+    scene_name: str,
+    materials: dict[str, tuple[float, float]],
+    ground_only: bool = False,
+    edits: Optional[SceneEdits] = None,
+) -> str:
     """Sionna's built-in scene with every material replaced: ground shapes get the ground
-    material, all other shapes the building material; mesh paths made absolute."""
+    material, all other shapes the building material; mesh paths made absolute; with ``edits``,
+    as a digital twin holds it (:class:`SceneEdits`)."""
     root = _scene_root(materials)
     for sid, filename, is_ground in scene_shapes(scene_name, ground_only=ground_only):
-        root.append(_shape_element(sid, filename, GROUND_MATERIAL_ID if is_ground else BUILDING_MATERIAL_ID))
+        if edits is not None and sid in edits.dropped:
+            continue
+        shape = _shape_element(sid, filename, GROUND_MATERIAL_ID if is_ground else BUILDING_MATERIAL_ID)
+        if edits is not None and sid in edits.stretched:
+            shape.append(_stretch_element(*edits.stretched[sid]))
+        root.append(shape)
     return ET.tostring(root, encoding="unicode")
 
 
 def load_radio_scene(
-    city, frequency_hz: float, materials: Optional[dict[str, Material]] = None, workdir: Optional[str] = None
+    city,
+    frequency_hz: float,
+    materials: Optional[dict[str, Material]] = None,
+    workdir: Optional[str] = None,
+    scene_edits: Optional[SceneEdits] = None,
 ):
-    """The Sionna scene of a city (built-in mesh or extruded footprints), frequency set, no devices."""
+    """The Sionna scene of a city (built-in mesh, as ``scene_edits`` has it, or extruded footprints),
+    frequency set, no devices."""
     rt, mi, dr = sionna()
     mats = _resolve_materials(materials, frequency_hz)
     if city.scene:
-        scene = rt.load_scene_from_string(builtin_scene_xml(city.scene, mats))
+        scene = rt.load_scene_from_string(builtin_scene_xml(city.scene, mats, edits=scene_edits))
     else:
+        if scene_edits is not None:
+            raise ValueError(f"city {city.name!r}: scene edits apply to a built-in scene, not to extruded footprints")
         if workdir is None:
             raise ValueError("an extruded scene needs a workdir for its PLY files")
         scene = rt.load_scene(str(extruded_scene_xml(city, workdir, mats)))
@@ -336,6 +378,8 @@ def trace_path_gain(
     surface: str = "auto",
     max_no_ray_fraction: Optional[float] = None,
     max_samples_per_tx: Optional[int] = None,
+    plan: Optional[AntennaPlan] = None,
+    scene_edits: Optional[SceneEdits] = None,
 ) -> TraceResult:
     """Path gain [T, ny, nx] (linear) of every transmitter of ``city`` on its window grid at the UAV altitude.
 
@@ -345,7 +389,9 @@ def trace_path_gain(
     TR 38.901 sectors per site, ``sectors=0`` one vertical half-wave dipole) radiates
     ``city.tx_power_dbm``: a Sionna ``Transmitter`` with the panel's orientation, the panel a
     ``PlanarArray`` column steered by a shared precoding vector (electrical tilt). Sionna's radio
-    map has an isotropic receiver. Rows of the result follow the plan's order. More than ``chunk_samples``
+    map has an isotropic receiver. ``plan``: a plan of one's own instead (e.g. a site database's, with
+    its azimuth and tilt errors); ``scene_edits``: a built-in scene as a digital twin holds it
+    (:class:`SceneEdits`). Rows of the result follow the plan's order. More than ``chunk_samples``
     rays per station are shot in chunks (seeds ``seed``, ``seed + 1``, ...) and averaged,
     weighted by chunk size. ``materials`` maps "building"/"ground" to a :class:`MaterialModel`
     or to (eps_r, sigma S/m). Maps are not bit-identical between runs: cache them.
@@ -371,8 +417,8 @@ def trace_path_gain(
     terrain = _use_terrain(city, surface, diffraction)
     center = [w.x0 + nx * c / 2, w.y0 + ny * c / 2, plane_z]
     with tempfile.TemporaryDirectory(prefix="uav_tl_scene_") as workdir:
-        scene = load_radio_scene(city, frequency_hz, materials, workdir)
-        plan = AntennaPlan(antenna or AntennaConfig(), city.stations)
+        scene = load_radio_scene(city, frequency_hz, materials, workdir, scene_edits)
+        plan = plan or AntennaPlan(antenna or AntennaConfig(), city.stations)
         scene.tx_array = panel_array(rt, plan)
         scene.rx_array = rt.PlanarArray(num_rows=1, num_cols=1, pattern="iso", polarization="V")
         w_pre = plan.precoding()
@@ -473,6 +519,7 @@ def trace_path_gain(
         "refraction": bool(refraction),
         "seed": int(seed),
         "scene": city.scene or "extruded footprints",
+        **({"scene_edits": scene_edits.summary()} if scene_edits is not None else {}),
         "surface": (
             (
                 "terrain-following mesh at ground + altitude"

@@ -49,7 +49,8 @@ class ProtocolExperiment:
     new_cities: List[str] = field(default_factory=list)  # deployed in order; each joins the library
     seeds: List[int] = bounded(factory=lambda: [0, 1, 2, 3, 4], ge=0)  # per strategy and new city
     continual: bool = False  # fold the new cities (all but the last) into M_G, judge on the last
-    # also train a generalist (one map-aware policy, env=crop + agent=vin, over all the library cities
+    # also train a generalist (+experiment=generalist: on the twin task one mapping learner with one model
+    # of where the prior errs, over all the library cities
     # at once) per library seed in the library stage, and fine-tune it in each new city over the seeds:
     # the report's "generalist" row (docs/reproduction.md, "The generalist")
     generalist: bool = False

@@ -40,6 +40,7 @@ from matplotlib.patches import Patch, Rectangle  # noqa: E402
 from scipy import stats  # noqa: E402
 
 from uav_tl.agent import make_agent  # noqa: E402
+from uav_tl.agent.config import learns_maps  # noqa: E402
 from uav_tl.cities.catalog import CityConfig  # noqa: E402
 from uav_tl.dataclass_dict import dataclass_from  # noqa: E402
 from uav_tl.env import UAVWorld, move_spec  # noqa: E402
@@ -476,11 +477,12 @@ def _run_config(run_dir) -> Optional[Any]:
     return dataclass_from(ExperimentConfig, data) if isinstance(data, dict) else None
 
 
-def _city_map(city_cfg, radio_cfg=None):
+def _city_map(city_cfg, radio_cfg=None, prior: str = "truth"):
+    """The city's map as a run of it builds it, with the prior ``prior`` its policy observes."""
     radio_cfg = radio_cfg or RadioConfig()
-    key = json.dumps([dataclasses.asdict(city_cfg), dataclasses.asdict(radio_cfg)], sort_keys=True, default=str)
+    key = json.dumps([dataclasses.asdict(city_cfg), dataclasses.asdict(radio_cfg), prior], sort_keys=True, default=str)
     if key not in _CITY_MAPS:
-        _CITY_MAPS[key] = city_map_for(city_cfg, radio_cfg)
+        _CITY_MAPS[key] = city_map_for(city_cfg, radio_cfg, prior)
     return _CITY_MAPS[key]
 
 
@@ -590,7 +592,13 @@ def greedy_paths(actor, city_map, world_cfg, launches: np.ndarray, targets: np.n
     returns per pair the positions flown ``[K + 1, 2]``, whether it reached the target or left the map,
     its steps and its cost sum(1 + w_r psi)."""
     env = UAVWorld(
-        city_map.radio_map, world_cfg, city_map.launch_area, city_map.target_area, num_envs=len(launches), seed=0
+        city_map.radio_map,
+        world_cfg,
+        city_map.launch_area,
+        city_map.target_area,
+        num_envs=len(launches),
+        seed=0,
+        prior_map=city_map.prior,
     )
     flown = greedy_rollout(env, actor, launches, targets, keep_path=True)
     return [
@@ -605,14 +613,19 @@ def greedy_paths(actor, city_map, world_cfg, launches: np.ndarray, targets: np.n
     ]
 
 
-def load_policy(run_dir):
+def load_policy(run_dir, city_map=None):
     """(config, greedy actor) of a finished run, read from its ``checkpoint.pt`` without writing
-    anything; the agent is built as :class:`~uav_tl.training.Experiment` builds it."""
+    anything; the agent is built as :class:`~uav_tl.training.Experiment` builds it (a learner of
+    the map, ``agent=mapping``, with the run's city map: ``city_map``, or made from its config)."""
     cfg = _run_config(run_dir)
     if cfg is None:
         raise FileNotFoundError(f"{run_dir} holds no readable config.json or checkpoint")
     state = load_checkpoint(Path(run_dir) / CHECKPOINT_FILE)
-    agent = make_agent(cfg.agent, cfg.env, move_spec())
+    maps = {}
+    if learns_maps(cfg.agent.algorithm):
+        cm = city_map or _city_map(cfg.city, cfg.radio, cfg.env.prior)
+        maps = {"observed_map": cm.observed_map, "heights": cm.heights}
+    agent = make_agent(cfg.agent, cfg.env, move_spec(), **maps)
     agent.load_state_dict({**state["agent"], "buffer": None})  # the networks; the replay buffer is not needed
     return cfg, agent.greedy_actor
 
@@ -642,7 +655,7 @@ def trajectories(exp: dict, out_dir: Path, name: str = "exp", n_pairs: int = 2, 
             continue
         try:
             cfg0 = _run_config(models[0][1]["run_dir"])
-            cm = _city_map(cfg0.city, cfg0.radio)
+            cm = _city_map(cfg0.city, cfg0.radio, cfg0.env.prior)
         except Exception as err:  # noqa: BLE001
             warnings.warn(f"trajectories in {city!r}: cannot build the map ({err})", stacklevel=2)
             continue
@@ -664,7 +677,7 @@ def trajectories(exp: dict, out_dir: Path, name: str = "exp", n_pairs: int = 2, 
         names: dict[str, str] = {}
         for lab, run in models:
             try:
-                _, actor = load_policy(run["run_dir"])
+                _, actor = load_policy(run["run_dir"], cm)
                 flown[lab] = greedy_paths(actor, cm, world, launches, targets)
                 names[lab] = (
                     f"scratch (seed {run.get('seed')})"

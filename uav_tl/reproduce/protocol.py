@@ -47,6 +47,8 @@ from omegaconf.errors import OmegaConfBaseException
 from tqdm import tqdm
 
 from uav_tl import CONF_DIR
+from uav_tl.agent.config import learns_maps
+from uav_tl.agent.correction import TwinCorrection
 from uav_tl.atomic import write_text
 from uav_tl.cities.catalog import CityConfig, build_city, builtin_names
 from uav_tl.config import compose_config
@@ -658,11 +660,15 @@ class ExperimentRun:
         return out
 
     def generalist_network(self) -> Optional[str]:
-        """``agent.network`` of the generalists' runs (from the first one that saved its config)."""
+        """The kind of network the generalists' runs train (from the first one that saved its config):
+        ``agent.network``, or the model of a learner of the maps (``agent=mapping``: ``twin_correction``)."""
         for s in self.generalist_specs:
             path = self.runs_dir / s.run_id / "config.json"
             if path.exists():
-                return json.loads(path.read_text()).get("agent", {}).get("network")
+                agent = json.loads(path.read_text()).get("agent", {})
+                if learns_maps(agent.get("algorithm", "")):
+                    return TwinCorrection.signature_for()["kind"]
+                return agent.get("network")
         return None
 
     def generalist_for(self, seed: int) -> Optional[tuple[int, str]]:

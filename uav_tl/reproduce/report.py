@@ -50,17 +50,34 @@ def _generalist_section(e: dict, pre: dict) -> list[str]:
     gen = e.get("generalist") or {}
     cities = ", ".join(gen.get("train_cities") or e["library_cities"])
     network = gen.get("network") or "vin"
+    if network == "twin_correction":  # the twin task's generalist: the mapping learner over several cities
+        what = (
+            f"One mapping learner trained over every library city at once ({cities}; "
+            "`+strategy=scratch +experiment=generalist`, the crop observation `env=twin_crop`, at most "
+            f"{pre.get('generalist_episodes', 'nan')} episodes, one per library seed): one measured map per city "
+            "and **one** model of where the prior errs, refitted on every city's measurements. Then started in "
+            "each new city, which it never flew: **zero-shot** is a fresh learner of that city with the "
+            "generalist's model and nothing measured, before any fine-tuning; then it is fine-tuned with the "
+            f"transfer budget ({pre['transfer_episodes']} episodes; `+strategy=generalist source_id=<its id>`). "
+            "Its model is of the library models' kind (`twin_correction`), fitted on several cities' "
+            "measurements instead of one; it is never one of the sources selection and naive transfer pick "
+            "from, nor of the selection regret's."
+        )
+    else:
+        what = (
+            f"One map-aware policy (observation `env=crop`, network `agent={network}`) trained over every library "
+            f"city at once ({cities}; `+strategy=scratch +experiment=generalist_oracle`, at most "
+            f"{pre.get('generalist_episodes', 'nan')} episodes, one per library seed), then started in each new "
+            "city, which it never trained in: **zero-shot** is its greedy evaluation there before any "
+            f"fine-tuning, then it is fine-tuned with the transfer budget ({pre['transfer_episodes']} episodes; "
+            "`+strategy=generalist source_id=<its id>`). Its network is not the library models' (the crop and "
+            f"`{network}` against the 5 x 5 patch and the MLP), so this compares strategies, not weights; it is "
+            "never one of the sources selection and naive transfer pick from, nor of the selection regret's."
+        )
     return [
         "### The generalist",
         "",
-        f"One map-aware policy (observation `env=crop`, network `agent={network}`) trained over every library "
-        f"city at once ({cities}; `+strategy=scratch +experiment=generalist`, at most "
-        f"{pre.get('generalist_episodes', 'nan')} episodes, one per library seed), then started in each new "
-        "city, which it never trained in: **zero-shot** is its greedy evaluation there before any "
-        f"fine-tuning, then it is fine-tuned with the transfer budget ({pre['transfer_episodes']} episodes; "
-        "`+strategy=generalist source_id=<its id>`). Its network is not the library models' (the crop and "
-        f"`{network}` against the 5 x 5 patch and the MLP), so this compares strategies, not weights; it is "
-        "never one of the sources selection and naive transfer pick from, nor of the selection regret's.",
+        what,
         "",
         T.generalist_training_table(e),
         "",

@@ -15,11 +15,11 @@ from typing import List, Optional
 
 from omegaconf import OmegaConf
 
-from uav_tl.agent.config import AgentConfig
+from uav_tl.agent.config import AgentConfig, mapping_agent
 from uav_tl.cities.catalog import CityConfig, city_arg_config, city_config_errors
 from uav_tl.cities.city import CityError
 from uav_tl.cities.osm import is_osm_file, osm_city_name
-from uav_tl.env.config import WorldConfig
+from uav_tl.env.config import WorldConfig, twin_world
 from uav_tl.env.dynamics import obs_dim_of, obs_layout_of
 from uav_tl.radio.config import RadioConfig
 from uav_tl.ranges import available_memory_bytes, bounded, gib
@@ -120,8 +120,10 @@ class RunConfig:
     # over all of them (env.obs_mode=crop), evaluated in each; empty: the one city of ``city``
     cities: List[str] = field(default_factory=list)
     radio: RadioConfig = field(default_factory=RadioConfig)
-    env: WorldConfig = field(default_factory=WorldConfig)
-    agent: AgentConfig = field(default_factory=AgentConfig)
+    # the twin task (env=twin: the policy is shown the operator's prior and measures the truth it flies)
+    # and its per-city learner (agent=mapping); WorldConfig() is the world's own default, the oracle
+    env: WorldConfig = field(default_factory=twin_world)
+    agent: AgentConfig = field(default_factory=mapping_agent)
     train: TrainConfig = field(default_factory=TrainConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
@@ -135,7 +137,7 @@ class RunConfig:
         """What fits the ranges setting by setting but not the machine: the memory one collection,
         the replay buffer and the evaluation take (an estimate; refused above half of the available
         memory)."""
-        errors = self.cities_errors() + self.agent.world_errors(self.env.measurements, bool(self.cities))
+        errors = self.cities_errors() + self.agent.world_errors(self.env.measurements)
         training, evaluation = training_memory_bytes(self), evaluation_memory_bytes(self)
         need = training + evaluation
         available = available_memory_bytes()

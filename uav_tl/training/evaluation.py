@@ -327,7 +327,13 @@ class CitiesEvaluator:
         return float(np.mean([e.map_gap for e in self.evaluators.values()]))
 
     def evaluate(self, actor: Callable) -> dict:
-        per_city = {name: e.evaluate(actor) for name, e in self.evaluators.items()}
+        """``actor`` flown in each city; an actor that keeps one state per city (the mapping learner's
+        route planner: one learned map per city) is flown as ``actor.for_city(i)`` in the i-th city
+        of the world's order."""
+        per_city = {
+            name: e.evaluate(actor.for_city(i) if hasattr(actor, "for_city") else actor)
+            for i, (name, e) in enumerate(self.evaluators.items())
+        }
         out = {}
         for key in next(iter(per_city.values())):
             values = [m[key] for m in per_city.values() if m[key] is not None and np.isfinite(m[key])]

@@ -110,10 +110,12 @@ def make_run(
             prior_map=city_map.prior,
         )
         evaluator = Evaluator(city_map.radio_map, env_cfg, launch, target, eval_cfg, prior_map=city_map.prior)
-    observed = heights = None
-    if not isinstance(city_map, dict):  # the map the UAV is shown and the geometry, for a learner that plans
-        observed = city_map.observed_map
-        heights = city_map.heights
+    # the maps the UAV is shown and the geometry, for a learner that plans on them (one per city)
+    if isinstance(city_map, dict):
+        observed = [m.observed_map for m in city_map.values()]
+        heights = [m.heights for m in city_map.values()]
+    else:
+        observed, heights = city_map.observed_map, city_map.heights
     agent = make_agent(
         agent_cfg, env_cfg, env.action_spec_unbatched, device=device, observed_map=observed, heights=heights
     )

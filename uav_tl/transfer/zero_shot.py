@@ -56,7 +56,7 @@ def evaluate_zero_shot(
     else:
         city_cfg = city if isinstance(city, CityConfig) else city_arg_config(city)
         city_map = city_map_for(city_cfg, radio or cfg.radio, cfg.env.prior)
-    agent = make_agent(cfg.agent, cfg.env, move_spec())
+    agent = make_agent(cfg.agent, cfg.env, move_spec(), observed_map=city_map.observed_map, heights=city_map.heights)
     agent.load_network(weights, source=f"library model {entry.id[:8]} ({entry.kind})")
     ev = Evaluator(
         city_map.radio_map,
