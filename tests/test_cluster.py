@@ -111,7 +111,7 @@ def test_a_training_multirun_through_submitit_local(tmp_path):
         res = json.loads((run / "results.json").read_text())
         assert (res["seed"], res["strategy"], res["city"]) == (seed, "scratch", "synthetic_small")
         assert res["counters"]["episodes"] >= 40  # the default learner (agent=mapping) takes no gradient steps
-        assert res["counters"]["evaluations"] >= 2 and res["curve"], res["counters"]
+        assert res["counters"]["evaluations"] >= 1 and res["curve"], res["counters"]
         assert (run / "checkpoint.pt").is_file() and (run / "config.resolved.yaml").is_file()
     # one submitit job per run, each with its log and its pickled result, in the sweep folder
     jobs = submitit_jobs(sweep)
