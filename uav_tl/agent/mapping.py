@@ -257,10 +257,6 @@ class MappingAgent(EpsilonSchedule):
         """The first (a city's learner: its only) city's estimate."""
         return self.estimates[0]
 
-    @property
-    def planner(self) -> OptimalPlanner:
-        return self.planners[0]
-
     @staticmethod
     def signature_for_run(cfg: AgentConfig, env_cfg) -> dict:
         """What the learner stores, transfers and checks checkpoints against: its correction model

@@ -165,7 +165,8 @@ def shipped_gain_map(city: City, spec_key: str) -> Optional[GainMap]:
 
 
 # computing -------------------------------------------------------------------------------
-def _to_db(path_gain: np.ndarray) -> np.ndarray:
+def path_gain_db(path_gain: np.ndarray) -> np.ndarray:
+    """Path gain in dB, NaN where no path reached (gain 0 or not a number)."""
     g = np.asarray(path_gain, dtype=np.float64)
     with np.errstate(divide="ignore"):
         db = 10.0 * np.log10(g)
@@ -192,7 +193,7 @@ def trace_gain_map(city: City, radio: RadioConfig) -> GainMap:
         "settings": res.settings,
     }
     return GainMap(
-        gain_db=_to_db(res.path_gain),
+        gain_db=path_gain_db(res.path_gain),
         origin=(city.window.x0, city.window.y0),
         cell_size=city.window.cell_size,
         altitude=city.altitude,
@@ -210,7 +211,7 @@ def analytic_gain_map(city: City, radio: RadioConfig, note: str = "", plan: Opti
     plan = plan or AntennaPlan(radio.antenna, city.stations)
     info = {"antenna": plan.as_dict(), **({"note": note} if note else {})}
     return GainMap(
-        gain_db=_to_db(analytic_path_gain(city, radio.frequency_hz, plan=plan)),
+        gain_db=path_gain_db(analytic_path_gain(city, radio.frequency_hz, plan=plan)),
         origin=(city.window.x0, city.window.y0),
         cell_size=city.window.cell_size,
         altitude=city.altitude,

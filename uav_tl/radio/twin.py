@@ -54,6 +54,7 @@ from uav_tl.radio.builder import (
     GainMapCache,
     analytic_gain_map,
     map_key,
+    path_gain_db,
     radio_map_from_gain,
     shadowing_map,
 )
@@ -82,6 +83,26 @@ def site_errors(city_name: str, n_sites: int, errors: PriorErrors) -> tuple[np.n
     return azimuth, tilt
 
 
+def site_database(city, radio: RadioConfig) -> tuple[np.ndarray, np.ndarray, dict]:
+    """The sites' (azimuth, down-tilt) errors in ``city`` (:func:`site_errors`) and their record, which
+    every prior planned with the site database keeps in its map's info and its cache key."""
+    azimuth, tilt = site_errors(city.name, len(city.stations), radio.prior_errors)
+    record = {
+        "prior_errors": dataclasses.asdict(radio.prior_errors),
+        "azimuth_deg": azimuth.tolist(),
+        "tilt_deg": tilt.tolist(),
+    }
+    return azimuth, tilt, record
+
+
+def prior_key(city, channel_model: str, radio: RadioConfig, record: dict) -> str:
+    """The cache key of a prior: the map's own key (:func:`~uav_tl.radio.builder.map_key`) and the
+    record of what the prior gets wrong."""
+    return hashlib.sha256(
+        (map_key(city, channel_model, radio) + json.dumps(record, sort_keys=True)).encode()
+    ).hexdigest()
+
+
 def analytic_prior(city_cfg, city, truth: RadioMap, radio: RadioConfig) -> RadioMap:
     """``env.prior=analytic``: the analytic channel on the truth's grid, planned with the operator's
     site database (``radio.prior_errors``; see the module's docstring)."""
@@ -99,15 +120,8 @@ def _analytic_with_site_errors(city, radio: RadioConfig) -> RadioMap:
     """The analytic channel's radio map of ``city`` with the sites' antennas as the operator's database
     lists them (:func:`site_errors`), cached beside the other maps under a key of its own."""
     radio = dataclasses.replace(radio, channel="analytic")
-    azimuth, tilt = site_errors(city.name, len(city.stations), radio.prior_errors)
-    errors = {
-        "prior_errors": dataclasses.asdict(radio.prior_errors),
-        "azimuth_deg": azimuth.tolist(),
-        "tilt_deg": tilt.tolist(),
-    }
-    key = hashlib.sha256(
-        (map_key(city, CHANNEL_MODEL, radio) + json.dumps(errors, sort_keys=True)).encode()
-    ).hexdigest()
+    azimuth, tilt, errors = site_database(city, radio)
+    key = prior_key(city, CHANNEL_MODEL, radio, errors)
     cache = GainMapCache(radio.cache_dir)
     gm = cache.get(city, key)
     if gm is None:
@@ -222,19 +236,14 @@ def _twin_record(city: City, radio: RadioConfig) -> tuple[dict, str]:
     trace_radio = dataclasses.replace(
         radio, channel="raytrace", samples_per_tx=errors.samples_per_tx, max_samples_per_tx=errors.samples_per_tx
     )
-    azimuth, tilt = site_errors(city.name, len(city.stations), radio.prior_errors)
+    _, _, sites = site_database(city, radio)
     record = {
         "prior": "raytraced",
         "version": RAYTRACED_PRIOR_VERSION,
         "twin_errors": dataclasses.asdict(errors),
-        "prior_errors": dataclasses.asdict(radio.prior_errors),
-        "azimuth_deg": azimuth.tolist(),
-        "tilt_deg": tilt.tolist(),
+        **sites,
     }
-    key = hashlib.sha256(
-        (map_key(city, RAYTRACE_MODEL, trace_radio) + json.dumps(record, sort_keys=True)).encode()
-    ).hexdigest()
-    return record, key
+    return record, prior_key(city, RAYTRACE_MODEL, trace_radio, record)
 
 
 def raytraced_prior_key(city: City, radio: RadioConfig) -> str:
@@ -280,10 +289,8 @@ def raytraced_twin_gain_map(city: City, radio: RadioConfig) -> GainMap:
     # a passive channel's path gain is below 1 (0 dB): a cell above it is an artefact of the estimate
     # (a few rays' tubes, a diffraction coefficient at its shadow boundary) and counts as no ray
     gain = np.where(np.isfinite(res.path_gain) & (res.path_gain < 1.0), res.path_gain, 0.0)
-    with np.errstate(divide="ignore"):
-        gain_db = np.where(gain > 0, 10.0 * np.log10(np.maximum(gain, 1e-300)), np.nan)
     gm = GainMap(
-        gain_db=gain_db,
+        gain_db=path_gain_db(gain),
         origin=(city.window.x0, city.window.y0),
         cell_size=city.window.cell_size,
         altitude=city.altitude,
